@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("fingermouse.demo", "generate a hand clip, track it and summarise (no camera)"),
     "serve": ("services.serve", "frame source + tracker worker publishing events over ZeroMQ"),
     "subscribe": ("fingermouse.subscribe", "print the events of a running serve, one JSON a line"),
+    "pointer": ("services.pointer", "drive the desktop pointer (X11 or uinput) from the events"),
 }
 
 
