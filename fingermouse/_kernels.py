@@ -31,6 +31,8 @@ import math
 import numba as nb
 import numpy as np
 
+from svmap._kernels import kde_log_sum
+
 # fast-math without the no-inf/no-nan assumptions (impossible states are -inf)
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
@@ -39,7 +41,8 @@ _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 def _bilinear(img, x, y):
     """img sampled at (x, y) pixels (col, row); 0 outside the image."""
     h, w = img.shape
-    if not (0.0 <= x < w - 1.0 and 0.0 <= y < h - 1.0):
+    # (a chained comparison here compiles to code several times slower)
+    if not (x >= 0.0 and y >= 0.0 and x < w - 1.0 and y < h - 1.0):
         return 0.0
     c0 = min(int(x), w - 2) if w > 1 else 0
     r0 = min(int(y), h - 2) if h > 1 else 0
@@ -76,7 +79,8 @@ def _bilinear4(maps, x, y, out):
     """All 4 channels of ``maps`` (H, W, 4) at (x, y) into ``out``; zeros outside."""
     h = maps.shape[0]
     w = maps.shape[1]
-    if not (0.0 <= x < w - 1.0 and 0.0 <= y < h - 1.0):
+    # (a chained comparison here compiles to code several times slower)
+    if not (x >= 0.0 and y >= 0.0 and x < w - 1.0 and y < h - 1.0):
         for c in range(4):
             out[c] = 0.0
         return
@@ -99,7 +103,8 @@ def _bilinear_ch(maps, x, y, c):
     """Channel c of ``maps`` (H, W, C) at (x, y); 0 outside."""
     h = maps.shape[0]
     w = maps.shape[1]
-    if not (0.0 <= x < w - 1.0 and 0.0 <= y < h - 1.0):
+    # (a chained comparison here compiles to code several times slower)
+    if not (x >= 0.0 and y >= 0.0 and x < w - 1.0 and y < h - 1.0):
         return 0.0
     c0 = int(x)
     r0 = int(y)
@@ -110,6 +115,137 @@ def _bilinear_ch(maps, x, y, c):
     b = maps[r0 + 1, c0, c]
     bot = b + (maps[r0 + 1, c0 + 1, c] - b) * fx
     return top + (bot - top) * fy
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _bilinear_ch2(maps, x, y):
+    """Channels 0 and 1 of ``maps`` (H, W, C) at (x, y); zeros outside."""
+    h = maps.shape[0]
+    w = maps.shape[1]
+    # (a chained comparison here compiles to code several times slower)
+    if not (x >= 0.0 and y >= 0.0 and x < w - 1.0 and y < h - 1.0):
+        return 0.0, 0.0
+    c0 = int(x)
+    r0 = int(y)
+    fx = x - c0
+    fy = y - r0
+    a = maps[r0, c0, 0]
+    top = a + (maps[r0, c0 + 1, 0] - a) * fx
+    b = maps[r0 + 1, c0, 0]
+    bot = b + (maps[r0 + 1, c0 + 1, 0] - b) * fx
+    a1 = maps[r0, c0, 1]
+    top1 = a1 + (maps[r0, c0 + 1, 1] - a1) * fx
+    b1 = maps[r0 + 1, c0, 1]
+    bot1 = b1 + (maps[r0 + 1, c0 + 1, 1] - b1) * fx
+    return top + (bot - top) * fy, top1 + (bot1 - top1) * fy
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _part_log_likelihood_one(
+    state,
+    edge_q,
+    edge_side,
+    side_t,
+    in_q,
+    out_q,
+    app_q,
+    app_ref,
+    maps,
+    x0,
+    y0,
+    g_half,
+    w_edge,
+    w_colour,
+    w_app,
+    w_tip,
+    n_beyond,
+    ref_length,
+    shape_sigma,
+    vals,
+    nxs,
+    nys,
+):
+    """Log-likelihood of one affine part state (6,); see :func:`part_log_likelihood`.
+    ``vals`` (Na,), ``nxs`` and ``nys`` (S,) are scratch space."""
+    a11 = state[0]
+    a12 = state[1]
+    a21 = state[2]
+    a22 = state[3]
+    tx = state[4] - x0
+    ty = state[5] - y0
+    det = a11 * a22 - a12 * a21
+    c1 = math.sqrt(a11 * a11 + a21 * a21)
+    c2 = math.sqrt(a12 * a12 + a22 * a22)
+    if det <= 0.0 or c1 <= 1e-9 or c2 <= 1e-9:
+        return -np.inf
+    aspect = (c1 - c2) / (c1 + c2)
+    shear = (a11 * a12 + a21 * a22) / (c1 * c2)
+    log_scale = 0.5 * math.log(det) - math.log(ref_length)
+    shape = 0.5 * (
+        (aspect / shape_sigma[0]) ** 2
+        + (shear / shape_sigma[1]) ** 2
+        + (log_scale / shape_sigma[2]) ** 2
+    )
+    n_side = side_t.shape[0]
+    for j in range(n_side):  # unit normal of each side in the image
+        tu = side_t[j, 0]
+        tv = side_t[j, 1]
+        nx = -(a21 * tu + a22 * tv)
+        ny = a11 * tu + a12 * tv
+        norm = math.sqrt(nx * nx + ny * ny)
+        nxs[j] = nx / norm
+        nys[j] = ny / norm
+    edge = 0.0
+    cap = 0.0
+    n_cap = 0
+    for j in range(edge_q.shape[0]):
+        u = edge_q[j, 0]
+        v = edge_q[j, 1]
+        side = edge_side[j]
+        gx, gy = _bilinear_ch2(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty)
+        e = abs(gx * nxs[side] + gy * nys[side])
+        sat = e / (e + g_half)
+        edge += sat
+        if side == 2:
+            cap += sat
+            n_cap += 1
+    edge /= edge_q.shape[0]
+    inside = 0.0
+    for j in range(in_q.shape[0]):
+        u = in_q[j, 0]
+        v = in_q[j, 1]
+        inside += _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 2)
+    outside = 0.0
+    beyond = 0.0
+    n_out = out_q.shape[0]
+    for j in range(n_out):
+        u = out_q[j, 0]
+        v = out_q[j, 1]
+        val = _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 2)
+        outside += val
+        if j >= n_out - n_beyond:
+            beyond += val
+    colour = inside / in_q.shape[0] - outside / n_out
+    tip = 0.0
+    if n_beyond > 0 and n_cap > 0:
+        tip = cap / n_cap + 1.0 - beyond / n_beyond
+    n_app = app_q.shape[0]
+    mean = 0.0
+    for j in range(n_app):
+        u = app_q[j, 0]
+        v = app_q[j, 1]
+        val = _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 3)
+        vals[j] = val
+        mean += val
+    mean /= n_app
+    dot = 0.0
+    sq = 0.0
+    for j in range(n_app):
+        d = vals[j] - mean
+        dot += d * app_ref[j]
+        sq += d * d
+    ncc = dot / math.sqrt(sq) if sq > 1e-6 else 0.0
+    return w_edge * edge + w_colour * colour + w_app * ncc + w_tip * tip - shape
 
 
 @nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
@@ -145,93 +281,16 @@ def part_log_likelihood(
     shape_sigma : (3,) std of aspect, shear and log-scale deviations.
     """
     k_n = samples.shape[0]
-    n_app = app_q.shape[0]
-    n_side = side_t.shape[0]
-    vals = np.empty(n_app)
-    nxs = np.empty(n_side)
-    nys = np.empty(n_side)
+    vals = np.empty(app_q.shape[0])
+    nxs = np.empty(side_t.shape[0])
+    nys = np.empty(side_t.shape[0])
     out = np.empty(k_n)
     for k in range(k_n):
-        a11 = samples[k, 0]
-        a12 = samples[k, 1]
-        a21 = samples[k, 2]
-        a22 = samples[k, 3]
-        tx = samples[k, 4] - x0
-        ty = samples[k, 5] - y0
-        det = a11 * a22 - a12 * a21
-        c1 = math.sqrt(a11 * a11 + a21 * a21)
-        c2 = math.sqrt(a12 * a12 + a22 * a22)
-        if det <= 0.0 or c1 <= 1e-9 or c2 <= 1e-9:
-            out[k] = -np.inf
-            continue
-        aspect = (c1 - c2) / (c1 + c2)
-        shear = (a11 * a12 + a21 * a22) / (c1 * c2)
-        log_scale = 0.5 * math.log(det) - math.log(ref_length)
-        shape = 0.5 * (
-            (aspect / shape_sigma[0]) ** 2
-            + (shear / shape_sigma[1]) ** 2
-            + (log_scale / shape_sigma[2]) ** 2
-        )
-        for j in range(n_side):  # unit normal of each side in the image
-            tu = side_t[j, 0]
-            tv = side_t[j, 1]
-            nx = -(a21 * tu + a22 * tv)
-            ny = a11 * tu + a12 * tv
-            norm = math.sqrt(nx * nx + ny * ny)
-            nxs[j] = nx / norm
-            nys[j] = ny / norm
-        edge = 0.0
-        cap = 0.0
-        n_cap = 0
-        for j in range(edge_q.shape[0]):
-            u = edge_q[j, 0]
-            v = edge_q[j, 1]
-            x = a11 * u + a12 * v + tx
-            y = a21 * u + a22 * v + ty
-            side = edge_side[j]
-            e = abs(
-                _bilinear_ch(maps, x, y, 0) * nxs[side] + _bilinear_ch(maps, x, y, 1) * nys[side]
-            )
-            sat = e / (e + g_half)
-            edge += sat
-            if side == 2:
-                cap += sat
-                n_cap += 1
-        edge /= edge_q.shape[0]
-        inside = 0.0
-        for j in range(in_q.shape[0]):
-            u = in_q[j, 0]
-            v = in_q[j, 1]
-            inside += _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 2)
-        outside = 0.0
-        beyond = 0.0
-        for j in range(out_q.shape[0]):
-            u = out_q[j, 0]
-            v = out_q[j, 1]
-            val = _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 2)
-            outside += val
-            if j >= out_q.shape[0] - n_beyond:
-                beyond += val
-        colour = inside / in_q.shape[0] - outside / out_q.shape[0]
-        tip = 0.0
-        if n_beyond > 0 and n_cap > 0:
-            tip = cap / n_cap + 1.0 - beyond / n_beyond
-        mean = 0.0
-        for j in range(n_app):
-            u = app_q[j, 0]
-            v = app_q[j, 1]
-            val = _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 3)
-            vals[j] = val
-            mean += val
-        mean /= n_app
-        dot = 0.0
-        sq = 0.0
-        for j in range(n_app):
-            d = vals[j] - mean
-            dot += d * app_ref[j]
-            sq += d * d
-        ncc = dot / math.sqrt(sq) if sq > 1e-6 else 0.0
-        out[k] = w_edge * edge + w_colour * colour + w_app * ncc + w_tip * tip - shape
+        out[k] = _part_log_likelihood_one(
+            samples[k], edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, maps, x0, y0,
+            g_half, w_edge, w_colour, w_app, w_tip, n_beyond, ref_length, shape_sigma,
+            vals, nxs, nys,
+        )  # fmt: skip
     return out
 
 
@@ -306,3 +365,252 @@ def part_log_likelihood_ref(
         ncc = np.where(sq > 1e-6, dev @ app_ref / np.sqrt(sq), 0.0)
     out = w_edge * edge + w_colour * colour + w_app * ncc + w_tip * tip - shape
     return np.where(valid, out, -np.inf)
+
+
+# ---------------------------------------------------------------------------
+# The whole SV-MAP annealing stage of one frame in one call
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
+def anneal_parts(
+    mu0,
+    prior_centres,
+    prior_log_w,
+    prior_whiten,
+    prior_log_norm,
+    t_factor,
+    t_diag,
+    sweeps,
+    draws,
+    antithetic,
+    edge_nodes,
+    edge_a,
+    edge_b,
+    edge_c,
+    offsets,
+    edge_q,
+    edge_side,
+    side_t,
+    in_q,
+    out_q,
+    app_q,
+    app_ref,
+    n_beyond,
+    ref_length,
+    maps,
+    x0,
+    y0,
+    g_half,
+    w_edge,
+    w_colour,
+    w_app,
+    w_tip,
+    shape_sigma,
+):
+    """SV-MAP's annealing loop (``svmap.SVMAP._anneal``) for n finger parts.
+
+    The first ten arguments are the fields of ``svmap.AnnealingProblem``.
+    Potentials: edge e joins nodes ``edge_nodes[e] = (i, j)`` with
+    ``log psi = -edge_c[e] |A_e0 x_i + b_e0 - A_e1 x_j - b_e1|^2`` where
+    ``edge_a[e, s]`` (r, d) and ``edge_b[e, s]`` (r,) are side s's joint-point map.
+    Part p's template points are rows ``offsets[p, c] : offsets[p + 1, c]`` of
+    ``edge_q`` / ``edge_side`` (c = 0), ``side_t`` (1), ``in_q`` (2),
+    ``out_q`` (3) and ``app_q`` / ``app_ref`` (4).
+
+    Returns mu (n, d), last samples (n, K, d), their log weights (n, K),
+    updated (n,) and the means after every sweep (S + 1, n, d).
+    """
+    n, d = mu0.shape
+    n_sweeps, _, h_n, _ = draws.shape
+    k_n = 2 * h_n if antithetic else h_n
+    mu = mu0.copy()
+    last_x = np.zeros((n, k_n, d))
+    last_lw = np.full((n, k_n), -math.log(k_n))
+    updated = np.zeros(n, np.bool_)
+    trace = np.empty((n_sweeps + 1, n, d))
+    trace[0] = mu
+    x = np.empty((k_n, d))
+    lw = np.empty(k_n)
+    z = np.empty(d)
+    ones = np.ones(d)
+    terms = np.empty(prior_centres.shape[1])
+    centres_t = np.empty((n, d, prior_centres.shape[1]))
+    for i in range(n):
+        centres_t[i] = prior_centres[i].T
+    factor = np.empty((d, d))
+    vals = np.empty(app_q.shape[0])
+    nxs = np.empty(side_t.shape[0])
+    nys = np.empty(side_t.shape[0])
+    r_n = edge_b.shape[2]
+    other_p = np.empty(r_n)
+    s = 0
+    for m in range(1, sweeps.shape[0] + 1):
+        scale = 1.0 / math.sqrt(m)
+        for _ in range(sweeps[m - 1]):
+            for i in range(n):
+                # samples mu_i + F e / sqrt(m), in antithetic pairs
+                for a in range(d):
+                    for b in range(d):
+                        factor[a, b] = t_factor[i, a, b] * scale
+                for hh in range(h_n):
+                    for a in range(d):
+                        acc = 0.0
+                        for b in range(d):
+                            acc += draws[s, i, hh, b] * factor[a, b]
+                        x[hh, a] = mu[i, a] + acc
+                        if antithetic:
+                            x[h_n + hh, a] = mu[i, a] - acc
+                # likelihood x predicted prior
+                e0, e1 = offsets[i, 0], offsets[i + 1, 0]
+                s0, s1 = offsets[i, 1], offsets[i + 1, 1]
+                i0, i1 = offsets[i, 2], offsets[i + 1, 2]
+                o0, o1 = offsets[i, 3], offsets[i + 1, 3]
+                a0, a1 = offsets[i, 4], offsets[i + 1, 4]
+                for k in range(k_n):
+                    v = _part_log_likelihood_one(
+                        x[k], edge_q[e0:e1], edge_side[e0:e1], side_t[s0:s1], in_q[i0:i1],
+                        out_q[o0:o1], app_q[a0:a1], app_ref[a0:a1], maps, x0, y0, g_half,
+                        w_edge, w_colour, w_app, w_tip, n_beyond[i], ref_length[i], shape_sigma,
+                        vals, nxs, nys,
+                    )  # fmt: skip
+                    for a in range(d):
+                        acc = 0.0
+                        for b in range(d):
+                            acc += prior_whiten[i, a, b] * x[k, b]
+                        z[a] = acc
+                    lw[k] = (
+                        v
+                        + prior_log_norm[i]
+                        + kde_log_sum(z, centres_t[i], prior_log_w[i], ones, terms)
+                    )
+                # E log psi over each neighbour's N(mu_j, diag(T_max / m))
+                for e in range(edge_nodes.shape[0]):
+                    if edge_nodes[e, 0] == i:
+                        side, j = 0, edge_nodes[e, 1]
+                    elif edge_nodes[e, 1] == i:
+                        side, j = 1, edge_nodes[e, 0]
+                    else:
+                        continue
+                    tr = 0.0
+                    for r in range(r_n):
+                        acc = edge_b[e, 1 - side, r]
+                        for b in range(d):
+                            coef = edge_a[e, 1 - side, r, b]
+                            acc += coef * mu[j, b]
+                            tr += coef * coef * t_diag[j, b] / m
+                        other_p[r] = acc
+                    for k in range(k_n):
+                        sq = tr
+                        for r in range(r_n):
+                            acc = edge_b[e, side, r] - other_p[r]
+                            for b in range(d):
+                                acc += edge_a[e, side, r, b] * x[k, b]
+                            sq += acc * acc
+                        lw[k] -= edge_c[e] * sq
+                # normalise; the weighted mean is the new mu_i
+                top = -np.inf
+                for k in range(k_n):
+                    if lw[k] > top:
+                        top = lw[k]
+                if top == -np.inf:
+                    continue  # no support around mu_i: keep it
+                tot = 0.0
+                for k in range(k_n):
+                    tot += math.exp(lw[k] - top)
+                shift = top + math.log(tot)
+                for a in range(d):
+                    mu[i, a] = 0.0
+                for k in range(k_n):
+                    lw[k] -= shift
+                    w = math.exp(lw[k])
+                    for a in range(d):
+                        mu[i, a] += w * x[k, a]
+                    last_lw[i, k] = lw[k]
+                    for a in range(d):
+                        last_x[i, k, a] = x[k, a]
+                updated[i] = True
+            trace[s + 1] = mu
+            s += 1
+    return mu, last_x, last_lw, updated, trace
+
+
+def anneal_parts_ref(
+    mu0,
+    prior_centres,
+    prior_log_w,
+    prior_whiten,
+    prior_log_norm,
+    t_factor,
+    t_diag,
+    sweeps,
+    draws,
+    antithetic,
+    edge_nodes,
+    edge_a,
+    edge_b,
+    edge_c,
+    offsets,
+    edge_q,
+    edge_side,
+    side_t,
+    in_q,
+    out_q,
+    app_q,
+    app_ref,
+    n_beyond,
+    ref_length,
+    maps,
+    x0,
+    y0,
+    g_half,
+    w_edge,
+    w_colour,
+    w_app,
+    w_tip,
+    shape_sigma,
+):
+    """NumPy twin of :func:`anneal_parts`."""
+    from svmap._kernels import kde_logpdf_ref
+
+    n, d = mu0.shape
+    k_n = draws.shape[2] * (2 if antithetic else 1)
+    mu = mu0.copy()
+    last_x = np.zeros((n, k_n, d))
+    last_lw = np.full((n, k_n), -np.log(k_n))
+    updated = np.zeros(n, bool)
+    trace = [mu.copy()]
+    s = 0
+    for m, n_sw in enumerate(sweeps, start=1):
+        for _ in range(n_sw):
+            for i in range(n):
+                e = draws[s, i]
+                e = np.concatenate([e, -e]) if antithetic else e
+                x = mu[i] + e @ (t_factor[i] / np.sqrt(m)).T
+                rows = [slice(offsets[i, c], offsets[i + 1, c]) for c in range(5)]
+                lw = part_log_likelihood_ref(
+                    x, edge_q[rows[0]], edge_side[rows[0]], side_t[rows[1]], in_q[rows[2]],
+                    out_q[rows[3]], app_q[rows[4]], app_ref[rows[4]], maps, x0, y0, g_half,
+                    w_edge, w_colour, w_app, w_tip, n_beyond[i], ref_length[i], shape_sigma,
+                )  # fmt: skip
+                lw = lw + kde_logpdf_ref(
+                    x @ prior_whiten[i].T, prior_centres[i], prior_log_w[i], np.ones(d)
+                )
+                lw = lw + prior_log_norm[i] + 0.5 * d * np.log(2 * np.pi)
+                for ed, (a, b) in enumerate(edge_nodes):
+                    if i not in (a, b):
+                        continue
+                    side, j = (0, b) if a == i else (1, a)
+                    a_o, b_o = edge_a[ed, 1 - side], edge_b[ed, 1 - side]
+                    p_other = a_o @ mu[j] + b_o
+                    tr = np.sum(a_o**2 * (t_diag[j] / m))
+                    p = x @ edge_a[ed, side].T + edge_b[ed, side]
+                    lw = lw - edge_c[ed] * (np.sum((p - p_other) ** 2, axis=1) + tr)
+                if np.all(np.isneginf(lw)):
+                    continue
+                lw = lw - np.logaddexp.reduce(lw)
+                mu[i] = np.exp(lw) @ x
+                last_x[i], last_lw[i], updated[i] = x, lw, True
+            trace.append(mu.copy())
+            s += 1
+    return mu, last_x, last_lw, updated, np.array(trace)

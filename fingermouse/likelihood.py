@@ -258,3 +258,72 @@ def part_log_likelihood(
         float(ref_length),
         np.asarray(params.shape_sigma, dtype=float),
     )
+
+
+@dataclass(frozen=True)
+class PackedParts:
+    """The template points of all parts concatenated, for one fused kernel
+    call (``fingermouse._kernels.anneal_parts``): part p's rows of each array
+    are ``offsets[p, c] : offsets[p + 1, c]`` (c: edge, side, in, out, app)."""
+
+    offsets: np.ndarray  # (n + 1, 5) int64
+    edge_q: np.ndarray
+    edge_side: np.ndarray
+    side_t: np.ndarray
+    in_q: np.ndarray
+    out_q: np.ndarray
+    app_q: np.ndarray
+    app_ref: np.ndarray
+    n_beyond: np.ndarray  # (n,) int64
+
+    @classmethod
+    def pack(cls, points: list[PartSamplePoints], app_refs: list[np.ndarray]) -> PackedParts:
+        fields_ = [(p.edge_q, p.side_t, p.in_q, p.out_q, p.app_q) for p in points]
+        counts = np.array([[a.shape[0] for a in f] for f in fields_], dtype=np.int64)
+        offsets = np.zeros((len(points) + 1, 5), dtype=np.int64)
+        offsets[1:] = np.cumsum(counts, axis=0)
+        f = np.ascontiguousarray
+
+        def cat(k: int) -> np.ndarray:
+            return f(np.concatenate([fl[k] for fl in fields_]), dtype=float)
+
+        return cls(
+            offsets,
+            cat(0),
+            f(np.concatenate([p.edge_side for p in points]), dtype=np.int64),
+            cat(1),
+            cat(2),
+            cat(3),
+            cat(4),
+            f(np.concatenate(app_refs), dtype=float),
+            np.array([p.n_beyond for p in points], dtype=np.int64),
+        )
+
+
+def anneal_parts(
+    problem,
+    features: Features,
+    parts: PackedParts,
+    edges: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    g_half: float,
+    ref_lengths: np.ndarray,
+    params: LikelihoodParams,
+    kernel=_kernels.anneal_parts,
+):
+    """Run SV-MAP's annealing stage (``svmap.AnnealingProblem``) for the finger's
+    parts in one kernel call; returns an ``svmap.AnnealingResult``.
+    ``kernel=fingermouse._kernels.anneal_parts_ref`` runs the NumPy twin."""
+    from svmap.inference import AnnealingResult
+
+    p = problem
+    out = kernel(
+        p.mu, p.prior_centres, p.prior_log_w, p.prior_whiten, p.prior_log_norm,
+        p.t_factor, p.t_diag, p.sweeps, p.draws, p.antithetic,
+        *edges,
+        parts.offsets, parts.edge_q, parts.edge_side, parts.side_t, parts.in_q, parts.out_q,
+        parts.app_q, parts.app_ref, parts.n_beyond, np.asarray(ref_lengths, dtype=float),
+        features.maps, float(features.x0), float(features.y0), float(g_half),
+        params.w_edge, params.w_colour, params.w_app, params.w_tip,
+        np.asarray(params.shape_sigma, dtype=float),
+    )  # fmt: skip
+    return AnnealingResult(*out)

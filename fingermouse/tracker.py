@@ -52,6 +52,11 @@ class TrackerParams:
     method: str = "svmap"
     n_samples: int = 50
     steps: int = 6
+    #: SV-MAP mean-field sweeps at the first annealing step, at each later
+    #: one, and on the unconstrained particle sets before annealing
+    first_sweeps: int = 6
+    later_sweeps: int = 3
+    unconstrained_sweeps: int = 3
     #: process noise std: translation (px), rotation about each part's base
     #: joint (radians), log-scale, and shape jitter (fraction of part length)
     sigma_translation: float = 5.0
@@ -61,8 +66,15 @@ class TrackerParams:
     velocity_damping: float = 0.8
     #: predict each part's motion from the image motion of points along it
     use_flow: bool = True
+    #: pyramidal Lucas-Kanade window (px), pyramid levels and iterations
+    flow_window: int = 21
+    flow_levels: int = 3
+    flow_iterations: int = 20
     #: which particle sets SV-MAP carries to the next frame (see svmap.SVMAP)
     carry: str = "annealed"
+    #: run SV-MAP's annealing stage in one numba kernel (the same result as
+    #: svmap's loop for the same draws, several times faster)
+    fused: bool = True
     #: SV-MAP T_max (variances): translation px^2, matrix entries as (fraction of length)^2
     t_max_translation: float = 8.0
     t_max_matrix_fraction: float = 0.06
@@ -78,6 +90,10 @@ class TrackerParams:
     #: ROI margin around the predicted finger, in proximal lengths
     roi_margin: float = 0.6
     skin_adapt_rate: float = 0.02
+    #: adapt the skin model every this many confident frames (at the rate
+    #: that compounds to skin_adapt_rate per frame): rebuilding its lookup
+    #: table costs more than a frame's inference
+    skin_adapt_every: int = 8
     scale_adapt_rate: float = 0.3
     #: confidence above which the skin model adapts
     adapt_confidence: float = 0.6
@@ -213,7 +229,10 @@ class FingerTracker:
             for i in range(3)
         ]
         self.engine = self._make_engine()
-        self.prev_gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if self.params.use_flow else None
+        self._confident_frames = 0
+        self.prev_gray: tuple[tuple[int, int, int, int], np.ndarray] | None = (
+            self._flow_crop(frame, states) if self.params.use_flow else None
+        )
         self.engine.initialize(states, [self._initial_spread(part.length) for part in model.parts])
         self.ref_score = np.array([self._score(i, states[i], feats) for i in range(3)])
         self.frame_index = 0
@@ -260,7 +279,11 @@ class FingerTracker:
                 t_max=t_max,
                 n_samples=prm.n_samples,
                 steps=prm.steps,
+                first_iterations=prm.first_sweeps,
+                later_iterations=prm.later_sweeps,
+                unconstrained_iterations=prm.unconstrained_sweeps,
                 carry=prm.carry,
+                annealer=self._fused_annealer(net) if prm.fused else None,
             )
         if prm.method == "mfmc":
             return MFMC(net, self.rng, n_samples=prm.n_samples)
@@ -326,6 +349,20 @@ class FingerTracker:
 
         return log_likelihood
 
+    def _fused_annealer(self, net: MarkovNetwork):
+        """SV-MAP's annealing stage in one kernel call (``svmap.SVMAP(annealer=)``)."""
+        edges = net.gaussian_edge_arrays()
+        parts = lk.PackedParts.pack(self.sample_points, self.app_ref)
+
+        def anneal(problem, feats: lk.Features):
+            assert self.model is not None
+            lengths = np.array([p.length * self.hand_scale for p in self.model.parts])
+            return lk.anneal_parts(
+                problem, feats, parts, edges, self.g_half, lengths, self.params.likelihood
+            )
+
+        return anneal
+
     def _score(self, i: int, state: np.ndarray, feats: lk.Features) -> float:
         return float(self._likelihood_callback(i)(state[None, :], feats)[0])
 
@@ -366,9 +403,7 @@ class FingerTracker:
             predicted, self.params.roi_margin * self.finger_length, self.image_shape
         )  # type: ignore[arg-type]
         feats = lk.compute_features(frame, roi, self.skin)
-        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if self.params.use_flow else None
-        offsets = self._flow_offsets(gray) if gray is not None else [None] * 3
-        self.prev_gray = gray
+        offsets = self._flow_offsets(frame) if self.params.use_flow else [None] * 3
         for i, node in enumerate(self.engine.network.nodes):
             node.dynamics = self._dynamics(i, self.engine.beliefs[i].estimate, offsets[i])
             if self.params.structured_t_max and isinstance(self.engine, SVMAP):
@@ -377,9 +412,14 @@ class FingerTracker:
         states = self._keep_in_bounds(result.estimates)
         scores = result.log_likelihoods
         confidence = float(np.clip(np.min(scores / np.maximum(self.ref_score, 1e-6)), 0.0, 1.0))
+        if self.params.use_flow:
+            self.prev_gray = self._flow_crop(frame, states)
         if confidence >= self.params.adapt_confidence:
-            if self.params.skin_adapt_rate > 0:
-                self._adapt_skin(feats, states)
+            self._confident_frames += 1
+            every = max(self.params.skin_adapt_every, 1)
+            if self.params.skin_adapt_rate > 0 and self._confident_frames % every == 0:
+                rate = 1.0 - (1.0 - self.params.skin_adapt_rate) ** every
+                self._adapt_skin(feats, states, rate)
             scales = [
                 np.sqrt(max(s[0] * s[3] - s[1] * s[2], 1e-9)) / p.length
                 for s, p in zip(states, self.model.parts, strict=True)
@@ -408,39 +448,47 @@ class FingerTracker:
             out.append(s)
         return out
 
-    def _flow_offsets(self, gray: np.ndarray) -> list[np.ndarray | None]:
+    def _flow_crop(
+        self, frame: np.ndarray, states: Sequence[np.ndarray] | None = None
+    ) -> tuple[tuple[int, int, int, int], np.ndarray]:
+        """The grey patch around the finger that the next frame's flow starts
+        from: the finger's box plus one finger length (farther than it moves)."""
+        assert self.model is not None and self.image_shape is not None
+        states = self.states if states is None else states
+        ends = np.concatenate([apply_state(s, np.array([BASE_JOINT, END_JOINT])) for s in states])
+        x0, y0, x1, y1 = lk.roi_around(ends, 1.2 * self.finger_length + 24, self.image_shape)
+        return (x0, y0, x1, y1), cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+
+    def _flow_offsets(self, frame: np.ndarray) -> list[np.ndarray | None]:
         """Per-part state displacement predicted from the image motion of points
-        along the finger (pyramidal Lucas-Kanade from the previous frame)."""
+        along the finger (pyramidal Lucas-Kanade from the previous frame, on
+        the patch around the finger only)."""
         if self.prev_gray is None:
             return [None] * 3
         assert self.engine is not None
+        (x0, y0, x1, y1), prev = self.prev_gray
+        gray = cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+        origin = np.array([x0, y0], dtype=float)
         u = np.linspace(0.0, 1.0, 5)[:, None] * np.array([[1.0, 0.0]])
         states = [b.estimate for b in self.engine.beliefs]
-        pts = np.concatenate([apply_state(s, u) for s in states]).astype(np.float32)
-        new, status, _ = cv2.calcOpticalFlowPyrLK(
-            self.prev_gray,
-            gray,
-            pts[:, None, :],
-            None,
-            winSize=(21, 21),
-            maxLevel=3,
-            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
+        pts = np.concatenate([apply_state(s, u) for s in states])
+        local = (pts - origin).astype(np.float32)
+        prm = self.params
+        lk_args = dict(
+            winSize=(prm.flow_window, prm.flow_window),
+            maxLevel=prm.flow_levels,
+            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, prm.flow_iterations, 0.03),
         )
-        back, status_b, _ = cv2.calcOpticalFlowPyrLK(
-            gray,
-            self.prev_gray,
-            new,
-            None,
-            winSize=(21, 21),
-            maxLevel=3,
-            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
-        )
+        new, status, _ = cv2.calcOpticalFlowPyrLK(prev, gray, local[:, None, :], None, **lk_args)
+        back, status_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev, new, None, **lk_args)
         new, back = new[:, 0, :].astype(float), back[:, 0, :].astype(float)
         # forward-backward check: keep points that come back to where they started
         good = (
-            (status[:, 0] == 1) & (status_b[:, 0] == 1) & (np.linalg.norm(back - pts, axis=1) < 2.0)
+            (status[:, 0] == 1)
+            & (status_b[:, 0] == 1)
+            & (np.linalg.norm(back - local, axis=1) < 2.0)
         )
-        flow = new - pts
+        flow = new - local
         if good.sum() < 4:
             return [None] * 3
         median = np.median(flow[good], axis=0)
@@ -463,12 +511,12 @@ class FingerTracker:
             pts.append(apply_state(s, np.array([BASE_JOINT, END_JOINT])))
         return np.concatenate(pts)
 
-    def _adapt_skin(self, feats: lk.Features, states: list[np.ndarray]) -> None:
+    def _adapt_skin(self, feats: lk.Features, states: list[np.ndarray], rate: float) -> None:
         assert self.model is not None
         quads = self.model.quads(states) - np.array([feats.x0, feats.y0])
         mask = quad_mask(feats.skin.shape, quads, shrink=0.7)
         chroma = feats.ycrcb[mask > 0][:, 1:3]
-        self.skin.adapt(chroma, self.params.skin_adapt_rate)
+        self.skin.adapt(chroma, rate)
 
     def _state(self, states: Sequence[np.ndarray], t: float, confidence: float) -> FingerState:
         assert self.model is not None

@@ -26,40 +26,68 @@ _LOG_2PI = math.log(2.0 * math.pi)
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
+_LOG2E = 1.4426950408889634
+_LN2 = 0.6931471805599453
+#: 2^-k for the range reduction of :func:`exp_neg`
+_POW2_NEG = 2.0 ** -np.arange(64.0)
+
+
+@nb.njit(cache=True, inline="always", fastmath=_FAST)
+def exp_neg(x):
+    """exp(x) for x in [-40, 0] to 3e-10 relative (0 below -40): range
+    reduction to 2^-k exp(r), |r| <= ln2 / 2, and a degree-8 Taylor
+    polynomial. Unlike ``math.exp`` it vectorises, which makes the
+    kernel-density sums below several times faster."""
+    xc = max(x, -40.0)
+    k = int(0.5 - xc * _LOG2E)
+    r = xc + k * _LN2
+    p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (
+        1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0 + r * (1.0 / 40320.0))))))))  # fmt: skip
+    return p * _POW2_NEG[k] if x >= -40.0 else 0.0
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def kde_log_sum(x, centres_t, log_weights, inv_var, terms):
+    """log sum_l w_l exp(-0.5 sum_j (x_j - c_jl)^2 inv_var_j) at one point x (d,),
+    without the normalising constant. ``centres_t`` is (d, L), centres as
+    columns (so that the loops over centres vectorise); ``terms`` (L,) is
+    scratch space."""
+    d, l_n = centres_t.shape
+    for m in range(l_n):
+        terms[m] = log_weights[m]
+    for j in range(d):
+        xj = x[j]
+        h = 0.5 * inv_var[j]
+        for m in range(l_n):
+            diff = xj - centres_t[j, m]
+            terms[m] -= h * diff * diff
+    top = -np.inf
+    for m in range(l_n):
+        top = max(top, terms[m])
+    if top == -np.inf:
+        return -np.inf
+    acc = 0.0
+    for m in range(l_n):
+        acc += exp_neg(terms[m] - top)  # terms below top - 40 change the sum < 1e-17
+    return top + math.log(acc)
+
+
 @nb.njit(cache=True, fastmath=_FAST)
 def kde_logpdf(x, centres, log_weights, variances):
     """Log density at x (K, d) of the Gaussian mixture with centres (L, d),
     normalised log weights (L,) and shared diagonal variances (d,)."""
     k_n, d = x.shape
-    l_n = centres.shape[0]
     inv_var = np.empty(d)
     log_norm = 0.0
     for j in range(d):
         inv_var[j] = 1.0 / variances[j]
         log_norm += _LOG_2PI + math.log(variances[j])
     log_norm *= -0.5
+    centres_t = np.ascontiguousarray(centres.T)
     out = np.empty(k_n)
-    terms = np.empty(l_n)
+    terms = np.empty(centres.shape[0])
     for k in range(k_n):
-        top = -np.inf
-        for m in range(l_n):
-            s = 0.0
-            for j in range(d):
-                diff = x[k, j] - centres[m, j]
-                s += diff * diff * inv_var[j]
-            t = log_weights[m] - 0.5 * s
-            terms[m] = t
-            if t > top:
-                top = t
-        if top == -np.inf:
-            out[k] = -np.inf
-            continue
-        acc = 0.0
-        for m in range(l_n):
-            t = terms[m] - top
-            if t > -40.0:  # below this a term changes the sum by < 1e-17 relative
-                acc += math.exp(t)
-        out[k] = top + math.log(acc) + log_norm
+        out[k] = kde_log_sum(x[k], centres_t, log_weights, inv_var, terms) + log_norm
     return out
 
 

@@ -67,6 +67,67 @@ class FrameResult:
     ess: np.ndarray
 
 
+@dataclass(frozen=True)
+class AnnealingProblem:
+    """The annealing stage of one SV-MAP frame as plain arrays, for a fused
+    kernel that runs all its sweeps in one call (see ``SVMAP(annealer=...)``).
+
+    n nodes of equal dimension d, L prior centres each, S sweeps in all.
+
+    Attributes
+    ----------
+    mu : (n, d) ndarray
+        Where the annealing starts.
+    prior_centres : (n, L, d) ndarray
+        Kernel-density prior centres, whitened by ``prior_whiten``.
+    prior_log_w : (n, L) ndarray
+        Their normalised log weights.
+    prior_whiten : (n, d, d) ndarray
+        Inverse of each node's process-noise factor B (z = W x).
+    prior_log_norm : (n,) ndarray
+        ``-0.5 d log(2 pi) - log|det B|``: log p(x) = this + logsumexp(...).
+    t_factor : (n, d, d) ndarray
+        Factor F of T_max (Sigma_m = F F^T / m); draws are x = mu + F e / sqrt(m).
+    t_diag : (n, d) ndarray
+        diag(T_max): the variances the potentials' expectations use.
+    sweeps : (M,) int ndarray
+        Sweeps at annealing steps m = 1..M (S = sweeps.sum()).
+    draws : (S, n, H, d) ndarray
+        Standard normal draws per sweep and node; with ``antithetic`` the
+        samples are mu +/- F e (K = 2H), else mu + F e (K = H).
+    antithetic : bool
+    """
+
+    mu: np.ndarray
+    prior_centres: np.ndarray
+    prior_log_w: np.ndarray
+    prior_whiten: np.ndarray
+    prior_log_norm: np.ndarray
+    t_factor: np.ndarray
+    t_diag: np.ndarray
+    sweeps: np.ndarray
+    draws: np.ndarray
+    antithetic: bool
+
+
+@dataclass(frozen=True)
+class AnnealingResult:
+    """What an annealer returns: final means (n, d), each node's last weighted
+    samples (n, K, d) and log weights (n, K), whether each node was updated at
+    all (n,) (a node whose samples all had zero weight keeps its start), and the
+    means after every sweep (S + 1, n, d)."""
+
+    mu: np.ndarray
+    samples: np.ndarray
+    log_w: np.ndarray
+    updated: np.ndarray
+    trace: np.ndarray
+
+
+#: ``annealer(problem, observation) -> AnnealingResult``
+Annealer = Any
+
+
 class _SequentialInference:
     """Shared machinery: initialisation, prediction, likelihoods, mean field."""
 
@@ -155,6 +216,14 @@ class _SequentialInference:
         noise = self.rng.standard_normal((self.n_samples, factor.shape[0])) @ factor.T
         return centres[ancestors] + noise
 
+    def _whitened_prior(self, i: int, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Node i's kernel-density prior in whitened coordinates z = W x, W = B^-1:
+        (white centres (L, d), W (d, d), log|det B|)."""
+        factor = self.network.nodes[i].dynamics.noise_factor
+        inv = np.linalg.inv(factor)
+        log_det = float(np.sum(np.log(np.abs(np.diag(factor)))))
+        return np.ascontiguousarray(centres @ inv.T), inv, log_det
+
     def _prior_log_density(self, i: int, centres: np.ndarray, log_w: np.ndarray):
         """log p_i(x) of the kernel-density prior, as a function of x (K, d)."""
         dyn = self.network.nodes[i].dynamics
@@ -162,11 +231,8 @@ class _SequentialInference:
             variances = dyn.variances
             return lambda x: _kernels.kde_logpdf(x, centres, log_w, variances)
         # full covariance: whiten by the Cholesky factor, then a unit-variance KDE
-        factor = dyn.noise_factor
-        inv = np.linalg.inv(factor)
-        white_centres = np.ascontiguousarray(centres @ inv.T)
-        ones = np.ones(factor.shape[0])
-        log_det = float(np.sum(np.log(np.abs(np.diag(factor)))))
+        white_centres, inv, log_det = self._whitened_prior(i, centres)
+        ones = np.ones(inv.shape[0])
         return lambda x: (
             _kernels.kde_logpdf(np.ascontiguousarray(x @ inv.T), white_centres, log_w, ones)
             - log_det
@@ -305,6 +371,11 @@ class SVMAP(_SequentialInference):
     the weighted samples of the last annealing sweep around the MAP
     (``"annealed"``), or both with half the mass each (``"mixed"``).
 
+    ``annealer`` (optional) runs the whole annealing stage in one fused call
+    (:class:`AnnealingProblem` in, :class:`AnnealingResult` out), e.g. a numba
+    kernel that knows the likelihood; it must give what the loop here gives
+    for the same draws.
+
     ``antithetic=True`` (default) draws the annealing samples in mirrored pairs
     mu +/- e. The weighted mean then has no first-order Monte Carlo error, which
     cuts the estimate's error on a Gaussian posterior about 75-fold at the same
@@ -325,8 +396,14 @@ class SVMAP(_SequentialInference):
         antithetic: bool = True,
         carry: str = "unconstrained",
         resampling: str = "systematic",
+        annealer: Annealer | None = None,
     ) -> None:
         super().__init__(network, rng, n_samples, resampling)
+        #: optional fused kernel for the annealing stage (same result as the
+        #: loop below for the same draws; tests compare them)
+        self.annealer = annealer
+        if annealer is not None and len({node.dim for node in network.nodes}) != 1:
+            raise ValueError("a fused annealer needs nodes of equal dimension")
         if len(t_max) != len(network):
             raise ValueError("t_max needs one (d_i,) vector per node")
         self.t_max: list[np.ndarray] = []
@@ -375,11 +452,22 @@ class SVMAP(_SequentialInference):
             self.t_max[i] = diag
             self._t_factor[i] = factor
 
-    def _gaussian_draws(self, d: int) -> np.ndarray:
-        if not self.antithetic:
-            return self.rng.standard_normal((self.n_samples, d))
-        half = self.rng.standard_normal((self.n_samples // 2, d))
-        return np.concatenate([half, -half])
+    def _annealing_draws(self) -> list[list[np.ndarray]] | np.ndarray:
+        """Standard normal draws of every sweep and node, (H, d_i) each (H = K/2
+        with antithetic pairs): one (S, n, H, d) array when all nodes have the
+        same dimension."""
+        h = self.n_samples // 2 if self.antithetic else self.n_samples
+        n_sweeps = int(sum(self.iterations))
+        dims = [node.dim for node in self.network.nodes]
+        if len(set(dims)) == 1:
+            return self.rng.standard_normal((n_sweeps, len(dims), h, dims[0]))
+        return [[self.rng.standard_normal((h, d)) for d in dims] for _ in range(n_sweeps)]
+
+    def _samples(self, e: np.ndarray, mu: np.ndarray, factor: np.ndarray) -> np.ndarray:
+        """Annealing samples around mu from standard normal draws e (H, d)."""
+        if self.antithetic:
+            e = np.concatenate([e, -e])
+        return mu + e @ factor.T
 
     def step(self, observation: Any) -> FrameResult:
         self._check_ready()
@@ -416,23 +504,12 @@ class SVMAP(_SequentialInference):
             ]
         self.trace = [[m.copy() for m in mu]]
 
-        # 3. anneal: Sigma_m = diag(T_max / m)
-        last = [(particles[i], log_w[i]) for i in range(n)]  # last weighted samples per node
-        for m, sweeps in enumerate(self.iterations, start=1):
-            sigma2 = [t / m for t in self.t_max]  # diagonals, for the potentials
-            factors = [f / np.sqrt(m) for f in self._t_factor]
-            for _ in range(sweeps):
-                for i in range(n):
-                    x = mu[i] + self._gaussian_draws(mu[i].size) @ factors[i].T
-                    lw = self._log_likelihood(i, x, observation) + log_prior(i, x)
-                    for j, side, pot in self.network.neighbours(i):
-                        lw = lw + pot.expected_log_gaussian(side, x, mu[j], sigma2[j])
-                    if np.all(np.isneginf(lw)):
-                        continue  # no support around mu_i: keep it
-                    lw = _kernels.normalize_log_weights(lw)
-                    mu[i] = _kernels.weighted_mean(x, lw)
-                    last[i] = (x, lw)
-                self.trace.append([v.copy() for v in mu])
+        # 3. anneal: Sigma_m = T_max / m
+        draws = self._annealing_draws()
+        if self.annealer is not None:
+            mu, last = self._anneal_fused(mu, centres, draws, particles, log_w, observation)
+        else:
+            mu, last = self._anneal(mu, log_prior, draws, particles, log_w, observation)
 
         # 4. MAP estimates; the unconstrained sets (or the annealed ones) go on
         if self.carry == "annealed":
@@ -443,6 +520,60 @@ class SVMAP(_SequentialInference):
             particles = [np.concatenate([particles[i], last[i][0]]) for i in range(n)]
             log_w = [np.concatenate([log_w[i], last[i][1]]) - np.log(2.0) for i in range(n)]
         return self._finish(particles, log_w, mu, observation)
+
+    def _anneal(self, mu, log_prior, draws, particles, log_w, observation):
+        """The annealing loop: means per node and last weighted samples per node."""
+        n = len(self.network)
+        last = [(particles[i], log_w[i]) for i in range(n)]  # last weighted samples per node
+        s = 0
+        for m, sweeps in enumerate(self.iterations, start=1):
+            sigma2 = [t / m for t in self.t_max]  # diagonals, for the potentials
+            factors = [f / np.sqrt(m) for f in self._t_factor]
+            for _ in range(sweeps):
+                for i in range(n):
+                    x = self._samples(draws[s][i], mu[i], factors[i])
+                    lw = self._log_likelihood(i, x, observation) + log_prior(i, x)
+                    for j, side, pot in self.network.neighbours(i):
+                        lw = lw + pot.expected_log_gaussian(side, x, mu[j], sigma2[j])
+                    if np.all(np.isneginf(lw)):
+                        continue  # no support around mu_i: keep it
+                    lw = _kernels.normalize_log_weights(lw)
+                    mu[i] = _kernels.weighted_mean(x, lw)
+                    last[i] = (x, lw)
+                self.trace.append([v.copy() for v in mu])
+                s += 1
+        return mu, last
+
+    def _anneal_fused(self, mu, centres, draws, particles, log_w, observation):
+        """The annealing loop through ``self.annealer`` (one call)."""
+        n = len(self.network)
+        white, whiten, log_norm = [], [], []
+        for i in range(n):
+            c, w, log_det = self._whitened_prior(i, centres[i])
+            white.append(c)
+            whiten.append(w)
+            log_norm.append(-0.5 * c.shape[1] * np.log(2.0 * np.pi) - log_det)
+        problem = AnnealingProblem(
+            mu=np.array(mu, dtype=float),
+            prior_centres=np.ascontiguousarray(np.stack(white)),
+            prior_log_w=np.ascontiguousarray(
+                np.stack([self._centre_log_weights(i, centres[i]) for i in range(n)])
+            ),
+            prior_whiten=np.ascontiguousarray(np.stack(whiten)),
+            prior_log_norm=np.array(log_norm),
+            t_factor=np.ascontiguousarray(np.stack(self._t_factor)),
+            t_diag=np.ascontiguousarray(np.stack(self.t_max)),
+            sweeps=np.asarray(self.iterations, dtype=np.int64),
+            draws=np.ascontiguousarray(draws),
+            antithetic=self.antithetic,
+        )
+        result = self.annealer(problem, observation)
+        self.trace = [list(row) for row in result.trace]
+        last = [
+            (result.samples[i], result.log_w[i]) if result.updated[i] else (particles[i], log_w[i])
+            for i in range(n)
+        ]
+        return [result.mu[i].copy() for i in range(n)], last
 
 
 def particle_max_product(

@@ -393,6 +393,29 @@ class MarkovNetwork:
     def dims(self) -> list[int]:
         return [n.dim for n in self.nodes]
 
+    def gaussian_edge_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The edges as arrays, for fused kernels, when every potential is a
+        :class:`GaussianJointPotential` with joint points of one dimension r and
+        all nodes have one dimension d: nodes (E, 2) int, maps A (E, 2, r, d),
+        offsets b (E, 2, r) and 1 / (2 sigma^2) (E,); index 1 is the side."""
+        if len(set(self.dims)) > 1:
+            raise TypeError("nodes of unequal dimension")
+        pots = [e.potential for e in self.edges]
+        if not all(isinstance(p, GaussianJointPotential) for p in pots):
+            raise TypeError("every potential must be a GaussianJointPotential")
+        d = self.nodes[0].dim if self.nodes else 0
+        r = pots[0].a0.shape[0] if pots else 2
+        nodes = np.array([(e.i, e.j) for e in self.edges], dtype=np.int64).reshape(-1, 2)
+        a = np.zeros((len(pots), 2, r, d))
+        b = np.zeros((len(pots), 2, r))
+        for k, p in enumerate(pots):
+            if p.a0.shape != (r, d) or p.a1.shape != (r, d):
+                raise TypeError("joint-point maps of unequal shape")
+            a[k] = p.a0, p.a1
+            b[k] = p.b0, p.b1
+        c = np.array([0.5 / p.sigma**2 for p in pots])
+        return nodes, a, b, c
+
     def __len__(self) -> int:
         return len(self.nodes)
 

@@ -75,9 +75,11 @@ def test_without_detector_the_tracker_just_reports_low_confidence(leave_return):
     truth, frames = leave_return
     tracker = FingerTracker()
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
-    conf = [
-        tracker.update(f, r["t"]).confidence for f, r in zip(frames[1:], truth[1:], strict=True)
-    ]
+    conf, lost = [], []
+    for f, r in zip(frames[1:], truth[1:], strict=True):
+        conf.append(tracker.update(f, r["t"]).confidence)
+        lost.append(tracker.lost)
     away = [c for c, r in zip(conf, truth[1:], strict=True) if not r["visible"]]
     assert np.median(away) < 0.1
-    assert tracker.lost
+    lost_away = [x for x, r in zip(lost, truth[1:], strict=True) if not r["visible"]]
+    assert np.mean(lost_away) > 0.8

@@ -23,7 +23,16 @@ def test_kde_logpdf(rng, d):
     c = rng.normal(size=(30, d))
     v = rng.uniform(0.2, 2.0, size=d)
     lw = _log_w(rng, 30)
-    assert_allclose(k.kde_logpdf(x, c, lw, v), k.kde_logpdf_ref(x, c, lw, v), rtol=1e-12)
+    # exp_neg's polynomial is good to 3e-10 relative
+    assert_allclose(k.kde_logpdf(x, c, lw, v), k.kde_logpdf_ref(x, c, lw, v), rtol=1e-9)
+
+
+def test_exp_neg_matches_exp_on_its_range():
+    x = np.concatenate([-np.linspace(0.0, 40.0, 40001), [-1e-300, -39.999999]])
+    got = np.array([k.exp_neg(v) for v in x])
+    assert_allclose(got, np.exp(x), rtol=5e-10)
+    assert k.exp_neg(-40.0000001) == 0.0
+    assert k.exp_neg(-np.inf) == 0.0
 
 
 def test_kde_logpdf_is_a_normalised_density(rng):
@@ -73,10 +82,21 @@ def test_joint_points_and_rbf(rng):
     assert_allclose(
         k.gaussian_rbf_expected_log(*args), k.gaussian_rbf_expected_log_ref(*args), rtol=1e-12
     )
-    args = (x, a, b, rng.normal(size=(2, 4)), rng.normal(size=2), rng.normal(size=4),
-            rng.uniform(0.1, 1, size=4), 0.8)
-    assert_allclose(k.gaussian_rbf_expected_log_gaussian(*args),
-                    k.gaussian_rbf_expected_log_gaussian_ref(*args), rtol=1e-12)
+    args = (
+        x,
+        a,
+        b,
+        rng.normal(size=(2, 4)),
+        rng.normal(size=2),
+        rng.normal(size=4),
+        rng.uniform(0.1, 1, size=4),
+        0.8,
+    )
+    assert_allclose(
+        k.gaussian_rbf_expected_log_gaussian(*args),
+        k.gaussian_rbf_expected_log_gaussian_ref(*args),
+        rtol=1e-12,
+    )
     x1 = rng.normal(size=(15, 4))
     a1 = rng.normal(size=(2, 4))
     b1 = rng.normal(size=2)

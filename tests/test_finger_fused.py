@@ -1,0 +1,95 @@
+"""The fused annealing kernel: against its NumPy twin and against svmap's loop."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from fingermouse import _kernels as k
+from fingermouse import likelihood as lk
+from fingermouse import synth
+from fingermouse.geometry import JOINT_NAMES
+from fingermouse.tracker import FingerTracker, TrackerParams
+
+
+@pytest.fixture(scope="module")
+def clip():
+    spec = synth.quick_scene("cluttered", n_frames=12)
+    truth = synth.generate_truth(spec)
+    return list(synth.render_frames(spec, truth)), truth
+
+
+def _tracker(clip, fused: bool, frames: int = 6) -> FingerTracker:
+    frames_, truth = clip
+    tr = FingerTracker(TrackerParams(fused=fused, seed=3))
+    tr.initialize(frames_[0], {k_: truth[0][k_] for k_ in JOINT_NAMES}, truth[0]["flex_sign"])
+    for f in frames_[1:frames]:
+        tr.update(f)
+    return tr
+
+
+def test_fused_frame_equals_svmap_loop(clip):
+    """From the same state and the same random stream, one frame through the
+    fused kernel gives what svmap's generic annealing loop gives."""
+    frames, _ = clip
+    fused, plain = _tracker(clip, True), _tracker(clip, False)
+    # bring both to the same state (they agree to rounding anyway)
+    for a, b in zip(fused.engine.beliefs, plain.engine.beliefs, strict=True):
+        b.particles, b.log_weights = a.particles.copy(), a.log_weights.copy()
+        b.estimate, b.previous_estimate = a.estimate.copy(), a.previous_estimate.copy()
+    plain.hand_scale, plain.skin = fused.hand_scale, dataclasses.replace(fused.skin)
+    plain.rng.bit_generator.state = fused.rng.bit_generator.state
+    plain.prev_gray = fused.prev_gray
+    got, want = fused.update(frames[6]), plain.update(frames[6])
+    assert_allclose(got.points, want.points, atol=1e-7)
+    assert len(fused.engine.trace) == len(plain.engine.trace) == 1 + 6 + 5 * 3
+    for tf, tp in zip(fused.engine.trace, plain.engine.trace, strict=True):
+        assert_allclose(np.array(tf), np.array(tp), atol=1e-6)
+    for a, b in zip(fused.engine.beliefs, plain.engine.beliefs, strict=True):
+        assert_allclose(a.particles, b.particles, atol=1e-6)
+        assert_allclose(a.log_weights, b.log_weights, atol=1e-6)
+
+
+def test_fused_kernel_matches_its_numpy_twin(clip, monkeypatch):
+    frames, _ = clip
+    tr = _tracker(clip, True)
+    seen = {}
+    real = lk.anneal_parts
+
+    def spy(problem, feats, parts, edges, g_half, lengths, params, kernel=k.anneal_parts):
+        seen.update(args=(problem, feats, parts, edges, g_half, lengths, params))
+        return real(problem, feats, parts, edges, g_half, lengths, params, kernel)
+
+    monkeypatch.setattr(lk, "anneal_parts", spy)
+    tr.update(frames[6])
+    got = real(*seen["args"])
+    want = real(*seen["args"], kernel=k.anneal_parts_ref)
+    assert got.updated.all() and want.updated.all()
+    assert_allclose(got.mu, want.mu, atol=1e-6)
+    assert_allclose(got.trace, want.trace, atol=1e-6)
+    assert_allclose(got.samples, want.samples, atol=1e-6)
+    assert_allclose(got.log_w, want.log_w, atol=1e-6)
+
+
+def test_fused_kernel_keeps_a_node_without_support(clip, monkeypatch):
+    """Samples that are all impossible (weight 0) leave that node where it was."""
+    frames, _ = clip
+    tr = _tracker(clip, True)
+    seen = {}
+    real = lk.anneal_parts
+
+    def spy(problem, *rest, **kw):
+        seen.update(args=(problem, *rest))
+        return real(problem, *rest, **kw)
+
+    monkeypatch.setattr(lk, "anneal_parts", spy)
+    tr.update(frames[6])
+    problem, *rest = seen["args"]
+    mu = problem.mu.copy()
+    mu[1, :4] = [1.0, 0.0, 0.0, -1.0]  # a reflection: the likelihood is -inf around it
+    bad = dataclasses.replace(problem, mu=mu, t_factor=problem.t_factor * 1e-6)
+    for kernel in (k.anneal_parts, k.anneal_parts_ref):
+        out = real(bad, *rest, kernel=kernel)
+        assert not out.updated[1] and out.updated[0] and out.updated[2]
+        assert_allclose(out.mu[1], mu[1])
