@@ -368,6 +368,53 @@ def part_log_likelihood_ref(
 
 
 # ---------------------------------------------------------------------------
+# Per-frame feature maps
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, boundscheck=False)
+def feature_maps(ycrcb, lut):
+    """The interleaved (H, W, 4) float32 maps gx, gy, skin, luminance of a
+    YCrCb uint8 patch (H, W, 3), H, W >= 2: the 3x3 Sobel gradients of the
+    luminance scaled by 1/8 (borders reflected as OpenCV's BORDER_REFLECT_101)
+    and the skin probability ``lut[Cr, Cb]``, in one pass."""
+    h, w = ycrcb.shape[0], ycrcb.shape[1]
+    out = np.empty((h, w, 4), np.float32)
+    for r in range(h):
+        ru = r - 1 if r > 0 else 1
+        rd = r + 1 if r < h - 1 else h - 2
+        for c in range(w):
+            cl = c - 1 if c > 0 else 1
+            cr = c + 1 if c < w - 1 else w - 2
+            a = np.float32(ycrcb[ru, cl, 0])
+            b = np.float32(ycrcb[ru, c, 0])
+            cc = np.float32(ycrcb[ru, cr, 0])
+            d = np.float32(ycrcb[r, cl, 0])
+            f = np.float32(ycrcb[r, cr, 0])
+            g = np.float32(ycrcb[rd, cl, 0])
+            hh = np.float32(ycrcb[rd, c, 0])
+            i = np.float32(ycrcb[rd, cr, 0])
+            out[r, c, 0] = ((cc - a) + 2.0 * (f - d) + (i - g)) * 0.125
+            out[r, c, 1] = ((g - a) + 2.0 * (hh - b) + (i - cc)) * 0.125
+            out[r, c, 2] = lut[ycrcb[r, c, 1], ycrcb[r, c, 2]]
+            out[r, c, 3] = ycrcb[r, c, 0]
+    return out
+
+
+def feature_maps_ref(ycrcb, lut):
+    """NumPy/OpenCV twin of :func:`feature_maps`."""
+    import cv2
+
+    lum = ycrcb[:, :, 0].astype(np.float32)
+    out = np.empty(lum.shape + (4,), np.float32)
+    out[:, :, 0] = cv2.Sobel(lum, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    out[:, :, 1] = cv2.Sobel(lum, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    out[:, :, 2] = lut[ycrcb[:, :, 1], ycrcb[:, :, 2]]
+    out[:, :, 3] = lum
+    return out
+
+
+# ---------------------------------------------------------------------------
 # The whole SV-MAP annealing stage of one frame in one call
 # ---------------------------------------------------------------------------
 

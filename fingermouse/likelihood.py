@@ -124,17 +124,8 @@ def compute_features(
 ) -> Features:
     """Gradient and skin maps of ``frame`` (H, W, 3) BGR uint8 inside ``roi``."""
     x0, y0, x1, y1 = roi
-    patch = frame[y0:y1, x0:x1]
-    ycrcb = cv2.cvtColor(patch, cv2.COLOR_BGR2YCrCb)
-    lum = ycrcb[:, :, 0].astype(np.float32)
-    gx = cv2.Sobel(lum, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-    gy = cv2.Sobel(lum, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    skin_map = skin.lut[ycrcb[:, :, 1], ycrcb[:, :, 2]]
-    maps = np.empty(lum.shape + (4,), np.float32)
-    maps[:, :, 0] = gx
-    maps[:, :, 1] = gy
-    maps[:, :, 2] = skin_map
-    maps[:, :, 3] = lum
+    ycrcb = cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb)
+    maps = _kernels.feature_maps(ycrcb, skin.lut)
     return Features(maps, ycrcb, x0, y0)
 
 

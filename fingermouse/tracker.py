@@ -64,6 +64,16 @@ class TrackerParams:
     sigma_log_scale: float = 0.03
     sigma_shape: float = 0.015
     velocity_damping: float = 0.8
+    #: add a "bend" hypothesis to each part's prior: the finger starting (or
+    #: continuing) a press from where it is, flexing the PIP and DIP joints
+    #: at these speeds (deg/s, theta1 then theta2); it extends instead when
+    #: the key is down. Fast presses move the fingertip by most of a finger
+    #: length between two frames, beyond what random-walk noise covers.
+    bend_prediction: bool = True
+    bend_speed_deg_s: tuple[float, float] = (400.0, 600.0)
+    #: particles per predictor in each block: flow, constant velocity, bend
+    #: (measured: giving any one fewer or more loses fast presses or fast moves)
+    prediction_shares: tuple[int, int, int] = (1, 1, 1)
     #: predict each part's motion from the image motion of points along it
     use_flow: bool = True
     #: pyramidal Lucas-Kanade window (px), pyramid levels and iterations
@@ -230,6 +240,7 @@ class FingerTracker:
         ]
         self.engine = self._make_engine()
         self._confident_frames = 0
+        self._last_t: float | None = None
         self.prev_gray: tuple[tuple[int, int, int, int], np.ndarray] | None = (
             self._flow_crop(frame, states) if self.params.use_flow else None
         )
@@ -303,8 +314,39 @@ class FingerTracker:
             + np.diag([(prm.t_max_shape_fraction * length) ** 2] * 4 + [prm.t_max_translation] * 2)
         )
 
+    def _bend_offsets(self, t: float) -> list[np.ndarray | None]:
+        """Per-part state change if the finger bends from its last estimate at
+        ``bend_speed_deg_s`` until ``t``: flexion when the key is up, extension
+        when it is down; the middle part turns about the PIP joint, the distal
+        part about the DIP joint, which the middle part's turn carries along."""
+        assert self.engine is not None and self.model is not None
+        states = [b.estimate for b in self.engine.beliefs]
+        joints = self.model.joint_points(states)
+        t1, t2 = self.model.angles_deg(joints)
+        dt = min(max(t - self._last_t, 1e-3), 0.1) if self._last_t is not None else 1 / 30
+        extend = -1.0 if key_is_down(t1, t2) else 1.0
+        d1, d2 = (
+            np.radians(v) * dt * extend * self.model.flex_sign for v in self.params.bend_speed_deg_s
+        )
+
+        def rot(phi: float) -> np.ndarray:
+            c, s_ = np.cos(phi), np.sin(phi)
+            return np.array([[c, -s_], [s_, c]])
+
+        pip = joints[1]
+        mid, dist = states[1].copy(), states[2].copy()
+        mid_m = rot(d2) @ states[1][:4].reshape(2, 2)
+        mid[:4] = mid_m.ravel()
+        dist[:4] = (rot(d1 + d2) @ states[2][:4].reshape(2, 2)).ravel()
+        dist[4:] = pip + rot(d2) @ (states[2][4:] - pip)
+        return [None, mid - states[1], dist - states[2]]
+
     def _dynamics(
-        self, i: int, state: np.ndarray, offset: np.ndarray | None = None
+        self,
+        i: int,
+        state: np.ndarray,
+        offset: np.ndarray | None = None,
+        bend: np.ndarray | None = None,
     ) -> ConstantVelocity | MixtureDynamics:
         """Process noise shaped like finger motion, linearised at ``state``:
         rotation about the part's base joint, scale, translation (the base of a
@@ -328,11 +370,21 @@ class FingerTracker:
             + np.diag([(prm.sigma_shape * length) ** 2] * 4 + [sig_t**2] * 2)
         )
         velocity = ConstantVelocity(cov=cov, damping=prm.velocity_damping)
-        if offset is None:
+        # any predictor can be the right one: flow fails on textureless or
+        # blurred parts, constant velocity at sudden starts and stops, and the
+        # bend hypothesis covers the fast start of a press or release
+        components: list[RandomWalk | ConstantVelocity] = [velocity]
+        shares = [prm.prediction_shares[1]]
+        if offset is not None:
+            components.insert(0, RandomWalk(cov=cov, offset=offset))
+            shares.insert(0, prm.prediction_shares[0])
+        if prm.bend_prediction:
+            step = np.zeros(STATE_DIM) if bend is None else bend
+            components.append(RandomWalk(cov=cov, offset=step))
+            shares.append(prm.prediction_shares[2])
+        if len(components) == 1:
             return velocity
-        # either predictor can be the right one: flow fails on textureless or
-        # blurred parts, constant velocity at sudden starts and stops
-        return MixtureDynamics([RandomWalk(cov=cov, offset=offset), velocity])
+        return MixtureDynamics(components, shares=shares)
 
     def _likelihood_callback(self, i: int):
         def log_likelihood(samples: np.ndarray, feats: lk.Features) -> np.ndarray:
@@ -404,11 +456,13 @@ class FingerTracker:
         )  # type: ignore[arg-type]
         feats = lk.compute_features(frame, roi, self.skin)
         offsets = self._flow_offsets(frame) if self.params.use_flow else [None] * 3
+        bends = self._bend_offsets(t) if self.params.bend_prediction else [None] * 3
         for i, node in enumerate(self.engine.network.nodes):
-            node.dynamics = self._dynamics(i, self.engine.beliefs[i].estimate, offsets[i])
+            node.dynamics = self._dynamics(i, self.engine.beliefs[i].estimate, offsets[i], bends[i])
             if self.params.structured_t_max and isinstance(self.engine, SVMAP):
                 self.engine.set_t_max(i, self._t_max(i, self.engine.beliefs[i].estimate))
         result = self.engine.step(feats)
+        self._last_t = t
         states = self._keep_in_bounds(result.estimates)
         scores = result.log_likelihoods
         confidence = float(np.clip(np.min(scores / np.maximum(self.ref_score, 1e-6)), 0.0, 1.0))

@@ -202,11 +202,14 @@ class _SequentialInference:
         return np.ascontiguousarray(self.network.nodes[i].dynamics.predict(b.particles, velocity))
 
     def _centre_log_weights(self, i: int, centres: np.ndarray) -> np.ndarray:
-        """Log weights of the prior's centres: the particles' own, shared equally
-        among the m predictions per particle of a mixture of dynamics."""
+        """Log weights of the prior's centres: the particles' own, shared among
+        the predictions per particle of a mixture of dynamics."""
         log_w = self.beliefs[i].log_weights
-        m = centres.shape[0] // log_w.size
-        return log_w if m == 1 else np.tile(log_w, m) - np.log(m)
+        share = getattr(self.network.nodes[i].dynamics, "centre_log_weights", None)
+        out = log_w if share is None else share(log_w)
+        if out.shape[0] != centres.shape[0]:
+            raise ValueError(f"node {i}: {centres.shape[0]} centres for {out.shape[0]} weights")
+        return out
 
     def _sample_prior(self, i: int, centres: np.ndarray) -> np.ndarray:
         """K draws from the kernel-density prior sum_l w_l N(centres_l, B B^T)."""

@@ -120,24 +120,35 @@ class ConstantVelocity(_GaussianNoise):
 
 
 class MixtureDynamics:
-    """An equal-weight mixture of motion predictions sharing one process noise.
+    """A mixture of motion predictions sharing one process noise.
 
     With ``alternate=False`` each particle is pushed through every component's
     mean prediction, so the kernel-density prior has m times as many centres
-    (each with 1/m of the particle's weight). With ``alternate=True``
-    (default) particle l goes through component l mod m only: the same number
-    of centres as particles, so the prior costs no more to evaluate. Useful
-    when two predictors are each right at times, e.g. measured image motion and
-    constant velocity.
+    (component k's copy carrying ``shares[k] / sum(shares)`` of the particle's
+    weight). With ``alternate=True`` (default) each particle goes through one
+    component only, ``shares[k]`` particles in every ``sum(shares)`` to
+    component k: the same number of centres as particles, so the prior costs no
+    more to evaluate. Useful when several predictors are each right at times,
+    e.g. measured image motion and constant velocity. ``shares`` defaults to
+    one each (an equal mixture).
     """
 
     def __init__(
-        self, components: Sequence[RandomWalk | ConstantVelocity], alternate: bool = True
+        self,
+        components: Sequence[RandomWalk | ConstantVelocity],
+        alternate: bool = True,
+        shares: Sequence[int] | None = None,
     ) -> None:
         if not components:
             raise ValueError("a mixture needs at least one component")
         self.components = list(components)
         self.alternate = alternate
+        shares = [1] * len(self.components) if shares is None else [int(s) for s in shares]
+        if len(shares) != len(self.components) or min(shares) < 1:
+            raise ValueError("shares must be one positive integer per component")
+        self.shares = shares
+        #: component of particle l (alternate mode): pattern[l % len(pattern)]
+        self._pattern = np.repeat(np.arange(len(shares)), shares)
         first = self.components[0]
         self.is_diagonal = first.is_diagonal
         self._factor = first.noise_factor
@@ -146,10 +157,19 @@ class MixtureDynamics:
         if not self.alternate:
             return np.concatenate([c.predict(particles, velocity) for c in self.components])
         out = np.empty_like(particles)
-        m = len(self.components)
+        which = self._pattern[np.arange(particles.shape[0]) % self._pattern.size]
         for k, c in enumerate(self.components):
-            out[k::m] = c.predict(particles[k::m], velocity)
+            rows = which == k
+            out[rows] = c.predict(particles[rows], velocity)
         return out
+
+    def centre_log_weights(self, log_w: np.ndarray) -> np.ndarray:
+        """Log weights of the centres :meth:`predict` makes from particles with
+        normalised log weights ``log_w``."""
+        if self.alternate:
+            return log_w
+        total = float(sum(self.shares))
+        return np.concatenate([log_w + np.log(s / total) for s in self.shares])
 
     @property
     def noise_factor(self) -> np.ndarray:

@@ -104,3 +104,13 @@ def test_likelihood_peaks_on_a_planted_bar():
     scores = k.part_log_likelihood(np.array([truth, shifted, rotated]), *args)
     assert scores[0] > scores[1] + 2
     assert scores[0] > scores[2] + 2
+
+
+@pytest.mark.parametrize("shape", [(2, 2), (3, 7), (61, 83)])
+def test_feature_maps_match_opencv(shape):
+    rng = np.random.default_rng(4)
+    ycrcb = rng.integers(0, 256, size=shape + (3,), dtype=np.uint8)
+    lut = rng.random((256, 256)).astype(np.float32)
+    got, want = k.feature_maps(ycrcb, lut), k.feature_maps_ref(ycrcb, lut)
+    assert got.dtype == np.float32 and got.shape == shape + (4,)
+    assert_allclose(got, want, rtol=0, atol=1e-4)
