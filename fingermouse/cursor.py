@@ -38,6 +38,8 @@ __all__ = [
     "IdentityFilter",
     "LowPassFilter",
     "OneEuroFilter",
+    "DeadbandFilter",
+    "default_point_filter",
     "PointFilter",
     "smoothing_factor",
 ]
@@ -49,6 +51,9 @@ __all__ = [
 DEFAULT_MIN_CUTOFF_HZ = 0.1
 DEFAULT_BETA = 0.01
 DEFAULT_D_CUTOFF_HZ = 0.5
+#: dead zone (image px) after the One Euro filter; measured with
+#: ``fingermouse.steadiness`` (docs/gestures.md)
+DEFAULT_DEADBAND_PX = 1.0
 
 
 def smoothing_factor(te: float, cutoff: float | np.ndarray) -> float | np.ndarray:
@@ -204,6 +209,59 @@ class OneEuroFilter:
         self._t_prev = None
 
 
+class DeadbandFilter:
+    """A dead zone after another point filter.
+
+    The output stays where it is while the inner filter's output moves within
+    ``radius`` of it; beyond, it follows at that distance. The tracker's
+    residual jitter on a still finger (a slow wander along the finger, below
+    what a low-pass filter can remove without lag) then does not reach the
+    pointer; on a moving finger the pointer trails by at most ``radius``.
+
+    Parameters
+    ----------
+    inner : PointFilter, optional
+        Default :class:`OneEuroFilter` with its defaults.
+    radius : float
+        Dead-zone radius in the units of the points (image px), >= 0.
+
+    Examples
+    --------
+    >>> f = DeadbandFilter(IdentityFilter(), radius=1.0)
+    >>> [f.filter([x, 0.0], t).tolist() for t, x in enumerate([0.0, 0.5, 3.0])]
+    [[0.0, 0.0], [0.0, 0.0], [2.0, 0.0]]
+    """
+
+    def __init__(self, inner: PointFilter | None = None, radius: float = DEFAULT_DEADBAND_PX):
+        if not radius >= 0:
+            raise ValueError("radius must be >= 0")
+        self.inner: PointFilter = inner if inner is not None else OneEuroFilter()
+        self.radius = float(radius)
+        self._out: np.ndarray | None = None
+
+    def filter(self, x: float | np.ndarray, t: float) -> np.ndarray:
+        """The held (or newly moved) output for sample ``x`` at time ``t`` (s)."""
+        y = np.asarray(self.inner.filter(x, t), dtype=float)
+        if self._out is None or self._out.shape != y.shape:
+            self._out = y.copy()
+        else:
+            gap = y - self._out
+            dist = float(np.linalg.norm(gap))
+            if dist > self.radius:
+                self._out = self._out + gap * (1.0 - self.radius / dist)
+        return self._out.copy()
+
+    def reset(self) -> None:
+        """Forget the state: the next sample passes through."""
+        self.inner.reset()
+        self._out = None
+
+
+def default_point_filter() -> PointFilter:
+    """The cursor's default smoothing: One Euro, then a dead zone."""
+    return DeadbandFilter(OneEuroFilter(), DEFAULT_DEADBAND_PX)
+
+
 class CursorMapper:
     """Filter the cursor point and map it to screen pixels.
 
@@ -234,8 +292,9 @@ class CursorMapper:
     accel_speed : float
         Relative mode: image speed (px/s) above which acceleration starts.
     point_filter : PointFilter, optional
-        Smoothing of the image point; default :class:`OneEuroFilter` with its
-        defaults. Pass :class:`IdentityFilter` to switch smoothing off.
+        Smoothing of the image point; default :func:`default_point_filter`
+        (:class:`OneEuroFilter` then :class:`DeadbandFilter`). Pass
+        :class:`IdentityFilter` to switch smoothing off.
     resync_s : float
         Absolute mode: time constant (s) with which the pointer glides back
         onto the finger after a drag (see Notes), > 0.
@@ -295,7 +354,7 @@ class CursorMapper:
         self.accel_speed = float(accel_speed)
         self.resync_s = float(resync_s)
         self.point_filter: PointFilter = (
-            point_filter if point_filter is not None else OneEuroFilter()
+            point_filter if point_filter is not None else default_point_filter()
         )
         self._max = self.screen - 1.0
         self._output: np.ndarray | None = None  # last returned screen position

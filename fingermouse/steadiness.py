@@ -15,13 +15,14 @@ lag under 2 frames).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from fingermouse import synth
-from fingermouse.cursor import OneEuroFilter
+from fingermouse.cursor import PointFilter, default_point_filter
 from fingermouse.geometry import JOINT_NAMES
 from fingermouse.tracker import FingerTracker, TrackerParams
 
@@ -37,47 +38,51 @@ class Steadiness:
         return self.raw_std_px / max(self.filtered_std_px, 1e-9)
 
     def line(self) -> str:
+        ratio = f"x{self.ratio:.1f}" if self.ratio < 100 else "over x100"
         return (
             f"cursor steadiness: raw PIP std {self.raw_std_px:.2f} px, filtered "
-            f"{self.filtered_std_px:.2f} px (x{self.ratio:.1f} steadier); lag on a moving "
+            f"{self.filtered_std_px:.2f} px ({ratio} steadier); lag on a moving "
             f"finger {self.lag_frames:.2f} frames"
         )
 
 
 def measure_steadiness(
     scene: str = "plain",
-    frames: int = 120,
+    frames: int = 240,
     noise_sigma: float = 3.0,
     speed_px: float = 3.0,
     fps: float = 30.0,
     seed: int = 0,
     params: TrackerParams | None = None,
+    point_filter: Callable[[], PointFilter] = default_point_filter,
 ) -> Steadiness:
-    """Jitter (still clip) and lag (moving clip) of the One Euro cursor."""
+    """Jitter (still clip) and lag (moving clip) of the cursor's smoothing
+    (``point_filter()``, default the cursor's own: One Euro and a dead zone)."""
     spec = synth.quick_scene(scene, n_frames=2, noise_sigma=0.0)
     truth = synth.generate_truth(spec)
     base = next(iter(synth.render_frames(spec, truth)))
     init = {k: truth[0][k] for k in JOINT_NAMES}
     rng = np.random.default_rng(seed)
-    warm = frames // 4  # let the filter settle before measuring
+    warm = 30  # let the filter settle before measuring
 
-    def run(shift_per_frame: float) -> tuple[np.ndarray, np.ndarray]:
+    def run(shift_per_frame: float, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
         tracker = FingerTracker(params)
         tracker.initialize(base, init, truth[0]["flex_sign"])
-        one_euro = OneEuroFilter()
+        smoother = point_filter()
         raw, filtered = [], []
-        for k in range(1, frames):
+        for k in range(1, n_frames):
             m = np.float32([[1, 0, shift_per_frame * k], [0, 1, 0]])
             frame = cv2.warpAffine(base, m, base.shape[1::-1], borderMode=cv2.BORDER_REPLICATE)
             noisy = np.clip(frame + rng.normal(0, noise_sigma, frame.shape), 0, 255)
             state = tracker.update(noisy.astype(np.uint8), k / fps)
             raw.append(state.cursor)
-            filtered.append(one_euro.filter(state.cursor, k / fps))
+            filtered.append(smoother.filter(state.cursor, k / fps))
         return np.array(raw)[warm:], np.array(filtered)[warm:]
 
-    raw, filtered = run(0.0)
+    raw, filtered = run(0.0, frames)
     raw_std = float(np.linalg.norm(raw.std(axis=0)))
     filt_std = float(np.linalg.norm(filtered.std(axis=0)))
-    raw_m, filt_m = run(speed_px)
+    # the moving clip stops before the finger has moved 150 px (it stays in view)
+    raw_m, filt_m = run(speed_px, min(frames, warm + int(150 / max(speed_px, 1e-9))))
     lag = float(np.mean(raw_m[:, 0] - filt_m[:, 0]) / speed_px) if speed_px else 0.0
     return Steadiness(raw_std, filt_std, lag)

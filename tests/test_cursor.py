@@ -361,3 +361,22 @@ def test_dip_without_press_unfreezes() -> None:
     assert not mouse.frozen
     xs = [e.x for e in events]
     assert xs[-1] == pytest.approx(mouse.cursor.map_absolute((100.0 + 4 * 39, 240.0))[0])
+
+
+def test_deadband_holds_small_motion_and_follows_large_motion():
+    from fingermouse.cursor import DeadbandFilter, IdentityFilter
+
+    f = DeadbandFilter(IdentityFilter(), radius=1.0)
+    assert f.filter([10.0, 10.0], 0.0).tolist() == [10.0, 10.0]
+    # jitter inside the dead zone does not move the output
+    for t, dx in enumerate([0.5, -0.7, 0.3, 0.9], start=1):
+        assert f.filter([10.0 + dx, 10.0], float(t)).tolist() == [10.0, 10.0]
+    # beyond it the output follows, trailing by the radius, without a jump
+    out = f.filter([14.0, 10.0], 5.0)
+    assert np.allclose(out, [13.0, 10.0])
+    out = f.filter([14.0, 14.0], 6.0)
+    assert np.linalg.norm(out - [14.0, 14.0]) == pytest.approx(1.0)
+    f.reset()
+    assert f.filter([0.0, 0.0], 7.0).tolist() == [0.0, 0.0]
+    with pytest.raises(ValueError):
+        DeadbandFilter(radius=-1.0)
