@@ -80,6 +80,8 @@ class TrackerParams:
     flow_window: int = 21
     flow_levels: int = 3
     flow_iterations: int = 20
+    #: drop flow points that do not track back to where they started
+    flow_check: bool = True
     #: which particle sets SV-MAP carries to the next frame (see svmap.SVMAP)
     carry: str = "annealed"
     #: run SV-MAP's annealing stage in one numba kernel (the same result as
@@ -534,14 +536,12 @@ class FingerTracker:
             criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, prm.flow_iterations, 0.03),
         )
         new, status, _ = cv2.calcOpticalFlowPyrLK(prev, gray, local[:, None, :], None, **lk_args)
-        back, status_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev, new, None, **lk_args)
-        new, back = new[:, 0, :].astype(float), back[:, 0, :].astype(float)
-        # forward-backward check: keep points that come back to where they started
-        good = (
-            (status[:, 0] == 1)
-            & (status_b[:, 0] == 1)
-            & (np.linalg.norm(back - local, axis=1) < 2.0)
-        )
+        good = status[:, 0] == 1
+        if prm.flow_check:
+            # forward-backward check: keep points that come back to where they started
+            back, status_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev, new, None, **lk_args)
+            good &= (status_b[:, 0] == 1) & (np.linalg.norm(back[:, 0] - local, axis=1) < 2.0)
+        new = new[:, 0, :].astype(float)
         flow = new - local
         if good.sum() < 4:
             return [None] * 3
@@ -583,6 +583,28 @@ class FingerTracker:
     def states(self) -> list[np.ndarray]:
         assert self.engine is not None
         return self.engine.estimates
+
+
+def warm_up(params: TrackerParams | None = None) -> float:
+    """Track a tiny generated clip and throw the result away, so that the numba
+    kernels are compiled (or loaded from their cache) before real frames come;
+    a service calls it at start-up so that its first frames are not late.
+    Returns the seconds it took."""
+    import time
+
+    from fingermouse import synth
+
+    t0 = time.perf_counter()
+    spec = synth.quick_scene("plain", n_frames=3)
+    truth = synth.generate_truth(spec)
+    tracker = FingerTracker(replace(params or TrackerParams(), method="svmap"))
+    for i, frame in enumerate(synth.render_frames(spec, truth)):
+        if i == 0:
+            pose = {k: truth[0][k] for k in JOINT_NAMES}
+            tracker.initialize(frame, pose, truth[0]["flex_sign"])
+        else:
+            tracker.update(frame, truth[i]["t"])
+    return time.perf_counter() - t0
 
 
 # ---------------------------------------------------------------------------

@@ -97,6 +97,10 @@ class WorkerConfig:
         Before connecting to the frame endpoint, wait up to this long for a
         first subscriber, so that it sees the first frame's events (0: do
         not wait; a lossless source then waits too).
+    warm_up : bool
+        Before binding the events endpoint, track a tiny generated clip so
+        that the numba kernels are loaded (or compiled, on a fresh install)
+        and the first real frames are not late.
     """
 
     frames: str
@@ -117,6 +121,7 @@ class WorkerConfig:
     name: str = "fingermouse"
     events_hwm: int = bus.EVENTS_SNDHWM
     wait_subscriber_s: float = 0.0
+    warm_up: bool = True
 
 
 Detector = Callable[[np.ndarray], Any]
@@ -496,6 +501,10 @@ class TrackerWorker:
                 auth = ThreadAuthenticator(ctx)
                 auth.start()
                 auth.configure_curve(domain="*", location=str(self.curve.clients_dir))
+            if cfg.warm_up:
+                from fingermouse.tracker import warm_up
+
+                log.info("kernels ready in %.2f s", warm_up(self.params))
             self._pub, self.events_endpoint = bus.make_event_publisher(
                 ctx, cfg.events, self.curve, hwm=cfg.events_hwm
             )
@@ -635,6 +644,12 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wait up to S s for a first subscriber before taking frames (default: no wait)",
     )
+    parser.add_argument(
+        "--warm-up",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="load the tracker's kernels on a tiny generated clip before taking frames",
+    )
     parser.add_argument("--curve-secret", metavar="SERVER.key_secret")
     parser.add_argument("--curve-clients", metavar="DIR")
     parser.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
@@ -667,6 +682,7 @@ def config_from_args(args: argparse.Namespace) -> WorkerConfig:
         curve_clients=args.curve_clients,
         events_hwm=args.events_hwm,
         wait_subscriber_s=args.wait_subscriber,
+        warm_up=args.warm_up,
     )
 
 
