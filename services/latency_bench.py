@@ -66,6 +66,10 @@ class Result:
     fps: int
     frames: int
     latencies: list[float] = field(default_factory=list)
+    #: the worker's own figures per finger event: tracking time, and capture
+    #: to the moment the event is built (so transport = total - this)
+    processing: list[float] = field(default_factory=list)
+    at_worker: list[float] = field(default_factory=list)
     skipped_sum: int = 0
     last_seq: int | None = None
     final_status: dict[str, Any] | None = None
@@ -95,6 +99,11 @@ class Result:
             f"received={self.received} dropped={self.dropped} "
             f"p50_ms={self.pct_ms(50):.2f} p99_ms={self.pct_ms(99):.2f} max_ms={mx:.2f}"
         )
+        if self.processing:
+            s += (
+                f" track_p50_ms={1e3 * float(np.median(self.processing)):.2f}"
+                f" at_worker_p50_ms={1e3 * float(np.median(self.at_worker)):.2f}"
+            )
         if self.note:
             s += f"  ({self.note})"
         return s
@@ -198,6 +207,8 @@ def run_one(
                 ev = json.loads(payload)
                 if topic == b"finger":
                     res.latencies.append(t_recv - float(ev["capture_time"]))
+                    res.processing.append(float(ev.get("processing_s") or 0.0))
+                    res.at_worker.append(float(ev.get("latency_s") or 0.0))
                     res.skipped_sum += int(ev.get("skipped", 0))
                     res.last_seq = int(ev["seq"])
                     if first_frame_at is None:
