@@ -378,11 +378,11 @@ class FingerTracker:
         components: list[RandomWalk | ConstantVelocity] = [velocity]
         shares = [prm.prediction_shares[1]]
         if offset is not None:
-            components.insert(0, RandomWalk(cov=cov, offset=offset))
+            components.insert(0, RandomWalk(factor=velocity.noise_factor, offset=offset))
             shares.insert(0, prm.prediction_shares[0])
         if prm.bend_prediction:
             step = np.zeros(STATE_DIM) if bend is None else bend
-            components.append(RandomWalk(cov=cov, offset=step))
+            components.append(RandomWalk(factor=velocity.noise_factor, offset=step))
             shares.append(prm.prediction_shares[2])
         if len(components) == 1:
             return velocity

@@ -43,14 +43,31 @@ class Dynamics(Protocol):
         ...
 
 
-def _noise_factor(sigma: np.ndarray | None, cov: np.ndarray | None) -> tuple[np.ndarray, bool]:
+def _noise_factor(
+    sigma: np.ndarray | None, cov: np.ndarray | None, factor: np.ndarray | None = None
+) -> tuple[np.ndarray, bool]:
     """Cholesky factor of the process noise, and whether it is diagonal."""
-    if (sigma is None) == (cov is None):
-        raise ValueError("give exactly one of sigma (diagonal std) and cov (full covariance)")
+    if sum(v is not None for v in (sigma, cov, factor)) != 1:
+        raise ValueError(
+            "give exactly one of sigma (diagonal std), cov (full covariance) and "
+            "factor (its lower Cholesky factor)"
+        )
+    if factor is not None:
+        f = np.asarray(factor, dtype=float)
+        if f.ndim != 2 or f.shape[0] != f.shape[1] or np.any(np.triu(f, 1)):
+            raise ValueError("factor must be a lower-triangular (d, d) matrix")
+        if not np.all(np.diag(f) > 0):
+            raise ValueError("factor must have a positive diagonal")
+        return f, bool(np.count_nonzero(f - np.diag(np.diag(f))) == 0)
     if sigma is not None:
         return np.diag(_positive_vector(sigma, "sigma")), True
     cov = np.asarray(cov, dtype=float)
-    if cov.ndim != 2 or cov.shape[0] != cov.shape[1] or not np.allclose(cov, cov.T):
+    # (np.allclose costs more than the Cholesky factorisation itself)
+    if (
+        cov.ndim != 2
+        or cov.shape[0] != cov.shape[1]
+        or not np.max(np.abs(cov - cov.T), initial=0.0) <= 1e-8 * (1.0 + np.max(np.abs(cov)))
+    ):
         raise ValueError("cov must be a symmetric (d, d) matrix")
     try:
         return np.linalg.cholesky(cov), False
@@ -61,8 +78,8 @@ def _noise_factor(sigma: np.ndarray | None, cov: np.ndarray | None) -> tuple[np.
 class _GaussianNoise:
     """Shared process-noise handling: diagonal (``sigma``) or full (``cov``)."""
 
-    def _init_noise(self, sigma, cov) -> None:
-        self._factor, self.is_diagonal = _noise_factor(sigma, cov)
+    def _init_noise(self, sigma, cov, factor=None) -> None:
+        self._factor, self.is_diagonal = _noise_factor(sigma, cov, factor)
 
     @property
     def noise_factor(self) -> np.ndarray:
@@ -74,7 +91,8 @@ class _GaussianNoise:
 
 
 class RandomWalk(_GaussianNoise):
-    """Random walk: f(x) = x + offset; noise std ``sigma`` (d,) or covariance ``cov`` (d, d).
+    """Random walk: f(x) = x + offset; noise std ``sigma`` (d,), covariance
+    ``cov`` (d, d) or its lower Cholesky ``factor`` (d, d).
 
     ``offset`` (d,) is a known displacement for this frame (a control input,
     e.g. measured image motion); None means zero.
@@ -85,8 +103,9 @@ class RandomWalk(_GaussianNoise):
         sigma: Sequence[float] | np.ndarray | None = None,
         cov: np.ndarray | None = None,
         offset: np.ndarray | None = None,
+        factor: np.ndarray | None = None,
     ) -> None:
-        self._init_noise(sigma, cov)
+        self._init_noise(sigma, cov, factor)
         self.offset = None if offset is None else np.asarray(offset, dtype=float)
         if self.offset is not None and self.offset.shape != (self._factor.shape[0],):
             raise ValueError("offset must have the state's dimension")

@@ -274,3 +274,19 @@ def test_random_walk_offset_and_mixture_dynamics():
     assert lw.shape == (100,)
     assert np.exp(lw).sum() == pytest.approx(1.0)
     assert np.all(np.isfinite(engine.step(None).estimates[0]))
+
+
+def test_dynamics_take_a_cholesky_factor_instead_of_a_covariance():
+    cov = np.array([[4.0, 1.0], [1.0, 3.0]])
+    from_cov = RandomWalk(cov=cov)
+    from_factor = RandomWalk(factor=from_cov.noise_factor, offset=np.array([1.0, 2.0]))
+    np.testing.assert_allclose(from_factor.noise_factor @ from_factor.noise_factor.T, cov)
+    assert not from_factor.is_diagonal
+    assert RandomWalk(factor=np.diag([1.0, 2.0])).is_diagonal
+    for bad in (np.array([[1.0, 1.0], [0.0, 1.0]]), np.array([[-1.0, 0.0], [0.0, 1.0]])):
+        with pytest.raises(ValueError):
+            RandomWalk(factor=bad)
+    with pytest.raises(ValueError):
+        RandomWalk(cov=cov, factor=from_cov.noise_factor)
+    with pytest.raises(ValueError):
+        RandomWalk(cov=np.array([[1.0, 0.5], [0.0, 1.0]]))  # not symmetric
