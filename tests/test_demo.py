@@ -11,23 +11,15 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
+from proc_helpers import gone
 
 from fingermouse import demo
 from fingermouse.video import read_frames
 
 N_FRAMES = 40
 PIDS = re.compile(r"frame source pid (\d+) -> tracker worker pid (\d+) -> subscriber pid (\d+)")
-
-
-def _gone(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return True
-    return stat.rsplit(")", 1)[1].split()[0] not in "RSDT"  # a zombie of someone else
 
 
 def _demo(*args: str, **kw) -> subprocess.Popen[str]:
@@ -53,7 +45,7 @@ def test_demo_runs_the_service_to_the_end_of_the_clip(tmp_path):
     # three separate child processes, all gone at the end
     pids = [int(p) for p in PIDS.search(stdout).groups()]
     assert len(set(pids)) == 3 and proc.pid not in pids
-    assert all(_gone(pid) for pid in pids)
+    assert all(gone(pid) for pid in pids)
     # every frame's finger event arrived, in order, over the bus
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
     fingers = [e for e in events if e["type"] == "finger"]
@@ -111,7 +103,7 @@ def test_demo_stops_every_child_on_ctrl_c(tmp_path):
             if stream is not None:
                 stream.close()
     time.sleep(0.2)
-    assert all(_gone(pid) for pid in pids)
+    assert all(gone(pid) for pid in pids)
 
 
 def test_demo_reports_a_failing_child_and_stops_the_others(tmp_path, monkeypatch, capsys):

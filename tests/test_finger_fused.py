@@ -51,20 +51,26 @@ def test_fused_frame_equals_svmap_loop(clip):
         assert_allclose(a.log_weights, b.log_weights, atol=1e-6)
 
 
-def test_fused_kernel_matches_its_numpy_twin(clip, monkeypatch):
+@pytest.fixture
+def problem_args(clip, monkeypatch):
+    """The arguments of the fused kernel's call for one frame."""
     frames, _ = clip
     tr = _tracker(clip, True)
     seen = {}
     real = lk.anneal_parts
 
-    def spy(problem, feats, parts, edges, g_half, lengths, params, kernel=k.anneal_parts):
-        seen.update(args=(problem, feats, parts, edges, g_half, lengths, params))
-        return real(problem, feats, parts, edges, g_half, lengths, params, kernel)
+    def spy(*args, **kw):
+        seen["args"] = args
+        return real(*args, **kw)
 
     monkeypatch.setattr(lk, "anneal_parts", spy)
     tr.update(frames[6])
-    got = real(*seen["args"])
-    want = real(*seen["args"], kernel=k.anneal_parts_ref)
+    return seen["args"]
+
+
+def test_fused_kernel_matches_its_numpy_twin(problem_args):
+    got = lk.anneal_parts(*problem_args)
+    want = lk.anneal_parts(*problem_args, kernel=k.anneal_parts_ref)
     assert got.updated.all() and want.updated.all()
     assert_allclose(got.mu, want.mu, atol=1e-6)
     assert_allclose(got.trace, want.trace, atol=1e-6)
@@ -72,24 +78,13 @@ def test_fused_kernel_matches_its_numpy_twin(clip, monkeypatch):
     assert_allclose(got.log_w, want.log_w, atol=1e-6)
 
 
-def test_fused_kernel_keeps_a_node_without_support(clip, monkeypatch):
+def test_fused_kernel_keeps_a_node_without_support(problem_args):
     """Samples that are all impossible (weight 0) leave that node where it was."""
-    frames, _ = clip
-    tr = _tracker(clip, True)
-    seen = {}
-    real = lk.anneal_parts
-
-    def spy(problem, *rest, **kw):
-        seen.update(args=(problem, *rest))
-        return real(problem, *rest, **kw)
-
-    monkeypatch.setattr(lk, "anneal_parts", spy)
-    tr.update(frames[6])
-    problem, *rest = seen["args"]
+    problem, *rest = problem_args
     mu = problem.mu.copy()
     mu[1, :4] = [1.0, 0.0, 0.0, -1.0]  # a reflection: the likelihood is -inf around it
     bad = dataclasses.replace(problem, mu=mu, t_factor=problem.t_factor * 1e-6)
     for kernel in (k.anneal_parts, k.anneal_parts_ref):
-        out = real(bad, *rest, kernel=kernel)
+        out = lk.anneal_parts(bad, *rest, kernel=kernel)
         assert not out.updated[1] and out.updated[0] and out.updated[2]
         assert_allclose(out.mu[1], mu[1])

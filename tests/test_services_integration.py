@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zmq
+from proc_helpers import gone
 
 from fingermouse import synth
 from fingermouse.client import Subscriber
@@ -114,14 +115,6 @@ def _worker_args(frames, events, *extra):
 def _children(pid: int) -> list[int]:
     path = Path(f"/proc/{pid}/task/{pid}/children")
     return [int(x) for x in path.read_text().split()] if path.exists() else []
-
-
-def _gone(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return True
-    return stat.rsplit(")", 1)[1].split()[0] not in "RSDT"  # a zombie of someone else
 
 
 def _wait_for(sub: Subscriber, kind: str, timeout: float) -> schemas.BusEvent:
@@ -376,7 +369,7 @@ def test_serve_runs_both_processes_to_the_end_of_the_clip(clip, sockdir, procs):
         events = [first, *sub]
     assert serve.wait(30) == 0, procs.logs()
     assert len(children) == 2
-    assert all(_gone(pid) for pid in children)
+    assert all(gone(pid) for pid in children)
     assert [e.frame for e in events] == list(range(N_FRAMES))
 
 
@@ -393,7 +386,7 @@ def test_serve_stops_both_children_on_a_signal(clip, sockdir, procs, sig):
     assert len(children) == 2
     serve.send_signal(sig)
     assert serve.wait(15) == 0, procs.logs()
-    assert all(_gone(pid) for pid in children)
+    assert all(gone(pid) for pid in children)
 
 
 def test_subscribe_cli_prints_json_lines(clip, sockdir, procs, tmp_path):
