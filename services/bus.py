@@ -279,7 +279,7 @@ def make_frame_receiver(
     """The worker's frame socket, connected: SUB (``newest``) or PULL
     (``lossless``), RCVHWM 2 / 1."""
     _check_endpoint(endpoint)
-    sock = ctx.socket(zmq.SUB if mode == "newest" else zmq.PULL)
+    sock: zmq.Socket[Any] = ctx.socket(zmq.SUB if mode == "newest" else zmq.PULL)
     sock.linger = 0
     sock.rcvhwm = FRAME_RCVHWM if mode == "newest" else 1
     if server_public_key is not None:
@@ -338,7 +338,7 @@ def make_event_subscriber(
     a CURVE client when ``server_public_key`` is given (with ``client_keys``
     (public, secret), or an ephemeral pair)."""
     _check_endpoint(endpoint)
-    sock = ctx.socket(zmq.SUB)
+    sock: zmq.Socket[Any] = ctx.socket(zmq.SUB)
     sock.linger = 0
     sock.rcvhwm = rcvhwm
     sock.reconnect_ivl = RECONNECT_IVL_MS
@@ -391,7 +391,7 @@ def send_frame(
     if not pixels.flags.c_contiguous:
         raise ValueError("pixels must be C-contiguous")
     header.check_buffer(pixels.nbytes)
-    sock.send_multipart([TOPIC_FRAME, header.to_bytes(), pixels], flags=flags, copy=False)
+    sock.send_multipart([TOPIC_FRAME, header.to_bytes(), pixels.data], flags=flags, copy=False)
 
 
 def send_end_of_stream(sock: zmq.Socket[Any], eos: schemas.EndOfStream, flags: int = 0) -> None:

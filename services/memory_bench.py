@@ -182,7 +182,11 @@ class Result:
         st = self.status_end
         if st is not None:
             rates = self.window_rates()
-            r = f" window_fps_received={rates[0]:.1f} window_fps_processed={rates[1]:.1f}"
+            r = (
+                ""
+                if rates is None
+                else f" window_fps_received={rates[0]:.1f} window_fps_processed={rates[1]:.1f}"
+            )
             out.append(
                 f"tracker frames_received={st['frames_received']} "
                 f"frames_processed={st['frames_processed']} "

@@ -50,7 +50,7 @@ __all__ = [
 ]
 
 #: Version of every schema in this module. Bumped on any incompatible change.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION: Literal[1] = 1
 
 #: Pixel dtypes a frame header may name, with their item sizes in bytes.
 DTYPES: dict[str, int] = {"uint8": 1, "uint16": 2, "float32": 4}

@@ -256,7 +256,7 @@ class FrameSource:
                     width=frame.shape[1],
                     height=frame.shape[0],
                     channels=frame.shape[2],
-                    dtype=str(frame.dtype),
+                    dtype=str(frame.dtype),  # type: ignore[arg-type]  # checked by pydantic
                 )
                 if not self._send(sock, header, np.ascontiguousarray(frame)):
                     reason = "stopped" if self.stop.is_set() else "error"

@@ -247,6 +247,7 @@ class TrackerWorker:
         self.context: zmq.Context[Any] | None = context
         self.stop = stop if stop is not None else threading.Event()
         self.rates = _Rates()
+        self._started = self._last_beat = time.monotonic()
         self.events_endpoint: str | None = None
         self._pub: zmq.Socket[Any] | None = None
         #: subscription messages seen on the events socket
@@ -418,7 +419,7 @@ class TrackerWorker:
             self._error("tracker", f"frame seq {h.seq}: {type(exc).__name__}: {exc}", h.seq)
             return
         processing = time.perf_counter() - start
-        common = {"stream": h.stream, "seq": h.seq, "capture_time": h.capture_time}
+        common: dict[str, Any] = {"stream": h.stream, "seq": h.seq, "capture_time": h.capture_time}
         row = state.to_json()
         latency = time.time() - h.capture_time
         try:
