@@ -51,9 +51,11 @@ __all__ = [
 DEFAULT_MIN_CUTOFF_HZ = 0.1
 DEFAULT_BETA = 0.01
 DEFAULT_D_CUTOFF_HZ = 0.5
-#: dead zone (image px) after the One Euro filter; measured with
-#: ``fingermouse.steadiness`` (docs/gestures.md)
-DEFAULT_DEADBAND_PX = 1.0
+#: dead zone (image px) after the One Euro filter, and the speed (image px/s)
+#: at which it is halved; measured with ``fingermouse.steadiness``
+#: (docs/gestures.md)
+DEFAULT_DEADBAND_PX = 1.5
+DEFAULT_DEADBAND_FADE_PX_S = 20.0
 
 
 def smoothing_factor(te: float, cutoff: float | np.ndarray) -> float | np.ndarray:
@@ -216,7 +218,10 @@ class DeadbandFilter:
     ``radius`` of it; beyond, it follows at that distance. The tracker's
     residual jitter on a still finger (a slow wander along the finger, below
     what a low-pass filter can remove without lag) then does not reach the
-    pointer; on a moving finger the pointer trails by at most ``radius``.
+    pointer. With ``fade_speed`` the zone shrinks as the point moves,
+    ``radius / (1 + (speed / fade_speed)^2)`` (speed: of the inner output,
+    smoothed over ``speed_tau`` s), so a moving pointer does not trail by the
+    radius; without, it trails by up to ``radius``.
 
     Parameters
     ----------
@@ -224,6 +229,10 @@ class DeadbandFilter:
         Default :class:`OneEuroFilter` with its defaults.
     radius : float
         Dead-zone radius in the units of the points (image px), >= 0.
+    fade_speed : float or None
+        Speed (units/s) at which the radius is halved; None: a fixed radius.
+    speed_tau : float
+        Time constant (s) of the speed estimate, > 0.
 
     Examples
     --------
@@ -232,34 +241,60 @@ class DeadbandFilter:
     [[0.0, 0.0], [0.0, 0.0], [2.0, 0.0]]
     """
 
-    def __init__(self, inner: PointFilter | None = None, radius: float = DEFAULT_DEADBAND_PX):
+    def __init__(
+        self,
+        inner: PointFilter | None = None,
+        radius: float = DEFAULT_DEADBAND_PX,
+        fade_speed: float | None = None,
+        speed_tau: float = 0.1,
+    ) -> None:
         if not radius >= 0:
             raise ValueError("radius must be >= 0")
+        if fade_speed is not None and not fade_speed > 0:
+            raise ValueError("fade_speed must be > 0 (or None)")
+        if not speed_tau > 0:
+            raise ValueError("speed_tau must be > 0")
         self.inner: PointFilter = inner if inner is not None else OneEuroFilter()
         self.radius = float(radius)
+        self.fade_speed = None if fade_speed is None else float(fade_speed)
+        self.speed_tau = float(speed_tau)
         self._out: np.ndarray | None = None
+        self._last: tuple[float, np.ndarray] | None = None  # (t, inner output)
+        self._speed = 0.0
 
     def filter(self, x: float | np.ndarray, t: float) -> np.ndarray:
         """The held (or newly moved) output for sample ``x`` at time ``t`` (s)."""
         y = np.asarray(self.inner.filter(x, t), dtype=float)
+        radius = self.radius
+        if self.fade_speed is not None:
+            if self._last is not None and t > self._last[0] and self._last[1].shape == y.shape:
+                dt = t - self._last[0]
+                speed = float(np.linalg.norm(y - self._last[1])) / dt
+                a = dt / (self.speed_tau + dt)
+                self._speed += a * (speed - self._speed)
+            self._last = (float(t), y.copy())
+            radius /= 1.0 + (self._speed / self.fade_speed) ** 2
         if self._out is None or self._out.shape != y.shape:
             self._out = y.copy()
         else:
             gap = y - self._out
             dist = float(np.linalg.norm(gap))
-            if dist > self.radius:
-                self._out = self._out + gap * (1.0 - self.radius / dist)
+            if dist > radius:
+                self._out = self._out + gap * (1.0 - radius / dist)
         return self._out.copy()
 
     def reset(self) -> None:
         """Forget the state: the next sample passes through."""
         self.inner.reset()
         self._out = None
+        self._last = None
+        self._speed = 0.0
 
 
 def default_point_filter() -> PointFilter:
-    """The cursor's default smoothing: One Euro, then a dead zone."""
-    return DeadbandFilter(OneEuroFilter(), DEFAULT_DEADBAND_PX)
+    """The cursor's default smoothing: One Euro, then a dead zone that fades
+    with speed."""
+    return DeadbandFilter(OneEuroFilter(), DEFAULT_DEADBAND_PX, DEFAULT_DEADBAND_FADE_PX_S)
 
 
 class CursorMapper:

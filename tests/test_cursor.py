@@ -380,3 +380,29 @@ def test_deadband_holds_small_motion_and_follows_large_motion():
     assert f.filter([0.0, 0.0], 7.0).tolist() == [0.0, 0.0]
     with pytest.raises(ValueError):
         DeadbandFilter(radius=-1.0)
+
+
+def test_deadband_fades_with_speed():
+    from fingermouse.cursor import DeadbandFilter, IdentityFilter
+
+    still = DeadbandFilter(IdentityFilter(), radius=2.0, fade_speed=10.0)
+    fixed = DeadbandFilter(IdentityFilter(), radius=2.0)
+    # a point moving at 100 px/s for a second: the fading zone lets the output
+    # catch up (trailing ~2/101 px), the fixed one trails by its radius
+    for k in range(31):
+        t = k / 30.0
+        a = still.filter([100.0 * t, 0.0], t)
+        b = fixed.filter([100.0 * t, 0.0], t)
+    assert 100.0 - a[0] < 0.1
+    assert 100.0 - b[0] == pytest.approx(2.0)
+
+    # once the point rests, a slow wander (0.8 px at 0.5 Hz: the kind the One
+    # Euro filter lets through) stays inside the regrown zone
+    def wander(k: int) -> list[float]:
+        return [100.0 + 0.8 * math.sin(math.pi * k / 30.0), 0.0]
+
+    for k in range(31, 90):
+        a = still.filter(wander(k), k / 30.0)
+    held = a.copy()
+    for k in range(90, 150):
+        assert np.allclose(still.filter(wander(k), k / 30.0), held)
