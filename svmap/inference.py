@@ -550,18 +550,20 @@ class SVMAP(_SequentialInference):
     def _anneal_fused(self, mu, centres, draws, particles, log_w, observation):
         """The annealing loop through ``self.annealer`` (one call)."""
         n = len(self.network)
-        white, whiten, log_norm = [], [], []
+        n_centres = max(c.shape[0] for c in centres)
+        white = np.zeros((n, n_centres, centres[0].shape[1]))
+        centre_log_w = np.full((n, n_centres), -np.inf)  # nodes with fewer: padded
+        whiten, log_norm = [], []
         for i in range(n):
             c, w, log_det = self._whitened_prior(i, centres[i])
-            white.append(c)
+            white[i, : c.shape[0]] = c
+            centre_log_w[i, : c.shape[0]] = self._centre_log_weights(i, centres[i])
             whiten.append(w)
             log_norm.append(-0.5 * c.shape[1] * np.log(2.0 * np.pi) - log_det)
         problem = AnnealingProblem(
             mu=np.array(mu, dtype=float),
-            prior_centres=np.ascontiguousarray(np.stack(white)),
-            prior_log_w=np.ascontiguousarray(
-                np.stack([self._centre_log_weights(i, centres[i]) for i in range(n)])
-            ),
+            prior_centres=white,
+            prior_log_w=centre_log_w,
             prior_whiten=np.ascontiguousarray(np.stack(whiten)),
             prior_log_norm=np.array(log_norm),
             t_factor=np.ascontiguousarray(np.stack(self._t_factor)),
