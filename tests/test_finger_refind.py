@@ -83,3 +83,35 @@ def test_without_detector_the_tracker_just_reports_low_confidence(leave_return):
     assert np.median(away) < 0.1
     lost_away = [x for x, r in zip(lost, truth[1:], strict=True) if not r["visible"]]
     assert np.mean(lost_away) > 0.8
+
+
+def test_with_the_real_detector_the_finger_is_found_within_10_frames_of_its_return(leave_return):
+    """``--init auto``'s path end to end (fingermouse.autoinit as the detector):
+    no press while the hand is away, tracked again within 10 frames of its
+    return, and the mouse layer says lost, then found."""
+    from fingermouse.evaluate import run_scene
+    from fingermouse.gestures import events_from_track
+    from fingermouse.tracker import TrackerParams
+
+    truth, frames = leave_return
+    rows, _ = run_scene(frames, truth, TrackerParams(), init="auto")
+    visible = np.array([r["visible"] for r in truth])
+    away = np.nonzero(~visible)[0]
+    back = away[-1] + 1
+
+    def ok(i: int) -> bool:  # the evaluation's criterion (fingermouse.evaluate.score_track)
+        r, t = rows[i], truth[i]
+        length = np.linalg.norm(np.subtract(t["pip"], t["mcp"]))
+        return r["pip"] is not None and all(
+            np.linalg.norm(np.subtract(r[k], t[k])) < 0.35 * length for k in ("pip", "tip")
+        )
+
+    assert np.mean([ok(i) for i in range(away[0] - 20)]) > 0.95  # before it leaves
+    assert any(ok(i) for i in range(back, back + 10)), "not found again within 10 frames"
+    assert np.mean([ok(i) for i in range(back + 10, len(rows))]) > 0.95
+    events = events_from_track(rows)
+    t_away, t_back = truth[away[0]]["t"], truth[back]["t"]
+    during = [e for e in events if t_away <= e["t"] < t_back]
+    assert not [e for e in during if e.get("kind") in ("down", "click", "double_click")]
+    kinds = [e.get("kind") for e in events]
+    assert "lost" in kinds and "found" in kinds
