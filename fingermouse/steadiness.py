@@ -3,11 +3,13 @@
 Two clips are made from frame 0 of a generated scene rendered without sensor
 noise, so that the truth is known exactly:
 
-* **still** — the same frame every time with fresh Gaussian sensor noise:
-  any motion of the tracked PIP is jitter;
+* **still** — the same frame every time with fresh Gaussian sensor noise
+  (270 frames, the first 60 left out while the filters settle): any motion
+  of the tracked PIP is jitter;
 * **moving** — the frame translated by a constant velocity (px/frame), with
-  noise: in steady state the One Euro filter trails the raw PIP by a constant
-  offset, and lag = offset / velocity (frames).
+  noise, until the finger has moved 150 px (it stays in view): in steady
+  state the cursor's smoothing trails the raw PIP by a constant offset, and
+  lag = offset / velocity (frames).
 
 ``fingermouse eval`` prints both figures (target: jitter reduced at least 5×,
 lag under 2 frames).
@@ -48,7 +50,7 @@ class Steadiness:
 
 def measure_steadiness(
     scene: str = "plain",
-    frames: int = 240,
+    frames: int = 270,
     noise_sigma: float = 3.0,
     speed_px: float = 3.0,
     fps: float = 30.0,
@@ -63,7 +65,7 @@ def measure_steadiness(
     base = next(iter(synth.render_frames(spec, truth)))
     init = {k: truth[0][k] for k in JOINT_NAMES}
     rng = np.random.default_rng(seed)
-    warm = 30  # let the filter settle before measuring
+    warm = 60  # 2 s: the One Euro filter (time constant 1.6 s at rest) settles first
 
     def run(shift_per_frame: float, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
         tracker = FingerTracker(params)
