@@ -688,8 +688,14 @@ def config_from_args(args: argparse.Namespace) -> WorkerConfig:
 
 
 def run_cli(args: argparse.Namespace) -> int:
+    import cv2
+
     from services.source import install_stop_handlers
 
+    # one thread, as `fingermouse bench` measures the tracker: OpenCV's pool
+    # would compete with the source process for the same cores (measured no
+    # faster either way in services.latency_bench)
+    cv2.setNumThreads(1)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="fingermouse tracker: %(message)s",
