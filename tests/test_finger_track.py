@@ -161,3 +161,47 @@ def test_track_finds_the_finger_by_itself(tmp_path):
     assert found and found[0]["frame"] <= 2
     m = score_track(found, [truth[r["frame"]] for r in found])
     assert m["tracked"] >= 0.95
+
+
+@pytest.mark.parametrize("flex_sign", [1, -1])
+def test_bend_hypothesis_flexes_when_up_and_extends_when_down(flex_sign):
+    """The bend prior component turns the PIP and DIP joints by the configured
+    speeds x dt: flexion from a straight finger, extension from a bent one."""
+    from fingermouse.model import state_from_segment
+    from fingermouse.tracker import FingerTracker, TrackerParams
+
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    straight = {"mcp": [60.0, 120.0], "pip": [110.0, 120.0], "dip": [140.0, 120.0],
+                "tip": [165.0, 120.0]}  # fmt: skip
+    tr = FingerTracker(TrackerParams(bend_speed_deg_s=(300.0, 600.0)))
+    tr.initialize(frame, straight, flex_sign)
+    tr._last_t = 0.0
+    model = tr.model
+    states = [b.estimate for b in tr.engine.beliefs]
+    t1, t2 = model.angles_deg(model.joint_points(states))
+    offsets = tr._bend_offsets(1 / 30)
+    assert offsets[0] is None
+    bent = [states[0]] + [s + o for s, o in zip(states[1:], offsets[1:], strict=True)]
+    b1, b2 = model.angles_deg(model.joint_points(bent))
+    assert b1 - t1 == pytest.approx(10.0, abs=0.5) and b2 - t2 == pytest.approx(20.0, abs=0.5)
+    # the distal part stays attached: its base moved with the middle part's end
+    end_mid = bent[1][4:] + bent[1][:4].reshape(2, 2) @ [1.0, 0.0]
+    assert np.linalg.norm(end_mid - bent[2][4:]) < 1.0
+    # from a pressed finger (key down) the hypothesis is a release
+    pressed_pip = np.array(straight["pip"])
+    d = np.radians(50.0) * flex_sign
+    rot = np.array([[np.cos(d), -np.sin(d)], [np.sin(d), np.cos(d)]])
+    dip = pressed_pip + rot @ [30.0, 0.0]
+    tip = dip + rot @ rot @ [25.0, 0.0]
+    for engine_b, st in zip(tr.engine.beliefs, [states[0], state_from_segment(pressed_pip, dip),
+                                                   state_from_segment(dip, tip)], strict=True):  # fmt: skip
+        engine_b.estimate = st
+    p1, p2 = model.angles_deg(model.joint_points([b.estimate for b in tr.engine.beliefs]))
+    assert np.cos(np.radians(p1)) * np.cos(np.radians(p2)) <= 0.9  # key down
+    offsets = tr._bend_offsets(1 / 30)
+    rel = [tr.engine.beliefs[0].estimate] + [
+        b.estimate + o for b, o in zip(tr.engine.beliefs[1:], offsets[1:], strict=True)
+    ]
+    r1, r2 = model.angles_deg(model.joint_points(rel))
+    assert r1 < p1 and r2 < p2

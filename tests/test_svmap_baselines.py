@@ -290,3 +290,25 @@ def test_dynamics_take_a_cholesky_factor_instead_of_a_covariance():
         RandomWalk(cov=cov, factor=from_cov.noise_factor)
     with pytest.raises(ValueError):
         RandomWalk(cov=np.array([[1.0, 0.5], [0.0, 1.0]]))  # not symmetric
+
+
+def test_mixture_shares_split_particles_and_weights():
+    x = np.arange(12, dtype=float).reshape(6, 2)
+    a = RandomWalk([1.0, 1.0], offset=np.array([100.0, 0.0]))
+    b = RandomWalk([1.0, 1.0])
+    # alternate: 2 of every 3 particles through a, 1 through b, in that pattern
+    alt = MixtureDynamics([a, b], shares=[2, 1])
+    out = alt.predict(x, np.zeros(2))
+    assert_allclose(out[[0, 1, 3, 4]], x[[0, 1, 3, 4]] + [100.0, 0.0])
+    assert_allclose(out[[2, 5]], x[[2, 5]])
+    lw = np.log(np.full(6, 1 / 6))
+    assert_allclose(alt.centre_log_weights(lw), lw)
+    # every particle through both: copies weighted 2/3 and 1/3
+    mix = MixtureDynamics([a, b], alternate=False, shares=[2, 1])
+    assert mix.predict(x, np.zeros(2)).shape == (12, 2)
+    w = np.exp(mix.centre_log_weights(lw))
+    assert_allclose(w[:6].sum(), 2 / 3)
+    assert_allclose(w[6:].sum(), 1 / 3)
+    for bad in ([1], [1, 0], [2, -1]):
+        with pytest.raises(ValueError, match="shares"):
+            MixtureDynamics([a, b], shares=bad)
