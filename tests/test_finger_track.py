@@ -194,9 +194,9 @@ def test_bend_hypothesis_flexes_when_up_and_extends_when_down(flex_sign):
     rot = np.array([[np.cos(d), -np.sin(d)], [np.sin(d), np.cos(d)]])
     dip = pressed_pip + rot @ [30.0, 0.0]
     tip = dip + rot @ rot @ [25.0, 0.0]
-    for engine_b, st in zip(tr.engine.beliefs, [states[0], state_from_segment(pressed_pip, dip),
-                                                   state_from_segment(dip, tip)], strict=True):  # fmt: skip
-        engine_b.estimate = st
+    pressed = [states[0], state_from_segment(pressed_pip, dip), state_from_segment(dip, tip)]
+    for belief, st in zip(tr.engine.beliefs, pressed, strict=True):
+        belief.estimate = st
     p1, p2 = model.angles_deg(model.joint_points([b.estimate for b in tr.engine.beliefs]))
     assert np.cos(np.radians(p1)) * np.cos(np.radians(p2)) <= 0.9  # key down
     offsets = tr._bend_offsets(1 / 30)
