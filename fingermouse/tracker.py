@@ -337,8 +337,7 @@ class FingerTracker:
 
         pip = joints[1]
         mid, dist = states[1].copy(), states[2].copy()
-        mid_m = rot(d2) @ states[1][:4].reshape(2, 2)
-        mid[:4] = mid_m.ravel()
+        mid[:4] = (rot(d2) @ states[1][:4].reshape(2, 2)).ravel()
         dist[:4] = (rot(d1 + d2) @ states[2][:4].reshape(2, 2)).ravel()
         dist[4:] = pip + rot(d2) @ (states[2][4:] - pip)
         return [None, mid - states[1], dist - states[2]]
@@ -353,8 +352,9 @@ class FingerTracker:
         """Process noise shaped like finger motion, linearised at ``state``:
         rotation about the part's base joint, scale, translation (the base of a
         part also moves when its parents rotate), and a little shape jitter.
-        With a measured image-motion ``offset`` the mean moves by it (a random
-        walk with drift); without, by the last estimated velocity."""
+        The mean moves by the last estimated velocity, mixed with the measured
+        image motion ``offset`` (when there is one) and the ``bend``
+        hypothesis (``bend_prediction``; None: no motion for this part)."""
         assert self.model is not None
         prm = self.params
         m = state[:4]
