@@ -597,7 +597,7 @@ def warm_up(params: TrackerParams | None = None) -> float:
     t0 = time.perf_counter()
     spec = synth.quick_scene("plain", n_frames=3)
     truth = synth.generate_truth(spec)
-    tracker = FingerTracker(replace(params or TrackerParams(), method="svmap"))
+    tracker = FingerTracker(params or TrackerParams())
     for i, frame in enumerate(synth.render_frames(spec, truth)):
         if i == 0:
             pose = {k: truth[0][k] for k in JOINT_NAMES}
