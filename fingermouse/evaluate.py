@@ -24,6 +24,7 @@ on a moving one.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -202,7 +203,19 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--frames", type=int, help="shorten every scene to this many frames")
     parser.add_argument("--samples", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seed",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="tracker seed(s); with several, rows are labelled scene/sSEED and a "
+        "worst-case line per scene and method follows",
+    )
+    parser.add_argument(
+        "--scene-seed",
+        type=int,
+        help="render every scene with this seed instead of its own (another clip of the same kind)",
+    )
     parser.add_argument(
         "--no-steadiness", action="store_true", help="skip the cursor jitter/lag measurement"
     )
@@ -218,22 +231,42 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
 def run_cli(args: argparse.Namespace) -> int:
     scenes = args.scene or list(synth.STANDARD_SCENES)
     methods = args.method or list(METHODS)
+    seeds = list(args.seed)
+    several = len(seeds) > 1
+    worst: list[str] = []
     print(HEADER, flush=True)
     for name in scenes:
         spec = synth.STANDARD_SCENES[name]
         if args.frames:
             spec = synth.quick_scene(name, n_frames=args.frames)
+        if args.scene_seed is not None:
+            spec = dataclasses.replace(spec, seed=args.scene_seed)
         truth = synth.generate_truth(spec)
         frames = list(synth.render_frames(spec, truth))
-        for method in methods:
-            params = TrackerParams(method=method, n_samples=args.samples, seed=args.seed)
-            rows, fps = run_scene(frames, truth, params, args.init)
-            metrics = score_track(rows, truth) | {"fps": fps}
-            print(format_row(name, method, metrics), flush=True)
+        runs: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
+        for seed in seeds:
+            for method in methods:
+                params = TrackerParams(method=method, n_samples=args.samples, seed=seed)
+                rows, fps = run_scene(frames, truth, params, args.init)
+                metrics = score_track(rows, truth) | {"fps": fps}
+                runs[method].append(metrics)
+                label = f"{name}/s{seed}" if several else name
+                print(format_row(label, method, metrics), flush=True)
+        if several:
+            for method, ms in runs.items():
+                worst.append(
+                    f"worst over seeds {seeds}: {name} {method} tracked "
+                    f"{min(m['tracked'] for m in ms):.3f}, pip_med "
+                    f"{max(m['pip_med'] for m in ms):.2f}, click_f1 "
+                    f"{min(m['click_f1'] for m in ms):.3f}, dbl_f1 "
+                    f"{min(m['dbl_f1'] for m in ms):.3f}"
+                )
+    for line in worst:
+        print(line)
     if not args.no_steadiness:
         from fingermouse.steadiness import measure_steadiness
 
-        print(
-            measure_steadiness(params=TrackerParams(n_samples=args.samples, seed=args.seed)).line()
-        )
+        for seed in seeds:
+            line = measure_steadiness(params=TrackerParams(n_samples=args.samples, seed=seed))
+            print((f"seed {seed}: " if several else "") + line.line(), flush=True)
     return 0

@@ -205,3 +205,18 @@ def test_bend_hypothesis_flexes_when_up_and_extends_when_down(flex_sign):
     ]
     r1, r2 = model.angles_deg(model.joint_points(rel))
     assert r1 < p1 and r2 < p2
+
+
+def test_eval_command_over_several_seeds(capsys):
+    args = ["eval", "--scene", "plain", "--method", "svmap", "--frames", "20", "--no-steadiness"]
+    assert main(args + ["--seed", "0", "1", "--scene-seed", "5"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:3] == ["scene", "method", "tracked"]
+    rows = [line.split() for line in out[1:3]]
+    assert [r[0] for r in rows] == ["plain/s0", "plain/s1"] and all(r[1] == "svmap" for r in rows)
+    tracked = [float(r[2]) for r in rows]
+    assert out[3].startswith("worst over seeds [0, 1]: plain svmap tracked ")
+    assert float(out[3].split("tracked ")[1].split(",")[0]) == min(tracked)
+    assert main(args) == 0
+    single = capsys.readouterr().out.splitlines()
+    assert len(single) == 2 and single[1].split()[0] == "plain"
