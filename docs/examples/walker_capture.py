@@ -20,7 +20,8 @@ with tempfile.TemporaryDirectory() as tmp:
     video = synth.write_scene(spec, tmp)
     result = capture(video, f"{tmp}/capture", resynth=False, overlay=False, progress=False)
     print(f"walking period {result.period_frames:.1f} frames (truth {spec.period_frames:.1f})")
-    print(f"direction {result.direction:+d}, pose at frame 0 {result.phase:.2f} (truth {spec.phase})")
+    print(f"direction {result.direction:+d}, pose at frame 0 {result.phase:.2f}", end=" ")
+    print(f"(truth {spec.phase})")
     knee = result.angles[:5, ANGLE_NAMES.index("knee_near")]
     print(f"near knee over the first 5 frames (deg): {knee.round(1).tolist()}")
     print(f"wrote {sorted(result.files)} to the capture folder")
