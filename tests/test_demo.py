@@ -13,7 +13,7 @@ import threading
 import time
 
 import pytest
-from proc_helpers import gone
+from helpers import gone
 
 from fingermouse import demo
 from fingermouse.video import read_frames

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zmq
-from proc_helpers import gone
+from helpers import gone
 
 from fingermouse import synth
 from fingermouse.client import Subscriber

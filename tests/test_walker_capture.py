@@ -2,9 +2,9 @@
 
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import cv2
+import helpers
 import numpy as np
 import pytest
 
@@ -21,15 +21,7 @@ from walker.synth import (
     write_scene,
 )
 
-REAL_CLIP = (
-    Path(__file__).resolve().parents[2]
-    / "shared"
-    / "data"
-    / "footage"
-    / "walker"
-    / "sports2d_demo"
-    / "demo.mp4"
-)
+REAL_CLIP = helpers.SHARED_DATA / "footage" / "walker" / "sports2d_demo" / "demo.mp4"
 
 #: meta.json fields of the DESIGN.md contract, and whether they are per frame.
 CONTRACT = {

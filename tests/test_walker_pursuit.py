@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import cv2
+import helpers
 import numpy as np
 import pytest
 
@@ -24,17 +25,7 @@ CENTRE = (160.0, 125.0)  # torso point (x, y)
 
 
 def texture(rng: np.random.Generator, shape: tuple[int, int], lo: int = 20, hi: int = 235):
-    """Procedural texture: band-pass noise at three scales plus a few discs, uint8."""
-    img = np.zeros(shape, np.float32)
-    for sigma, weight in ((1.0, 0.3), (3.0, 0.5), (8.0, 1.0)):
-        noise = rng.standard_normal(shape).astype(np.float32)
-        img += weight * sigma * cv2.GaussianBlur(noise, (0, 0), sigma)
-    img = cv2.normalize(img, None, lo, hi, cv2.NORM_MINMAX)
-    rows, cols = shape
-    for _ in range(8):
-        centre = (int(rng.integers(0, cols)), int(rng.integers(0, rows)))
-        cv2.circle(img, centre, int(rng.integers(4, 16)), float(rng.uniform(lo, hi)), -1)
-    return np.clip(img, 0, 255).astype(np.uint8)
+    return helpers.texture(rng, shape, lo, hi, discs=8, max_radius=16)
 
 
 def warp(img: np.ndarray, params, centre=CENTRE) -> np.ndarray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import cv2
+import helpers
 import numpy as np
 import pytest
 
@@ -16,30 +17,12 @@ from walker.stabilize import (
     transform_points,
 )
 
-CLIP = (
-    Path(__file__).resolve().parents[2]
-    / "shared"
-    / "data"
-    / "footage"
-    / "walker"
-    / "sports2d_demo"
-    / "demo.mp4"
-)
+CLIP = helpers.SHARED_DATA / "footage" / "walker" / "sports2d_demo" / "demo.mp4"
 
 
 def texture(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
-    """Procedural texture: band-pass noise at three scales plus a few shapes, uint8."""
-    img = np.zeros(shape, np.float32)
-    for sigma, weight in ((1.0, 0.3), (3.0, 0.5), (8.0, 1.0)):
-        noise = rng.standard_normal(shape).astype(np.float32)
-        img += weight * sigma * cv2.GaussianBlur(noise, (0, 0), sigma)
-    img = cv2.normalize(img, None, 30, 225, cv2.NORM_MINMAX)
-    rows, cols = shape
-    for _ in range(12):
-        centre = (int(rng.integers(0, cols)), int(rng.integers(0, rows)))
-        radius = int(rng.integers(4, max(5, min(shape) // 10)))
-        cv2.circle(img, centre, radius, float(rng.uniform(0, 255)), -1)
-    return np.clip(img, 0, 255).astype(np.uint8)
+    radius = max(5, min(shape) // 10)
+    return helpers.texture(rng, shape, 30, 225, discs=12, max_radius=radius, disc_range=(0, 255))
 
 
 def corners(shape: tuple[int, int]) -> np.ndarray:
