@@ -227,14 +227,21 @@ class _SequentialInference:
         log_det = float(np.sum(np.log(np.abs(np.diag(factor)))))
         return np.ascontiguousarray(centres @ inv.T), inv, log_det
 
-    def _prior_log_density(self, i: int, centres: np.ndarray, log_w: np.ndarray):
-        """log p_i(x) of the kernel-density prior, as a function of x (K, d)."""
+    def _prior_log_density(
+        self,
+        i: int,
+        centres: np.ndarray,
+        log_w: np.ndarray,
+        whitened: tuple[np.ndarray, np.ndarray, float] | None = None,
+    ):
+        """log p_i(x) of the kernel-density prior, as a function of x (K, d);
+        ``whitened`` is :meth:`_whitened_prior`'s result when already made."""
         dyn = self.network.nodes[i].dynamics
         if getattr(dyn, "is_diagonal", True):
             variances = dyn.variances
             return lambda x: _kernels.kde_logpdf(x, centres, log_w, variances)
         # full covariance: whiten by the Cholesky factor, then a unit-variance KDE
-        white_centres, inv, log_det = self._whitened_prior(i, centres)
+        white_centres, inv, log_det = whitened or self._whitened_prior(i, centres)
         ones = np.ones(inv.shape[0])
         return lambda x: (
             _kernels.kde_logpdf(np.ascontiguousarray(x @ inv.T), white_centres, log_w, ones)
@@ -477,8 +484,19 @@ class SVMAP(_SequentialInference):
         n = len(self.network)
         # 1. predict
         centres = [self._prior_centres(i) for i in range(n)]
+        # the whitened priors, made once: the fused annealer needs them all, the
+        # prior densities those of full-covariance dynamics
+        whitened = [
+            self._whitened_prior(i, centres[i])
+            if self.annealer is not None
+            or not getattr(self.network.nodes[i].dynamics, "is_diagonal", True)
+            else None
+            for i in range(n)
+        ]
         prior_density = [
-            self._prior_log_density(i, centres[i], self._centre_log_weights(i, centres[i]))
+            self._prior_log_density(
+                i, centres[i], self._centre_log_weights(i, centres[i]), whitened[i]
+            )
             for i in range(n)
         ]
 
@@ -510,7 +528,9 @@ class SVMAP(_SequentialInference):
         # 3. anneal: Sigma_m = T_max / m
         draws = self._annealing_draws()
         if self.annealer is not None:
-            mu, last = self._anneal_fused(mu, centres, draws, particles, log_w, observation)
+            mu, last = self._anneal_fused(
+                mu, centres, whitened, draws, particles, log_w, observation
+            )
         else:
             mu, last = self._anneal(mu, log_prior, draws, particles, log_w, observation)
 
@@ -547,7 +567,7 @@ class SVMAP(_SequentialInference):
                 s += 1
         return mu, last
 
-    def _anneal_fused(self, mu, centres, draws, particles, log_w, observation):
+    def _anneal_fused(self, mu, centres, whitened, draws, particles, log_w, observation):
         """The annealing loop through ``self.annealer`` (one call)."""
         n = len(self.network)
         n_centres = max(c.shape[0] for c in centres)
@@ -555,7 +575,7 @@ class SVMAP(_SequentialInference):
         centre_log_w = np.full((n, n_centres), -np.inf)  # nodes with fewer: padded
         whiten, log_norm = [], []
         for i in range(n):
-            c, w, log_det = self._whitened_prior(i, centres[i])
+            c, w, log_det = whitened[i]
             white[i, : c.shape[0]] = c
             centre_log_w[i, : c.shape[0]] = self._centre_log_weights(i, centres[i])
             whiten.append(w)
