@@ -306,14 +306,12 @@ class FingerTracker:
         """(6, 6) annealing shape of part i at ``state``: rotation about its base,
         scale, translation and a little shape jitter."""
         prm = self.params
-        m = state[:4]
-        rot = np.array([-m[2], -m[3], m[0], m[1], 0.0, 0.0])
-        scale = np.array([m[0], m[1], m[2], m[3], 0.0, 0.0])
-        length = float(np.hypot(m[0], m[2]))
-        return (
-            prm.t_max_rotation[i] ** 2 * np.outer(rot, rot)
-            + prm.t_max_log_scale**2 * np.outer(scale, scale)
-            + np.diag([(prm.t_max_shape_fraction * length) ** 2] * 4 + [prm.t_max_translation] * 2)
+        return _shaped_cov(
+            state,
+            prm.t_max_rotation[i],
+            prm.t_max_log_scale,
+            prm.t_max_shape_fraction,
+            prm.t_max_translation,
         )
 
     def _bend_offsets(self, t: float) -> list[np.ndarray | None]:
@@ -357,19 +355,13 @@ class FingerTracker:
         hypothesis (``bend_prediction``; None: no motion for this part)."""
         assert self.model is not None
         prm = self.params
-        m = state[:4]
-        rot = np.array([-m[2], -m[3], m[0], m[1], 0.0, 0.0])  # d/dphi of R(phi) M
-        scale = np.array([m[0], m[1], m[2], m[3], 0.0, 0.0])
         parents = self.model.parts[:i]
         sig_t = np.sqrt(
             prm.sigma_translation**2
             + sum((p.length * prm.sigma_rotation[k]) ** 2 for k, p in enumerate(parents))
         )
-        length = float(np.hypot(m[0], m[2]))
-        cov = (
-            prm.sigma_rotation[i] ** 2 * np.outer(rot, rot)
-            + prm.sigma_log_scale**2 * np.outer(scale, scale)
-            + np.diag([(prm.sigma_shape * length) ** 2] * 4 + [sig_t**2] * 2)
+        cov = _shaped_cov(
+            state, prm.sigma_rotation[i], prm.sigma_log_scale, prm.sigma_shape, sig_t**2
         )
         velocity = ConstantVelocity(cov=cov, damping=prm.velocity_damping)
         # any predictor can be the right one: flow fails on textureless or
@@ -610,6 +602,27 @@ def warm_up(params: TrackerParams | None = None) -> float:
 # ---------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------
+
+
+def _shaped_cov(
+    state: np.ndarray,
+    rotation_std: float,
+    log_scale_std: float,
+    shape_fraction: float,
+    translation_var: float,
+) -> np.ndarray:
+    """(6, 6) covariance of a part's state shaped like finger motion at
+    ``state``: rotation about its base joint (rad), log-scale, shape jitter
+    (fraction of the part's length) and translation (px^2)."""
+    m = state[:4]
+    rot = np.array([-m[2], -m[3], m[0], m[1], 0.0, 0.0])  # d/dphi of R(phi) M
+    scale = np.array([m[0], m[1], m[2], m[3], 0.0, 0.0])
+    length = float(np.hypot(m[0], m[2]))
+    return (
+        rotation_std**2 * np.outer(rot, rot)
+        + log_scale_std**2 * np.outer(scale, scale)
+        + np.diag([(shape_fraction * length) ** 2] * 4 + [translation_var] * 2)
+    )
 
 
 def _check_frame(frame: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
