@@ -37,33 +37,16 @@ from svmap._kernels import kde_log_sum
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
-@nb.njit(cache=True, inline="always")
-def _bilinear(img, x, y):
-    """img sampled at (x, y) pixels (col, row); 0 outside the image."""
-    h, w = img.shape
-    # (a chained comparison here compiles to code several times slower)
-    if not (x >= 0.0 and y >= 0.0 and x < w - 1.0 and y < h - 1.0):
-        return 0.0
-    c0 = min(int(x), w - 2) if w > 1 else 0
-    r0 = min(int(y), h - 2) if h > 1 else 0
-    fx = x - c0
-    fy = y - r0
-    c1 = min(c0 + 1, w - 1)
-    r1 = min(r0 + 1, h - 1)
-    top = img[r0, c0] * (1.0 - fx) + img[r0, c1] * fx
-    bot = img[r1, c0] * (1.0 - fx) + img[r1, c1] * fx
-    return top * (1.0 - fy) + bot * fy
-
-
 def _bilinear_ref(img, x, y):
-    """NumPy twin of :func:`_bilinear` (and of one channel of :func:`_bilinear4`,
-    which treats the last row and column as outside) for arrays of x, y."""
+    """Bilinear lookup of img (H, W) at arrays of (x, y) pixels (col, row), 0
+    outside (the last row and column count as outside): the NumPy twin of one
+    channel of the kernels' lookups (:func:`_project` and :func:`_lerp`)."""
     h, w = img.shape
     x = np.asarray(x, float)
     y = np.asarray(y, float)
     inside = (x >= 0) & (x < w - 1) & (y >= 0) & (y < h - 1)
-    xc = np.clip(x, 0, w - 1)
-    yc = np.clip(y, 0, h - 1)
+    xc = np.where(inside, x, 0.0)  # outside (or NaN): any cell, the value is 0
+    yc = np.where(inside, y, 0.0)
     c0 = np.minimum(xc.astype(int), max(w - 2, 0))
     r0 = np.minimum(yc.astype(int), max(h - 2, 0))
     fx, fy = xc - c0, yc - r0
@@ -74,75 +57,45 @@ def _bilinear_ref(img, x, y):
     return np.where(inside, top * (1 - fy) + bot * fy, 0.0)
 
 
-@nb.njit(cache=True, inline="always", boundscheck=False)
-def _bilinear4(maps, x, y, out):
-    """All 4 channels of ``maps`` (H, W, 4) at (x, y) into ``out``; zeros outside."""
-    h = maps.shape[0]
-    w = maps.shape[1]
-    # (a chained comparison here compiles to code several times slower)
-    if not (x >= 0.0 and y >= 0.0 and x < w - 1.0 and y < h - 1.0):
-        for c in range(4):
-            out[c] = 0.0
-        return
-    c0 = int(x)
-    r0 = int(y)
-    fx = x - c0
-    fy = y - r0
-    for c in range(4):
-        a = maps[r0, c0, c]
-        b = maps[r0, c0 + 1, c]
-        top = a + (b - a) * fx
-        cc = maps[r0 + 1, c0, c]
-        d = maps[r0 + 1, c0 + 1, c]
-        bot = cc + (d - cc) * fx
-        out[c] = top + (bot - top) * fy
+#: rows of the per-call workspace of :func:`_likelihood_batch` (plus two per side)
+_WS_ROWS = 17
+
+
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
+def _project(st, u, v, k_n, wm1, hm1, row, fx, fy, ins, idx):
+    """Template point (u, v) in each of K states ``st`` (6, K) (rows a11, a12,
+    a21, a22 and the ROI-relative translation): its bilinear cell as a flat
+    index of channel 0 of the (H, W, 4) maps, the fractions within the cell,
+    and 1 inside / 0 outside the maps (then the cell is (0, 0), never out of
+    bounds, also for NaN coordinates)."""
+    for k in range(k_n):
+        x = st[0, k] * u + st[1, k] * v + st[4, k]
+        y = st[2, k] * u + st[3, k] * v + st[5, k]
+        inside = (x >= 0.0) & (y >= 0.0) & (x < wm1) & (y < hm1)
+        xc = x if inside else 0.0
+        yc = y if inside else 0.0
+        c0 = int(xc)
+        r0 = int(yc)
+        fx[k] = xc - c0
+        fy[k] = yc - r0
+        ins[k] = 1.0 if inside else 0.0
+        idx[k] = np.uint64(r0 * row + 4 * c0)
 
 
 @nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
-def _bilinear_ch(maps, x, y, c):
-    """Channel c of ``maps`` (H, W, C) at (x, y); 0 outside."""
-    h = maps.shape[0]
-    w = maps.shape[1]
-    # (a chained comparison here compiles to code several times slower)
-    if not (x >= 0.0 and y >= 0.0 and x < w - 1.0 and y < h - 1.0):
-        return 0.0
-    c0 = int(x)
-    r0 = int(y)
-    fx = x - c0
-    fy = y - r0
-    a = maps[r0, c0, c]
-    top = a + (maps[r0, c0 + 1, c] - a) * fx
-    b = maps[r0 + 1, c0, c]
-    bot = b + (maps[r0 + 1, c0 + 1, c] - b) * fx
+def _lerp(mf, i, row, four, fx, fy):
+    """Bilinear value of the flat maps ``mf`` in the cell at flat index i."""
+    a = mf[i]
+    top = a + (mf[i + four] - a) * fx
+    b = mf[i + row]
+    bot = b + (mf[i + row + four] - b) * fx
     return top + (bot - top) * fy
 
 
-@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
-def _bilinear_ch2(maps, x, y):
-    """Channels 0 and 1 of ``maps`` (H, W, C) at (x, y); zeros outside."""
-    h = maps.shape[0]
-    w = maps.shape[1]
-    # (a chained comparison here compiles to code several times slower)
-    if not (x >= 0.0 and y >= 0.0 and x < w - 1.0 and y < h - 1.0):
-        return 0.0, 0.0
-    c0 = int(x)
-    r0 = int(y)
-    fx = x - c0
-    fy = y - r0
-    a = maps[r0, c0, 0]
-    top = a + (maps[r0, c0 + 1, 0] - a) * fx
-    b = maps[r0 + 1, c0, 0]
-    bot = b + (maps[r0 + 1, c0 + 1, 0] - b) * fx
-    a1 = maps[r0, c0, 1]
-    top1 = a1 + (maps[r0, c0 + 1, 1] - a1) * fx
-    b1 = maps[r0 + 1, c0, 1]
-    bot1 = b1 + (maps[r0 + 1, c0 + 1, 1] - b1) * fx
-    return top + (bot - top) * fy, top1 + (bot1 - top1) * fy
-
-
-@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
-def _part_log_likelihood_one(
-    state,
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
+def _likelihood_batch(
+    st,
+    k_n,
     edge_q,
     edge_side,
     side_t,
@@ -151,8 +104,6 @@ def _part_log_likelihood_one(
     app_q,
     app_ref,
     maps,
-    x0,
-    y0,
     g_half,
     w_edge,
     w_colour,
@@ -161,91 +112,105 @@ def _part_log_likelihood_one(
     n_beyond,
     ref_length,
     shape_sigma,
-    vals,
-    nxs,
-    nys,
+    ws,
+    idx,
+    out,
 ):
-    """Log-likelihood of one affine part state (6,); see :func:`part_log_likelihood`.
-    ``vals`` (Na,), ``nxs`` and ``nys`` (S,) are scratch space."""
-    a11 = state[0]
-    a12 = state[1]
-    a21 = state[2]
-    a22 = state[3]
-    tx = state[4] - x0
-    ty = state[5] - y0
-    det = a11 * a22 - a12 * a21
-    c1 = math.sqrt(a11 * a11 + a21 * a21)
-    c2 = math.sqrt(a12 * a12 + a22 * a22)
-    if det <= 0.0 or c1 <= 1e-9 or c2 <= 1e-9:
-        return -np.inf
-    aspect = (c1 - c2) / (c1 + c2)
-    shear = (a11 * a12 + a21 * a22) / (c1 * c2)
-    log_scale = 0.5 * math.log(det) - math.log(ref_length)
-    shape = 0.5 * (
-        (aspect / shape_sigma[0]) ** 2
-        + (shear / shape_sigma[1]) ** 2
-        + (log_scale / shape_sigma[2]) ** 2
-    )
+    """Log-likelihood ``out[:k_n]`` of the K part states ``st`` (6, K), rows
+    a11, a12, a21, a22, tx, ty with the translation relative to the ROI; see
+    :func:`part_log_likelihood`. One template point at a time for all states,
+    so that the coordinate arithmetic vectorises. ``ws`` (_WS_ROWS + 2 S, K)
+    float64 and ``idx`` (K,) uint64 are scratch space."""
+    h = maps.shape[0]
+    w = maps.shape[1]
+    mf = maps.reshape(-1)
+    row = np.uint64(4 * w)
+    four = np.uint64(4)
+    wm1 = w - 1.0
+    hm1 = h - 1.0
+    fx, fy, ins = ws[0], ws[1], ws[2]
+    edge, cap, inside, outside, beyond = ws[3], ws[4], ws[5], ws[6], ws[7]
+    sv, sv2, svr = ws[8], ws[9], ws[10]
     n_side = side_t.shape[0]
+    for r in range(3, 11):
+        for k in range(k_n):
+            ws[r, k] = 0.0
     for j in range(n_side):  # unit normal of each side in the image
+        nx, ny = ws[_WS_ROWS + 2 * j], ws[_WS_ROWS + 2 * j + 1]
         tu = side_t[j, 0]
         tv = side_t[j, 1]
-        nx = -(a21 * tu + a22 * tv)
-        ny = a11 * tu + a12 * tv
-        norm = math.sqrt(nx * nx + ny * ny)
-        nxs[j] = nx / norm
-        nys[j] = ny / norm
-    edge = 0.0
-    cap = 0.0
+        for k in range(k_n):
+            a = -(st[2, k] * tu + st[3, k] * tv)
+            b = st[0, k] * tu + st[1, k] * tv
+            inv = 1.0 / math.sqrt(a * a + b * b)
+            nx[k] = a * inv
+            ny[k] = b * inv
     n_cap = 0
     for j in range(edge_q.shape[0]):
-        u = edge_q[j, 0]
-        v = edge_q[j, 1]
+        _project(st, edge_q[j, 0], edge_q[j, 1], k_n, wm1, hm1, row, fx, fy, ins, idx)
         side = edge_side[j]
-        gx, gy = _bilinear_ch2(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty)
-        e = abs(gx * nxs[side] + gy * nys[side])
-        sat = e / (e + g_half)
-        edge += sat
-        if side == 2:
-            cap += sat
-            n_cap += 1
-    edge /= edge_q.shape[0]
-    inside = 0.0
+        nx, ny = ws[_WS_ROWS + 2 * side], ws[_WS_ROWS + 2 * side + 1]
+        is_cap = 1.0 if side == 2 else 0.0
+        n_cap += side == 2
+        for k in range(k_n):
+            i = idx[k]
+            gx = _lerp(mf, i, row, four, fx[k], fy[k])
+            gy = _lerp(mf, i + np.uint64(1), row, four, fx[k], fy[k])
+            e = abs(gx * nx[k] + gy * ny[k]) * ins[k]
+            sat = e / (e + g_half)
+            edge[k] += sat
+            cap[k] += sat * is_cap
     for j in range(in_q.shape[0]):
-        u = in_q[j, 0]
-        v = in_q[j, 1]
-        inside += _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 2)
-    outside = 0.0
-    beyond = 0.0
+        _project(st, in_q[j, 0], in_q[j, 1], k_n, wm1, hm1, row, fx, fy, ins, idx)
+        for k in range(k_n):
+            inside[k] += _lerp(mf, idx[k] + np.uint64(2), row, four, fx[k], fy[k]) * ins[k]
     n_out = out_q.shape[0]
     for j in range(n_out):
-        u = out_q[j, 0]
-        v = out_q[j, 1]
-        val = _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 2)
-        outside += val
-        if j >= n_out - n_beyond:
-            beyond += val
-    colour = inside / in_q.shape[0] - outside / n_out
-    tip = 0.0
-    if n_beyond > 0 and n_cap > 0:
-        tip = cap / n_cap + 1.0 - beyond / n_beyond
+        _project(st, out_q[j, 0], out_q[j, 1], k_n, wm1, hm1, row, fx, fy, ins, idx)
+        is_beyond = 1.0 if j >= n_out - n_beyond else 0.0
+        for k in range(k_n):
+            val = _lerp(mf, idx[k] + np.uint64(2), row, four, fx[k], fy[k]) * ins[k]
+            outside[k] += val
+            beyond[k] += val * is_beyond
     n_app = app_q.shape[0]
-    mean = 0.0
     for j in range(n_app):
-        u = app_q[j, 0]
-        v = app_q[j, 1]
-        val = _bilinear_ch(maps, a11 * u + a12 * v + tx, a21 * u + a22 * v + ty, 3)
-        vals[j] = val
-        mean += val
-    mean /= n_app
-    dot = 0.0
-    sq = 0.0
-    for j in range(n_app):
-        d = vals[j] - mean
-        dot += d * app_ref[j]
-        sq += d * d
-    ncc = dot / math.sqrt(sq) if sq > 1e-6 else 0.0
-    return w_edge * edge + w_colour * colour + w_app * ncc + w_tip * tip - shape
+        _project(st, app_q[j, 0], app_q[j, 1], k_n, wm1, hm1, row, fx, fy, ins, idx)
+        ref = app_ref[j]
+        for k in range(k_n):
+            val = _lerp(mf, idx[k] + np.uint64(3), row, four, fx[k], fy[k]) * ins[k]
+            sv[k] += val
+            sv2[k] += val * val
+            svr[k] += val * ref
+    for k in range(k_n):
+        a11, a12, a21, a22 = st[0, k], st[1, k], st[2, k], st[3, k]
+        det = a11 * a22 - a12 * a21
+        c1 = math.sqrt(a11 * a11 + a21 * a21)
+        c2 = math.sqrt(a12 * a12 + a22 * a22)
+        if not (det > 0.0 and c1 > 1e-9 and c2 > 1e-9):
+            out[k] = -np.inf  # degenerate or reflected (or NaN)
+            continue
+        aspect = (c1 - c2) / (c1 + c2)
+        shear = (a11 * a12 + a21 * a22) / (c1 * c2)
+        log_scale = 0.5 * math.log(det) - math.log(ref_length)
+        shape = 0.5 * (
+            (aspect / shape_sigma[0]) ** 2
+            + (shear / shape_sigma[1]) ** 2
+            + (log_scale / shape_sigma[2]) ** 2
+        )
+        colour = inside[k] / in_q.shape[0] - outside[k] / n_out
+        tip = 0.0
+        if n_beyond > 0 and n_cap > 0:
+            tip = cap[k] / n_cap + 1.0 - beyond[k] / n_beyond
+        # NCC against the zero-mean reference: sum (v - mean) r = sum v r
+        sq = sv2[k] - sv[k] * sv[k] / n_app
+        ncc = svr[k] / math.sqrt(sq) if sq > 1e-6 else 0.0
+        out[k] = (
+            w_edge * edge[k] / edge_q.shape[0]
+            + w_colour * colour
+            + w_app * ncc
+            + w_tip * tip
+            - shape
+        )
 
 
 @nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
@@ -281,16 +246,19 @@ def part_log_likelihood(
     shape_sigma : (3,) std of aspect, shear and log-scale deviations.
     """
     k_n = samples.shape[0]
-    vals = np.empty(app_q.shape[0])
-    nxs = np.empty(side_t.shape[0])
-    nys = np.empty(side_t.shape[0])
-    out = np.empty(k_n)
+    st = np.empty((6, k_n))
     for k in range(k_n):
-        out[k] = _part_log_likelihood_one(
-            samples[k], edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, maps, x0, y0,
-            g_half, w_edge, w_colour, w_app, w_tip, n_beyond, ref_length, shape_sigma,
-            vals, nxs, nys,
-        )  # fmt: skip
+        for a in range(6):
+            st[a, k] = samples[k, a]
+        st[4, k] -= x0
+        st[5, k] -= y0
+    ws = np.empty((_WS_ROWS + 2 * side_t.shape[0], k_n))
+    idx = np.empty(k_n, np.uint64)
+    out = np.empty(k_n)
+    _likelihood_batch(
+        st, k_n, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, maps, g_half,
+        w_edge, w_colour, w_app, w_tip, n_beyond, ref_length, shape_sigma, ws, idx, out,
+    )  # fmt: skip
     return out
 
 
@@ -486,9 +454,13 @@ def anneal_parts(
     for i in range(n):
         centres_t[i] = prior_centres[i].T
     factor = np.empty((d, d))
-    vals = np.empty(app_q.shape[0])
-    nxs = np.empty(side_t.shape[0])
-    nys = np.empty(side_t.shape[0])
+    st = np.empty((6, k_n))  # the samples as rows, translation relative to the ROI
+    ll = np.empty(k_n)
+    max_sides = 0
+    for i in range(n):
+        max_sides = max(max_sides, offsets[i + 1, 1] - offsets[i, 1])
+    ws = np.empty((_WS_ROWS + 2 * max_sides, k_n))
+    idx = np.empty(k_n, np.uint64)
     r_n = edge_b.shape[2]
     other_p = np.empty(r_n)
     s = 0
@@ -515,19 +487,23 @@ def anneal_parts(
                 o0, o1 = offsets[i, 3], offsets[i + 1, 3]
                 a0, a1 = offsets[i, 4], offsets[i + 1, 4]
                 for k in range(k_n):
-                    v = _part_log_likelihood_one(
-                        x[k], edge_q[e0:e1], edge_side[e0:e1], side_t[s0:s1], in_q[i0:i1],
-                        out_q[o0:o1], app_q[a0:a1], app_ref[a0:a1], maps, x0, y0, g_half,
-                        w_edge, w_colour, w_app, w_tip, n_beyond[i], ref_length[i], shape_sigma,
-                        vals, nxs, nys,
-                    )  # fmt: skip
+                    for a in range(6):
+                        st[a, k] = x[k, a]
+                    st[4, k] -= x0
+                    st[5, k] -= y0
+                _likelihood_batch(
+                    st, k_n, edge_q[e0:e1], edge_side[e0:e1], side_t[s0:s1], in_q[i0:i1],
+                    out_q[o0:o1], app_q[a0:a1], app_ref[a0:a1], maps, g_half, w_edge, w_colour,
+                    w_app, w_tip, n_beyond[i], ref_length[i], shape_sigma, ws, idx, ll,
+                )  # fmt: skip
+                for k in range(k_n):
                     for a in range(d):
                         acc = 0.0
                         for b in range(d):
                             acc += prior_whiten[i, a, b] * x[k, b]
                         z[a] = acc
                     lw[k] = (
-                        v
+                        ll[k]
                         + prior_log_norm[i]
                         + kde_log_sum(z, centres_t[i], prior_log_w[i], ones, terms)
                     )

@@ -9,21 +9,31 @@ from fingermouse.likelihood import PartSamplePoints
 from fingermouse.model import PartTemplate, state_from_segment
 
 
-def test_bilinear_matches_twin_and_is_zero_outside():
+def test_lookups_match_twin_and_are_zero_outside():
+    """The kernels' bilinear lookups (a template point in K states at once)
+    against the twin, with points outside the maps and NaN states."""
     rng = np.random.default_rng(0)
     img = rng.random((20, 30)).astype(np.float32)
-    xs = rng.uniform(-2, 32, 200)
-    ys = rng.uniform(-2, 22, 200)
-    ref = k._bilinear_ref(img, xs, ys)
-    got = np.array([k._bilinear(img, x, y) for x, y in zip(xs, ys, strict=True)])
-    assert_allclose(got, ref, rtol=1e-6, atol=1e-6)
-    assert k._bilinear(img, 3.0, 4.0) == pytest.approx(img[4, 3])
-    assert k._bilinear(img, -0.5, 4.0) == 0.0
     maps = np.stack([img, 2 * img, 3 * img, 4 * img], axis=-1)
-    out = np.empty(4)
-    for x, y in zip(xs, ys, strict=True):
-        k._bilinear4(maps, x, y, out)
-        assert_allclose(out, k._bilinear_ref(img, x, y) * np.arange(1, 5), rtol=1e-5, atol=1e-5)
+    xs = np.concatenate([rng.uniform(-2, 32, 200), [3.0, -0.5, 28.999, 29.0, np.nan]])
+    ys = np.concatenate([rng.uniform(-2, 22, 200), [4.0, 4.0, 18.5, 10.0, 3.0]])
+    n = len(xs)
+    st = np.zeros((6, n))
+    st[0] = st[3] = 1.0
+    st[4], st[5] = xs, ys  # template point (0, 0) lands on (x, y)
+    fx, fy, ins = np.empty(n), np.empty(n), np.empty(n)
+    idx = np.empty(n, np.uint64)
+    row = np.uint64(4 * 30)
+    k._project(st, 0.0, 0.0, n, 29.0, 19.0, row, fx, fy, ins, idx)
+    flat = maps.reshape(-1)
+    for c in range(4):
+        got = [
+            k._lerp(flat, idx[i] + np.uint64(c), row, np.uint64(4), fx[i], fy[i]) * ins[i]
+            for i in range(n)
+        ]
+        assert_allclose(got, (c + 1) * k._bilinear_ref(img, xs, ys), rtol=1e-5, atol=1e-5)
+    assert ins[-5] == 1.0 and ins[-4] == 0.0 and ins[-1] == 0.0
+    assert np.all(idx[ins == 0] == 0)  # outside (or NaN): a safe cell, value 0
 
 
 @pytest.mark.parametrize("is_tip", [False, True])
