@@ -340,43 +340,68 @@ def part_log_likelihood_ref(
 # ---------------------------------------------------------------------------
 
 
-@nb.njit(cache=True, boundscheck=False)
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
+def _sobel_row(up, mid, dn, gx, gy, w):
+    """3x3 Sobel gradients / 8 of the interior of row ``mid`` (rows ``up`` and
+    ``dn`` around it) into gx, gy: plain rows, so that the loop vectorises."""
+    two = np.float32(2.0)
+    eighth = np.float32(0.125)
+    for c in range(1, w - 1):
+        left, right = c - 1, c + 1
+        gx[c] = (
+            (up[right] - up[left]) + two * (mid[right] - mid[left]) + (dn[right] - dn[left])
+        ) * eighth
+        gy[c] = ((dn[left] - up[left]) + two * (dn[c] - up[c]) + (dn[right] - up[right])) * eighth
+
+
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
 def feature_maps(ycrcb, lut):
     """The interleaved (H, W, 4) float32 maps gx, gy, skin, luminance of a
     YCrCb uint8 patch (H, W, 3), H, W >= 2: the 3x3 Sobel gradients of the
     luminance scaled by 1/8 (borders reflected as OpenCV's BORDER_REFLECT_101)
-    and the skin probability ``lut[Cr, Cb]``, in one pass."""
+    and the skin probability ``lut[Cr, Cb]``, a row at a time."""
     h, w = ycrcb.shape[0], ycrcb.shape[1]
-    out = np.empty((h, w, 4), np.float32)
+    lum = np.empty((h, w), np.float32)
     for r in range(h):
-        ru = r - 1 if r > 0 else 1
-        rd = r + 1 if r < h - 1 else h - 2
         for c in range(w):
+            lum[r, c] = ycrcb[r, c, 0]
+    out = np.empty((h, w, 4), np.float32)
+    gx = np.empty(w, np.float32)
+    gy = np.empty(w, np.float32)
+    two = np.float32(2.0)
+    eighth = np.float32(0.125)
+    for r in range(h):
+        up = lum[r - 1 if r > 0 else 1]
+        mid = lum[r]
+        dn = lum[r + 1 if r < h - 1 else h - 2]
+        _sobel_row(up, mid, dn, gx, gy, w)
+        for c in (0, w - 1):  # the border columns, reflected
             cl = c - 1 if c > 0 else 1
             cr = c + 1 if c < w - 1 else w - 2
-            a = np.float32(ycrcb[ru, cl, 0])
-            b = np.float32(ycrcb[ru, c, 0])
-            cc = np.float32(ycrcb[ru, cr, 0])
-            d = np.float32(ycrcb[r, cl, 0])
-            f = np.float32(ycrcb[r, cr, 0])
-            g = np.float32(ycrcb[rd, cl, 0])
-            hh = np.float32(ycrcb[rd, c, 0])
-            i = np.float32(ycrcb[rd, cr, 0])
-            out[r, c, 0] = ((cc - a) + 2.0 * (f - d) + (i - g)) * 0.125
-            out[r, c, 1] = ((g - a) + 2.0 * (hh - b) + (i - cc)) * 0.125
-            out[r, c, 2] = lut[ycrcb[r, c, 1], ycrcb[r, c, 2]]
-            out[r, c, 3] = ycrcb[r, c, 0]
+            gx[c] = ((up[cr] - up[cl]) + two * (mid[cr] - mid[cl]) + (dn[cr] - dn[cl])) * eighth
+            gy[c] = ((dn[cl] - up[cl]) + two * (dn[c] - up[c]) + (dn[cr] - up[cr])) * eighth
+        row = out[r]
+        for c in range(w):
+            row[c, 0] = gx[c]
+            row[c, 1] = gy[c]
+            row[c, 2] = lut[ycrcb[r, c, 1], ycrcb[r, c, 2]]
+            row[c, 3] = mid[c]
     return out
 
 
 def feature_maps_ref(ycrcb, lut):
-    """NumPy/OpenCV twin of :func:`feature_maps`."""
-    import cv2
-
+    """NumPy twin of :func:`feature_maps` (the gradients written out as the
+    Sobel stencil with reflected borders)."""
     lum = ycrcb[:, :, 0].astype(np.float32)
-    out = np.empty(lum.shape + (4,), np.float32)
-    out[:, :, 0] = cv2.Sobel(lum, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-    out[:, :, 1] = cv2.Sobel(lum, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    h, w = lum.shape
+    rows = np.r_[1, np.arange(h), h - 2][: h + 2] if h > 1 else np.zeros(3, int)
+    cols = np.r_[1, np.arange(w), w - 2][: w + 2] if w > 1 else np.zeros(3, int)
+    p = lum[np.ix_(rows, cols)]  # padded by reflection (101)
+    dx = p[:, 2:] - p[:, :-2]  # (h + 2, w)
+    dy = p[2:, :] - p[:-2, :]  # (h, w + 2)
+    out = np.empty((h, w, 4), np.float32)
+    out[:, :, 0] = (dx[:-2] + 2 * dx[1:-1] + dx[2:]) * 0.125
+    out[:, :, 1] = (dy[:, :-2] + 2 * dy[:, 1:-1] + dy[:, 2:]) * 0.125
     out[:, :, 2] = lut[ycrcb[:, :, 1], ycrcb[:, :, 2]]
     out[:, :, 3] = lum
     return out

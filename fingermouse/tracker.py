@@ -25,7 +25,6 @@ from fingermouse.model import (
     apply_state,
     joint_map,
     points_array,
-    state_from_segment,
 )
 from svmap.inference import MFMC, SVMAP, MiCT
 from svmap.model import (
@@ -262,8 +261,9 @@ class FingerTracker:
         states = model.states_from_points(
             dict(zip(JOINT_NAMES, model.joint_points_from_lengths(), strict=True))
         )
+        factors = self._noise_factors(np.array(states))
         nodes = [
-            Node(part.name, STATE_DIM, self._likelihood_callback(i), self._dynamics(i, states[i]))
+            Node(part.name, STATE_DIM, self._likelihood_callback(i), self._dynamics(factors[i]))
             for i, part in enumerate(model.parts)
         ]
         net = MarkovNetwork(nodes)
@@ -302,17 +302,34 @@ class FingerTracker:
             return MFMC(net, self.rng, n_samples=prm.n_samples)
         return MiCT(net, self.rng, n_samples=prm.n_samples)
 
-    def _t_max(self, i: int, state: np.ndarray) -> np.ndarray:
-        """(6, 6) annealing shape of part i at ``state``: rotation about its base,
-        scale, translation and a little shape jitter."""
+    def _t_max(self, states: np.ndarray) -> np.ndarray:
+        """(n, 6, 6) annealing shapes of the parts at ``states`` (n, 6): rotation
+        about each part's base, scale, translation and a little shape jitter."""
         prm = self.params
-        return _shaped_cov(
-            state,
-            prm.t_max_rotation[i],
+        return _shaped_covs(
+            states,
+            np.asarray(prm.t_max_rotation),
             prm.t_max_log_scale,
             prm.t_max_shape_fraction,
-            prm.t_max_translation,
+            np.full(len(states), prm.t_max_translation),
         )
+
+    def _noise_factors(self, states: np.ndarray) -> np.ndarray:
+        """(n, 6, 6) Cholesky factors of the process noise at ``states`` (n, 6),
+        shaped like finger motion: rotation about each part's base joint,
+        scale, translation (the base of a part also moves when its parents
+        rotate), and a little shape jitter."""
+        assert self.model is not None
+        prm = self.params
+        lengths = np.array([p.length for p in self.model.parts])
+        rotation = np.asarray(prm.sigma_rotation)
+        # a part's base moves with every parent's rotation
+        parents_var = np.concatenate([[0.0], np.cumsum((lengths * rotation) ** 2)[:-1]])
+        covs = _shaped_covs(
+            states, rotation, prm.sigma_log_scale, prm.sigma_shape,
+            prm.sigma_translation**2 + parents_var,
+        )  # fmt: skip
+        return np.linalg.cholesky(covs)
 
     def _bend_offsets(self, t: float) -> list[np.ndarray | None]:
         """Per-part state change if the finger bends from its last estimate at
@@ -341,40 +358,26 @@ class FingerTracker:
         return [None, mid - states[1], dist - states[2]]
 
     def _dynamics(
-        self,
-        i: int,
-        state: np.ndarray,
-        offset: np.ndarray | None = None,
-        bend: np.ndarray | None = None,
+        self, factor: np.ndarray, offset: np.ndarray | None = None, bend: np.ndarray | None = None
     ) -> ConstantVelocity | MixtureDynamics:
-        """Process noise shaped like finger motion, linearised at ``state``:
-        rotation about the part's base joint, scale, translation (the base of a
-        part also moves when its parents rotate), and a little shape jitter.
-        The mean moves by the last estimated velocity, mixed with the measured
-        image motion ``offset`` (when there is one) and the ``bend``
-        hypothesis (``bend_prediction``; None: no motion for this part)."""
-        assert self.model is not None
+        """A part's motion model with process-noise factor ``factor``
+        (:meth:`_noise_factors`): the mean moves by the last estimated velocity,
+        mixed with the measured image motion ``offset`` (when there is one)
+        and the ``bend`` hypothesis (``bend_prediction``; None: no motion for
+        this part)."""
         prm = self.params
-        parents = self.model.parts[:i]
-        sig_t = np.sqrt(
-            prm.sigma_translation**2
-            + sum((p.length * prm.sigma_rotation[k]) ** 2 for k, p in enumerate(parents))
-        )
-        cov = _shaped_cov(
-            state, prm.sigma_rotation[i], prm.sigma_log_scale, prm.sigma_shape, sig_t**2
-        )
-        velocity = ConstantVelocity(cov=cov, damping=prm.velocity_damping)
+        velocity = ConstantVelocity(factor=factor, damping=prm.velocity_damping)
         # any predictor can be the right one: flow fails on textureless or
         # blurred parts, constant velocity at sudden starts and stops, and the
         # bend hypothesis covers the fast start of a press or release
         components: list[RandomWalk | ConstantVelocity] = [velocity]
         shares = [prm.prediction_shares[1]]
         if offset is not None:
-            components.insert(0, RandomWalk(factor=velocity.noise_factor, offset=offset))
+            components.insert(0, RandomWalk(factor=factor, offset=offset))
             shares.insert(0, prm.prediction_shares[0])
         if prm.bend_prediction:
             step = np.zeros(STATE_DIM) if bend is None else bend
-            components.append(RandomWalk(factor=velocity.noise_factor, offset=step))
+            components.append(RandomWalk(factor=factor, offset=step))
             shares.append(prm.prediction_shares[2])
         if len(components) == 1:
             return velocity
@@ -451,10 +454,13 @@ class FingerTracker:
         feats = lk.compute_features(frame, roi, self.skin)
         offsets = self._flow_offsets(frame) if self.params.use_flow else [None] * 3
         bends = self._bend_offsets(t) if self.params.bend_prediction else [None] * 3
+        estimates = np.array([b.estimate for b in self.engine.beliefs])
+        factors = self._noise_factors(estimates)
         for i, node in enumerate(self.engine.network.nodes):
-            node.dynamics = self._dynamics(i, self.engine.beliefs[i].estimate, offsets[i], bends[i])
-            if self.params.structured_t_max and isinstance(self.engine, SVMAP):
-                self.engine.set_t_max(i, self._t_max(i, self.engine.beliefs[i].estimate))
+            node.dynamics = self._dynamics(factors[i], offsets[i], bends[i])
+        if self.params.structured_t_max and isinstance(self.engine, SVMAP):
+            for i, t_max in enumerate(self._t_max(estimates)):
+                self.engine.set_t_max(i, t_max)
         result = self.engine.step(feats)
         self._last_t = t
         states = self._keep_in_bounds(result.estimates)
@@ -503,7 +509,7 @@ class FingerTracker:
         from: the finger's box plus one finger length (farther than it moves)."""
         assert self.model is not None and self.image_shape is not None
         states = self.states if states is None else states
-        ends = np.concatenate([apply_state(s, np.array([BASE_JOINT, END_JOINT])) for s in states])
+        ends = _part_ends(np.asarray(states)).reshape(-1, 2)
         x0, y0, x1, y1 = lk.roi_around(ends, 1.2 * self.finger_length + 24, self.image_shape)
         return (x0, y0, x1, y1), cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
 
@@ -516,11 +522,10 @@ class FingerTracker:
         assert self.engine is not None
         (x0, y0, x1, y1), prev = self.prev_gray
         gray = cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
-        origin = np.array([x0, y0], dtype=float)
-        u = np.linspace(0.0, 1.0, 5)[:, None] * np.array([[1.0, 0.0]])
-        states = [b.estimate for b in self.engine.beliefs]
-        pts = np.concatenate([apply_state(s, u) for s in states])
-        local = (pts - origin).astype(np.float32)
+        states = np.array([b.estimate for b in self.engine.beliefs])
+        # _FLOW_POINTS along each part's axis: p = t + u (a11, a21)
+        pts = states[:, None, 4:6] + _FLOW_POINTS[None, :, None] * states[:, None, [0, 2]]
+        local = (pts.reshape(-1, 2) - np.array([x0, y0], dtype=float)).astype(np.float32)
         prm = self.params
         lk_args = dict(
             winSize=(prm.flow_window, prm.flow_window),
@@ -532,30 +537,23 @@ class FingerTracker:
         if prm.flow_check:
             # forward-backward check: keep points that come back to where they started
             back, status_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev, new, None, **lk_args)
-            good &= (status_b[:, 0] == 1) & (np.linalg.norm(back[:, 0] - local, axis=1) < 2.0)
-        new = new[:, 0, :].astype(float)
-        flow = new - local
+            err = back[:, 0] - local
+            good &= (status_b[:, 0] == 1) & (err[:, 0] ** 2 + err[:, 1] ** 2 < 4.0)
         if good.sum() < 4:
             return [None] * 3
-        median = np.median(flow[good], axis=0)
-        flow[~good] = median  # unreliable points move with the finger as a whole
-        offsets: list[np.ndarray | None] = []
-        for i in range(len(states)):
-            seg = slice(5 * i, 5 * i + 5)
-            b, e = (
-                pts[seg][0] + flow[seg][:2].mean(axis=0),
-                pts[seg][-1] + flow[seg][-2:].mean(axis=0),
-            )
-            offsets.append(state_from_segment(b, e) - state_from_segment(pts[seg][0], pts[seg][-1]))
-        return offsets
+        flow = new[:, 0, :].astype(float) - local
+        flow[~good] = _median_rows(flow[good])  # unreliable points move with the finger
+        flow = flow.reshape(len(states), len(_FLOW_POINTS), 2)
+        # each part's axis moves with the mean flow of its two end points at either end
+        d_base = flow[:, :2].mean(axis=1)
+        d_axis = flow[:, -2:].mean(axis=1) - d_base
+        return list(_similarity_step(d_base, d_axis))
 
     def _predicted_points(self) -> np.ndarray:
         assert self.engine is not None
-        pts = []
-        for b in self.engine.beliefs:
-            s = b.estimate + (b.estimate - b.previous_estimate)
-            pts.append(apply_state(s, np.array([BASE_JOINT, END_JOINT])))
-        return np.concatenate(pts)
+        beliefs = self.engine.beliefs
+        states = np.array([b.estimate + (b.estimate - b.previous_estimate) for b in beliefs])
+        return _part_ends(states).reshape(-1, 2)
 
     def _adapt_skin(self, feats: lk.Features, states: list[np.ndarray], rate: float) -> None:
         assert self.model is not None
@@ -604,24 +602,55 @@ def warm_up(params: TrackerParams | None = None) -> float:
 # ---------------------------------------------------------------------------
 
 
-def _shaped_cov(
-    state: np.ndarray,
-    rotation_std: float,
+#: template points along a part's axis whose image motion predicts the part's
+_FLOW_POINTS = np.linspace(0.0, 1.0, 5)
+
+
+def _median_rows(a: np.ndarray) -> np.ndarray:
+    """``np.median(a, axis=0)`` of a small (n, d) array, at a tenth of its cost."""
+    s = np.sort(a, axis=0)
+    n = s.shape[0]
+    return (s[(n - 1) // 2] + s[n // 2]) / 2.0
+
+
+def _part_ends(states: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) base and end points (template (0, 0) and (1, 0)) of (n, 6) states."""
+    base = states[:, 4:6]
+    return np.stack([base, base + states[:, [0, 2]]], axis=1)
+
+
+def _similarity_step(d_base: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
+    """(n, 6) state change of parts whose base moves by ``d_base`` (n, 2) and
+    whose axis vector (base to end) changes by ``d_axis`` (n, 2): the change of
+    ``state_from_segment``, which is linear in the segment."""
+    dx, dy = d_axis[:, 0], d_axis[:, 1]
+    return np.stack([dx, -dy, dy, dx, d_base[:, 0], d_base[:, 1]], axis=1)
+
+
+def _shaped_covs(
+    states: np.ndarray,
+    rotation_std: np.ndarray,
     log_scale_std: float,
     shape_fraction: float,
-    translation_var: float,
+    translation_var: np.ndarray,
 ) -> np.ndarray:
-    """(6, 6) covariance of a part's state shaped like finger motion at
-    ``state``: rotation about its base joint (rad), log-scale, shape jitter
-    (fraction of the part's length) and translation (px^2)."""
-    m = state[:4]
-    rot = np.array([-m[2], -m[3], m[0], m[1], 0.0, 0.0])  # d/dphi of R(phi) M
-    scale = np.array([m[0], m[1], m[2], m[3], 0.0, 0.0])
-    length = float(np.hypot(m[0], m[2]))
+    """(n, 6, 6) covariances of part states (n, 6) shaped like finger motion:
+    rotation about each part's base joint (std per part, rad), log-scale,
+    shape jitter (fraction of the part's length) and translation (variance
+    per part, px^2)."""
+    m = states[:, :4]
+    zero = np.zeros(len(states))
+    # d/dphi of R(phi) M, and d/dlog(s) of s M
+    rot = np.stack([-m[:, 2], -m[:, 3], m[:, 0], m[:, 1], zero, zero], axis=1)
+    scale = np.concatenate([m, np.zeros((len(states), 2))], axis=1)
+    shape_var = (shape_fraction * np.hypot(m[:, 0], m[:, 2])) ** 2
+    diag = np.concatenate(
+        [np.repeat(shape_var[:, None], 4, 1), np.repeat(translation_var[:, None], 2, 1)], 1
+    )
     return (
-        rotation_std**2 * np.outer(rot, rot)
-        + log_scale_std**2 * np.outer(scale, scale)
-        + np.diag([(shape_fraction * length) ** 2] * 4 + [translation_var] * 2)
+        (rotation_std**2)[:, None, None] * rot[:, :, None] * rot[:, None, :]
+        + log_scale_std**2 * scale[:, :, None] * scale[:, None, :]
+        + diag[:, :, None] * np.eye(6)
     )
 
 

@@ -8,6 +8,7 @@ likelihood callback receives the frame's observation object untouched.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -54,11 +55,14 @@ def _noise_factor(
         )
     if factor is not None:
         f = np.asarray(factor, dtype=float)
-        if f.ndim != 2 or f.shape[0] != f.shape[1] or np.any(np.triu(f, 1)):
+        if f.ndim != 2 or f.shape[0] != f.shape[1]:
             raise ValueError("factor must be a lower-triangular (d, d) matrix")
-        if not np.all(np.diag(f) > 0):
+        upper, lower = _off_diagonal(f.shape[0])
+        if np.any(f[upper]):
+            raise ValueError("factor must be a lower-triangular (d, d) matrix")
+        if not np.all(f.diagonal() > 0):
             raise ValueError("factor must have a positive diagonal")
-        return f, bool(np.count_nonzero(f - np.diag(np.diag(f))) == 0)
+        return f, not np.any(f[lower])
     if sigma is not None:
         return np.diag(_positive_vector(sigma, "sigma")), True
     cov = np.asarray(cov, dtype=float)
@@ -73,6 +77,13 @@ def _noise_factor(
         return np.linalg.cholesky(cov), False
     except np.linalg.LinAlgError:
         raise ValueError("cov must be positive definite") from None
+
+
+@functools.cache
+def _off_diagonal(d: int) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """Indices of the strictly upper and strictly lower triangles of (d, d)."""
+    upper = np.triu_indices(d, 1)
+    return upper, (upper[1], upper[0])
 
 
 class _GaussianNoise:
@@ -117,7 +128,8 @@ class RandomWalk(_GaussianNoise):
 class ConstantVelocity(_GaussianNoise):
     """Constant velocity: f(x) = x + damping * v, with v the node's last
     estimated velocity (difference of its last two MAP/mean estimates);
-    noise std ``sigma`` (d,) or covariance ``cov`` (d, d).
+    noise std ``sigma`` (d,), covariance ``cov`` (d, d) or its lower
+    Cholesky ``factor`` (d, d).
 
     Keeping the velocity in the estimate rather than in the state leaves the
     state dimension unchanged, so potentials and likelihoods see only the pose.
@@ -128,8 +140,9 @@ class ConstantVelocity(_GaussianNoise):
         sigma: Sequence[float] | np.ndarray | None = None,
         damping: float = 1.0,
         cov: np.ndarray | None = None,
+        factor: np.ndarray | None = None,
     ) -> None:
-        self._init_noise(sigma, cov)
+        self._init_noise(sigma, cov, factor)
         if not 0.0 <= damping <= 1.0:
             raise ValueError(f"damping must be in [0, 1], got {damping}")
         self.damping = float(damping)

@@ -117,7 +117,7 @@ def test_likelihood_peaks_on_a_planted_bar():
 
 
 @pytest.mark.parametrize("shape", [(2, 2), (3, 7), (61, 83)])
-def test_feature_maps_match_opencv(shape):
+def test_feature_maps_match_twin(shape):
     rng = np.random.default_rng(4)
     ycrcb = rng.integers(0, 256, size=shape + (3,), dtype=np.uint8)
     lut = rng.random((256, 256)).astype(np.float32)
