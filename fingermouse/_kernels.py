@@ -31,7 +31,12 @@ import math
 import numba as nb
 import numpy as np
 
-from svmap._kernels import kde_log_sum
+from svmap._kernels import (
+    forest_max_product,
+    gaussian_mean_field,
+    kde_log_sum,
+    normalize_log_weights,
+)
 
 # fast-math without the no-inf/no-nan assumptions (impossible states are -inf)
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
@@ -412,6 +417,48 @@ def feature_maps_ref(ycrcb, lut):
 # ---------------------------------------------------------------------------
 
 
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _score_part(
+    i, x, k_n, parts, maps, x0, y0, g_half, weights, ref_length, shape_sigma, st, ws, idx, out
+):
+    """Log-likelihood ``out[:k_n]`` of part i's states ``x`` (>= k_n, 6); NaN
+    counts as impossible. ``parts`` is the packed template (offsets, edge_q,
+    edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond); ``weights``
+    (w_edge, w_colour, w_app, w_tip); st, ws, idx are scratch space."""
+    offsets, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond = parts
+    e0, e1 = offsets[i, 0], offsets[i + 1, 0]
+    s0, s1 = offsets[i, 1], offsets[i + 1, 1]
+    i0, i1 = offsets[i, 2], offsets[i + 1, 2]
+    o0, o1 = offsets[i, 3], offsets[i + 1, 3]
+    a0, a1 = offsets[i, 4], offsets[i + 1, 4]
+    for k in range(k_n):
+        for a in range(6):
+            st[a, k] = x[k, a]
+        st[4, k] -= x0
+        st[5, k] -= y0
+    _likelihood_batch(
+        st, k_n, edge_q[e0:e1], edge_side[e0:e1], side_t[s0:s1], in_q[i0:i1], out_q[o0:o1],
+        app_q[a0:a1], app_ref[a0:a1], maps, g_half, weights[0], weights[1], weights[2],
+        weights[3], n_beyond[i], ref_length[i], shape_sigma, ws, idx, out,
+    )  # fmt: skip
+    for k in range(k_n):
+        if math.isnan(out[k]):
+            out[k] = -np.inf
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _prior_log(x, whiten, centres_t, log_w, log_norm, z, ones, terms):
+    """log p(x) of a kernel-density prior in whitened coordinates (see
+    ``svmap.AnnealingProblem``) at one state x (d,)."""
+    d = x.shape[0]
+    for a in range(d):
+        acc = 0.0
+        for b in range(d):
+            acc += whiten[a, b] * x[b]
+        z[a] = acc
+    return log_norm + kde_log_sum(z, centres_t, log_w, ones, terms)
+
+
 @nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
 def anneal_parts(
     mu0,
@@ -424,47 +471,84 @@ def anneal_parts(
     sweeps,
     draws,
     antithetic,
+    particles,
+    unconstrained_sweeps,
     edge_nodes,
     edge_a,
     edge_b,
     edge_c,
-    offsets,
-    edge_q,
-    edge_side,
-    side_t,
-    in_q,
-    out_q,
-    app_q,
-    app_ref,
-    n_beyond,
+    forest,
+    parts,
     ref_length,
     maps,
     x0,
     y0,
     g_half,
-    w_edge,
-    w_colour,
-    w_app,
-    w_tip,
+    weights,
     shape_sigma,
 ):
-    """SV-MAP's annealing loop (``svmap.SVMAP._anneal``) for n finger parts.
+    """SV-MAP's steps 2 and 3 (``svmap.SVMAP``) for n finger parts in one call.
 
-    The first ten arguments are the fields of ``svmap.AnnealingProblem``.
+    The first ten arguments and ``particles`` (n, K, d) are the fields of
+    ``svmap.AnnealingProblem``. With K > 0 the particles' likelihoods are
+    evaluated, ``unconstrained_sweeps`` mean-field sweeps weight them, and the
+    annealing starts at their max-product joint MAP (``forest`` is
+    ``MarkovNetwork.forest_order()``); with K = 0 it starts at ``mu0``.
     Potentials: edge e joins nodes ``edge_nodes[e] = (i, j)`` with
     ``log psi = -edge_c[e] |A_e0 x_i + b_e0 - A_e1 x_j - b_e1|^2`` where
     ``edge_a[e, s]`` (r, d) and ``edge_b[e, s]`` (r,) are side s's joint-point map.
-    Part p's template points are rows ``offsets[p, c] : offsets[p + 1, c]`` of
-    ``edge_q`` / ``edge_side`` (c = 0), ``side_t`` (1), ``in_q`` (2),
-    ``out_q`` (3) and ``app_q`` / ``app_ref`` (4).
+    ``parts``: the packed templates (``fingermouse.likelihood.PackedParts``);
+    ``weights``: w_edge, w_colour, w_app, w_tip.
 
     Returns mu (n, d), last samples (n, K, d), their log weights (n, K),
-    updated (n,) and the means after every sweep (S + 1, n, d).
+    updated (n,), the means after every sweep (S + 1, n, d) (the first row is
+    the start), the particles' log weights (n, K) and the log-likelihood at
+    each final mean (n,).
     """
     n, d = mu0.shape
     n_sweeps, _, h_n, _ = draws.shape
     k_n = 2 * h_n if antithetic else h_n
+    k_p = particles.shape[1]
+    k_max = max(k_n, k_p, 1)
+    z = np.empty(d)
+    ones = np.ones(d)
+    terms = np.empty(prior_centres.shape[1])
+    centres_t = np.empty((n, d, prior_centres.shape[1]))
+    for i in range(n):
+        centres_t[i] = prior_centres[i].T
+    offsets = parts[0]
+    max_sides = 0
+    for i in range(n):
+        max_sides = max(max_sides, offsets[i + 1, 1] - offsets[i, 1])
+    st = np.empty((6, k_max))  # states as rows, translation relative to the ROI
+    ws = np.empty((_WS_ROWS + 2 * max_sides, k_max))
+    idx = np.empty(k_max, np.uint64)
+    ll = np.empty(k_max)
+    # step 2 and the start: the unconstrained particle sets
     mu = mu0.copy()
+    particle_lw = np.empty((n, k_p))
+    if k_p > 0:
+        ll_p = np.empty((n, k_p))
+        unary = np.empty((n, k_p))
+        for i in range(n):
+            _score_part(
+                i, particles[i], k_p, parts, maps, x0, y0, g_half, weights, ref_length,
+                shape_sigma, st, ws, idx, ll,
+            )  # fmt: skip
+            for k in range(k_p):
+                ll_p[i, k] = ll[k]
+                unary[i, k] = ll[k] + _prior_log(
+                    particles[i, k], prior_whiten[i], centres_t[i], prior_log_w[i],
+                    prior_log_norm[i], z, ones, terms,
+                )  # fmt: skip
+            particle_lw[i] = normalize_log_weights(ll_p[i])
+        gaussian_mean_field(
+            particles, ll_p, particle_lw, edge_nodes, edge_a, edge_b, edge_c, unconstrained_sweeps
+        )
+        best = forest_max_product(particles, unary, forest, edge_a, edge_b, edge_c)
+        for i in range(n):
+            mu[i] = particles[i, best[i]]
+    # step 3: anneal
     last_x = np.zeros((n, k_n, d))
     last_lw = np.full((n, k_n), -math.log(k_n))
     updated = np.zeros(n, np.bool_)
@@ -472,20 +556,7 @@ def anneal_parts(
     trace[0] = mu
     x = np.empty((k_n, d))
     lw = np.empty(k_n)
-    z = np.empty(d)
-    ones = np.ones(d)
-    terms = np.empty(prior_centres.shape[1])
-    centres_t = np.empty((n, d, prior_centres.shape[1]))
-    for i in range(n):
-        centres_t[i] = prior_centres[i].T
     factor = np.empty((d, d))
-    st = np.empty((6, k_n))  # the samples as rows, translation relative to the ROI
-    ll = np.empty(k_n)
-    max_sides = 0
-    for i in range(n):
-        max_sides = max(max_sides, offsets[i + 1, 1] - offsets[i, 1])
-    ws = np.empty((_WS_ROWS + 2 * max_sides, k_n))
-    idx = np.empty(k_n, np.uint64)
     r_n = edge_b.shape[2]
     other_p = np.empty(r_n)
     s = 0
@@ -506,32 +577,15 @@ def anneal_parts(
                         if antithetic:
                             x[h_n + hh, a] = mu[i, a] - acc
                 # likelihood x predicted prior
-                e0, e1 = offsets[i, 0], offsets[i + 1, 0]
-                s0, s1 = offsets[i, 1], offsets[i + 1, 1]
-                i0, i1 = offsets[i, 2], offsets[i + 1, 2]
-                o0, o1 = offsets[i, 3], offsets[i + 1, 3]
-                a0, a1 = offsets[i, 4], offsets[i + 1, 4]
-                for k in range(k_n):
-                    for a in range(6):
-                        st[a, k] = x[k, a]
-                    st[4, k] -= x0
-                    st[5, k] -= y0
-                _likelihood_batch(
-                    st, k_n, edge_q[e0:e1], edge_side[e0:e1], side_t[s0:s1], in_q[i0:i1],
-                    out_q[o0:o1], app_q[a0:a1], app_ref[a0:a1], maps, g_half, w_edge, w_colour,
-                    w_app, w_tip, n_beyond[i], ref_length[i], shape_sigma, ws, idx, ll,
+                _score_part(
+                    i, x, k_n, parts, maps, x0, y0, g_half, weights, ref_length, shape_sigma,
+                    st, ws, idx, ll,
                 )  # fmt: skip
                 for k in range(k_n):
-                    for a in range(d):
-                        acc = 0.0
-                        for b in range(d):
-                            acc += prior_whiten[i, a, b] * x[k, b]
-                        z[a] = acc
-                    lw[k] = (
-                        ll[k]
-                        + prior_log_norm[i]
-                        + kde_log_sum(z, centres_t[i], prior_log_w[i], ones, terms)
-                    )
+                    lw[k] = ll[k] + _prior_log(
+                        x[k], prior_whiten[i], centres_t[i], prior_log_w[i], prior_log_norm[i],
+                        z, ones, terms,
+                    )  # fmt: skip
                 # E log psi over each neighbour's N(mu_j, diag(T_max / m))
                 for e in range(edge_nodes.shape[0]):
                     if edge_nodes[e, 0] == i:
@@ -580,7 +634,14 @@ def anneal_parts(
                 updated[i] = True
             trace[s + 1] = mu
             s += 1
-    return mu, last_x, last_lw, updated, trace
+    final_ll = np.empty(n)
+    for i in range(n):
+        _score_part(
+            i, mu[i : i + 1], 1, parts, maps, x0, y0, g_half, weights, ref_length, shape_sigma,
+            st, ws, idx, ll,
+        )  # fmt: skip
+        final_ll[i] = ll[0]
+    return mu, last_x, last_lw, updated, trace, particle_lw, final_ll
 
 
 def anneal_parts_ref(
@@ -594,36 +655,58 @@ def anneal_parts_ref(
     sweeps,
     draws,
     antithetic,
+    particles,
+    unconstrained_sweeps,
     edge_nodes,
     edge_a,
     edge_b,
     edge_c,
-    offsets,
-    edge_q,
-    edge_side,
-    side_t,
-    in_q,
-    out_q,
-    app_q,
-    app_ref,
-    n_beyond,
+    forest,
+    parts,
     ref_length,
     maps,
     x0,
     y0,
     g_half,
-    w_edge,
-    w_colour,
-    w_app,
-    w_tip,
+    weights,
     shape_sigma,
 ):
     """NumPy twin of :func:`anneal_parts`."""
-    from svmap._kernels import kde_logpdf_ref
+    from svmap._kernels import (
+        forest_max_product_ref,
+        gaussian_mean_field_ref,
+        kde_logpdf_ref,
+        normalize_log_weights_ref,
+    )
 
+    offsets, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond = parts
     n, d = mu0.shape
-    k_n = draws.shape[2] * (2 if antithetic else 1)
+
+    def score(i, x):
+        rows = [slice(offsets[i, c], offsets[i + 1, c]) for c in range(5)]
+        out = part_log_likelihood_ref(
+            x, edge_q[rows[0]], edge_side[rows[0]], side_t[rows[1]], in_q[rows[2]],
+            out_q[rows[3]], app_q[rows[4]], app_ref[rows[4]], maps, x0, y0, g_half,
+            *weights, n_beyond[i], ref_length[i], shape_sigma,
+        )  # fmt: skip
+        return np.where(np.isnan(out), -np.inf, out)
+
+    def prior(i, x):
+        white = kde_logpdf_ref(x @ prior_whiten[i].T, prior_centres[i], prior_log_w[i], np.ones(d))
+        return white + prior_log_norm[i] + 0.5 * d * np.log(2 * np.pi)
+
     mu = mu0.copy()
+    particle_lw = np.empty(particles.shape[:2])
+    if particles.shape[1] > 0:
+        ll_p = np.array([score(i, particles[i]) for i in range(n)])
+        unary = np.array([ll_p[i] + prior(i, particles[i]) for i in range(n)])
+        particle_lw = np.array([normalize_log_weights_ref(v) for v in ll_p])
+        gaussian_mean_field_ref(
+            particles, ll_p, particle_lw, edge_nodes, edge_a, edge_b, edge_c, unconstrained_sweeps
+        )
+        best = forest_max_product_ref(particles, unary, forest, edge_a, edge_b, edge_c)
+        mu = np.array([particles[i, best[i]] for i in range(n)])
+    k_n = draws.shape[2] * (2 if antithetic else 1)
     last_x = np.zeros((n, k_n, d))
     last_lw = np.full((n, k_n), -np.log(k_n))
     updated = np.zeros(n, bool)
@@ -635,16 +718,7 @@ def anneal_parts_ref(
                 e = draws[s, i]
                 e = np.concatenate([e, -e]) if antithetic else e
                 x = mu[i] + e @ (t_factor[i] / np.sqrt(m)).T
-                rows = [slice(offsets[i, c], offsets[i + 1, c]) for c in range(5)]
-                lw = part_log_likelihood_ref(
-                    x, edge_q[rows[0]], edge_side[rows[0]], side_t[rows[1]], in_q[rows[2]],
-                    out_q[rows[3]], app_q[rows[4]], app_ref[rows[4]], maps, x0, y0, g_half,
-                    w_edge, w_colour, w_app, w_tip, n_beyond[i], ref_length[i], shape_sigma,
-                )  # fmt: skip
-                lw = lw + kde_logpdf_ref(
-                    x @ prior_whiten[i].T, prior_centres[i], prior_log_w[i], np.ones(d)
-                )
-                lw = lw + prior_log_norm[i] + 0.5 * d * np.log(2 * np.pi)
+                lw = score(i, x) + prior(i, x)
                 for ed, (a, b) in enumerate(edge_nodes):
                     if i not in (a, b):
                         continue
@@ -661,4 +735,5 @@ def anneal_parts_ref(
                 last_x[i], last_lw[i], updated[i] = x, lw, True
             trace.append(mu.copy())
             s += 1
-    return mu, last_x, last_lw, updated, np.array(trace)
+    final_ll = np.array([score(i, mu[i : i + 1])[0] for i in range(n)])
+    return mu, last_x, last_lw, updated, np.array(trace), particle_lw, final_ll

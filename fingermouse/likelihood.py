@@ -267,6 +267,13 @@ class PackedParts:
     app_ref: np.ndarray
     n_beyond: np.ndarray  # (n,) int64
 
+    def as_tuple(self) -> tuple:
+        """The fields in the order the kernels take them."""
+        return (
+            self.offsets, self.edge_q, self.edge_side, self.side_t, self.in_q, self.out_q,
+            self.app_q, self.app_ref, self.n_beyond,
+        )  # fmt: skip
+
     @classmethod
     def pack(cls, points: list[PartSamplePoints], app_refs: list[np.ndarray]) -> PackedParts:
         fields_ = [(p.edge_q, p.side_t, p.in_q, p.out_q, p.app_q) for p in points]
@@ -295,26 +302,36 @@ def anneal_parts(
     problem,
     features: Features,
     parts: PackedParts,
-    edges: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    network_arrays: tuple,
     g_half: float,
     ref_lengths: np.ndarray,
     params: LikelihoodParams,
     kernel=_kernels.anneal_parts,
 ):
     """Run SV-MAP's annealing stage (``svmap.AnnealingProblem``) for the finger's
-    parts in one kernel call; returns an ``svmap.AnnealingResult``.
+    parts in one kernel call, and step 2 too when the problem carries the
+    particles; returns an ``svmap.AnnealingResult``. ``network_arrays`` is
+    ``(edges, forest)``: ``MarkovNetwork.gaussian_edge_arrays()`` and
+    ``MarkovNetwork.forest_order()``.
     ``kernel=fingermouse._kernels.anneal_parts_ref`` runs the NumPy twin."""
     from svmap.inference import AnnealingResult
 
     p = problem
+    edges, forest = network_arrays
+    particles = p.particles
+    if particles is None:
+        particles = np.zeros((p.mu.shape[0], 0, p.mu.shape[1]))
     out = kernel(
         p.mu, p.prior_centres, p.prior_log_w, p.prior_whiten, p.prior_log_norm,
         p.t_factor, p.t_diag, p.sweeps, p.draws, p.antithetic,
-        *edges,
-        parts.offsets, parts.edge_q, parts.edge_side, parts.side_t, parts.in_q, parts.out_q,
-        parts.app_q, parts.app_ref, parts.n_beyond, np.asarray(ref_lengths, dtype=float),
+        particles, int(p.unconstrained_iterations), *edges, forest, parts.as_tuple(),
+        np.asarray(ref_lengths, dtype=float),
         features.maps, float(features.x0), float(features.y0), float(g_half),
-        params.w_edge, params.w_colour, params.w_app, params.w_tip,
+        (params.w_edge, params.w_colour, params.w_app, params.w_tip),
         np.asarray(params.shape_sigma, dtype=float),
     )  # fmt: skip
-    return AnnealingResult(*out)
+    mu, samples, log_w, updated, trace, particle_log_w, final_ll = out
+    return AnnealingResult(
+        mu, samples, log_w, updated, trace,
+        particle_log_w if p.particles is not None else None, final_ll,
+    )  # fmt: skip

@@ -83,8 +83,9 @@ class TrackerParams:
     flow_check: bool = True
     #: which particle sets SV-MAP carries to the next frame (see svmap.SVMAP)
     carry: str = "annealed"
-    #: run SV-MAP's annealing stage in one numba kernel (the same result as
-    #: svmap's loop for the same draws, several times faster)
+    #: run SV-MAP's steps 2 and 3 (unconstrained mean field, max-product start,
+    #: annealing) in one numba kernel (the same result as svmap's loops for
+    #: the same draws, several times faster)
     fused: bool = True
     #: SV-MAP T_max (variances): translation px^2, matrix entries as (fraction of length)^2
     t_max_translation: float = 8.0
@@ -297,6 +298,7 @@ class FingerTracker:
                 unconstrained_iterations=prm.unconstrained_sweeps,
                 carry=prm.carry,
                 annealer=self._fused_annealer(net) if prm.fused else None,
+                fused_unconstrained=prm.fused,
             )
         if prm.method == "mfmc":
             return MFMC(net, self.rng, n_samples=prm.n_samples)
@@ -400,14 +402,14 @@ class FingerTracker:
 
     def _fused_annealer(self, net: MarkovNetwork):
         """SV-MAP's annealing stage in one kernel call (``svmap.SVMAP(annealer=)``)."""
-        edges = net.gaussian_edge_arrays()
+        arrays = (net.gaussian_edge_arrays(), net.forest_order())
         parts = lk.PackedParts.pack(self.sample_points, self.app_ref)
 
         def anneal(problem, feats: lk.Features):
             assert self.model is not None
             lengths = np.array([p.length * self.hand_scale for p in self.model.parts])
             return lk.anneal_parts(
-                problem, feats, parts, edges, self.g_half, lengths, self.params.likelihood
+                problem, feats, parts, arrays, self.g_half, lengths, self.params.likelihood
             )
 
         return anneal

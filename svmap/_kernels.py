@@ -318,3 +318,170 @@ def gaussian_rbf_expected_log_gaussian_ref(
     mean = a_other @ other_mean + b_other
     trace = np.sum(a_other**2 * other_var[None, :])
     return gaussian_rbf_expected_log_ref(x, a, b, mean, trace, inv_two_sigma2)
+
+
+# ---------------------------------------------------------------------------
+# Mean field and max-product on networks of Gaussian joint potentials
+# (edges as arrays: svmap.model.MarkovNetwork.gaussian_edge_arrays)
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def _edge_end(edge_nodes, e, i):
+    """(side of node i on edge e, the other node), or (-1, -1) if i is not on it."""
+    if edge_nodes[e, 0] == i:
+        return 0, edge_nodes[e, 1]
+    if edge_nodes[e, 1] == i:
+        return 1, edge_nodes[e, 0]
+    return -1, -1
+
+
+@nb.njit(cache=True)
+def gaussian_mean_field(particles, log_lik, log_w, edge_nodes, edge_a, edge_b, edge_c, sweeps):
+    """``sweeps`` Gauss-Seidel sweeps of the mean-field fixed point on weighted
+    particle sets, in place on ``log_w`` (n, K):
+    ``log w_i = normalise(log_lik_i + sum_j E_{Q_j}[log psi_ij])``, where for a
+    Gaussian joint potential ``E_{Q_j}[log psi] = -c (|A x_i + b - m_j|^2 + tr C_j)``
+    with m_j, C_j the weighted mean and covariance of node j's joint points
+    (what ``svmap.SVMAP`` does with GaussianJointPotential edges).
+    particles (n, K, d); edges as in :func:`forest_max_product`."""
+    n, k_n, d = particles.shape
+    r_n = edge_b.shape[2]
+    total = np.empty(k_n)
+    mean = np.empty(r_n)
+    for _ in range(sweeps):
+        for i in range(n):
+            for k in range(k_n):
+                total[k] = log_lik[i, k]
+            for e in range(edge_nodes.shape[0]):
+                side, j = _edge_end(edge_nodes, e, i)
+                if side < 0:
+                    continue
+                o = 1 - side
+                mean[:] = 0.0
+                for m in range(k_n):
+                    w = math.exp(log_w[j, m])
+                    for r in range(r_n):
+                        p = edge_b[e, o, r]
+                        for b in range(d):
+                            p += edge_a[e, o, r, b] * particles[j, m, b]
+                        mean[r] += w * p
+                trace = 0.0
+                for m in range(k_n):
+                    w = math.exp(log_w[j, m])
+                    for r in range(r_n):
+                        p = edge_b[e, o, r]
+                        for b in range(d):
+                            p += edge_a[e, o, r, b] * particles[j, m, b]
+                        trace += w * (p - mean[r]) ** 2
+                for k in range(k_n):
+                    s = trace
+                    for r in range(r_n):
+                        p = edge_b[e, side, r]
+                        for b in range(d):
+                            p += edge_a[e, side, r, b] * particles[i, k, b]
+                        s += (p - mean[r]) ** 2
+                    total[k] -= edge_c[e] * s
+            log_w[i] = normalize_log_weights(total)
+
+
+def gaussian_mean_field_ref(particles, log_lik, log_w, edge_nodes, edge_a, edge_b, edge_c, sweeps):
+    """NumPy twin of :func:`gaussian_mean_field` (in place on log_w)."""
+    for _ in range(sweeps):
+        for i in range(particles.shape[0]):
+            total = log_lik[i].copy()
+            for e, (a, b) in enumerate(edge_nodes):
+                if i not in (a, b):
+                    continue
+                side, j = (0, b) if a == i else (1, a)
+                p_j = particles[j] @ edge_a[e, 1 - side].T + edge_b[e, 1 - side]
+                w = np.exp(log_w[j])
+                mean = w @ p_j
+                trace = np.sum(w[:, None] * (p_j - mean) ** 2)
+                p_i = particles[i] @ edge_a[e, side].T + edge_b[e, side]
+                total -= edge_c[e] * (np.sum((p_i - mean) ** 2, axis=1) + trace)
+            log_w[i] = normalize_log_weights_ref(total)
+
+
+@nb.njit(cache=True)
+def forest_max_product(particles, unary, forest, edge_a, edge_b, edge_c):
+    """Joint MAP over discrete candidates on a forest: one particle index per
+    node (n,) maximising ``sum_i unary_i[k_i] + sum_edges log psi`` for Gaussian
+    joint potentials ``log psi = -c |A_0 x_0 + b_0 - A_1 x_1 - b_1|^2``.
+    particles (n, K, d); unary (n, K) (NaN counts as -inf); ``forest`` the
+    tuple of ``MarkovNetwork.forest_order()``; edge maps ``edge_a`` (E, 2, r, d),
+    ``edge_b`` (E, 2, r), ``edge_c`` (E,) with index 1 the side. Exact:
+    max-product from the leaves to the roots and back; ties go to the lowest
+    index (as ``svmap.inference.particle_max_product``)."""
+    order, parent, parent_edge, parent_side = forest
+    n, k_n, d = particles.shape
+    r_n = edge_b.shape[2]
+    belief = np.empty((n, k_n))
+    for i in range(n):
+        for k in range(k_n):
+            v = unary[i, k]
+            belief[i, k] = -np.inf if math.isnan(v) else v
+    choice = np.zeros((n, k_n), np.int64)  # child's best index per parent index
+    p_par = np.empty((k_n, r_n))
+    p_chi = np.empty((k_n, r_n))
+    for idx in range(n - 1, -1, -1):
+        c = order[idx]
+        p = parent[c]
+        if p < 0:
+            continue
+        e, sp = parent_edge[c], parent_side[c]
+        for k in range(k_n):
+            for r in range(r_n):
+                a = edge_b[e, sp, r]
+                b = edge_b[e, 1 - sp, r]
+                for j in range(d):
+                    a += edge_a[e, sp, r, j] * particles[p, k, j]
+                    b += edge_a[e, 1 - sp, r, j] * particles[c, k, j]
+                p_par[k, r] = a
+                p_chi[k, r] = b
+        for kp in range(k_n):
+            best = -np.inf
+            arg = 0
+            for kc in range(k_n):
+                s = 0.0
+                for r in range(r_n):
+                    s += (p_par[kp, r] - p_chi[kc, r]) ** 2
+                v = belief[c, kc] - edge_c[e] * s
+                if v > best:
+                    best = v
+                    arg = kc
+            choice[c, kp] = arg
+            belief[p, kp] += best
+    out = np.zeros(n, np.int64)
+    for idx in range(n):
+        c = order[idx]
+        if parent[c] < 0:
+            best = -np.inf
+            for k in range(k_n):
+                if belief[c, k] > best:
+                    best = belief[c, k]
+                    out[c] = k
+        else:
+            out[c] = choice[c, out[parent[c]]]
+    return out
+
+
+def forest_max_product_ref(particles, unary, forest, edge_a, edge_b, edge_c):
+    """NumPy twin of :func:`forest_max_product`."""
+    order, parent, parent_edge, parent_side = forest
+    belief = np.where(np.isnan(unary), -np.inf, unary).astype(float)
+    choice = {}
+    for c in order[::-1]:
+        p = parent[c]
+        if p < 0:
+            continue
+        e, sp = parent_edge[c], parent_side[c]
+        p_par = particles[p] @ edge_a[e, sp].T + edge_b[e, sp]
+        p_chi = particles[c] @ edge_a[e, 1 - sp].T + edge_b[e, 1 - sp]
+        table = -edge_c[e] * np.sum((p_par[:, None] - p_chi[None]) ** 2, axis=2) + belief[c]
+        choice[c] = np.argmax(table, axis=1)
+        belief[p] = belief[p] + np.max(table, axis=1)
+    out = np.zeros(len(order), np.int64)
+    for c in order:
+        out[c] = np.argmax(belief[c]) if parent[c] < 0 else choice[c][out[parent[c]]]
+    return out

@@ -96,6 +96,12 @@ class AnnealingProblem:
         Standard normal draws per sweep and node; with ``antithetic`` the
         samples are mu +/- F e (K = 2H), else mu + F e (K = H).
     antithetic : bool
+    particles : (n, K, d) ndarray or None
+        With ``SVMAP(fused_unconstrained=True)``: the samples of the predicted
+        priors; the annealer then also runs step 2 on them (their likelihoods,
+        ``unconstrained_iterations`` mean-field sweeps) and starts the
+        annealing at their max-product joint MAP, ignoring ``mu``.
+    unconstrained_iterations : int
     """
 
     mu: np.ndarray
@@ -108,6 +114,8 @@ class AnnealingProblem:
     sweeps: np.ndarray
     draws: np.ndarray
     antithetic: bool
+    particles: np.ndarray | None = None
+    unconstrained_iterations: int = 0
 
 
 @dataclass(frozen=True)
@@ -115,13 +123,18 @@ class AnnealingResult:
     """What an annealer returns: final means (n, d), each node's last weighted
     samples (n, K, d) and log weights (n, K), whether each node was updated at
     all (n,) (a node whose samples all had zero weight keeps its start), and the
-    means after every sweep (S + 1, n, d)."""
+    means after every sweep (S + 1, n, d) (the first row is the start). When
+    the annealer also ran step 2 (``AnnealingProblem.particles``), the
+    particles' mean-field log weights (n, K); it may also give each node's
+    log-likelihood at its final mean (n,), which saves evaluating it again."""
 
     mu: np.ndarray
     samples: np.ndarray
     log_w: np.ndarray
     updated: np.ndarray
     trace: np.ndarray
+    particle_log_w: np.ndarray | None = None
+    log_likelihood: np.ndarray | None = None
 
 
 #: ``annealer(problem, observation) -> AnnealingResult``
@@ -276,6 +289,7 @@ class _SequentialInference:
         log_w: list[np.ndarray],
         estimates: list[np.ndarray],
         observation: Any,
+        log_likelihoods: np.ndarray | None = None,
     ) -> FrameResult:
         for i, b in enumerate(self.beliefs):
             b.previous_estimate = b.estimate
@@ -283,9 +297,15 @@ class _SequentialInference:
             b.particles = particles[i]
             b.log_weights = log_w[i]
         self.frame += 1
-        ll = np.array(
-            [self._log_likelihood(i, e[None, :], observation)[0] for i, e in enumerate(estimates)]
-        )
+        if log_likelihoods is not None:  # already known (a fused annealer's)
+            ll = np.asarray(log_likelihoods, dtype=float)
+        else:
+            ll = np.array(
+                [
+                    self._log_likelihood(i, e[None, :], observation)[0]
+                    for i, e in enumerate(estimates)
+                ]
+            )
         ess = np.array([_kernels.effective_sample_size(w) for w in log_w])
         return FrameResult([e.copy() for e in estimates], ll, ess)
 
@@ -407,6 +427,7 @@ class SVMAP(_SequentialInference):
         carry: str = "unconstrained",
         resampling: str = "systematic",
         annealer: Annealer | None = None,
+        fused_unconstrained: bool = False,
     ) -> None:
         super().__init__(network, rng, n_samples, resampling)
         #: optional fused kernel for the annealing stage (same result as the
@@ -414,6 +435,10 @@ class SVMAP(_SequentialInference):
         self.annealer = annealer
         if annealer is not None and len({node.dim for node in network.nodes}) != 1:
             raise ValueError("a fused annealer needs nodes of equal dimension")
+        #: the annealer also runs step 2 and the max-product start
+        self.fused_unconstrained = bool(fused_unconstrained)
+        if self.fused_unconstrained and (annealer is None or init != "max_product"):
+            raise ValueError("fused_unconstrained needs an annealer and init='max_product'")
         if len(t_max) != len(network):
             raise ValueError("t_max needs one (d_i,) vector per node")
         self.t_max: list[np.ndarray] = []
@@ -505,6 +530,11 @@ class SVMAP(_SequentialInference):
 
         # 2. unconstrained mean field on samples of the predicted priors
         particles = [self._sample_prior(i, centres[i]) for i in range(n)]
+        if self.fused_unconstrained:  # steps 2 and 3 in the annealer's one call
+            mu, last, log_w, ll = self._anneal_fused(
+                None, centres, whitened, self._annealing_draws(), particles, None, observation
+            )
+            return self._finish(*self._carried(particles, log_w, last), mu, observation, ll)
         log_lik = [self._log_likelihood(i, particles[i], observation) for i in range(n)]
         log_w = [_kernels.normalize_log_weights(ll) for ll in log_lik]
         for _ in range(self.unconstrained_iterations):
@@ -527,22 +557,36 @@ class SVMAP(_SequentialInference):
 
         # 3. anneal: Sigma_m = T_max / m
         draws = self._annealing_draws()
+        ll = None
         if self.annealer is not None:
-            mu, last = self._anneal_fused(
+            mu, last, _, ll = self._anneal_fused(
                 mu, centres, whitened, draws, particles, log_w, observation
             )
         else:
             mu, last = self._anneal(mu, log_prior, draws, particles, log_w, observation)
 
         # 4. MAP estimates; the unconstrained sets (or the annealed ones) go on
+        return self._finish(*self._carried(particles, log_w, last), mu, observation, ll)
+
+    def _carried(
+        self,
+        particles: list[np.ndarray],
+        log_w: list[np.ndarray],
+        last: list[tuple[np.ndarray, np.ndarray]],
+    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The particle sets carried to the next frame (``carry``)."""
         if self.carry == "annealed":
-            particles = [x for x, _ in last]
-            log_w = [w for _, w in last]
-        elif self.carry == "mixed":
+            return [x for x, _ in last], [w for _, w in last]
+        if self.carry == "mixed":
             # half the mass on each: the unconstrained spread and the annealed mode
-            particles = [np.concatenate([particles[i], last[i][0]]) for i in range(n)]
-            log_w = [np.concatenate([log_w[i], last[i][1]]) - np.log(2.0) for i in range(n)]
-        return self._finish(particles, log_w, mu, observation)
+            return (
+                [np.concatenate([p, x]) for p, (x, _) in zip(particles, last, strict=True)],
+                [
+                    np.concatenate([w, lw]) - np.log(2.0)
+                    for w, (_, lw) in zip(log_w, last, strict=True)
+                ],
+            )
+        return particles, log_w
 
     def _anneal(self, mu, log_prior, draws, particles, log_w, observation):
         """The annealing loop: means per node and last weighted samples per node."""
@@ -568,8 +612,12 @@ class SVMAP(_SequentialInference):
         return mu, last
 
     def _anneal_fused(self, mu, centres, whitened, draws, particles, log_w, observation):
-        """The annealing loop through ``self.annealer`` (one call)."""
+        """The annealing loop through ``self.annealer`` (one call); with
+        ``mu=None`` the annealer also runs step 2 on ``particles``. Returns the
+        means, the last weighted samples per node, the particles' log weights
+        and the log-likelihoods at the means (None if the annealer gave none)."""
         n = len(self.network)
+        fused = mu is None
         n_centres = max(c.shape[0] for c in centres)
         white = np.zeros((n, n_centres, centres[0].shape[1]))
         centre_log_w = np.full((n, n_centres), -np.inf)  # nodes with fewer: padded
@@ -581,7 +629,7 @@ class SVMAP(_SequentialInference):
             whiten.append(w)
             log_norm.append(-0.5 * c.shape[1] * np.log(2.0 * np.pi) - log_det)
         problem = AnnealingProblem(
-            mu=np.array(mu, dtype=float),
+            mu=np.zeros((n, centres[0].shape[1])) if fused else np.array(mu, dtype=float),
             prior_centres=white,
             prior_log_w=centre_log_w,
             prior_whiten=np.ascontiguousarray(np.stack(whiten)),
@@ -591,14 +639,20 @@ class SVMAP(_SequentialInference):
             sweeps=np.asarray(self.iterations, dtype=np.int64),
             draws=np.ascontiguousarray(draws),
             antithetic=self.antithetic,
+            particles=np.ascontiguousarray(np.stack(particles)) if fused else None,
+            unconstrained_iterations=self.unconstrained_iterations,
         )
         result = self.annealer(problem, observation)
+        if fused:
+            if result.particle_log_w is None:
+                raise TypeError("the annealer did not run step 2 (no particle_log_w)")
+            log_w = list(result.particle_log_w)
         self.trace = [list(row) for row in result.trace]
         last = [
             (result.samples[i], result.log_w[i]) if result.updated[i] else (particles[i], log_w[i])
             for i in range(n)
         ]
-        return [result.mu[i].copy() for i in range(n)], last
+        return [result.mu[i].copy() for i in range(n)], last, log_w, result.log_likelihood
 
 
 def particle_max_product(

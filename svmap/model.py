@@ -468,6 +468,39 @@ class MarkovNetwork:
         c = np.array([0.5 / p.sigma**2 for p in pots])
         return nodes, a, b, c
 
+    def forest_order(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Breadth-first order of a forest, tree after tree (roots first), for
+        kernels that pass max-product messages: order (n,) and, per node, its
+        parent (-1 at a root), the edge to it and the parent's side on that edge
+        (-1 at a root). Raises TypeError when the network has a cycle."""
+        if not self.is_forest():
+            raise TypeError("the network has a cycle")
+        n = len(self.nodes)
+        parent = np.full(n, -1, dtype=np.int64)
+        edge = np.full(n, -1, dtype=np.int64)
+        side = np.full(n, -1, dtype=np.int64)
+        adjacent: list[list[tuple[int, int, int]]] = [[] for _ in range(n)]
+        for k, e in enumerate(self.edges):  # (neighbour, edge, this node's side)
+            adjacent[e.i].append((e.j, k, 0))
+            adjacent[e.j].append((e.i, k, 1))
+        order: list[int] = []
+        seen = [False] * n
+        for root in range(n):
+            if seen[root]:
+                continue
+            seen[root] = True
+            order.append(root)
+            walked = len(order) - 1
+            while walked < len(order):  # breadth first from the root
+                a = order[walked]
+                walked += 1
+                for b, k, side_a in adjacent[a]:
+                    if not seen[b]:
+                        seen[b] = True
+                        parent[b], edge[b], side[b] = a, k, side_a
+                        order.append(b)
+        return np.array(order, dtype=np.int64), parent, edge, side
+
     def __len__(self) -> int:
         return len(self.nodes)
 

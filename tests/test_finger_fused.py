@@ -68,14 +68,28 @@ def problem_args(clip, monkeypatch):
     return seen["args"]
 
 
-def test_fused_kernel_matches_its_numpy_twin(problem_args):
-    got = lk.anneal_parts(*problem_args)
-    want = lk.anneal_parts(*problem_args, kernel=k.anneal_parts_ref)
+@pytest.mark.parametrize("with_particles", [True, False])
+def test_fused_kernel_matches_its_numpy_twin(problem_args, with_particles):
+    """Steps 2 and 3 from the particles (the tracker's call), and step 3 alone
+    from a given start."""
+    problem, *rest = problem_args
+    assert problem.particles is not None and problem.unconstrained_iterations == 3
+    if not with_particles:
+        start = problem.particles[:, 0] + 0.5
+        problem = dataclasses.replace(problem, particles=None, mu=start)
+    got = lk.anneal_parts(problem, *rest)
+    want = lk.anneal_parts(problem, *rest, kernel=k.anneal_parts_ref)
     assert got.updated.all() and want.updated.all()
-    assert_allclose(got.mu, want.mu, atol=1e-6)
-    assert_allclose(got.trace, want.trace, atol=1e-6)
-    assert_allclose(got.samples, want.samples, atol=1e-6)
-    assert_allclose(got.log_w, want.log_w, atol=1e-6)
+    for field in ("mu", "trace", "samples", "log_w", "log_likelihood"):
+        assert_allclose(getattr(got, field), getattr(want, field), atol=1e-6, err_msg=field)
+    if with_particles:
+        assert_allclose(got.particle_log_w, want.particle_log_w, atol=1e-9)
+        # the start is one particle per part
+        for i in range(3):
+            assert np.any(np.all(problem.particles[i] == got.trace[0, i], axis=1))
+    else:
+        assert got.particle_log_w is None and want.particle_log_w is None
+        assert_allclose(got.trace[0], start)
 
 
 def test_fused_kernel_keeps_a_node_without_support(problem_args):
@@ -83,7 +97,7 @@ def test_fused_kernel_keeps_a_node_without_support(problem_args):
     problem, *rest = problem_args
     mu = problem.mu.copy()
     mu[1, :4] = [1.0, 0.0, 0.0, -1.0]  # a reflection: the likelihood is -inf around it
-    bad = dataclasses.replace(problem, mu=mu, t_factor=problem.t_factor * 1e-6)
+    bad = dataclasses.replace(problem, mu=mu, t_factor=problem.t_factor * 1e-6, particles=None)
     for kernel in (k.anneal_parts, k.anneal_parts_ref):
         out = lk.anneal_parts(bad, *rest, kernel=kernel)
         assert not out.updated[1] and out.updated[0] and out.updated[2]

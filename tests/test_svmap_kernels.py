@@ -122,3 +122,74 @@ def test_resampling_schemes_are_unbiased_and_reproducible(scheme):
 def test_unknown_scheme_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown resampling scheme"):
         resample("nope", np.zeros(2), 2, np.random.default_rng(0))
+
+
+def _gaussian_forest(rng, d=3, r=2):
+    """Five nodes in two trees (1 joined to 0, 2 and 3; 4 alone) with random
+    Gaussian joint potentials, particle sets and log-likelihoods."""
+    from svmap.model import GaussianJointPotential, MarkovNetwork, Node, RandomWalk
+
+    def flat(x, z):
+        return np.zeros(len(x))
+
+    nodes = [Node(f"n{i}", d, flat, RandomWalk([1.0] * d)) for i in range(5)]
+    net = MarkovNetwork(nodes)
+    for i, j in ((1, 0), (1, 2), (3, 1)):  # edges in both orientations
+        pot = GaussianJointPotential(
+            rng.normal(size=(r, d)), rng.normal(size=r), rng.normal(size=(r, d)),
+            rng.normal(size=r), float(rng.uniform(0.5, 2.0)),
+        )  # fmt: skip
+        net.add_edge(i, j, pot)
+    particles = rng.normal(size=(5, 20, d))
+    log_lik = rng.normal(size=(5, 20)) * 2
+    log_lik[2, 3] = -np.inf
+    return net, particles, log_lik
+
+
+def test_gaussian_mean_field_matches_twin_and_svmap(rng):
+    from svmap.inference import MFMC
+
+    net, particles, log_lik = _gaussian_forest(rng)
+    edges = net.gaussian_edge_arrays()
+    start = np.array([_log_w(rng, 20) for _ in range(5)])
+    got, want = start.copy(), start.copy()
+    k.gaussian_mean_field(particles, log_lik, got, *edges, 3)
+    k.gaussian_mean_field_ref(particles, log_lik, want, *edges, 3)
+    assert_allclose(got, want, atol=1e-10)
+    # svmap's own sweep over the potentials' methods
+    mf = MFMC(net, np.random.default_rng(0), n_samples=20)
+    log_w = [w.copy() for w in start]
+    for _ in range(3):
+        mf._mean_field_sweep(list(particles), log_w, list(log_lik))
+    assert_allclose(got, np.array(log_w), atol=1e-10)
+    assert not np.allclose(got, start)
+
+
+def test_forest_max_product_matches_twin_and_svmap(rng):
+    from svmap.inference import particle_max_product
+
+    net, particles, unary = _gaussian_forest(rng)
+    unary[0, 5] = np.nan
+    forest = net.forest_order()
+    assert sorted(forest[0]) == list(range(5)) and forest[1][0] == -1 and forest[1][4] == -1
+    edges = net.gaussian_edge_arrays()[1:]
+    got = k.forest_max_product(particles, unary, forest, *edges)
+    want = k.forest_max_product_ref(particles, unary, forest, *edges)
+    assert_array_equal(got, want)
+    assert_array_equal(got, particle_max_product(net, list(particles), list(unary)))
+
+    # it is the joint optimum: no single node's change improves the objective
+    clean = np.where(np.isnan(unary), -np.inf, unary)
+
+    def objective(best):
+        total = sum(clean[i, b] for i, b in enumerate(best))
+        for e in net.edges:
+            total += e.potential.log_psi(particles[e.i, best[e.i]], particles[e.j, best[e.j]])[0]
+        return total
+
+    base = objective(got)
+    for i in range(5):
+        for kk in range(20):
+            alt = got.copy()
+            alt[i] = kk
+            assert objective(alt) <= base + 1e-12

@@ -1,0 +1,123 @@
+"""SVMAP's fused-annealer hook: an annealer given the whole of steps 2 and 3
+as arrays (``AnnealingProblem``) gives what SVMAP's own loops give."""
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from svmap import _kernels as k
+from svmap.inference import SVMAP, AnnealingResult
+from svmap.model import GaussianJointPotential, MarkovNetwork, Node, RandomWalk
+
+
+def _network():
+    rng = np.random.default_rng(5)
+
+    def log_likelihood(i):
+        return lambda x, z: -0.5 * np.sum((x - z[i]) ** 2, axis=1)
+
+    nodes = [Node(f"n{i}", 2, log_likelihood(i), RandomWalk([2.0, 1.5])) for i in range(3)]
+    net = MarkovNetwork(nodes)
+    for i, j in ((0, 1), (2, 1)):
+        net.add_edge(
+            i, j, GaussianJointPotential(np.eye(2), rng.normal(size=2), np.eye(2), np.zeros(2), 0.8)
+        )
+    return net
+
+
+def numpy_annealer(net):
+    """Steps 2 and 3 of SVMAP written out with the kernels' NumPy twins."""
+    edges = net.gaussian_edge_arrays()
+    forest = net.forest_order()
+
+    def anneal(p, z):
+        n, d = p.mu.shape
+
+        def prior(i, x):
+            z_white = x @ p.prior_whiten[i].T
+            white = k.kde_logpdf_ref(z_white, p.prior_centres[i], p.prior_log_w[i], np.ones(d))
+            return white + p.prior_log_norm[i] + 0.5 * d * np.log(2 * np.pi)
+
+        x_p = p.particles
+        ll = np.array([net.nodes[i].log_likelihood(x_p[i], z) for i in range(n)])
+        log_w = np.array([k.normalize_log_weights_ref(v) for v in ll])
+        k.gaussian_mean_field_ref(x_p, ll, log_w, *edges, p.unconstrained_iterations)
+        unary = np.array([ll[i] + prior(i, x_p[i]) for i in range(n)])
+        best = k.forest_max_product_ref(x_p, unary, forest, *edges[1:])
+        mu = np.array([x_p[i, best[i]] for i in range(n)])
+        trace, s = [mu.copy()], 0
+        k_n = 2 * p.draws.shape[2]
+        samples, weights = np.zeros((n, k_n, d)), np.zeros((n, k_n))
+        for m, n_sw in enumerate(p.sweeps, start=1):
+            for _ in range(n_sw):
+                for i in range(n):
+                    e = np.concatenate([p.draws[s, i], -p.draws[s, i]])
+                    x = mu[i] + e @ (p.t_factor[i] / np.sqrt(m)).T
+                    lw = net.nodes[i].log_likelihood(x, z) + prior(i, x)
+                    for j, side, pot in net.neighbours(i):
+                        lw = lw + pot.expected_log_gaussian(side, x, mu[j], p.t_diag[j] / m)
+                    lw = k.normalize_log_weights_ref(lw)
+                    mu[i] = np.exp(lw) @ x
+                    samples[i], weights[i] = x, lw
+                trace.append(mu.copy())
+                s += 1
+        ll_mu = np.array([net.nodes[i].log_likelihood(mu[i : i + 1], z)[0] for i in range(n)])
+        updated = np.ones(n, bool)
+        return AnnealingResult(mu, samples, weights, updated, np.array(trace), log_w, ll_mu)
+
+    return anneal
+
+
+@pytest.mark.parametrize("carry", ["annealed", "unconstrained", "mixed"])
+def test_fused_annealer_equals_svmap_loops(carry):
+    net = _network()
+    plain = SVMAP(net, np.random.default_rng(3), t_max=[[1.0, 1.0]] * 3, carry=carry)
+    fused = SVMAP(
+        net,
+        np.random.default_rng(3),
+        t_max=[[1.0, 1.0]] * 3,
+        carry=carry,
+        annealer=numpy_annealer(net),
+        fused_unconstrained=True,
+    )
+    for engine in (plain, fused):
+        engine.initialize([np.zeros(2)] * 3, [np.ones(2)] * 3)
+    for t in range(8):
+        z = [np.array([np.cos(t / 3) + i, np.sin(t / 4) - i]) for i in range(3)]
+        a, b = plain.step(z), fused.step(z)
+        assert_allclose(np.array(b.estimates), np.array(a.estimates), atol=1e-9)
+        assert_allclose(b.log_likelihoods, a.log_likelihoods, atol=1e-9)
+        assert_allclose(np.array(fused.trace), np.array(plain.trace), atol=1e-9)
+        for pb, fb in zip(plain.beliefs, fused.beliefs, strict=True):
+            assert_allclose(fb.particles, pb.particles, atol=1e-9)
+            assert_allclose(fb.log_weights, pb.log_weights, atol=1e-9)
+
+
+def test_fused_unconstrained_needs_an_annealer_that_runs_step_2():
+    net = _network()
+    with pytest.raises(ValueError, match="annealer"):
+        SVMAP(net, np.random.default_rng(0), t_max=[[1.0, 1.0]] * 3, fused_unconstrained=True)
+    with pytest.raises(ValueError, match="max_product"):
+        SVMAP(
+            net,
+            np.random.default_rng(0),
+            t_max=[[1.0, 1.0]] * 3,
+            init="mean",
+            annealer=numpy_annealer(net),
+            fused_unconstrained=True,
+        )
+
+    def annealing_only(p, z):
+        out = numpy_annealer(net)(p, z)
+        return AnnealingResult(out.mu, out.samples, out.log_w, out.updated, out.trace)
+
+    engine = SVMAP(
+        net,
+        np.random.default_rng(0),
+        t_max=[[1.0, 1.0]] * 3,
+        annealer=annealing_only,
+        fused_unconstrained=True,
+    )
+    engine.initialize([np.zeros(2)] * 3)
+    with pytest.raises(TypeError, match="step 2"):
+        engine.step([np.zeros(2)] * 3)
