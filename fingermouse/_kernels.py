@@ -32,6 +32,7 @@ import numba as nb
 import numpy as np
 
 from svmap._kernels import (
+    exp_neg,
     forest_max_product,
     gaussian_mean_field,
     kde_log_sum,
@@ -737,3 +738,89 @@ def anneal_parts_ref(
             s += 1
     final_ll = np.array([score(i, mu[i : i + 1])[0] for i in range(n)])
     return mu, last_x, last_lw, updated, np.array(trace), particle_lw, final_ll
+
+
+# ---------------------------------------------------------------------------
+# Process noise shaped like finger motion
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def shaped_covs(states, rotation_std, log_scale_std, shape_fraction, translation_var):
+    """(n, 6, 6) covariances of part states (n, 6) shaped like finger motion:
+    rotation about each part's base joint (std per part, rad), log-scale,
+    shape jitter (fraction of the part's length) and translation (variance
+    per part, px^2). Affine map M: d/dphi of R(phi) M is (-m21, -m22, m11,
+    m12), d/dlog(s) of s M is M itself."""
+    n = states.shape[0]
+    out = np.zeros((n, 6, 6))
+    rot = np.zeros(6)
+    scale = np.zeros(6)
+    for i in range(n):
+        m11, m12, m21, m22 = states[i, 0], states[i, 1], states[i, 2], states[i, 3]
+        rot[0], rot[1], rot[2], rot[3] = -m21, -m22, m11, m12
+        scale[0], scale[1], scale[2], scale[3] = m11, m12, m21, m22
+        r2 = rotation_std[i] ** 2
+        s2 = log_scale_std**2
+        for a in range(4):
+            for b in range(4):
+                out[i, a, b] = r2 * rot[a] * rot[b] + s2 * scale[a] * scale[b]
+        shape_var = (shape_fraction * math.hypot(m11, m21)) ** 2
+        for a in range(4):
+            out[i, a, a] += shape_var
+        out[i, 4, 4] = translation_var[i]
+        out[i, 5, 5] = translation_var[i]
+    return out
+
+
+def shaped_covs_ref(
+    states: np.ndarray,
+    rotation_std: np.ndarray,
+    log_scale_std: float,
+    shape_fraction: float,
+    translation_var: np.ndarray,
+) -> np.ndarray:
+    """NumPy twin of :func:`shaped_covs`."""
+    m = states[:, :4]
+    zero = np.zeros(len(states))
+    # d/dphi of R(phi) M, and d/dlog(s) of s M
+    rot = np.stack([-m[:, 2], -m[:, 3], m[:, 0], m[:, 1], zero, zero], axis=1)
+    scale = np.concatenate([m, np.zeros((len(states), 2))], axis=1)
+    shape_var = (shape_fraction * np.hypot(m[:, 0], m[:, 2])) ** 2
+    diag = np.concatenate(
+        [np.repeat(shape_var[:, None], 4, 1), np.repeat(translation_var[:, None], 2, 1)], 1
+    )
+    return (
+        (rotation_std**2)[:, None, None] * rot[:, :, None] * rot[:, None, :]
+        + log_scale_std**2 * scale[:, :, None] * scale[:, None, :]
+        + diag[:, :, None] * np.eye(6)
+    )
+
+
+# ---------------------------------------------------------------------------
+# The skin-colour table
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, fastmath=_FAST)
+def skin_lut(mean_cr, mean_cb, inv_cov, inv_two_spread2):
+    """(256, 256) float32 table ``lut[Cr, Cb] = exp(-d^2 inv_two_spread2)`` of
+    the Mahalanobis distance d under a Gaussian chroma model (mean, inverse
+    covariance (2, 2)); rebuilt whenever the model adapts."""
+    out = np.empty((256, 256), np.float32)
+    i00, i01, i11 = inv_cov[0, 0], inv_cov[0, 1], inv_cov[1, 1]
+    for c in range(256):
+        dc = c - mean_cr
+        for b in range(256):
+            db = b - mean_cb
+            d2 = i00 * dc * dc + 2.0 * i01 * dc * db + i11 * db * db
+            out[c, b] = exp_neg(-d2 * inv_two_spread2)
+    return out
+
+
+def skin_lut_ref(mean_cr, mean_cb, inv_cov, inv_two_spread2):
+    """NumPy twin of :func:`skin_lut`."""
+    dc = np.arange(256.0)[:, None] - mean_cr
+    db = np.arange(256.0)[None, :] - mean_cb
+    d2 = inv_cov[0, 0] * dc**2 + 2 * inv_cov[0, 1] * dc * db + inv_cov[1, 1] * db**2
+    return np.exp(-d2 * inv_two_spread2).astype(np.float32)

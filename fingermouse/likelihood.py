@@ -41,14 +41,9 @@ class SkinModel:
     def _rebuild(self) -> None:
         cov = self.cov + np.eye(2) * 1e-6
         inv = np.linalg.inv(cov)
-        c = np.arange(256, dtype=np.float32) - np.float32(self.mean[0])
-        b = np.arange(256, dtype=np.float32) - np.float32(self.mean[1])
-        d2 = (
-            inv[0, 0] * c[:, None] ** 2
-            + 2 * inv[0, 1] * c[:, None] * b[None, :]
-            + (inv[1, 1] * b[None, :] ** 2)
+        self.lut = _kernels.skin_lut(
+            float(self.mean[0]), float(self.mean[1]), inv, 0.5 / SKIN_SPREAD**2
         )
-        self.lut = np.exp(-0.5 * d2 / SKIN_SPREAD**2).astype(np.float32)
 
     @classmethod
     def fit(cls, chroma: np.ndarray) -> SkinModel:

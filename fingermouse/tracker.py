@@ -15,6 +15,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
+from fingermouse import _kernels
 from fingermouse import likelihood as lk
 from fingermouse.geometry import JOINT_NAMES, key_is_down
 from fingermouse.model import (
@@ -308,7 +309,7 @@ class FingerTracker:
         """(n, 6, 6) annealing shapes of the parts at ``states`` (n, 6): rotation
         about each part's base, scale, translation and a little shape jitter."""
         prm = self.params
-        return _shaped_covs(
+        return _kernels.shaped_covs(
             states,
             np.asarray(prm.t_max_rotation),
             prm.t_max_log_scale,
@@ -327,7 +328,7 @@ class FingerTracker:
         rotation = np.asarray(prm.sigma_rotation)
         # a part's base moves with every parent's rotation
         parents_var = np.concatenate([[0.0], np.cumsum((lengths * rotation) ** 2)[:-1]])
-        covs = _shaped_covs(
+        covs = _kernels.shaped_covs(
             states, rotation, prm.sigma_log_scale, prm.sigma_shape,
             prm.sigma_translation**2 + parents_var,
         )  # fmt: skip
@@ -375,11 +376,11 @@ class FingerTracker:
         components: list[RandomWalk | ConstantVelocity] = [velocity]
         shares = [prm.prediction_shares[1]]
         if offset is not None:
-            components.insert(0, RandomWalk(factor=factor, offset=offset))
+            components.insert(0, RandomWalk.like(velocity, offset))
             shares.insert(0, prm.prediction_shares[0])
         if prm.bend_prediction:
             step = np.zeros(STATE_DIM) if bend is None else bend
-            components.append(RandomWalk(factor=factor, offset=step))
+            components.append(RandomWalk.like(velocity, step))
             shares.append(prm.prediction_shares[2])
         if len(components) == 1:
             return velocity
@@ -627,33 +628,6 @@ def _similarity_step(d_base: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
     ``state_from_segment``, which is linear in the segment."""
     dx, dy = d_axis[:, 0], d_axis[:, 1]
     return np.stack([dx, -dy, dy, dx, d_base[:, 0], d_base[:, 1]], axis=1)
-
-
-def _shaped_covs(
-    states: np.ndarray,
-    rotation_std: np.ndarray,
-    log_scale_std: float,
-    shape_fraction: float,
-    translation_var: np.ndarray,
-) -> np.ndarray:
-    """(n, 6, 6) covariances of part states (n, 6) shaped like finger motion:
-    rotation about each part's base joint (std per part, rad), log-scale,
-    shape jitter (fraction of the part's length) and translation (variance
-    per part, px^2)."""
-    m = states[:, :4]
-    zero = np.zeros(len(states))
-    # d/dphi of R(phi) M, and d/dlog(s) of s M
-    rot = np.stack([-m[:, 2], -m[:, 3], m[:, 0], m[:, 1], zero, zero], axis=1)
-    scale = np.concatenate([m, np.zeros((len(states), 2))], axis=1)
-    shape_var = (shape_fraction * np.hypot(m[:, 0], m[:, 2])) ** 2
-    diag = np.concatenate(
-        [np.repeat(shape_var[:, None], 4, 1), np.repeat(translation_var[:, None], 2, 1)], 1
-    )
-    return (
-        (rotation_std**2)[:, None, None] * rot[:, :, None] * rot[:, None, :]
-        + log_scale_std**2 * scale[:, :, None] * scale[:, None, :]
-        + diag[:, :, None] * np.eye(6)
-    )
 
 
 def _check_frame(frame: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:

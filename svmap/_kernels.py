@@ -485,3 +485,32 @@ def forest_max_product_ref(particles, unary, forest, edge_a, edge_b, edge_c):
     for c in order:
         out[c] = np.argmax(belief[c]) if parent[c] < 0 else choice[c][out[parent[c]]]
     return out
+
+
+# ---------------------------------------------------------------------------
+# Checks
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True)
+def triangular_flags(f):
+    """For a square matrix f: (lower triangular, positive diagonal, diagonal)."""
+    d = f.shape[0]
+    lower = True
+    diagonal = True
+    positive = True
+    for a in range(d):
+        if not f[a, a] > 0.0:
+            positive = False
+        for b in range(d):
+            if b > a and f[a, b] != 0.0:
+                lower = False
+            if b < a and f[a, b] != 0.0:
+                diagonal = False
+    return lower, positive, diagonal and lower
+
+
+def triangular_flags_ref(f):
+    """NumPy twin of :func:`triangular_flags`."""
+    lower = not np.any(np.triu(f, 1))
+    return lower, bool(np.all(np.diag(f) > 0)), lower and not np.any(np.tril(f, -1))

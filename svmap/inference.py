@@ -240,6 +240,21 @@ class _SequentialInference:
         log_det = float(np.sum(np.log(np.abs(np.diag(factor)))))
         return np.ascontiguousarray(centres @ inv.T), inv, log_det
 
+    def _whitened_priors(
+        self, centres: list[np.ndarray]
+    ) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """:meth:`_whitened_prior` of every node, the inverses in one call when
+        the nodes have one dimension."""
+        factors = [node.dynamics.noise_factor for node in self.network.nodes]
+        if len({f.shape for f in factors}) != 1:
+            return [self._whitened_prior(i, c) for i, c in enumerate(centres)]
+        inv = np.linalg.inv(np.stack(factors))
+        log_det = np.sum(np.log(np.abs(np.diagonal(np.stack(factors), axis1=1, axis2=2))), axis=1)
+        return [
+            (np.ascontiguousarray(c @ w.T), w, float(ld))
+            for c, w, ld in zip(centres, inv, log_det, strict=True)
+        ]
+
     def _prior_log_density(
         self,
         i: int,
@@ -511,13 +526,23 @@ class SVMAP(_SequentialInference):
         centres = [self._prior_centres(i) for i in range(n)]
         # the whitened priors, made once: the fused annealer needs them all, the
         # prior densities those of full-covariance dynamics
-        whitened = [
-            self._whitened_prior(i, centres[i])
-            if self.annealer is not None
-            or not getattr(self.network.nodes[i].dynamics, "is_diagonal", True)
-            else None
-            for i in range(n)
-        ]
+        dynamics = [node.dynamics for node in self.network.nodes]
+        if self.annealer is not None:
+            whitened: list[tuple[np.ndarray, np.ndarray, float] | None] = list(
+                self._whitened_priors(centres)
+            )
+        else:
+            whitened = [
+                None if getattr(dyn, "is_diagonal", True) else self._whitened_prior(i, centres[i])
+                for i, dyn in enumerate(dynamics)
+            ]
+        # 2. unconstrained mean field on samples of the predicted priors
+        particles = [self._sample_prior(i, centres[i]) for i in range(n)]
+        if self.fused_unconstrained:  # steps 2 and 3 in the annealer's one call
+            mu, last, log_w, ll = self._anneal_fused(
+                None, centres, whitened, self._annealing_draws(), particles, None, observation
+            )
+            return self._finish(*self._carried(particles, log_w, last), mu, observation, ll)
         prior_density = [
             self._prior_log_density(
                 i, centres[i], self._centre_log_weights(i, centres[i]), whitened[i]
@@ -528,13 +553,6 @@ class SVMAP(_SequentialInference):
         def log_prior(i: int, x: np.ndarray) -> np.ndarray:
             return prior_density[i](x)
 
-        # 2. unconstrained mean field on samples of the predicted priors
-        particles = [self._sample_prior(i, centres[i]) for i in range(n)]
-        if self.fused_unconstrained:  # steps 2 and 3 in the annealer's one call
-            mu, last, log_w, ll = self._anneal_fused(
-                None, centres, whitened, self._annealing_draws(), particles, None, observation
-            )
-            return self._finish(*self._carried(particles, log_w, last), mu, observation, ll)
         log_lik = [self._log_likelihood(i, particles[i], observation) for i in range(n)]
         log_w = [_kernels.normalize_log_weights(ll) for ll in log_lik]
         for _ in range(self.unconstrained_iterations):

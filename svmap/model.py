@@ -8,7 +8,6 @@ likelihood callback receives the frame's observation object untouched.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -57,12 +56,12 @@ def _noise_factor(
         f = np.asarray(factor, dtype=float)
         if f.ndim != 2 or f.shape[0] != f.shape[1]:
             raise ValueError("factor must be a lower-triangular (d, d) matrix")
-        upper, lower = _off_diagonal(f.shape[0])
-        if np.any(f[upper]):
+        lower, positive, diagonal = _kernels.triangular_flags(f)
+        if not lower:
             raise ValueError("factor must be a lower-triangular (d, d) matrix")
-        if not np.all(f.diagonal() > 0):
+        if not positive:
             raise ValueError("factor must have a positive diagonal")
-        return f, not np.any(f[lower])
+        return f, bool(diagonal)
     if sigma is not None:
         return np.diag(_positive_vector(sigma, "sigma")), True
     cov = np.asarray(cov, dtype=float)
@@ -77,13 +76,6 @@ def _noise_factor(
         return np.linalg.cholesky(cov), False
     except np.linalg.LinAlgError:
         raise ValueError("cov must be positive definite") from None
-
-
-@functools.cache
-def _off_diagonal(d: int) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """Indices of the strictly upper and strictly lower triangles of (d, d)."""
-    upper = np.triu_indices(d, 1)
-    return upper, (upper[1], upper[0])
 
 
 class _GaussianNoise:
@@ -121,6 +113,20 @@ class RandomWalk(_GaussianNoise):
         if self.offset is not None and self.offset.shape != (self._factor.shape[0],):
             raise ValueError("offset must have the state's dimension")
 
+    @classmethod
+    def like(cls, other: _GaussianNoise, offset: np.ndarray | None = None) -> RandomWalk:
+        """A random walk with ``other``'s (already checked) process noise."""
+        out = cls.__new__(cls)
+        out._factor, out.is_diagonal = other._factor, other.is_diagonal
+        out.offset = None if offset is None else np.asarray(offset, dtype=float)
+        if out.offset is not None and out.offset.shape != (out._factor.shape[0],):
+            raise ValueError("offset must have the state's dimension")
+        return out
+
+    def shift(self, velocity: np.ndarray) -> np.ndarray:
+        """f(x) - x, the same for every particle."""
+        return np.zeros(self._factor.shape[0]) if self.offset is None else self.offset
+
     def predict(self, particles: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         return particles if self.offset is None else particles + self.offset
 
@@ -146,6 +152,10 @@ class ConstantVelocity(_GaussianNoise):
         if not 0.0 <= damping <= 1.0:
             raise ValueError(f"damping must be in [0, 1], got {damping}")
         self.damping = float(damping)
+
+    def shift(self, velocity: np.ndarray) -> np.ndarray:
+        """f(x) - x, the same for every particle."""
+        return self.damping * np.asarray(velocity, dtype=float)
 
     def predict(self, particles: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         return particles + self.damping * velocity
@@ -188,12 +198,10 @@ class MixtureDynamics:
     def predict(self, particles: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         if not self.alternate:
             return np.concatenate([c.predict(particles, velocity) for c in self.components])
-        out = np.empty_like(particles)
         which = self._pattern[np.arange(particles.shape[0]) % self._pattern.size]
-        for k, c in enumerate(self.components):
-            rows = which == k
-            out[rows] = c.predict(particles[rows], velocity)
-        return out
+        # every component here is x + shift: one table of shifts, one indexing
+        shifts = np.array([c.shift(velocity) for c in self.components])
+        return particles + shifts[which]
 
     def centre_log_weights(self, log_w: np.ndarray) -> np.ndarray:
         """Log weights of the centres :meth:`predict` makes from particles with

@@ -124,3 +124,22 @@ def test_feature_maps_match_twin(shape):
     got, want = k.feature_maps(ycrcb, lut), k.feature_maps_ref(ycrcb, lut)
     assert got.dtype == np.float32 and got.shape == shape + (4,)
     assert_allclose(got, want, rtol=0, atol=1e-4)
+
+
+def test_shaped_covs_match_twin_and_are_positive_definite():
+    rng = np.random.default_rng(7)
+    states = np.concatenate([rng.normal(size=(4, 4)) * 30, rng.uniform(0, 600, (4, 2))], axis=1)
+    args = (states, rng.uniform(0.05, 0.3, 4), 0.03, 0.015, rng.uniform(10, 40, 4))
+    got = k.shaped_covs(*args)
+    assert_allclose(got, k.shaped_covs_ref(*args), rtol=1e-12, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(got) > 0)
+    assert_allclose(got, np.transpose(got, (0, 2, 1)))
+
+
+def test_skin_lut_matches_twin():
+    inv = np.linalg.inv(np.array([[30.0, 6.0], [6.0, 18.0]]))
+    got = k.skin_lut(150.2, 110.7, inv, 0.125)
+    want = k.skin_lut_ref(150.2, 110.7, inv, 0.125)
+    assert got.dtype == np.float32 and got.shape == (256, 256)
+    assert_allclose(got, want, rtol=1e-6, atol=1e-7)
+    assert got[150, 111] > 0.99 and got[0, 255] == 0.0

@@ -193,3 +193,19 @@ def test_forest_max_product_matches_twin_and_svmap(rng):
             alt = got.copy()
             alt[i] = kk
             assert objective(alt) <= base + 1e-12
+
+
+def test_triangular_flags(rng):
+    low = np.tril(rng.normal(size=(5, 5))) + 5 * np.eye(5)
+    cases = [
+        low,
+        low.T,
+        np.diag([1.0, 2.0]),
+        np.diag([1.0, 0.0]),
+        np.array([[1.0, 0], [np.nan, 1]]),
+    ]
+    for f in cases:
+        assert k.triangular_flags(f) == k.triangular_flags_ref(f)
+    assert k.triangular_flags(low) == (True, True, False)
+    assert k.triangular_flags(low.T)[0] is False
+    assert k.triangular_flags(np.diag([1.0, 2.0])) == (True, True, True)
