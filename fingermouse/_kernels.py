@@ -36,6 +36,7 @@ from svmap._kernels import (
     forest_max_product,
     gaussian_mean_field,
     kde_log_sum,
+    kde_pair_log_sums,
     normalize_log_weights,
 )
 
@@ -558,6 +559,12 @@ def anneal_parts(
     x = np.empty((k_n, d))
     lw = np.empty(k_n)
     factor = np.empty((d, d))
+    n_centres = prior_centres.shape[1]
+    step = np.empty((h_n, d))  # F e / sqrt(m) of each antithetic pair
+    g = np.empty(d)
+    pair_offsets = np.empty((d, n_centres))
+    pair_base = np.empty(n_centres)
+    terms2 = np.empty(n_centres)
     r_n = edge_b.shape[2]
     other_p = np.empty(r_n)
     s = 0
@@ -574,6 +581,7 @@ def anneal_parts(
                         acc = 0.0
                         for b in range(d):
                             acc += draws[s, i, hh, b] * factor[a, b]
+                        step[hh, a] = acc
                         x[hh, a] = mu[i, a] + acc
                         if antithetic:
                             x[h_n + hh, a] = mu[i, a] - acc
@@ -582,11 +590,36 @@ def anneal_parts(
                     i, x, k_n, parts, maps, x0, y0, g_half, weights, ref_length, shape_sigma,
                     st, ws, idx, ll,
                 )  # fmt: skip
-                for k in range(k_n):
-                    lw[k] = ll[k] + _prior_log(
-                        x[k], prior_whiten[i], centres_t[i], prior_log_w[i], prior_log_norm[i],
-                        z, ones, terms,
-                    )  # fmt: skip
+                if antithetic:
+                    # the prior at each mirrored pair W (mu +/- step) in one pass
+                    white = prior_whiten[i]
+                    for a in range(d):
+                        acc = 0.0
+                        for b in range(d):
+                            acc += white[a, b] * mu[i, b]
+                        z[a] = acc
+                    for c in range(n_centres):
+                        sq = 0.0
+                        for a in range(d):
+                            off = z[a] - centres_t[i, a, c]
+                            pair_offsets[a, c] = off
+                            sq += off * off
+                        pair_base[c] = prior_log_w[i, c] - 0.5 * sq
+                    for hh in range(h_n):
+                        for a in range(d):
+                            acc = 0.0
+                            for b in range(d):
+                                acc += white[a, b] * step[hh, b]
+                            g[a] = acc
+                        plus, minus = kde_pair_log_sums(pair_offsets, pair_base, g, terms, terms2)
+                        lw[hh] = ll[hh] + prior_log_norm[i] + plus
+                        lw[h_n + hh] = ll[h_n + hh] + prior_log_norm[i] + minus
+                else:
+                    for k in range(k_n):
+                        lw[k] = ll[k] + _prior_log(
+                            x[k], prior_whiten[i], centres_t[i], prior_log_w[i], prior_log_norm[i],
+                            z, ones, terms,
+                        )  # fmt: skip
                 # E log psi over each neighbour's N(mu_j, diag(T_max / m))
                 for e in range(edge_nodes.shape[0]):
                     if edge_nodes[e, 0] == i:

@@ -72,6 +72,54 @@ def kde_log_sum(x, centres_t, log_weights, inv_var, terms):
     return top + math.log(acc)
 
 
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _log_sum_exp(terms):
+    top = -np.inf
+    for m in range(terms.shape[0]):
+        top = max(top, terms[m])
+    if top == -np.inf:
+        return -np.inf
+    acc = 0.0
+    for m in range(terms.shape[0]):
+        acc += exp_neg(terms[m] - top)
+    return top + math.log(acc)
+
+
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
+def kde_pair_log_sums(offsets_t, base, g, terms_plus, terms_minus):
+    """:func:`kde_log_sum` (unit variances) at a mirrored pair of points
+    ``z = c0 + g`` and ``z = c0 - g`` at once: with ``offsets_t[:, l] = c0 - c_l``
+    (d, L) and ``base[l] = log w_l - |c0 - c_l|^2 / 2`` made once for c0,
+    ``|c0 +/- g - c_l|^2 = |c0 - c_l|^2 +/- 2 (c0 - c_l) . g + |g|^2``, so the
+    pair costs one dot product per centre instead of two distances."""
+    d, l_n = offsets_t.shape
+    half_gg = 0.0
+    for j in range(d):
+        half_gg += 0.5 * g[j] * g[j]
+    for m in range(l_n):
+        terms_plus[m] = 0.0
+    for j in range(d):
+        gj = g[j]
+        for m in range(l_n):
+            terms_plus[m] += offsets_t[j, m] * gj
+    for m in range(l_n):
+        dot = terms_plus[m]
+        terms_plus[m] = base[m] - half_gg - dot
+        terms_minus[m] = base[m] - half_gg + dot
+    return _log_sum_exp(terms_plus), _log_sum_exp(terms_minus)
+
+
+def kde_pair_log_sums_ref(offsets_t, base, g, terms_plus=None, terms_minus=None):
+    """NumPy twin of :func:`kde_pair_log_sums`."""
+    dot = g @ offsets_t
+    half_gg = 0.5 * g @ g
+    out = []
+    for terms in (base - half_gg - dot, base - half_gg + dot):
+        top = np.max(terms)
+        out.append(-np.inf if top == -np.inf else top + np.log(np.sum(np.exp(terms - top))))
+    return tuple(out)
+
+
 @nb.njit(cache=True, fastmath=_FAST)
 def kde_logpdf(x, centres, log_weights, variances):
     """Log density at x (K, d) of the Gaussian mixture with centres (L, d),

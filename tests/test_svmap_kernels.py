@@ -209,3 +209,19 @@ def test_triangular_flags(rng):
     assert k.triangular_flags(low) == (True, True, False)
     assert k.triangular_flags(low.T)[0] is False
     assert k.triangular_flags(np.diag([1.0, 2.0])) == (True, True, True)
+
+
+def test_kde_pair_log_sums_equal_two_kde_sums(rng):
+    d, n_c = 6, 40
+    centres = rng.normal(size=(n_c, d)) * 2
+    lw = _log_w(rng, n_c)
+    lw[3] = -np.inf
+    c0, g = rng.normal(size=d), rng.normal(size=d) * 0.7
+    offsets_t = np.ascontiguousarray((c0 - centres).T)
+    base = lw - 0.5 * np.sum((c0 - centres) ** 2, axis=1)
+    got = k.kde_pair_log_sums(offsets_t, base, g, np.empty(n_c), np.empty(n_c))
+    terms = np.empty(n_c)
+    ct = np.ascontiguousarray(centres.T)
+    want = [k.kde_log_sum(z, ct, lw, np.ones(d), terms) for z in (c0 + g, c0 - g)]
+    assert_allclose(got, want, rtol=1e-12)
+    assert_allclose(k.kde_pair_log_sums_ref(offsets_t, base, g), want, rtol=1e-12)
