@@ -43,6 +43,13 @@ def apply_state(state: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.asarray(q) @ m.T + state[4:6]
 
 
+def part_ends(states: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) image points of BASE_JOINT (0, 0) and END_JOINT (1, 0) under
+    states (n, 6): the translation, and the translation plus M's first column."""
+    base = states[:, 4:6]
+    return np.stack([base, base + states[:, [0, 2]]], axis=1)
+
+
 def state_from_segment(base: np.ndarray, end: np.ndarray) -> np.ndarray:
     """The similarity state mapping (0, 0) to ``base`` and (1, 0) to ``end``."""
     d = np.asarray(end, float) - np.asarray(base, float)
@@ -145,8 +152,8 @@ class FingerModel:
     def joint_points(self, states: Sequence[np.ndarray]) -> np.ndarray:
         """(4, 2) mcp, pip, dip, tip. A shared joint is the midpoint of the two
         parts' versions of it (they differ by the potentials' slack)."""
-        base = [apply_state(s, np.array(BASE_JOINT)) for s in states]
-        end = [apply_state(s, np.array(END_JOINT)) for s in states]
+        ends = part_ends(np.asarray(states, dtype=float))
+        base, end = ends[:, 0], ends[:, 1]
         return np.array([base[0], (end[0] + base[1]) / 2, (end[1] + base[2]) / 2, end[2]])
 
     def angles_deg(self, joints: np.ndarray) -> tuple[float, float]:

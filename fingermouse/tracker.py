@@ -25,6 +25,7 @@ from fingermouse.model import (
     FingerModel,
     apply_state,
     joint_map,
+    part_ends,
     points_array,
 )
 from svmap.inference import MFMC, SVMAP, MiCT
@@ -82,6 +83,9 @@ class TrackerParams:
     flow_iterations: int = 20
     #: drop flow points that do not track back to where they started
     flow_check: bool = True
+    #: the flow's patch: the finger's box plus this many proximal lengths
+    #: (and 24 px) on every side
+    flow_margin: float = 0.8
     #: which particle sets SV-MAP carries to the next frame (see svmap.SVMAP)
     carry: str = "annealed"
     #: run SV-MAP's steps 2 and 3 (unconstrained mean field, max-product start,
@@ -493,27 +497,29 @@ class FingerTracker:
         assert self.engine is not None and self.model is not None and self.image_shape
         h, w = self.image_shape
         margin = self.finger_length
-        out = []
-        for b, s, part in zip(self.engine.beliefs, states, self.model.parts, strict=True):
-            s = np.where(np.isfinite(s), s, b.previous_estimate)
-            s[4] = np.clip(s[4], -margin, w + margin)
-            s[5] = np.clip(s[5], -margin, h + margin)
-            norm = np.linalg.norm(s[:4]) / np.sqrt(2) / part.length
-            if not 0.25 <= norm <= 4.0:
-                s[:4] *= np.clip(norm, 0.25, 4.0) / max(norm, 1e-9)
+        beliefs = self.engine.beliefs
+        est = np.array(states, dtype=float)
+        est = np.where(np.isfinite(est), est, np.array([b.previous_estimate for b in beliefs]))
+        est[:, 4] = np.clip(est[:, 4], -margin, w + margin)
+        est[:, 5] = np.clip(est[:, 5], -margin, h + margin)
+        lengths = np.array([part.length for part in self.model.parts])
+        norm = np.sqrt(np.sum(est[:, :4] ** 2, axis=1) / 2.0) / lengths
+        est[:, :4] *= (np.clip(norm, 0.25, 4.0) / np.maximum(norm, 1e-9))[:, None]
+        out = list(est)
+        for b, s in zip(beliefs, out, strict=True):
             b.estimate = s
-            out.append(s)
         return out
 
     def _flow_crop(
         self, frame: np.ndarray, states: Sequence[np.ndarray] | None = None
     ) -> tuple[tuple[int, int, int, int], np.ndarray]:
         """The grey patch around the finger that the next frame's flow starts
-        from: the finger's box plus one finger length (farther than it moves)."""
+        from: the finger's box plus ``flow_margin`` (farther than it moves)."""
         assert self.model is not None and self.image_shape is not None
         states = self.states if states is None else states
-        ends = _part_ends(np.asarray(states)).reshape(-1, 2)
-        x0, y0, x1, y1 = lk.roi_around(ends, 1.2 * self.finger_length + 24, self.image_shape)
+        ends = part_ends(np.asarray(states)).reshape(-1, 2)
+        margin = self.params.flow_margin * self.finger_length + 24
+        x0, y0, x1, y1 = lk.roi_around(ends, margin, self.image_shape)
         return (x0, y0, x1, y1), cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
 
     def _flow_offsets(self, frame: np.ndarray) -> list[np.ndarray | None]:
@@ -556,7 +562,7 @@ class FingerTracker:
         assert self.engine is not None
         beliefs = self.engine.beliefs
         states = np.array([b.estimate + (b.estimate - b.previous_estimate) for b in beliefs])
-        return _part_ends(states).reshape(-1, 2)
+        return part_ends(states).reshape(-1, 2)
 
     def _adapt_skin(self, feats: lk.Features, states: list[np.ndarray], rate: float) -> None:
         assert self.model is not None
@@ -614,12 +620,6 @@ def _median_rows(a: np.ndarray) -> np.ndarray:
     s = np.sort(a, axis=0)
     n = s.shape[0]
     return (s[(n - 1) // 2] + s[n // 2]) / 2.0
-
-
-def _part_ends(states: np.ndarray) -> np.ndarray:
-    """(n, 2, 2) base and end points (template (0, 0) and (1, 0)) of (n, 6) states."""
-    base = states[:, 4:6]
-    return np.stack([base, base + states[:, [0, 2]]], axis=1)
 
 
 def _similarity_step(d_base: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
