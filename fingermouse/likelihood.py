@@ -119,9 +119,14 @@ def compute_features(
 ) -> Features:
     """Gradient and skin maps of ``frame`` (H, W, 3) BGR uint8 inside ``roi``."""
     x0, y0, x1, y1 = roi
-    ycrcb = cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb)
-    maps = _kernels.feature_maps(ycrcb, skin.lut)
-    return Features(maps, ycrcb, x0, y0)
+    return features_from_ycrcb(cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb), roi, skin)
+
+
+def features_from_ycrcb(
+    ycrcb: np.ndarray, roi: tuple[int, int, int, int], skin: SkinModel
+) -> Features:
+    """:func:`compute_features` from the ROI's pixels already in YCrCb."""
+    return Features(_kernels.feature_maps(ycrcb, skin.lut), ycrcb, roi[0], roi[1])
 
 
 @dataclass(frozen=True)

@@ -458,8 +458,14 @@ class FingerTracker:
         roi = lk.roi_around(
             predicted, self.params.roi_margin * self.finger_length, self.image_shape
         )  # type: ignore[arg-type]
-        feats = lk.compute_features(frame, roi, self.skin)
-        offsets = self._flow_offsets(frame) if self.params.use_flow else [None] * 3
+        # one colour conversion for every patch of this frame: the features'
+        # ROI, the flow's patch and (most often) the next frame's flow patch
+        flow_rect = self.prev_gray[0] if self.params.use_flow and self.prev_gray else None
+        patch = _Patch.convert(frame, [roi] if flow_rect is None else [roi, flow_rect])
+        feats = lk.features_from_ycrcb(patch.crop(roi), roi, self.skin)
+        offsets = [None] * 3
+        if flow_rect is not None:
+            offsets = self._flow_offsets(np.ascontiguousarray(patch.crop(flow_rect)[:, :, 0]))
         bends = self._bend_offsets(t) if self.params.bend_prediction else [None] * 3
         estimates = np.array([b.estimate for b in self.engine.beliefs])
         factors = self._noise_factors(estimates)
@@ -474,7 +480,7 @@ class FingerTracker:
         scores = result.log_likelihoods
         confidence = float(np.clip(np.min(scores / np.maximum(self.ref_score, 1e-6)), 0.0, 1.0))
         if self.params.use_flow:
-            self.prev_gray = self._flow_crop(frame, states)
+            self.prev_gray = self._flow_crop(frame, states, patch)
         if confidence >= self.params.adapt_confidence:
             self._confident_frames += 1
             every = max(self.params.skin_adapt_every, 1)
@@ -511,26 +517,33 @@ class FingerTracker:
         return out
 
     def _flow_crop(
-        self, frame: np.ndarray, states: Sequence[np.ndarray] | None = None
+        self,
+        frame: np.ndarray,
+        states: Sequence[np.ndarray] | None = None,
+        patch: _Patch | None = None,
     ) -> tuple[tuple[int, int, int, int], np.ndarray]:
         """The grey patch around the finger that the next frame's flow starts
-        from: the finger's box plus ``flow_margin`` (farther than it moves)."""
+        from: the finger's box plus ``flow_margin`` (farther than it moves);
+        taken from this frame's converted ``patch`` when it covers it (the
+        luminance Y is the grey level, to 1 in 400 pixels off by one)."""
         assert self.model is not None and self.image_shape is not None
         states = self.states if states is None else states
         ends = part_ends(np.asarray(states)).reshape(-1, 2)
         margin = self.params.flow_margin * self.finger_length + 24
-        x0, y0, x1, y1 = lk.roi_around(ends, margin, self.image_shape)
-        return (x0, y0, x1, y1), cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+        rect = lk.roi_around(ends, margin, self.image_shape)
+        if patch is not None and patch.covers(rect):
+            return rect, np.ascontiguousarray(patch.crop(rect)[:, :, 0])
+        x0, y0, x1, y1 = rect
+        return rect, cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
 
-    def _flow_offsets(self, frame: np.ndarray) -> list[np.ndarray | None]:
+    def _flow_offsets(self, gray: np.ndarray) -> list[np.ndarray | None]:
         """Per-part state displacement predicted from the image motion of points
-        along the finger (pyramidal Lucas-Kanade from the previous frame, on
-        the patch around the finger only)."""
+        along the finger (pyramidal Lucas-Kanade from the previous frame's patch
+        to ``gray``, this frame's grey patch on the same rectangle)."""
         if self.prev_gray is None:
             return [None] * 3
         assert self.engine is not None
         (x0, y0, x1, y1), prev = self.prev_gray
-        gray = cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
         states = np.array([b.estimate for b in self.engine.beliefs])
         # _FLOW_POINTS along each part's axis: p = t + u (a11, a21)
         pts = states[:, None, 4:6] + _FLOW_POINTS[None, :, None] * states[:, None, [0, 2]]
@@ -613,6 +626,37 @@ def warm_up(params: TrackerParams | None = None) -> float:
 
 #: template points along a part's axis whose image motion predicts the part's
 _FLOW_POINTS = np.linspace(0.0, 1.0, 5)
+#: extra border (px) of a frame's converted patch, so that it usually covers
+#: the next frame's flow patch as well
+_PATCH_SLACK = 16
+
+
+@dataclass(frozen=True)
+class _Patch:
+    """One YCrCb conversion of the part of a frame that covers some rectangles
+    (x0, y0, x1, y1), plus a little slack."""
+
+    rect: tuple[int, int, int, int]
+    ycrcb: np.ndarray
+
+    @classmethod
+    def convert(cls, frame: np.ndarray, rects: Sequence[tuple[int, int, int, int]]) -> _Patch:
+        h, w = frame.shape[:2]
+        box = np.array(rects)
+        x0, y0 = np.maximum(box[:, :2].min(axis=0) - _PATCH_SLACK, 0)
+        x1 = min(int(box[:, 2].max()) + _PATCH_SLACK, w)
+        y1 = min(int(box[:, 3].max()) + _PATCH_SLACK, h)
+        rect = (int(x0), int(y0), x1, y1)
+        return cls(rect, cv2.cvtColor(frame[rect[1] : y1, rect[0] : x1], cv2.COLOR_BGR2YCrCb))
+
+    def covers(self, rect: tuple[int, int, int, int]) -> bool:
+        x0, y0, x1, y1 = self.rect
+        return rect[0] >= x0 and rect[1] >= y0 and rect[2] <= x1 and rect[3] <= y1
+
+    def crop(self, rect: tuple[int, int, int, int]) -> np.ndarray:
+        """The YCrCb pixels of ``rect`` (inside this patch), a view."""
+        ox, oy = self.rect[:2]
+        return self.ycrcb[rect[1] - oy : rect[3] - oy, rect[0] - ox : rect[2] - ox]
 
 
 def _median_rows(a: np.ndarray) -> np.ndarray:
