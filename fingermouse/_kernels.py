@@ -558,6 +558,7 @@ def anneal_parts(
     trace[0] = mu
     x = np.empty((k_n, d))
     lw = np.empty(k_n)
+    weight = np.empty(k_n)
     factor = np.empty((d, d))
     n_centres = prior_centres.shape[1]
     step = np.empty((h_n, d))  # F e / sqrt(m) of each antithetic pair
@@ -653,13 +654,15 @@ def anneal_parts(
                     continue  # no support around mu_i: keep it
                 tot = 0.0
                 for k in range(k_n):
-                    tot += math.exp(lw[k] - top)
+                    wk = math.exp(lw[k] - top)
+                    weight[k] = wk
+                    tot += wk
                 shift = top + math.log(tot)
                 for a in range(d):
                     mu[i, a] = 0.0
                 for k in range(k_n):
                     lw[k] -= shift
-                    w = math.exp(lw[k])
+                    w = weight[k] / tot
                     for a in range(d):
                         mu[i, a] += w * x[k, a]
                     last_lw[i, k] = lw[k]
