@@ -419,7 +419,8 @@ class SVMAP(_SequentialInference):
     ``annealer`` (optional) runs the whole annealing stage in one fused call
     (:class:`AnnealingProblem` in, :class:`AnnealingResult` out), e.g. a numba
     kernel that knows the likelihood; it must give what the loop here gives
-    for the same draws.
+    for the same draws. With ``fused_unconstrained=True`` it runs step 2 and
+    the max-product start too (``AnnealingProblem.particles``).
 
     ``antithetic=True`` (default) draws the annealing samples in mirrored pairs
     mu +/- e. The weighted mean then has no first-order Monte Carlo error, which
