@@ -102,7 +102,9 @@ class Result:
         if self.processing:
             s += (
                 f" track_p50_ms={1e3 * float(np.median(self.processing)):.2f}"
+                f" track_p99_ms={1e3 * float(np.percentile(self.processing, 99)):.2f}"
                 f" at_worker_p50_ms={1e3 * float(np.median(self.at_worker)):.2f}"
+                f" at_worker_p99_ms={1e3 * float(np.percentile(self.at_worker, 99)):.2f}"
             )
         if self.note:
             s += f"  ({self.note})"
