@@ -384,6 +384,15 @@ def _edge_end(edge_nodes, e, i):
     return -1, -1
 
 
+@nb.njit(cache=True, inline="always")
+def _joint_point(edge_a, edge_b, e, side, r, x):
+    """Row r of the joint point ``A x + b`` of side ``side`` of edge e, state x (d,)."""
+    p = edge_b[e, side, r]
+    for b in range(x.shape[0]):
+        p += edge_a[e, side, r, b] * x[b]
+    return p
+
+
 @nb.njit(cache=True)
 def gaussian_mean_field(particles, log_lik, log_w, edge_nodes, edge_a, edge_b, edge_c, sweeps):
     """``sweeps`` Gauss-Seidel sweeps of the mean-field fixed point on weighted
@@ -410,24 +419,17 @@ def gaussian_mean_field(particles, log_lik, log_w, edge_nodes, edge_a, edge_b, e
                 for m in range(k_n):
                     w = math.exp(log_w[j, m])
                     for r in range(r_n):
-                        p = edge_b[e, o, r]
-                        for b in range(d):
-                            p += edge_a[e, o, r, b] * particles[j, m, b]
-                        mean[r] += w * p
+                        mean[r] += w * _joint_point(edge_a, edge_b, e, o, r, particles[j, m])
                 trace = 0.0
                 for m in range(k_n):
                     w = math.exp(log_w[j, m])
                     for r in range(r_n):
-                        p = edge_b[e, o, r]
-                        for b in range(d):
-                            p += edge_a[e, o, r, b] * particles[j, m, b]
+                        p = _joint_point(edge_a, edge_b, e, o, r, particles[j, m])
                         trace += w * (p - mean[r]) ** 2
                 for k in range(k_n):
                     s = trace
                     for r in range(r_n):
-                        p = edge_b[e, side, r]
-                        for b in range(d):
-                            p += edge_a[e, side, r, b] * particles[i, k, b]
+                        p = _joint_point(edge_a, edge_b, e, side, r, particles[i, k])
                         s += (p - mean[r]) ** 2
                     total[k] -= edge_c[e] * s
             log_w[i] = normalize_log_weights(total)
@@ -480,13 +482,8 @@ def forest_max_product(particles, unary, forest, edge_a, edge_b, edge_c):
         e, sp = parent_edge[c], parent_side[c]
         for k in range(k_n):
             for r in range(r_n):
-                a = edge_b[e, sp, r]
-                b = edge_b[e, 1 - sp, r]
-                for j in range(d):
-                    a += edge_a[e, sp, r, j] * particles[p, k, j]
-                    b += edge_a[e, 1 - sp, r, j] * particles[c, k, j]
-                p_par[k, r] = a
-                p_chi[k, r] = b
+                p_par[k, r] = _joint_point(edge_a, edge_b, e, sp, r, particles[p, k])
+                p_chi[k, r] = _joint_point(edge_a, edge_b, e, 1 - sp, r, particles[c, k])
         for kp in range(k_n):
             best = -np.inf
             arg = 0
