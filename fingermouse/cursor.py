@@ -6,6 +6,11 @@ Two parts, both pure (no I/O):
   (CHI 2012), exactly as in the paper's pseudo-code, on arrays (each
   coordinate filtered on its own, as in the paper), with timestamps in
   seconds.
+* :class:`HoldFilter` -- the default point filter: One Euro while the finger
+  moves, and a *hold* while it is still. The pointer is frozen until the
+  finger leaves a zone shaped like the tracker's own measured jitter (an
+  ellipse of ``k`` robust standard deviations), so the slow wander of the
+  tracked point on a still finger does not reach the pointer.
 * :class:`CursorMapper` -- filters the point and maps it to screen pixels,
   either *absolute* (an active zone of the camera image is stretched over the
   screen, clamped, optionally mirrored in x) or *relative* (gain times the
@@ -28,6 +33,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -39,7 +45,9 @@ __all__ = [
     "LowPassFilter",
     "OneEuroFilter",
     "DeadbandFilter",
+    "HoldFilter",
     "default_point_filter",
+    "jitter_covariance",
     "PointFilter",
     "smoothing_factor",
 ]
@@ -56,6 +64,23 @@ DEFAULT_D_CUTOFF_HZ = 0.5
 #: (docs/gestures.md)
 DEFAULT_DEADBAND_PX = 1.5
 DEFAULT_DEADBAND_FADE_PX_S = 20.0
+#: :class:`HoldFilter` (the default point filter): size of the hold zone in
+#: robust standard deviations of the measured jitter, the zone (in those
+#: units) that a point must stay in for ``DEFAULT_HOLD_AFTER_S`` to start a
+#: hold, the jitter assumed before any has been measured (image px), the
+#: floor added to the measured jitter (image px) and the cap on the zone's
+#: semi-axes (image px). Chosen with ``fingermouse.steadiness``'s clips and
+#: synthetic jitter (docs/gestures.md, "HoldFilter").
+DEFAULT_HOLD_K = 5.5
+DEFAULT_HOLD_ENTER_K = 2.0
+DEFAULT_HOLD_AFTER_S = 0.5
+DEFAULT_HOLD_SIGMA0_PX = 1.5
+DEFAULT_HOLD_SIGMA_MIN_PX = 0.3
+DEFAULT_HOLD_MAX_RADIUS_PX = 15.0
+#: beta of the One Euro filter that gives the pointer while it moves (the
+#: hold takes care of the jitter at rest, so it can lag less than the
+#: default's 0.01: 0.9 frames instead of 1.8 at 90 px/s)
+DEFAULT_HOLD_MOVING_BETA = 0.03
 
 
 def smoothing_factor(te: float, cutoff: float | np.ndarray) -> float | np.ndarray:
@@ -291,10 +316,373 @@ class DeadbandFilter:
         self._speed = 0.0
 
 
+#: HoldFilter measures the jitter at most this often (s)
+_EST_PERIOD_S = 0.1
+
+
+def _spd_log(m: np.ndarray) -> np.ndarray:
+    """Matrix logarithm of a symmetric positive definite matrix."""
+    w, v = np.linalg.eigh(m)
+    return np.asarray((v * np.log(np.maximum(w, 1e-300))) @ v.T)
+
+
+def _spd_exp(m: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a symmetric matrix."""
+    w, v = np.linalg.eigh((m + m.T) / 2.0)
+    return np.asarray((v * np.exp(w)) @ v.T)
+
+
+def jitter_covariance(t: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Robust 2x2 covariance of the jitter of points ``p`` taken at times ``t``.
+
+    A steady drift is removed first (slope: the median of the slopes between
+    points half the window apart), so a finger creeping slowly does not pass
+    for jitter. Then the residuals' spread is measured along their principal
+    axes with the median absolute deviation (x 1.4826, the standard deviation
+    for Gaussian jitter), so that rare tracker glitches and a minority of
+    samples that are really motion do not count.
+
+    Parameters
+    ----------
+    t : (n,) ndarray
+        Timestamps (s), increasing.
+    p : (n, 2) ndarray
+        Points.
+
+    Returns
+    -------
+    (2, 2) ndarray
+        Symmetric, positive semi-definite.
+    """
+    p = np.asarray(p, dtype=float)
+    t = np.asarray(t, dtype=float)
+    n = len(p)
+    if n >= 4:
+        h = n // 2
+        slope = np.median((p[h:] - p[: n - h]) / (t[h:] - t[: n - h])[:, None], axis=0)
+        p = p - slope * (t - t.mean())[:, None]
+    q = p - np.median(p, axis=0)
+    # principal axes of the residuals, clipped at 3 MADs so glitches do not tilt them
+    s = 1.4826 * np.median(np.abs(q), axis=0) + 1e-12
+    qc = np.clip(q, -3.0 * s, 3.0 * s)
+    _, axes = np.linalg.eigh(qc.T @ qc)
+    proj = q @ axes
+    sig = 1.4826 * np.median(np.abs(proj - np.median(proj, axis=0)), axis=0)
+    return np.asarray((axes * sig**2) @ axes.T)
+
+
+class HoldFilter:
+    """Hold the pointer still while the finger is still; One Euro while it moves.
+
+    Why: the tracked point of a finger held still does not jitter like white
+    noise. It wanders slowly along the finger (std 1-2 px, excursions of 3-5 px
+    that last up to a second, the odd tracker glitch), i.e. at the
+    frequencies of deliberate motion, so any low-pass filter (the One Euro
+    filter, a dead zone of fixed size after it) either lets it through or
+    lags. A still finger is told from a moving one instead, with hysteresis:
+
+    * **moving**: the output is the ``moving`` filter's (default: the
+      ``inner`` filter's; :func:`default_point_filter` uses a One Euro filter
+      with a larger beta, which lags less). Once the ``inner`` output (One
+      Euro, smoothed hard at rest) has stayed, for ``hold_after`` s, within
+      ``enter_k`` jitter standard deviations of where it is now, the filter
+      **holds**.
+    * **holding**: the output does not move (during the first ``settle_s``
+      of a hold it glides, time constant ``settle_tau``, onto the median of
+      the raw points since the hold began, so it rests on the finger rather
+      than where the motion stopped). It stays held until the inner output
+      leaves the *hold zone* around it: the ellipse of ``k`` jitter standard
+      deviations, i.e. ``g^T Z^-1 g > k^2`` for the offset ``g``, with
+      ``Z = C + sigma_min^2 I`` (semi-axes capped at ``max_radius``), and the
+      median of the raw points of the last ``2 glitch_s`` is out too. Then it
+      moves again, catching up with the moving output without a jump: it
+      trails it by at most a distance that starts at the offset at release
+      and decays with time constant ``release_tau``.
+
+    ``C`` is the *measured* jitter covariance (:func:`jitter_covariance`) of
+    the raw points of the current hold that are at least ``lag_s`` old (so a
+    motion that has just begun cannot widen the zone it has to leave), over
+    at most ``window_s``, pooled with what earlier holds measured (weight
+    ``prior_s`` at the start, then their hold durations up to ``pool_s``; a
+    duration-weighted mean of the matrix logarithms, so each direction of
+    the zone shrinks to its measured size within seconds). Before any
+    measurement it is ``sigma0^2 I``. The zone therefore takes
+    the jitter's own size and shape: long along the finger, where the
+    tracker wanders, and tight across it, so a small move across the
+    finger still moves the pointer.
+
+    Costs: a deliberate move smaller than the zone (``k`` jitter standard
+    deviations in that direction) does not move the pointer; a motion
+    slower than about ``2 enter_k`` standard deviations per ``hold_after``
+    can start a hold and is then followed in steps of about the zone's size.
+
+    Parameters
+    ----------
+    inner : PointFilter, optional
+        The signal that is tested against the zone (and the output while
+        moving, unless ``moving`` is given); default :class:`OneEuroFilter`
+        with its defaults.
+    moving : PointFilter, optional
+        The output while moving; default: ``inner``'s. Both are fed every
+        sample.
+    k : float
+        Size of the hold zone, in jitter standard deviations, > 0.
+    enter_k : float
+        The inner output must stay within this many standard deviations of
+        its latest value for ``hold_after`` s to start a hold, in (0, k].
+    hold_after : float
+        Time (s) the finger must look still before a hold starts, > 0.
+    sigma0 : float
+        Jitter standard deviation (units of the points, image px) assumed
+        before any has been measured, > 0.
+    sigma_min : float
+        Added in quadrature to the measured jitter (units of the points),
+        >= 0: the zone is at least ``k * sigma_min`` in every direction.
+    max_radius : float
+        Cap on the zone's semi-axes (units of the points), > 0: beyond
+        ``max_radius / k`` of measured jitter the pointer is no longer held
+        completely, but never sticks further than this from the finger.
+    release_tau : float
+        Time constant (s) of the catch-up after a hold, > 0.
+    settle_s, settle_tau : float
+        Duration (s, >= 0) and time constant (s, > 0) of the glide onto the
+        median of the points at the start of a hold.
+    window_s, lag_s, min_est_s : float
+        The jitter is measured over at most ``window_s`` s of a hold, from
+        points at least ``lag_s`` s old, once there are ``min_est_s`` s of
+        them (all > 0 except ``lag_s`` >= 0).
+    prior_s, pool_s : float
+        Weight (s of data) of ``sigma0`` against the first measurement, and
+        the most that earlier holds' measurements weigh (s), both > 0.
+    glitch_s : float
+        A hold is released only when the median of the raw points of the
+        last ``2 * glitch_s`` s is outside the zone too, so a tracker glitch
+        shorter than ``glitch_s`` (s, >= 0; 0 turns this off) does not move
+        the pointer.
+
+    Attributes
+    ----------
+    holding : bool
+        True while the output is held.
+    jitter_cov : (2, 2) ndarray
+        The current estimate ``C`` of the jitter covariance.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> f = HoldFilter()
+    >>> out = [f.filter([100 + rng.normal(0, 1.0), 50.0], k / 30) for k in range(150)]
+    >>> f.holding, bool(np.ptp([o[0] for o in out[60:]]) == 0.0)
+    (True, True)
+    """
+
+    def __init__(
+        self,
+        inner: PointFilter | None = None,
+        moving: PointFilter | None = None,
+        k: float = DEFAULT_HOLD_K,
+        enter_k: float = DEFAULT_HOLD_ENTER_K,
+        hold_after: float = DEFAULT_HOLD_AFTER_S,
+        sigma0: float = DEFAULT_HOLD_SIGMA0_PX,
+        sigma_min: float = DEFAULT_HOLD_SIGMA_MIN_PX,
+        max_radius: float = DEFAULT_HOLD_MAX_RADIUS_PX,
+        release_tau: float = 0.1,
+        settle_s: float = 1.0,
+        settle_tau: float = 0.3,
+        window_s: float = 8.0,
+        lag_s: float = 1.0,
+        min_est_s: float = 1.0,
+        prior_s: float = 1.0,
+        pool_s: float = 10.0,
+        glitch_s: float = 0.1,
+    ) -> None:
+        if not (k > 0 and 0 < enter_k <= k):
+            raise ValueError("need k > 0 and 0 < enter_k <= k")
+        positive = {
+            "hold_after": hold_after,
+            "sigma0": sigma0,
+            "max_radius": max_radius,
+            "release_tau": release_tau,
+            "settle_tau": settle_tau,
+            "window_s": window_s,
+            "min_est_s": min_est_s,
+            "prior_s": prior_s,
+            "pool_s": pool_s,
+        }
+        for name, value in positive.items():
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        if not (sigma_min >= 0 and settle_s >= 0 and lag_s >= 0 and glitch_s >= 0):
+            raise ValueError("sigma_min, settle_s, lag_s and glitch_s must be >= 0")
+        self.inner: PointFilter = inner if inner is not None else OneEuroFilter()
+        self.moving: PointFilter | None = moving
+        self.k = float(k)
+        self.enter_k = float(enter_k)
+        self.hold_after = float(hold_after)
+        self.sigma0 = float(sigma0)
+        self.sigma_min = float(sigma_min)
+        self.max_radius = float(max_radius)
+        self.release_tau = float(release_tau)
+        self.settle_s = float(settle_s)
+        self.settle_tau = float(settle_tau)
+        self.window_s = float(window_s)
+        self.lag_s = float(lag_s)
+        self.min_est_s = float(min_est_s)
+        self.prior_s = float(prior_s)
+        self.pool_s = float(pool_s)
+        self.glitch_s = float(glitch_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all state (the measured jitter too): the next sample passes."""
+        self.inner.reset()
+        if self.moving is not None:
+            self.moving.reset()
+        self.holding = False
+        self.jitter_cov = self.sigma0**2 * np.eye(2)
+        self._out: np.ndarray | None = None
+        self._t = 0.0
+        self._recent: deque[tuple[float, np.ndarray]] = deque()  # (t, inner output), moving
+        self._hold = np.empty((64, 3))  # rows (t, x, y): raw points of this hold
+        self._h0 = 0  # first row in use
+        self._hn = 0  # rows written
+        self._est_t = -math.inf  # time of the last jitter measurement
+        self._hold_t0 = 0.0
+        self._hold_w = 0.0  # s of data behind this hold's own measurement
+        self._pooled = self.jitter_cov.copy()  # what earlier holds measured
+        self._pooled_w = self.prior_s
+        self._release = 0.0
+
+    def zone_cov(self) -> np.ndarray:
+        """The hold zone ``Z`` (2x2): the zone is ``g^T Z^-1 g <= k^2``."""
+        w, v = np.linalg.eigh(self.jitter_cov + self.sigma_min**2 * np.eye(2))
+        w = np.clip(w, 1e-12, (self.max_radius / self.k) ** 2)
+        return np.asarray((v * w) @ v.T)
+
+    def _blend(self, own: np.ndarray, weight: float) -> np.ndarray:
+        """This hold's measurement pooled with the earlier ones (or the prior).
+
+        The mean is taken of the matrix logarithms of the zone covariances
+        (measured jitter + ``sigma_min^2 I``), weighted by their durations, so
+        that the prior ``sigma0`` (or a wide earlier estimate) gives way to a
+        much narrower measurement in a few seconds, direction by direction,
+        rather than dominating it like an arithmetic mean would.
+        """
+        floor = self.sigma_min**2 * np.eye(2) + 1e-6 * np.eye(2)
+        w0 = self._pooled_w
+        log_z = (w0 * _spd_log(self._pooled + floor) + weight * _spd_log(own + floor)) / (
+            w0 + weight
+        )
+        return np.asarray(_spd_exp(log_z) - floor)
+
+    def _sigmas(self, g: np.ndarray) -> float:
+        """The offset ``g`` in jitter standard deviations (Mahalanobis)."""
+        return float(np.sqrt(max(float(g @ np.linalg.solve(self.zone_cov(), g)), 0.0)))
+
+    def filter(self, x: float | np.ndarray, t: float) -> np.ndarray:
+        """The output for the point ``x`` (shape (2,)) taken at time ``t`` (s)."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (2,):
+            raise ValueError(f"HoldFilter filters (x, y) points, got shape {x.shape}")
+        t = float(t)
+        if self._out is not None and not t > self._t:
+            raise ValueError(f"timestamps must increase: {t} after {self._t}")
+        y = np.asarray(self.inner.filter(x, t), dtype=float)
+        z = y if self.moving is None else np.asarray(self.moving.filter(x, t), dtype=float)
+        if self._out is None:
+            self._out = z.copy()
+            self._t = t
+            self._recent.append((t, y.copy()))
+            return self._out.copy()
+        dt = t - self._t
+        self._t = t
+        if self.holding:
+            self._step_holding(x, y, z, t, dt)
+        else:
+            self._step_moving(x, y, z, t, dt)
+        return self._out.copy()
+
+    def _step_holding(
+        self, x: np.ndarray, y: np.ndarray, z: np.ndarray, t: float, dt: float
+    ) -> None:
+        assert self._out is not None
+        self._append_hold(t, x)
+        a = self._hold[self._h0 : self._hn]
+        # measure the jitter (at most every _EST_PERIOD_S: the cost, not the
+        # result, depends on the frame rate)
+        old = a[a[:, 0] <= t - self.lag_s]
+        if (
+            len(old) >= 2
+            and old[-1, 0] - old[0, 0] >= self.min_est_s
+            and t - self._est_t >= _EST_PERIOD_S
+        ):
+            self._est_t = t
+            self._hold_w = float(old[-1, 0] - old[0, 0])
+            own = jitter_covariance(old[:, 0], old[:, 1:])
+            self.jitter_cov = self._blend(own, self._hold_w)
+        if t - self._hold_t0 <= self.settle_s:
+            centre = np.median(a[:, 1:], axis=0)
+            self._out = self._out + dt / (self.settle_tau + dt) * (centre - self._out)
+        # the finger left the zone: the inner output is out, and so is the
+        # median of the last 2 glitch_s of raw points (a tracker glitch shorter
+        # than glitch_s cannot pull that median out, a real move does)
+        recent = a[a[:, 0] >= t - 2.0 * self.glitch_s, 1:]
+        if self._sigmas(y - self._out) > self.k and (
+            self.glitch_s == 0.0 or self._sigmas(np.median(recent, axis=0) - self._out) > self.k
+        ):
+            self.holding = False
+            self._pooled = self.jitter_cov.copy()
+            self._pooled_w = min(self._pooled_w + self._hold_w, self.pool_s)
+            self._release = float(np.linalg.norm(z - self._out))
+            self._recent.clear()
+            self._recent.append((t, y.copy()))
+
+    def _step_moving(
+        self, x: np.ndarray, y: np.ndarray, z: np.ndarray, t: float, dt: float
+    ) -> None:
+        assert self._out is not None
+        # catch up with the moving output, trailing by a distance that decays
+        self._release *= math.exp(-dt / self.release_tau)
+        g = z - self._out
+        dist = float(np.linalg.norm(g))
+        if dist > self._release:
+            self._out = self._out + g * (1.0 - self._release / dist)
+        recent = self._recent
+        recent.append((t, y.copy()))
+        while recent[1][0] <= t - self.hold_after:
+            recent.popleft()
+        if recent[0][0] > t - self.hold_after:
+            return  # not looked still for long enough yet
+        zi = np.linalg.inv(self.zone_cov())
+        q = np.array([p for _, p in recent]) - y
+        if float(np.max(np.einsum("ij,jk,ik->i", q, zi, q))) <= self.enter_k**2:
+            self.holding = True
+            self._hold_t0 = t
+            self._hold_w = 0.0
+            self._h0 = self._hn = 0
+            self._est_t = -math.inf
+            self._append_hold(t, x)
+
+    def _append_hold(self, t: float, x: np.ndarray) -> None:
+        """Add a raw point to this hold's buffer; drop what is too old."""
+        if self._hn == len(self._hold):
+            keep = self._hold[self._h0 : self._hn]
+            if self._h0 < len(self._hold) // 2:  # mostly in use: grow
+                self._hold = np.empty((2 * len(self._hold), 3))
+            self._hold[: len(keep)] = keep
+            self._h0, self._hn = 0, len(keep)
+        self._hold[self._hn] = (t, x[0], x[1])
+        self._hn += 1
+        first = t - self.window_s - self.lag_s
+        self._h0 += int(np.searchsorted(self._hold[self._h0 : self._hn, 0], first))
+
+
 def default_point_filter() -> PointFilter:
-    """The cursor's default smoothing: One Euro, then a dead zone that fades
-    with speed."""
-    return DeadbandFilter(OneEuroFilter(), DEFAULT_DEADBAND_PX, DEFAULT_DEADBAND_FADE_PX_S)
+    """The cursor's default smoothing: a :class:`HoldFilter` (the pointer is
+    held while the finger is still) around the default :class:`OneEuroFilter`,
+    with a One Euro filter of beta ``DEFAULT_HOLD_MOVING_BETA`` while it moves."""
+    return HoldFilter(OneEuroFilter(), moving=OneEuroFilter(beta=DEFAULT_HOLD_MOVING_BETA))
 
 
 class CursorMapper:
@@ -328,7 +716,7 @@ class CursorMapper:
         Relative mode: image speed (px/s) above which acceleration starts.
     point_filter : PointFilter, optional
         Smoothing of the image point; default :func:`default_point_filter`
-        (:class:`OneEuroFilter` then :class:`DeadbandFilter`). Pass
+        (:class:`HoldFilter` around :class:`OneEuroFilter`). Pass
         :class:`IdentityFilter` to switch smoothing off.
     resync_s : float
         Absolute mode: time constant (s) with which the pointer glides back

@@ -6,10 +6,11 @@ noise, so that the truth is known exactly:
 * **still** — the same frame every time with fresh Gaussian sensor noise
   (270 frames, the first 60 left out while the filters settle): any motion
   of the tracked PIP is jitter;
-* **moving** — the frame translated by a constant velocity (px/frame), with
-  noise, until the finger has moved 150 px (it stays in view): in steady
-  state the cursor's smoothing trails the raw PIP by a constant offset, and
-  lag = offset / velocity (frames).
+* **moving** — the same 60 still frames, then the frame translated by a
+  constant velocity (px/frame), with noise, until the finger has moved 150 px
+  (it stays in view): in steady state the cursor's smoothing trails the raw
+  PIP by a constant offset, and lag = offset / velocity (frames), averaged
+  over the second half of the motion (after the start of the move).
 
 ``fingermouse eval`` prints both figures (target: jitter reduced at least 5×,
 lag under 2 frames).
@@ -59,7 +60,9 @@ def measure_steadiness(
     point_filter: Callable[[], PointFilter] = default_point_filter,
 ) -> Steadiness:
     """Jitter (still clip) and lag (moving clip) of the cursor's smoothing
-    (``point_filter()``, default the cursor's own: One Euro and a dead zone)."""
+    (``point_filter()``, default the cursor's own:
+    :class:`~fingermouse.cursor.HoldFilter`, a hold while the finger is still
+    and One Euro while it moves)."""
     spec = synth.quick_scene(scene, n_frames=2, noise_sigma=0.0)
     truth = synth.generate_truth(spec)
     base = next(iter(synth.render_frames(spec, truth)))
@@ -73,7 +76,8 @@ def measure_steadiness(
         smoother = point_filter()
         raw, filtered = [], []
         for k in range(1, n_frames):
-            m = np.float32([[1, 0, shift_per_frame * k], [0, 1, 0]])
+            # still while the filters settle, then moving
+            m = np.float32([[1, 0, shift_per_frame * max(0, k - warm)], [0, 1, 0]])
             frame = cv2.warpAffine(base, m, base.shape[1::-1], borderMode=cv2.BORDER_REPLICATE)
             noisy = np.clip(frame + rng.normal(0, noise_sigma, frame.shape), 0, 255)
             state = tracker.update(noisy.astype(np.uint8), k / fps)
@@ -84,7 +88,11 @@ def measure_steadiness(
     raw, filtered = run(0.0, frames)
     raw_std = float(np.linalg.norm(raw.std(axis=0)))
     filt_std = float(np.linalg.norm(filtered.std(axis=0)))
-    # the moving clip stops before the finger has moved 150 px (it stays in view)
-    raw_m, filt_m = run(speed_px, min(frames, warm + int(150 / max(speed_px, 1e-9))))
-    lag = float(np.mean(raw_m[:, 0] - filt_m[:, 0]) / speed_px) if speed_px else 0.0
+    # the moving clip stops when the finger has moved 150 px (it stays in view);
+    # the lag is the steady state's, over the second half of the motion
+    moving = int(150 / max(speed_px, 1e-9))
+    raw_m, filt_m = run(speed_px, warm + 1 + moving)
+    steady = slice(moving // 2, None)
+    offset = raw_m[steady, 0] - filt_m[steady, 0]
+    lag = float(np.mean(offset) / speed_px) if speed_px else 0.0
     return Steadiness(raw_std, filt_std, lag)

@@ -406,3 +406,243 @@ def test_deadband_fades_with_speed():
     held = a.copy()
     for k in range(90, 150):
         assert np.allclose(still.filter(wander(k), k / 30.0), held)
+
+
+# ---------------------------------------------------------------------------
+# HoldFilter (the default point filter)
+# ---------------------------------------------------------------------------
+
+#: direction of the tracker's wander on a still finger (along the finger) in
+#: the steadiness clips
+_AXIS = np.array([0.97, -0.24])
+_ACROSS = np.array([0.24, 0.97])
+
+
+def _tracker_like_jitter(
+    n: int, fps: float, seed: int, along: float = 1.5, tau: float = 0.3, white: float = 0.2
+) -> np.ndarray:
+    """Jitter like the tracker's on a still finger (fingermouse.steadiness):
+    a slow wander along the finger (Ornstein-Uhlenbeck, std ``along`` px,
+    correlation time ``tau`` s), a little white noise, and a 10 px glitch of
+    0.1 s."""
+    rng = np.random.default_rng(seed)
+    a = math.exp(-1.0 / (fps * tau))
+    w = np.zeros(n)
+    w[0] = rng.normal(0.0, along)
+    for i in range(1, n):
+        w[i] = a * w[i - 1] + rng.normal(0.0, along * math.sqrt(1.0 - a * a))
+    jit = w[:, None] * _AXIS + rng.normal(0.0, white, (n, 2))
+    g = int(6.0 * fps)
+    jit[g : g + max(1, int(0.1 * fps))] += 10.0 * _AXIS
+    return jit
+
+
+def _run(f: Any, points: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.array([f.filter(p, tk) for p, tk in zip(points, t, strict=True)])
+
+
+def test_default_point_filter_is_a_hold_filter() -> None:
+    from fingermouse.cursor import HoldFilter, default_point_filter
+
+    f = default_point_filter()
+    assert isinstance(f, HoldFilter)
+    assert isinstance(CursorMapper().point_filter, HoldFilter)
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_hold_filter_holds_a_still_finger(fps: float) -> None:
+    """Tracker-like jitter (slow wander of 1.5 px std with a 10 px glitch) on
+    a still finger: after 2 s the pointer does not move at all (the target is
+    a 5x lower std); plain One Euro only halves the jitter."""
+    from fingermouse.cursor import default_point_filter
+
+    t = np.arange(int(10.0 * fps)) / fps
+    p0 = np.array([320.0, 240.0])
+    for seed in range(3):
+        raw = p0 + _tracker_like_jitter(t.size, fps, seed)
+        f = default_point_filter()
+        out = _run(f, raw, t)
+        w = t >= 2.0
+        raw_std = float(np.linalg.norm(raw[w].std(axis=0)))
+        out_std = float(np.linalg.norm(out[w].std(axis=0)))
+        one_euro = _run(OneEuroFilter(), raw, t)
+        oe_std = float(np.linalg.norm(one_euro[w].std(axis=0)))
+        print(
+            f"\n{fps:.0f} fps seed {seed}: raw {raw_std:.2f} px, One Euro {oe_std:.2f}, "
+            f"hold {out_std:.3f}"
+        )
+        assert out_std <= raw_std / 5.0
+        assert oe_std > raw_std / 5.0  # the case the hold is for
+        assert f.holding  # type: ignore[attr-defined]
+        # and it rests on the finger, not where it was at the start
+        assert np.linalg.norm(out[-1] - p0) < 2.0
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_hold_filter_measures_the_jitter_shape(fps: float) -> None:
+    """The zone takes the jitter's size and shape: the measured std along the
+    finger is that of the wander, across it the jitter is ~0 (the zone is then
+    k * sigma_min = 1.65 px wide there)."""
+    from fingermouse.cursor import HoldFilter, jitter_covariance
+
+    t = np.arange(int(10.0 * fps)) / fps
+    jit = _tracker_like_jitter(t.size, fps, 0, along=1.5, tau=0.1, white=0.0)
+    cov = jitter_covariance(t, jit)
+    assert float(np.sqrt(_AXIS @ cov @ _AXIS)) == pytest.approx(1.5, rel=0.3)
+    assert float(np.sqrt(_ACROSS @ cov @ _ACROSS)) < 0.1
+    # a steady drift is not jitter
+    drift = jitter_covariance(t, jit + 5.0 * t[:, None] * _ACROSS)
+    assert float(np.sqrt(max(_ACROSS @ drift @ _ACROSS, 0.0))) < 0.1
+    f = HoldFilter()
+    _run(f, 100.0 + jit, t)
+    assert f.holding
+    zone = f.zone_cov()
+    along = f.k * float(np.sqrt(_AXIS @ zone @ _AXIS))
+    across = f.k * float(np.sqrt(_ACROSS @ zone @ _ACROSS))
+    print(f"\nzone half-widths at {fps:.0f} fps: {along:.1f} px along, {across:.1f} px across")
+    assert along > 5.0 and across < 3.5
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_hold_filter_small_move_across_the_jitter_is_followed(fps: float) -> None:
+    """After 6 s of a still finger, a 3 px move across the finger (where the
+    tracker hardly jitters) moves the pointer; the same move along the finger,
+    inside the wander, does not."""
+    from fingermouse.cursor import default_point_filter
+
+    n = int(12.0 * fps)
+    t = np.arange(n) / fps
+    jit = _tracker_like_jitter(n, fps, 1, white=0.05)
+    for direction, followed in ((_ACROSS, True), (_AXIS, False)):
+        move = np.where(t >= 8.0, 3.0, 0.0)[:, None] * direction
+        out = _run(default_point_filter(), 200.0 + jit + move, t)
+        before = out[t < 8.0][-1]
+        shift = float((out[-1] - before) @ direction)
+        if followed:
+            assert shift > 2.0
+        else:
+            assert shift < 1.0
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_hold_filter_follows_a_moving_finger(fps: float) -> None:
+    """From rest to 90 px/s (3 px per 30 fps frame) with tracker-like jitter:
+    the pointer starts within 0.3 s, lags < 2 frames of 30 fps (67 ms) once
+    moving, and never jumps (no single-frame step more than 4 px beyond the
+    finger's own)."""
+    from fingermouse.cursor import default_point_filter
+
+    t = np.arange(int(8.0 * fps)) / fps
+    speed = 90.0
+    s = speed * np.clip(t - 3.0, 0.0, None)
+    for seed in range(3):
+        jit = _tracker_like_jitter(t.size, fps, seed)
+        jit[int(6.0 * fps) :] = 0.2 * jit[int(6.0 * fps) :]  # no glitch in the lag window
+        truth = 200.0 + s[:, None] * np.array([1.0, 0.0])
+        out = _run(default_point_filter(), truth + jit, t)
+        along = out[:, 0] - 200.0
+        i0 = int(np.searchsorted(t, 3.0))
+        start = t[i0 + int(np.argmax(along[i0:] > along[:i0].max() + 1.0))] - 3.0
+        last = t >= t[-1] - 1.5
+        lag_s = float(np.mean(s[last] - along[last])) / speed
+        steps = np.linalg.norm(np.diff(out[i0 - 1 :], axis=0), axis=1)
+        excess = float(np.max(steps - speed / fps))
+        print(
+            f"\n{fps:.0f} fps seed {seed}: starts after {start * 1000:.0f} ms, lag "
+            f"{lag_s * 1000:.0f} ms, largest extra step {excess:.2f} px"
+        )
+        assert start < 0.3
+        assert lag_s < 2.0 / 30.0
+        assert excess < 4.0
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_hold_filter_follows_slow_motion(fps: float) -> None:
+    """A finger creeping at 9 px/s (0.3 px per 30 fps frame) after rest, along
+    and across the finger: the pointer starts within 1.5 s and keeps up,
+    within 10 px (about the zone along the finger) over the last 2 s; 3 px/s
+    is followed too, in steps, within 10 px."""
+    from fingermouse.cursor import default_point_filter
+
+    t = np.arange(int(14.0 * fps)) / fps
+    for speed, start_max, lag_max in ((9.0, 1.5, 10.0), (3.0, 4.0, 10.0)):
+        for direction in (_AXIS, _ACROSS):
+            s = speed * np.clip(t - 3.0, 0.0, None)
+            jit = _tracker_like_jitter(t.size, fps, 2, white=0.1)
+            out = _run(default_point_filter(), 200.0 + jit + s[:, None] * direction, t)
+            along = (out - 200.0) @ direction
+            i0 = int(np.searchsorted(t, 3.0))
+            moved = np.nonzero(along[i0:] > along[:i0].max() + 1.0)[0]
+            assert moved.size, f"not followed at {speed} px/s"
+            start = t[i0 + moved[0]] - 3.0
+            last = t >= t[-1] - 2.0
+            lag = float(np.max(s[last] - along[last]))
+            print(f"\n{fps:.0f} fps {speed} px/s: starts after {start:.2f} s, lags <= {lag:.1f} px")
+            assert start < start_max
+            assert lag < lag_max
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_hold_filter_white_noise_of_any_size_is_held(fps: float) -> None:
+    """The zone adapts to the jitter's amplitude: white noise of 0.3, 1 or
+    3 px std per axis is held (at least 5x steadier) and measured (after 8 s
+    the 1.5 px prior weighs little), and a 20 px step after rest is followed
+    without overshoot, in a glide rather than a jump."""
+    from fingermouse.cursor import HoldFilter, default_point_filter
+
+    t = np.arange(int(8.0 * fps)) / fps
+    rng = np.random.default_rng(5)
+    for sigma in (0.3, 1.0, 3.0):
+        raw = np.array([100.0, 100.0]) + rng.normal(0.0, sigma, (t.size, 2))
+        f = default_point_filter()
+        out = _run(f, raw, t)
+        w = t >= 2.0
+        ratio = np.linalg.norm(raw[w].std(axis=0)) / max(np.linalg.norm(out[w].std(axis=0)), 1e-9)
+        assert ratio >= 5.0
+        assert isinstance(f, HoldFilter)
+        measured = math.sqrt(float(np.trace(f.jitter_cov)) / 2.0)
+        assert measured == pytest.approx(sigma, rel=0.35, abs=0.15)
+    # a clean 20 px step after rest
+    x = np.tile([100.0, 100.0], (t.size, 1))
+    x[t >= 3.0, 0] += 20.0
+    out = _run(default_point_filter(), x, t)
+    assert out[:, 0].max() <= 120.0 + 1e-9
+    assert out[-1, 0] == pytest.approx(120.0, abs=0.2)
+    # 90% within 0.7 s: the glitch guard (median of 0.24 s) waits 0.12 s, then
+    # the pointer glides (release_tau 0.2 s) rather than jumps
+    reached = t[int(np.argmax(out[:, 0] >= 118.0))] - 3.0
+    assert 0.1 < reached < 0.7
+    assert np.max(np.abs(np.diff(out[:, 0]))) < 0.5 * 20.0
+
+
+def test_hold_filter_checks_reset_and_copies() -> None:
+    import copy
+
+    from fingermouse.cursor import HoldFilter
+
+    for bad in (
+        {"k": 0.0},
+        {"enter_k": 6.0},
+        {"hold_after": 0.0},
+        {"sigma_min": -1.0},
+        {"max_radius": 0.0},
+    ):
+        with pytest.raises(ValueError):
+            HoldFilter(**bad)  # type: ignore[arg-type]
+    f = HoldFilter()
+    with pytest.raises(ValueError, match="points"):
+        f.filter(1.0, 0.0)
+    assert f.filter([5.0, 6.0], 0.0).tolist() == [5.0, 6.0]  # the first sample passes
+    with pytest.raises(ValueError, match="increase"):
+        f.filter([5.0, 6.0], 0.0)
+    rng = np.random.default_rng(1)
+    for k in range(1, 90):
+        f.filter([5.0, 6.0] + rng.normal(0, 1, 2), k / 30)
+    assert f.holding
+    g = copy.deepcopy(f)
+    a = [f.filter([5.0 + k, 6.0], 3 + k / 30).tolist() for k in range(30)]
+    b = [g.filter([5.0 + k, 6.0], 3 + k / 30).tolist() for k in range(30)]
+    assert a == b
+    f.reset()
+    assert not f.holding
+    assert f.filter([50.0, 60.0], 10.0).tolist() == [50.0, 60.0]
