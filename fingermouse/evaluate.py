@@ -17,8 +17,8 @@ scene and method:
 * ``fps``: frames per second of the tracker (process CPU time, no rendering).
 
 Then one line of cursor steadiness (``fingermouse.steadiness``): jitter of the
-One Euro-filtered cursor against the raw PIP on a still finger, and its lag
-on a moving one.
+filtered cursor (the default point filter, ``fingermouse.cursor.HoldFilter``)
+against the raw PIP on a still finger, and its lag on a moving one.
 """
 
 from __future__ import annotations
