@@ -120,6 +120,12 @@ class TrackerParams:
     lost_frames: int = 3
     #: a detection re-initialises the tracker only above this score
     refind_score: float = 0.6
+    #: with a detector: below this confidence for ``doubt_frames`` frames the
+    #: detector is asked (at most every ``doubt_every`` frames) whether the
+    #: finger is where the tracker has it (0 turns the check off)
+    doubt_confidence: float = 0.75
+    doubt_frames: int = 4
+    doubt_every: int = 15
     likelihood: lk.LikelihoodParams = field(default_factory=lk.LikelihoodParams)
     seed: int = 0
 
@@ -202,6 +208,8 @@ class FingerTracker:
         self.detector = detector
         self.lost = False
         self._low_frames = 0
+        self._doubt_frames = 0
+        self._checked = -(10**9)
         if self.params.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.params.method!r}")
         self.rng = rng if rng is not None else np.random.default_rng(self.params.seed)
@@ -451,7 +459,37 @@ class FingerTracker:
             self._low_frames + 1 if state.confidence < self.params.lost_confidence else 0
         )
         self.lost = self._low_frames >= self.params.lost_frames
+        if self.detector is not None and not self.lost:
+            state = self._check_against_detector(frame, state)
         return state
+
+    def _check_against_detector(self, frame: np.ndarray, state: FingerState) -> FingerState:
+        """A finger tracked with middling confidence for a while may be partly
+        wrong (a part left behind by a fast move) without counting as lost:
+        then ask the detector, and restart where it finds the finger when its
+        fingertip is far from the tracked one."""
+        prm = self.params
+        self._doubt_frames = (
+            self._doubt_frames + 1 if state.confidence < prm.doubt_confidence else 0
+        )
+        if (
+            self._doubt_frames < prm.doubt_frames
+            or self.frame_index - self._checked < prm.doubt_every
+        ):
+            return state
+        self._checked = self.frame_index
+        assert self.detector is not None
+        found = self.detector(frame)
+        if found is None or found.score < prm.refind_score:
+            return state
+        points = np.asarray(found.points, float)
+        if np.linalg.norm(points[3] - state.points[3]) < 0.35 * self.finger_length:
+            return state  # it agrees with the track
+        index = self.frame_index
+        fresh = self.initialize(frame, dict(zip(JOINT_NAMES, points, strict=True)), found.flex_sign)
+        self.frame_index = index
+        self._doubt_frames = 0
+        return replace(fresh, frame=index, t=state.t, confidence=float(found.score))
 
     def _track(self, frame: np.ndarray, t: float) -> FingerState:
         predicted = self._predicted_points()

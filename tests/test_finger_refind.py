@@ -115,3 +115,56 @@ def test_with_the_real_detector_the_finger_is_found_within_10_frames_of_its_retu
     assert not [e for e in during if e.get("kind") in ("down", "click", "double_click")]
     kinds = [e.get("kind") for e in events]
     assert "lost" in kinds and "found" in kinds
+
+
+def _plain_clip(n=40):
+    spec = synth.quick_scene("plain", n_frames=n)
+    truth = synth.generate_truth(spec)
+    for row in truth:
+        row.setdefault("visible", True)
+    return truth, list(synth.render_frames(spec, truth))
+
+
+class ShiftedDetector(OracleDetector):
+    """The truth moved by ``shift`` px: a detection that disagrees with the track."""
+
+    shift = np.array([0.0, 40.0])
+
+    def __call__(self, frame):
+        found = super().__call__(frame)
+        return _Found(found.points + self.shift, found.flex_sign, found.score)
+
+
+def test_a_doubtful_track_is_restarted_where_a_disagreeing_detector_finds_it():
+    """With the confidence under ``doubt_confidence`` for ``doubt_frames``
+    frames the detector is asked; its fingertip being far from the tracked
+    one, tracking restarts on its pose (here a shifted one, to see it)."""
+    truth, frames = _plain_clip(12)
+    detector = ShiftedDetector(truth)
+    tracker = FingerTracker(detector=detector)
+    tracker.params = tracker.params.__class__(doubt_confidence=1.01, doubt_frames=3)
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    states = []
+    for i in range(1, 5):
+        detector.index = i
+        states.append(tracker.update(frames[i], truth[i]["t"]))
+    assert detector.calls == 1  # asked on the third doubtful frame
+    restarted = states[2]
+    want = np.array([truth[3][k] for k in JOINT_NAMES]) + detector.shift
+    assert np.allclose(restarted.points, want, atol=1.0)
+    assert restarted.frame == 3
+    assert np.linalg.norm(states[1].points[3] - truth[2]["tip"]) < 5  # before: on the finger
+
+
+def test_the_doubt_check_leaves_an_agreeing_track_alone():
+    truth, frames = _plain_clip(20)
+    detector = OracleDetector(truth)
+    tracker = FingerTracker(detector=detector)
+    tracker.params = tracker.params.__class__(doubt_confidence=1.01, doubt_frames=1)  # always doubt
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    for i in range(1, 20):
+        detector.index = i
+        s = tracker.update(frames[i], truth[i]["t"])
+        assert s.frame == i
+    assert detector.calls >= 1  # asked, at most every doubt_every frames
+    assert detector.calls <= 1 + 19 // tracker.params.doubt_every
