@@ -264,6 +264,7 @@ class FingerTracker:
         self.frame_index = 0
         self.lost = False
         self._low_frames = 0
+        self._doubt_frames = 0
         return self._state(states, 0.0, 1.0)
 
     def _initial_spread(self, length: float) -> np.ndarray:
@@ -449,11 +450,7 @@ class FingerTracker:
                 last = self.model.joint_points(self.states)
                 t1, t2 = self.model.angles_deg(last)
                 return FingerState(self.frame_index, t, last, t1, t2, "up", 0.0)
-            index = self.frame_index
-            points = dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
-            state = self.initialize(frame, points, found.flex_sign)
-            self.frame_index = index
-            return replace(state, frame=index, t=t, confidence=float(found.score))
+            return self._restart(frame, found, t)
         state = self._track(frame, t)
         self._low_frames = (
             self._low_frames + 1 if state.confidence < self.params.lost_confidence else 0
@@ -485,11 +482,15 @@ class FingerTracker:
         points = np.asarray(found.points, float)
         if np.linalg.norm(points[3] - state.points[3]) < 0.35 * self.finger_length:
             return state  # it agrees with the track
+        return self._restart(frame, found, state.t)
+
+    def _restart(self, frame: np.ndarray, found: FingerDetection, t: float) -> FingerState:
+        """Initialise again on ``frame`` at a detection, keeping the frame count."""
         index = self.frame_index
-        fresh = self.initialize(frame, dict(zip(JOINT_NAMES, points, strict=True)), found.flex_sign)
+        points = dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
+        state = self.initialize(frame, points, found.flex_sign)
         self.frame_index = index
-        self._doubt_frames = 0
-        return replace(fresh, frame=index, t=state.t, confidence=float(found.score))
+        return replace(state, frame=index, t=t, confidence=float(found.score))
 
     def _track(self, frame: np.ndarray, t: float) -> FingerState:
         predicted = self._predicted_points()

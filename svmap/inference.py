@@ -248,8 +248,9 @@ class _SequentialInference:
         factors = [node.dynamics.noise_factor for node in self.network.nodes]
         if len({f.shape for f in factors}) != 1:
             return [self._whitened_prior(i, c) for i, c in enumerate(centres)]
-        inv = np.linalg.inv(np.stack(factors))
-        log_det = np.sum(np.log(np.abs(np.diagonal(np.stack(factors), axis1=1, axis2=2))), axis=1)
+        stacked = np.stack(factors)
+        inv = np.linalg.inv(stacked)
+        log_det = np.sum(np.log(np.abs(np.diagonal(stacked, axis1=1, axis2=2))), axis=1)
         return [
             (np.ascontiguousarray(c @ w.T), w, float(ld))
             for c, w, ld in zip(centres, inv, log_det, strict=True)
@@ -527,15 +528,16 @@ class SVMAP(_SequentialInference):
         centres = [self._prior_centres(i) for i in range(n)]
         # the whitened priors, made once: the fused annealer needs them all, the
         # prior densities those of full-covariance dynamics
-        dynamics = [node.dynamics for node in self.network.nodes]
         if self.annealer is not None:
             whitened: list[tuple[np.ndarray, np.ndarray, float] | None] = list(
                 self._whitened_priors(centres)
             )
         else:
             whitened = [
-                None if getattr(dyn, "is_diagonal", True) else self._whitened_prior(i, centres[i])
-                for i, dyn in enumerate(dynamics)
+                None
+                if getattr(node.dynamics, "is_diagonal", True)
+                else self._whitened_prior(i, centres[i])
+                for i, node in enumerate(self.network.nodes)
             ]
         # 2. unconstrained mean field on samples of the predicted priors
         particles = [self._sample_prior(i, centres[i]) for i in range(n)]

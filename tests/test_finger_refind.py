@@ -8,7 +8,7 @@ import pytest
 from fingermouse import synth
 from fingermouse.geometry import JOINT_NAMES
 from fingermouse.gestures import make_finger_mouse
-from fingermouse.tracker import FingerTracker
+from fingermouse.tracker import FingerTracker, TrackerParams
 
 
 @dataclass(frozen=True)
@@ -141,8 +141,7 @@ def test_a_doubtful_track_is_restarted_where_a_disagreeing_detector_finds_it():
     one, tracking restarts on its pose (here a shifted one, to see it)."""
     truth, frames = _plain_clip(12)
     detector = ShiftedDetector(truth)
-    tracker = FingerTracker(detector=detector)
-    tracker.params = tracker.params.__class__(doubt_confidence=1.01, doubt_frames=3)
+    tracker = FingerTracker(TrackerParams(doubt_confidence=1.01, doubt_frames=3), detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     states = []
     for i in range(1, 5):
@@ -159,8 +158,8 @@ def test_a_doubtful_track_is_restarted_where_a_disagreeing_detector_finds_it():
 def test_the_doubt_check_leaves_an_agreeing_track_alone():
     truth, frames = _plain_clip(20)
     detector = OracleDetector(truth)
-    tracker = FingerTracker(detector=detector)
-    tracker.params = tracker.params.__class__(doubt_confidence=1.01, doubt_frames=1)  # always doubt
+    always_doubt = TrackerParams(doubt_confidence=1.01, doubt_frames=1)
+    tracker = FingerTracker(always_doubt, detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     for i in range(1, 20):
         detector.index = i
