@@ -78,7 +78,7 @@ class TrackerParams:
     #: predict each part's motion from the image motion of points along it
     use_flow: bool = True
     #: pyramidal Lucas-Kanade window (px), pyramid levels and iterations
-    flow_window: int = 21
+    flow_window: int = 19
     flow_levels: int = 3
     flow_iterations: int = 20
     #: drop flow points that do not track back to where they started
