@@ -210,6 +210,7 @@ class FingerTracker:
         self._low_frames = 0
         self._doubt_frames = 0
         self._checked = -(10**9)
+        self._pending: tuple | None = None
         if self.params.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.params.method!r}")
         self.rng = rng if rng is not None else np.random.default_rng(self.params.seed)
@@ -255,6 +256,7 @@ class FingerTracker:
         ]
         self.engine = self._make_engine()
         self._confident_frames = 0
+        self._pending = None  # nothing left from a frame before this one
         self._last_t: float | None = None
         self.prev_gray: tuple[tuple[int, int, int, int], np.ndarray] | None = (
             self._flow_crop(frame, states) if self.params.use_flow else None
@@ -442,6 +444,7 @@ class FingerTracker:
         if self.engine is None or self.model is None:
             raise RuntimeError("call initialize() first")
         frame = _check_frame(frame, self.image_shape)
+        self.settle()
         self.frame_index += 1
         t = self.frame_index / 30.0 if t is None else float(t)
         if self.lost and self.detector is not None:
@@ -518,6 +521,21 @@ class FingerTracker:
         states = self._keep_in_bounds(result.estimates)
         scores = result.log_likelihoods
         confidence = float(np.clip(np.min(scores / np.maximum(self.ref_score, 1e-6)), 0.0, 1.0))
+        self._pending = (frame, patch, feats, states, confidence)
+        return self._state(states, t, confidence)
+
+    def settle(self) -> None:
+        """Do what the last frame left for the next one: cut the flow's patch,
+        adapt the skin model (every ``skin_adapt_every`` confident frames, the
+        slowest step of a frame) and the hand scale. :meth:`update` does it
+        first when it is still to do, so calling this changes no result; a
+        service calls it after publishing a frame's events, to keep it off the
+        way from capture to event."""
+        if self._pending is None:
+            return
+        frame, patch, feats, states, confidence = self._pending
+        self._pending = None
+        assert self.model is not None
         if self.params.use_flow:
             self.prev_gray = self._flow_crop(frame, states, patch)
         if confidence >= self.params.adapt_confidence:
@@ -534,7 +552,6 @@ class FingerTracker:
             self.hand_scale = float(
                 np.exp((1 - rate) * np.log(self.hand_scale) + rate * np.mean(np.log(scales)))
             )
-        return self._state(states, t, confidence)
 
     def _keep_in_bounds(self, states: list[np.ndarray]) -> list[np.ndarray]:
         """Clamp estimates to the image (plus one finger length) and to sane part

@@ -28,6 +28,7 @@ after ``max_messages`` messages, or on SIGINT/SIGTERM.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import importlib.util
 import json
@@ -447,6 +448,11 @@ class TrackerWorker:
             self._publish(event)
         self._skipped_since = 0
         self.rates.frame_done(latency, processing)
+        # the tracker's bookkeeping for the next frame, now that the events are out
+        try:
+            self.tracker.settle()
+        except Exception as exc:  # as above: reported, and the service goes on
+            self._error("tracker", f"after frame seq {h.seq}: {type(exc).__name__}: {exc}", h.seq)
 
     # -- the loop -------------------------------------------------------------------
 
@@ -506,6 +512,9 @@ class TrackerWorker:
                 from fingermouse.tracker import warm_up
 
                 log.info("kernels ready in %.2f s", warm_up(self.params))
+            # what start-up made lives as long as the process: keep it out of
+            # the collector's full passes, which would otherwise stall a frame
+            gc.freeze()
             self._pub, self.events_endpoint = bus.make_event_publisher(
                 ctx, cfg.events, self.curve, hwm=cfg.events_hwm
             )

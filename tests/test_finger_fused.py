@@ -26,6 +26,7 @@ def _tracker(clip, fused: bool, frames: int = 6) -> FingerTracker:
     tr.initialize(frames_[0], {k_: truth[0][k_] for k_ in JOINT_NAMES}, truth[0]["flex_sign"])
     for f in frames_[1:frames]:
         tr.update(f)
+    tr.settle()  # the last frame's bookkeeping done, so that its results can be copied
     return tr
 
 

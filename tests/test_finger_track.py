@@ -39,6 +39,27 @@ def test_runs_are_deterministic(clip):
     assert a == b
 
 
+def test_settling_early_changes_nothing(clip):
+    """A service calls ``settle()`` right after each frame (to take the skin
+    update off the latency path); ``update()`` would do it first anyway, so the
+    track is the same, and a second ``settle()`` does nothing."""
+    _, truth, frames = clip
+    pose = {k: truth[0][k] for k in JOINT_NAMES}
+    lazy, eager = FingerTracker(TrackerParams(seed=2)), FingerTracker(TrackerParams(seed=2))
+    for tr in (lazy, eager):
+        tr.initialize(frames[0], pose, truth[0]["flex_sign"])
+    skin_before = eager.skin.mean.copy()
+    for i, frame in enumerate(frames[1:20], start=1):
+        a, b = lazy.update(frame, truth[i]["t"]), eager.update(frame, truth[i]["t"])
+        eager.settle()
+        eager.settle()
+        assert np.array_equal(a.points, b.points) and a.confidence == b.confidence
+    lazy.settle()
+    assert lazy.hand_scale == eager.hand_scale
+    assert np.array_equal(lazy.skin.mean, eager.skin.mean)
+    assert not np.array_equal(eager.skin.mean, skin_before)  # the skin model did adapt
+
+
 def test_onset_f1():
     assert onset_f1([10, 50], [11, 52]) == 1.0
     assert onset_f1([10], [20]) == 0.0
