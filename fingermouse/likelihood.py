@@ -213,7 +213,7 @@ class LikelihoodParams:
     w_edge: float = 12.0
     w_colour: float = 12.0
     w_app: float = 8.0
-    w_tip: float = 4.0
+    w_tip: float = 8.0
     #: std of aspect (|c1|-|c2|)/(|c1|+|c2|), shear cos and log-scale of a part's map
     shape_sigma: tuple[float, float, float] = (0.06, 0.08, 0.05)
 

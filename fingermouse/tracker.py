@@ -112,6 +112,9 @@ class TrackerParams:
     #: table costs more than a frame's inference
     skin_adapt_every: int = 8
     scale_adapt_rate: float = 0.3
+    #: the shape prior's scale runs ahead of the adapted one by this many of
+    #: its last changes (measured: 2 keeps up with zooms; 0 lags them by 10%)
+    scale_lead: float = 2.0
     #: confidence above which the skin model adapts
     adapt_confidence: float = 0.6
     #: below this confidence for ``lost_frames`` frames the finger is lost; a
@@ -123,7 +126,7 @@ class TrackerParams:
     #: with a detector: below this confidence for ``doubt_frames`` frames the
     #: detector is asked (at most every ``doubt_every`` frames) whether the
     #: finger is where the tracker has it (0 turns the check off)
-    doubt_confidence: float = 0.75
+    doubt_confidence: float = 0.8
     doubt_frames: int = 4
     doubt_every: int = 15
     likelihood: lk.LikelihoodParams = field(default_factory=lk.LikelihoodParams)
@@ -245,6 +248,7 @@ class FingerTracker:
         #: common scale of all parts relative to frame 0; the shape prior keeps
         #: each part's scale near it, so parts cannot trade length along the axis
         self.hand_scale = 1.0
+        self._scale_velocity = 0.0
         roi = lk.roi_around(p, self.params.roi_margin * length, self.image_shape)
         feats = lk.compute_features(frame, roi, self.skin)
         self.g_half = edge_scale(feats, states, self.sample_points)
@@ -410,7 +414,7 @@ class FingerTracker:
                 self.app_ref[i],
                 feats,
                 self.g_half,
-                self.model.parts[i].length * self.hand_scale,
+                self.model.parts[i].length * self._prior_scale(),
                 self.params.likelihood,
             )
 
@@ -423,7 +427,7 @@ class FingerTracker:
 
         def anneal(problem, feats: lk.Features):
             assert self.model is not None
-            lengths = np.array([p.length * self.hand_scale for p in self.model.parts])
+            lengths = np.array([p.length * self._prior_scale() for p in self.model.parts])
             return lk.anneal_parts(
                 problem, feats, parts, arrays, self.g_half, lengths, self.params.likelihood
             )
@@ -449,7 +453,7 @@ class FingerTracker:
         t = self.frame_index / 30.0 if t is None else float(t)
         if self.lost and self.detector is not None:
             found = self.detector(frame)
-            if found is None or found.score < self.params.refind_score:
+            if not self._usable(found):
                 last = self.model.joint_points(self.states)
                 t1, t2 = self.model.angles_deg(last)
                 return FingerState(self.frame_index, t, last, t1, t2, "up", 0.0)
@@ -480,12 +484,28 @@ class FingerTracker:
         self._checked = self.frame_index
         assert self.detector is not None
         found = self.detector(frame)
-        if found is None or found.score < prm.refind_score:
+        if not self._usable(found):
             return state
         points = np.asarray(found.points, float)
         if np.linalg.norm(points[3] - state.points[3]) < 0.35 * self.finger_length:
             return state  # it agrees with the track
         return self._restart(frame, found, state.t)
+
+    def _usable(self, found: FingerDetection | None) -> bool:
+        """A detection to restart from: scored ``refind_score`` or more, and
+        the whole finger inside the image, a quarter of its proximal length
+        from the border (a model learned from a finger cut off at the border,
+        as it comes back in, has the wrong widths and appearance)."""
+        if found is None or found.score < self.params.refind_score:
+            return False
+        assert self.image_shape is not None
+        p = np.asarray(found.points, float)
+        margin = 0.25 * float(np.linalg.norm(p[1] - p[0]))
+        h, w = self.image_shape
+        return bool(
+            np.all(p >= margin) and np.all(p[:, 0] <= w - 1 - margin)
+            and np.all(p[:, 1] <= h - 1 - margin)
+        )  # fmt: skip
 
     def _restart(self, frame: np.ndarray, found: FingerDetection, t: float) -> FingerState:
         """Initialise again on ``frame`` at a detection, keeping the frame count."""
@@ -535,7 +555,7 @@ class FingerTracker:
             return
         frame, patch, feats, states, confidence = self._pending
         self._pending = None
-        assert self.model is not None
+        assert self.model is not None and self.engine is not None
         if self.params.use_flow:
             self.prev_gray = self._flow_crop(frame, states, patch)
         if confidence >= self.params.adapt_confidence:
@@ -549,9 +569,18 @@ class FingerTracker:
                 for s, p in zip(states, self.model.parts, strict=True)
             ]
             rate = self.params.scale_adapt_rate
+            before = self.hand_scale
             self.hand_scale = float(
                 np.exp((1 - rate) * np.log(self.hand_scale) + rate * np.mean(np.log(scales)))
             )
+            self._scale_velocity = float(np.log(self.hand_scale / before))
+        self.engine.draw_ahead()
+
+    def _prior_scale(self) -> float:
+        """The hand scale the shape prior expects in the next frame: the
+        adapted scale plus ``scale_lead`` of its last steps (an average of
+        past frames lags a steady zoom by (1 - rate) / rate frames)."""
+        return self.hand_scale * float(np.exp(self.params.scale_lead * self._scale_velocity))
 
     def _keep_in_bounds(self, states: list[np.ndarray]) -> list[np.ndarray]:
         """Clamp estimates to the image (plus one finger length) and to sane part

@@ -21,9 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from svmap import _kernels, schedules
+from svmap import _kernels, resampling, schedules
 from svmap.model import MarkovNetwork
-from svmap.resampling import resample
 
 
 @dataclass
@@ -224,13 +223,29 @@ class _SequentialInference:
             raise ValueError(f"node {i}: {centres.shape[0]} centres for {out.shape[0]} weights")
         return out
 
-    def _sample_prior(self, i: int, centres: np.ndarray) -> np.ndarray:
-        """K draws from the kernel-density prior sum_l w_l N(centres_l, B B^T)."""
+    def _sample_prior(
+        self, i: int, centres: np.ndarray, draws: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> np.ndarray:
+        """K draws from the kernel-density prior sum_l w_l N(centres_l, B B^T);
+        ``draws``: the resampling uniforms and standard normals to use
+        (:meth:`_prior_draws`), drawn now when None."""
         factor = self.network.nodes[i].dynamics.noise_factor
         log_w = self._centre_log_weights(i, centres)
-        ancestors = resample(self.resampling, log_w, self.n_samples, self.rng)
-        noise = self.rng.standard_normal((self.n_samples, factor.shape[0])) @ factor.T
-        return centres[ancestors] + noise
+        uniforms, normals = self._prior_draws(i) if draws is None else draws
+        noise = normals @ factor.T
+        return centres[resampling.ancestors(uniforms, log_w)] + noise
+
+    def _prior_draws(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """The random numbers of one :meth:`_sample_prior` of node i."""
+        uniforms = resampling.draw_uniforms(self.resampling, self.n_samples, self.rng)
+        return uniforms, self.rng.standard_normal((self.n_samples, self.network.nodes[i].dim))
+
+    def draw_ahead(self) -> None:
+        """Draw the random numbers of the next :meth:`step` now, in the order
+        it would: the step then uses them, and gives the result it would have
+        given if nothing else draws from ``rng`` in between. A service calls
+        this while it waits for the next frame, to take the drawing off the
+        way from frame to result. A no-op here; SVMAP draws ahead."""
 
     def _whitened_prior(self, i: int, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Node i's kernel-density prior in whitened coordinates z = W x, W = B^-1:
@@ -476,6 +491,18 @@ class SVMAP(_SequentialInference):
         self.antithetic = antithetic
         # the annealing trajectory of the last frame: one (n_nodes, ...) list per sweep
         self.trace: list[list[np.ndarray]] = []
+        #: the next step's random numbers when drawn ahead (:meth:`draw_ahead`)
+        self._ahead: tuple[list[tuple[np.ndarray, np.ndarray]], Any] | None = None
+
+    def draw_ahead(self) -> None:
+        if self._ahead is None:
+            self._ahead = self._step_draws()
+
+    def _step_draws(self) -> tuple[list[tuple[np.ndarray, np.ndarray]], Any]:
+        """Every random number of one step, in the order the step uses them:
+        each node's prior sample, then the annealing draws."""
+        prior = [self._prior_draws(i) for i in range(len(self.network))]
+        return prior, self._annealing_draws()
 
     def set_t_max(self, i: int, t_max: np.ndarray | Sequence[float], _append: bool = False) -> None:
         """Set node i's T_max: a (d,) vector (Sigma = diag(T / m), the paper's
@@ -540,10 +567,11 @@ class SVMAP(_SequentialInference):
                 for i, node in enumerate(self.network.nodes)
             ]
         # 2. unconstrained mean field on samples of the predicted priors
-        particles = [self._sample_prior(i, centres[i]) for i in range(n)]
+        (prior_draws, draws), self._ahead = self._ahead or self._step_draws(), None
+        particles = [self._sample_prior(i, centres[i], prior_draws[i]) for i in range(n)]
         if self.fused_unconstrained:  # steps 2 and 3 in the annealer's one call
             mu, last, log_w, ll = self._anneal_fused(
-                None, centres, whitened, self._annealing_draws(), particles, None, observation
+                None, centres, whitened, draws, particles, None, observation
             )
             return self._finish(*self._carried(particles, log_w, last), mu, observation, ll)
         prior_density = [
@@ -577,7 +605,6 @@ class SVMAP(_SequentialInference):
         self.trace = [[m.copy() for m in mu]]
 
         # 3. anneal: Sigma_m = T_max / m
-        draws = self._annealing_draws()
         ll = None
         if self.annealer is not None:
             mu, last, _, ll = self._anneal_fused(

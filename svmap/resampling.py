@@ -40,8 +40,17 @@ def resample(scheme: str, log_w: np.ndarray, n: int, rng: np.random.Generator) -
         Number of indices to draw.
     rng : numpy.random.Generator
     """
+    return ancestors(draw_uniforms(scheme, n, rng), log_w)
+
+
+def draw_uniforms(scheme: str, n: int, rng: np.random.Generator) -> np.ndarray:
+    """The sorted uniforms (n,) in [0, 1) with which ``scheme`` picks n ancestors."""
     try:
-        uniforms = _SCHEMES[scheme](n, rng)
+        return _SCHEMES[scheme](n, rng)
     except KeyError:
         raise ValueError(f"unknown resampling scheme {scheme!r}; known: {schemes()}") from None
+
+
+def ancestors(uniforms: np.ndarray, log_w: np.ndarray) -> np.ndarray:
+    """Ancestor indices picked by sorted ``uniforms`` under normalised ``log_w``."""
     return _kernels.inverse_cdf(uniforms, np.ascontiguousarray(log_w, dtype=float))

@@ -167,3 +167,18 @@ def test_the_doubt_check_leaves_an_agreeing_track_alone():
         assert s.frame == i
     assert detector.calls >= 1  # asked, at most every doubt_every frames
     assert detector.calls <= 1 + 19 // tracker.params.doubt_every
+
+
+def test_a_finger_cut_off_by_the_border_is_not_restarted_from(leave_return):
+    """As the hand comes back in, a detection whose finger still touches the
+    image border is not used (the model would learn a cut-off finger); the
+    same finger fully inside is."""
+    truth, frames = leave_return
+    tracker = FingerTracker()
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    p = np.array([truth[0][k] for k in JOINT_NAMES])
+    length = np.linalg.norm(p[1] - p[0])
+    inside = p - p.min(axis=0) + 0.3 * length  # the finger near the top-left corner, inside
+    assert tracker._usable(_Found(inside, 1, 0.9))
+    assert not tracker._usable(_Found(inside - [0.1 * length, 0.0], 1, 0.9))  # MCP at the border
+    assert not tracker._usable(_Found(inside, 1, 0.5))  # scored too low

@@ -121,3 +121,22 @@ def test_fused_unconstrained_needs_an_annealer_that_runs_step_2():
     engine.initialize([np.zeros(2)] * 3)
     with pytest.raises(TypeError, match="step 2"):
         engine.step([np.zeros(2)] * 3)
+
+
+@pytest.mark.parametrize("fused", [False, True])
+def test_drawing_ahead_changes_no_step(fused):
+    """``draw_ahead()`` between steps (what a service does while it waits for
+    a frame) takes the next step's random numbers in the order the step
+    would: the steps are exactly those of an engine that never draws ahead."""
+    net = _network()
+    kw = dict(annealer=numpy_annealer(net), fused_unconstrained=True) if fused else {}
+    lazy, eager = (SVMAP(net, np.random.default_rng(4), t_max=[[1.0, 1.0]] * 3, **kw) for _ in "ab")
+    for engine in (lazy, eager):
+        engine.initialize([np.zeros(2)] * 3, [np.ones(2)] * 3)
+    for t in range(5):
+        z = [np.array([np.cos(t / 3) + i, np.sin(t / 4) - i]) for i in range(3)]
+        eager.draw_ahead()
+        eager.draw_ahead()  # a second call draws nothing more
+        a, b = lazy.step(z), eager.step(z)
+        assert np.array_equal(np.array(a.estimates), np.array(b.estimates))
+    assert lazy.rng.bit_generator.state == eager.rng.bit_generator.state
