@@ -6,6 +6,8 @@ conventions"). Base to tip: ``mcp``, ``pip``, ``dip``, ``tip``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Paper Eq. 14: the key is down when cos(theta1) * cos(theta2) <= C_T.
@@ -55,6 +57,18 @@ def joint_angles_deg(
     theta2 = flex_sign * signed_angle_deg(pip - mcp, dip - pip)
     theta1 = flex_sign * signed_angle_deg(dip - pip, tip - dip)
     return theta1, theta2
+
+
+def pose_angles_deg(joints: np.ndarray, flex_sign: float = 1.0) -> tuple[float, float]:
+    """:func:`joint_angles_deg` of one pose, (4, 2) joint points mcp..tip, as
+    floats: the same angles in scalar arithmetic, several times faster for a
+    single pose (the tracker's case, twice a frame)."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = np.asarray(joints, dtype=float).tolist()
+
+    def flexion(ax: float, ay: float, bx: float, by: float) -> float:
+        return flex_sign * math.degrees(math.atan2(ax * by - ay * bx, ax * bx + ay * by))
+
+    return flexion(x2 - x1, y2 - y1, x3 - x2, y3 - y2), flexion(x1 - x0, y1 - y0, x2 - x1, y2 - y1)
 
 
 def key_is_down(theta1_deg: np.ndarray, theta2_deg: np.ndarray, c_t: float = KEY_THRESHOLD_COS):

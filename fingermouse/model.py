@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fingermouse.geometry import JOINT_NAMES, joint_angles_deg, signed_angle_deg
+from fingermouse.geometry import JOINT_NAMES, pose_angles_deg, signed_angle_deg
 
 PART_NAMES = ("proximal", "middle", "distal")
 STATE_DIM = 6
@@ -158,8 +158,7 @@ class FingerModel:
 
     def angles_deg(self, joints: np.ndarray) -> tuple[float, float]:
         """``(theta1_deg, theta2_deg)`` of (4, 2) joint points."""
-        t1, t2 = joint_angles_deg(*joints, flex_sign=self.flex_sign)
-        return float(t1), float(t2)
+        return pose_angles_deg(joints, self.flex_sign)
 
     def quads(self, states: Sequence[np.ndarray]) -> np.ndarray:
         """(3, 4, 2) image corners of the three quadrangles."""

@@ -8,6 +8,7 @@ comes from ``svmap`` and is chosen by name; nothing here does I/O.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
@@ -369,7 +370,7 @@ class FingerTracker:
         )
 
         def rot(phi: float) -> np.ndarray:
-            c, s_ = np.cos(phi), np.sin(phi)
+            c, s_ = math.cos(phi), math.sin(phi)
             return np.array([[c, -s_], [s_, c]])
 
         pip = joints[1]
@@ -540,7 +541,7 @@ class FingerTracker:
         self._last_t = t
         states = self._keep_in_bounds(result.estimates)
         scores = result.log_likelihoods
-        confidence = float(np.clip(np.min(scores / np.maximum(self.ref_score, 1e-6)), 0.0, 1.0))
+        confidence = min(max(float(np.min(scores / np.maximum(self.ref_score, 1e-6))), 0.0), 1.0)
         self._pending = (frame, patch, feats, states, confidence)
         return self._state(states, t, confidence)
 
@@ -591,11 +592,11 @@ class FingerTracker:
         beliefs = self.engine.beliefs
         est = np.array(states, dtype=float)
         est = np.where(np.isfinite(est), est, np.array([b.previous_estimate for b in beliefs]))
-        est[:, 4] = np.clip(est[:, 4], -margin, w + margin)
-        est[:, 5] = np.clip(est[:, 5], -margin, h + margin)
+        # (np.minimum/np.maximum: np.clip costs several times more on 3 rows)
+        est[:, 4:6] = np.minimum(np.maximum(est[:, 4:6], -margin), [w + margin, h + margin])
         lengths = np.array([part.length for part in self.model.parts])
         norm = np.sqrt(np.sum(est[:, :4] ** 2, axis=1) / 2.0) / lengths
-        est[:, :4] *= (np.clip(norm, 0.25, 4.0) / np.maximum(norm, 1e-9))[:, None]
+        est[:, :4] *= (np.minimum(np.maximum(norm, 0.25), 4.0) / np.maximum(norm, 1e-9))[:, None]
         out = list(est)
         for b, s in zip(beliefs, out, strict=True):
             b.estimate = s

@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from fingermouse.geometry import KEY_THRESHOLD_COS, joint_angles_deg, key_is_down, signed_angle_deg
+from fingermouse.geometry import (
+    KEY_THRESHOLD_COS,
+    joint_angles_deg,
+    key_is_down,
+    pose_angles_deg,
+    signed_angle_deg,
+)
 from fingermouse.model import FingerModel, apply_state
 
 
@@ -26,6 +32,15 @@ def test_angles_recover_planted_flexion(flex_sign):
     # the wrong flexion side reads the same bend as negative
     t1w, t2w = joint_angles_deg(mcp, pip, dip, tip, -flex_sign)
     assert (t1w, t2w) == (pytest.approx(-20.0), pytest.approx(-35.0))
+
+
+@pytest.mark.parametrize("flex_sign", [1, -1])
+def test_the_scalar_form_gives_the_same_angles(flex_sign):
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        joints = np.array(chain(*rng.uniform(-170, 170, 2), flex_sign)) + rng.normal(size=(4, 2))
+        want = joint_angles_deg(*joints, flex_sign=flex_sign)
+        assert pose_angles_deg(joints, flex_sign) == pytest.approx(want, abs=1e-9)
 
 
 def test_straight_finger_is_zero_and_positive_is_clockwise_on_screen():
