@@ -654,7 +654,7 @@ def anneal_parts(
                     continue  # no support around mu_i: keep it
                 tot = 0.0
                 for k in range(k_n):
-                    wk = exp_neg(lw[k] - top)  # (vectorises; 0 below e^-40 of the top)
+                    wk = math.exp(lw[k] - top)
                     weight[k] = wk
                     tot += wk
                 shift = top + math.log(tot)
