@@ -122,8 +122,10 @@ class TrackerParams:
     #: detector (if any) then looks for it in every frame and re-initialises
     lost_confidence: float = 0.3
     lost_frames: int = 3
-    #: a detection re-initialises the tracker only above this score
+    #: a detection re-initialises the tracker only above this score, and only
+    #: with every joint this many proximal lengths inside the image
     refind_score: float = 0.6
+    refind_margin: float = 0.25
     #: with a detector: below this confidence for ``doubt_frames`` frames the
     #: detector is asked (at most every ``doubt_every`` frames) whether the
     #: finger is where the tracker has it (0 turns the check off)
@@ -267,6 +269,7 @@ class FingerTracker:
             self._flow_crop(frame, states) if self.params.use_flow else None
         )
         self.engine.initialize(states, [self._initial_spread(part.length) for part in model.parts])
+        self._prepare_next()
         self.ref_score = np.array([self._score(i, states[i], feats) for i in range(3)])
         self.frame_index = 0
         self.lost = False
@@ -494,14 +497,14 @@ class FingerTracker:
 
     def _usable(self, found: FingerDetection | None) -> bool:
         """A detection to restart from: scored ``refind_score`` or more, and
-        the whole finger inside the image, a quarter of its proximal length
+        the whole finger inside the image, ``refind_margin`` proximal lengths
         from the border (a model learned from a finger cut off at the border,
         as it comes back in, has the wrong widths and appearance)."""
         if found is None or found.score < self.params.refind_score:
             return False
         assert self.image_shape is not None
         p = np.asarray(found.points, float)
-        margin = 0.25 * float(np.linalg.norm(p[1] - p[0]))
+        margin = self.params.refind_margin * float(np.linalg.norm(p[1] - p[0]))
         h, w = self.image_shape
         return bool(
             np.all(p >= margin) and np.all(p[:, 0] <= w - 1 - margin)
@@ -516,11 +519,23 @@ class FingerTracker:
         self.frame_index = index
         return replace(state, frame=index, t=t, confidence=float(found.score))
 
-    def _track(self, frame: np.ndarray, t: float) -> FingerState:
-        predicted = self._predicted_points()
-        roi = lk.roi_around(
-            predicted, self.params.roi_margin * self.finger_length, self.image_shape
+    def _prepare_next(self) -> None:
+        """What the next frame's tracking needs from the estimates alone: the
+        ROI around the predicted finger, the parts' process-noise factors and
+        SV-MAP's annealing shapes (made by :meth:`settle` and
+        :meth:`initialize`, so that they are off the way from frame to result)."""
+        assert self.engine is not None
+        estimates = np.array([b.estimate for b in self.engine.beliefs])
+        self._next_roi = lk.roi_around(
+            self._predicted_points(), self.params.roi_margin * self.finger_length, self.image_shape
         )  # type: ignore[arg-type]
+        self._next_noise = self._noise_factors(estimates)
+        if self.params.structured_t_max and isinstance(self.engine, SVMAP):
+            for i, t_max in enumerate(self._t_max(estimates)):
+                self.engine.set_t_max(i, t_max)
+
+    def _track(self, frame: np.ndarray, t: float) -> FingerState:
+        roi = self._next_roi
         # one colour conversion for every patch of this frame: the features'
         # ROI, the flow's patch and (most often) the next frame's flow patch
         flow_rect = self.prev_gray[0] if self.params.use_flow and self.prev_gray else None
@@ -530,13 +545,8 @@ class FingerTracker:
         if flow_rect is not None:
             offsets = self._flow_offsets(np.ascontiguousarray(patch.crop(flow_rect)[:, :, 0]))
         bends = self._bend_offsets(t) if self.params.bend_prediction else [None] * 3
-        estimates = np.array([b.estimate for b in self.engine.beliefs])
-        factors = self._noise_factors(estimates)
         for i, node in enumerate(self.engine.network.nodes):
-            node.dynamics = self._dynamics(factors[i], offsets[i], bends[i])
-        if self.params.structured_t_max and isinstance(self.engine, SVMAP):
-            for i, t_max in enumerate(self._t_max(estimates)):
-                self.engine.set_t_max(i, t_max)
+            node.dynamics = self._dynamics(self._next_noise[i], offsets[i], bends[i])
         result = self.engine.step(feats)
         self._last_t = t
         states = self._keep_in_bounds(result.estimates)
@@ -576,6 +586,7 @@ class FingerTracker:
             )
             self._scale_velocity = float(np.log(self.hand_scale / before))
         self.engine.draw_ahead()
+        self._prepare_next()
 
     def _prior_scale(self) -> float:
         """The hand scale the shape prior expects in the next frame: the
