@@ -217,6 +217,7 @@ class FingerTracker:
         self._doubt_frames = 0
         self._checked = -(10**9)
         self._pending: tuple | None = None
+        self._lost_gray: np.ndarray | None = None
         if self.params.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.params.method!r}")
         self.rng = rng if rng is not None else np.random.default_rng(self.params.seed)
@@ -457,11 +458,17 @@ class FingerTracker:
         t = self.frame_index / 30.0 if t is None else float(t)
         if self.lost and self.detector is not None:
             found = self.detector(frame)
+            gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
             if not self._usable(found):
+                self._lost_gray = gray  # to measure the motion of a finger found next
                 last = self.model.joint_points(self.states)
                 t1, t2 = self.model.angles_deg(last)
                 return FingerState(self.frame_index, t, last, t1, t2, "up", 0.0)
-            return self._restart(frame, found, t)
+            before, self._lost_gray = self._lost_gray, None
+            state = self._restart(frame, found, t)
+            if before is not None:
+                self._start_moving(before, gray)
+            return state
         state = self._track(frame, t)
         self._low_frames = (
             self._low_frames + 1 if state.confidence < self.params.lost_confidence else 0
@@ -493,7 +500,25 @@ class FingerTracker:
         points = np.asarray(found.points, float)
         if np.linalg.norm(points[3] - state.points[3]) < 0.35 * self.finger_length:
             return state  # it agrees with the track
+        if not self._explains_better(frame, points):
+            return state  # a worse pose (a blurred frame, a distractor): keep the track
         return self._restart(frame, found, state.t)
+
+    def _explains_better(self, frame: np.ndarray, points: np.ndarray) -> bool:
+        """Whether a finger at the joint points ``points`` scores higher under
+        the current model (likelihood and shape prior, summed over parts) than
+        the tracked finger, on features of ``frame`` around both."""
+        assert self.model is not None and self.image_shape is not None
+        detected = self.model.states_from_points(dict(zip(JOINT_NAMES, points, strict=True)))
+        tracked = self.states
+        around = np.concatenate([points, self.model.joint_points(tracked)])
+        roi = lk.roi_around(around, 0.3 * self.finger_length, self.image_shape)
+        feats = lk.compute_features(frame, roi, self.skin)
+
+        def score(states: Sequence[np.ndarray]) -> float:
+            return sum(self._score(i, s, feats) for i, s in enumerate(states))
+
+        return score(detected) > score(tracked)
 
     def _usable(self, found: FingerDetection | None) -> bool:
         """A detection to restart from: scored ``refind_score`` or more, and
@@ -510,6 +535,31 @@ class FingerTracker:
             np.all(p >= margin) and np.all(p[:, 0] <= w - 1 - margin)
             and np.all(p[:, 1] <= h - 1 - margin)
         )  # fmt: skip
+
+    def _start_moving(self, before: np.ndarray, gray: np.ndarray) -> None:
+        """Give a finger found again after a loss the velocity it comes in
+        with: the image motion of its joints from the frame before (grey
+        ``before``) to this one (``gray``), by Lucas-Kanade from here back
+        (a finger re-entering the image moves tens of pixels a frame, and
+        constant velocity would otherwise predict it standing still)."""
+        assert self.engine is not None and self.model is not None
+        now = self.model.joint_points(self.states).astype(np.float32)[:, None, :]
+        prm = self.params
+        back, status, _ = cv2.calcOpticalFlowPyrLK(
+            gray, before, now, None, winSize=(prm.flow_window, prm.flow_window),
+            maxLevel=prm.flow_levels,
+            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, prm.flow_iterations, 0.03),
+        )  # fmt: skip
+        good = status[:, 0] == 1
+        if good.sum() < 2:
+            return
+        moved = (now - back)[:, 0, :].astype(float)  # (4, 2) joints, this frame minus the last
+        # a joint that was still outside the image moves with the others
+        moved[~good] = _median_rows(moved[good])
+        steps = _similarity_step(moved[:3], moved[1:] - moved[:3])
+        for b, step in zip(self.engine.beliefs, steps, strict=True):
+            b.previous_estimate = b.estimate - step
+        self._prepare_next()
 
     def _restart(self, frame: np.ndarray, found: FingerDetection, t: float) -> FingerState:
         """Initialise again on ``frame`` at a detection, keeping the frame count."""

@@ -138,21 +138,41 @@ class ShiftedDetector(OracleDetector):
 def test_a_doubtful_track_is_restarted_where_a_disagreeing_detector_finds_it():
     """With the confidence under ``doubt_confidence`` for ``doubt_frames``
     frames the detector is asked; its fingertip being far from the tracked
-    one, tracking restarts on its pose (here a shifted one, to see it)."""
+    one, and its finger explaining the image better, tracking restarts on its
+    pose. Here the track is pushed 40 px off the finger and the detector is
+    right."""
     truth, frames = _plain_clip(12)
-    detector = ShiftedDetector(truth)
+    detector = OracleDetector(truth)
     tracker = FingerTracker(TrackerParams(doubt_confidence=1.01, doubt_frames=3), detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     states = []
     for i in range(1, 5):
         detector.index = i
+        if i == 3:  # the track slips off the finger just before the check
+            for b in tracker.engine.beliefs:
+                b.estimate = b.estimate + np.r_[0, 0, 0, 0, ShiftedDetector.shift]
+                b.previous_estimate = b.estimate.copy()
+                b.particles = b.particles + np.r_[0, 0, 0, 0, ShiftedDetector.shift]
         states.append(tracker.update(frames[i], truth[i]["t"]))
     assert detector.calls == 1  # asked on the third doubtful frame
     restarted = states[2]
-    want = np.array([truth[3][k] for k in JOINT_NAMES]) + detector.shift
+    want = np.array([truth[3][k] for k in JOINT_NAMES])
     assert np.allclose(restarted.points, want, atol=1.0)
     assert restarted.frame == 3
-    assert np.linalg.norm(states[1].points[3] - truth[2]["tip"]) < 5  # before: on the finger
+
+
+def test_a_worse_detection_does_not_restart_a_good_track():
+    """A detection far from the track that explains the image worse (here the
+    true finger shifted 40 px, onto the background) leaves the track alone."""
+    truth, frames = _plain_clip(12)
+    detector = ShiftedDetector(truth)
+    tracker = FingerTracker(TrackerParams(doubt_confidence=1.01, doubt_frames=3), detector=detector)
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    for i in range(1, 8):
+        detector.index = i
+        s = tracker.update(frames[i], truth[i]["t"])
+        assert np.linalg.norm(s.points[3] - truth[i]["tip"]) < 5  # on the finger throughout
+    assert detector.calls == 1
 
 
 def test_the_doubt_check_leaves_an_agreeing_track_alone():
@@ -182,3 +202,24 @@ def test_a_finger_cut_off_by_the_border_is_not_restarted_from(leave_return):
     assert tracker._usable(_Found(inside, 1, 0.9))
     assert not tracker._usable(_Found(inside - [0.1 * length, 0.0], 1, 0.9))  # MCP at the border
     assert not tracker._usable(_Found(inside, 1, 0.5))  # scored too low
+
+
+def test_a_finger_found_again_comes_in_with_its_speed(leave_return):
+    """The hand comes back at ~35 px a frame: on the frame it is found again
+    the parts' velocity is the image motion of the joints since the frame
+    before, not zero, so that the next frame's prediction is where it went."""
+    truth, frames = leave_return
+    detector = OracleDetector(truth)
+    tracker = FingerTracker(detector=detector)
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    for i in range(1, len(frames)):
+        detector.index = i
+        was_lost = tracker.lost
+        state = tracker.update(frames[i], truth[i]["t"])
+        if was_lost and not tracker.lost:  # found again on this frame
+            break
+    velocity = [b.estimate[4:6] - b.previous_estimate[4:6] for b in tracker.engine.beliefs]
+    moved = np.subtract(truth[i]["mcp"], truth[i - 1]["mcp"])
+    assert np.linalg.norm(moved) > 20
+    assert np.linalg.norm(velocity[0] - moved) < 4.0, (velocity[0], moved)
+    assert state.confidence > 0.6
