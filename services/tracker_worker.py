@@ -415,25 +415,30 @@ class TrackerWorker:
             else:
                 state = self.tracker.update(px, h.t)
             state = replace(state, frame=h.frame, t=h.t)
-            mouse_events = self.mouse.update(state)
         except Exception as exc:  # a tracker failure must not stop the service
             self._error("tracker", f"frame seq {h.seq}: {type(exc).__name__}: {exc}", h.seq)
             return
         processing = time.perf_counter() - start
         common: dict[str, Any] = {"stream": h.stream, "seq": h.seq, "capture_time": h.capture_time}
-        row = state.to_json()
         latency = time.time() - h.capture_time
         try:
-            out: list[schemas.BusEvent] = [
-                schemas.FingerStateEvent(
-                    **row,
-                    **common,
-                    processing_s=processing,
-                    latency_s=latency,
-                    skipped=self._skipped_since,
-                )
-            ]
-            for ev in mouse_events:
+            finger = schemas.FingerStateEvent(
+                **state.to_json(),
+                **common,
+                processing_s=processing,
+                latency_s=latency,
+                skipped=self._skipped_since,
+            )
+        except ValueError as exc:  # pydantic ValidationError (e.g. a non-finite value)
+            self._error("internal", f"frame seq {h.seq}: event not publishable: {exc}", h.seq)
+            return
+        # the finger state goes out first; the gesture layer's events follow
+        self._publish(finger)
+        self._skipped_since = 0
+        self.rates.frame_done(latency, processing)
+        try:
+            out: list[schemas.BusEvent] = []
+            for ev in self.mouse.update(state):
                 d = {**ev.to_json(), **common}
                 if isinstance(ev, fe.CursorEvent):
                     out.append(schemas.CursorEvent(**d))
@@ -443,11 +448,12 @@ class TrackerWorker:
                     out.append(schemas.TrackingEvent(**d))
         except ValueError as exc:  # pydantic ValidationError (e.g. a non-finite value)
             self._error("internal", f"frame seq {h.seq}: event not publishable: {exc}", h.seq)
-            return
+            out = []
+        except Exception as exc:  # a gesture-layer failure must not stop the service either
+            self._error("tracker", f"frame seq {h.seq}: {type(exc).__name__}: {exc}", h.seq)
+            out = []
         for event in out:
             self._publish(event)
-        self._skipped_since = 0
-        self.rates.frame_done(latency, processing)
         # the tracker's bookkeeping for the next frame, now that the events are out
         try:
             self.tracker.settle()
