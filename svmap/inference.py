@@ -489,8 +489,10 @@ class SVMAP(_SequentialInference):
         self.unconstrained_iterations = int(unconstrained_iterations)
         self.init = init
         self.antithetic = antithetic
-        # the annealing trajectory of the last frame: one (n_nodes, ...) list per sweep
-        self.trace: list[list[np.ndarray]] = []
+        #: the annealing trajectory of the last frame: the start and the means
+        #: after every sweep, one row of per-node means each (with a fused
+        #: annealer the (S + 1, n, d) array it returned)
+        self.trace: list[list[np.ndarray]] | np.ndarray = []
         #: the next step's random numbers when drawn ahead (:meth:`draw_ahead`)
         self._ahead: tuple[list[tuple[np.ndarray, np.ndarray]], Any] | None = None
 
@@ -640,6 +642,8 @@ class SVMAP(_SequentialInference):
         """The annealing loop: means per node and last weighted samples per node."""
         n = len(self.network)
         last = [(particles[i], log_w[i]) for i in range(n)]  # last weighted samples per node
+        trace = self.trace
+        assert isinstance(trace, list)
         s = 0
         for m, sweeps in enumerate(self.iterations, start=1):
             sigma2 = [t / m for t in self.t_max]  # diagonals, for the potentials
@@ -655,7 +659,7 @@ class SVMAP(_SequentialInference):
                     lw = _kernels.normalize_log_weights(lw)
                     mu[i] = _kernels.weighted_mean(x, lw)
                     last[i] = (x, lw)
-                self.trace.append([v.copy() for v in mu])
+                trace.append([v.copy() for v in mu])
                 s += 1
         return mu, last
 
@@ -695,7 +699,7 @@ class SVMAP(_SequentialInference):
             if result.particle_log_w is None:
                 raise TypeError("the annealer did not run step 2 (no particle_log_w)")
             log_w = list(result.particle_log_w)
-        self.trace = [list(row) for row in result.trace]
+        self.trace = result.trace
         last = [
             (result.samples[i], result.log_w[i]) if result.updated[i] else (particles[i], log_w[i])
             for i in range(n)
