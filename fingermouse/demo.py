@@ -454,7 +454,9 @@ def _write_overlay(video: Path, fingers: dict[int, dict[str, Any]], path: Path, 
 def _worker_fps(fingers: Sequence[dict[str, Any]]) -> tuple[float, float]:
     """Frames/s of the worker after its first frame (which initialises the
     tracker): from the first to the last finger event by the worker's clock,
-    and of tracker compute alone."""
+    and of the tracking up to each frame's events (``processing_s``: the
+    tracker's bookkeeping for the next frame runs after them, see
+    ``FingerTracker.settle``)."""
     if len(fingers) < 2:
         return float("nan"), float("nan")
     published = [f["capture_time"] + f["latency_s"] for f in fingers]
@@ -479,7 +481,8 @@ def _summary(run: _Run, truth: list[dict[str, Any]], fps: float, realtime: bool)
     mode = "newest-frame mode, real time" if realtime else "lossless"
     return [
         f"demo: {len(fingers)} of {n} frames tracked by the worker ({mode}, {skipped} skipped) "
-        f"at {wall:.1f} fps (tracker compute alone {compute:.1f} fps); {run.n_events} events",
+        f"at {wall:.1f} fps (tracking before the events {compute:.1f} fps; the bookkeeping "
+        f"for the next frame follows them); {run.n_events} events",
         f"demo: found {len(clicks)} clicks and {len(doubles)} double clicks "
         f"(truth {len(true_clicks)} and {len(true_doubles)}): click F1 "
         f"{time_f1(clicks, true_clicks, CLICK_TOLERANCE_S):.2f}, double-click F1 "
