@@ -265,6 +265,7 @@ class FingerTracker:
         self.engine = self._make_engine()
         self._confident_frames = 0
         self._pending = None  # nothing left from a frame before this one
+        self._lost_gray = None  # no frame of a loss before this start
         self._last_t: float | None = None
         self.prev_gray: tuple[tuple[int, int, int, int], np.ndarray] | None = (
             self._flow_crop(frame, states) if self.params.use_flow else None
@@ -608,10 +609,12 @@ class FingerTracker:
     def settle(self) -> None:
         """Do what the last frame left for the next one: cut the flow's patch,
         adapt the skin model (every ``skin_adapt_every`` confident frames, the
-        slowest step of a frame) and the hand scale. :meth:`update` does it
-        first when it is still to do, so calling this changes no result; a
-        service calls it after publishing a frame's events, to keep it off the
-        way from capture to event."""
+        slowest step of a frame) and the hand scale, draw the next step's
+        random numbers (``engine.draw_ahead``) and make the next frame's ROI,
+        noise and annealing shapes. :meth:`update` does it first when it is
+        still to do, so calling this changes no result; a service calls it
+        after publishing a frame's events, to keep it off the way from
+        capture to event."""
         if self._pending is None:
             return
         frame, patch, feats, states, confidence = self._pending
