@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from fingermouse.cursor import CursorMapper, OneEuroFilter
+from fingermouse.cursor import DEFAULT_HOLD_MOVING_BETA, CursorMapper, HoldFilter, OneEuroFilter
 from fingermouse.events import ButtonEvent, CursorEvent, Event, TrackingEvent
 from fingermouse.geometry import KEY_THRESHOLD_COS
 
@@ -925,7 +925,15 @@ def make_finger_mouse(key_filter: str | KeyFilter = "hysteresis", **options: Any
     if kwargs["one_euro"]:
         if "point_filter" in kwargs["cursor"]:
             raise TypeError("give either point_filter or 1 euro parameters, not both")
-        kwargs["cursor"]["point_filter"] = OneEuroFilter(**kwargs["one_euro"])
+        # they tune the One Euro filters inside the default hold filter (the
+        # one that is tested against the hold zone and the one followed while
+        # moving, whose beta stays the default's unless given): they do not
+        # replace the hold (pass point_filter=OneEuroFilter(...) for that)
+        one_euro = kwargs["one_euro"]
+        kwargs["cursor"]["point_filter"] = HoldFilter(
+            OneEuroFilter(**one_euro),
+            moving=OneEuroFilter(**{"beta": DEFAULT_HOLD_MOVING_BETA, **one_euro}),
+        )
     kf: KeyFilter = (
         KEY_FILTERS[key_filter](**kwargs["key_filter"])
         if isinstance(key_filter, str)

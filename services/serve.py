@@ -249,7 +249,9 @@ def serve(cfg: ServeConfig, stop: threading.Event | None = None) -> int:
                 # a source still sending its end-of-stream when the worker has
                 # finished is stopped here: that is no failure of it
                 src_rc = source.returncode
-                return _exit_code(wrk_rc) or (0 if src_rc == -signal.SIGTERM else _exit_code(src_rc))
+                return _exit_code(wrk_rc) or (
+                    0 if src_rc == -signal.SIGTERM else _exit_code(src_rc)
+                )
             if src_rc:  # the source failed (it may not have sent its EOS): stop
                 stop_children(procs, cfg.shutdown_timeout)
                 return _exit_code(src_rc)

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from fingermouse import synth
-from fingermouse.cursor import CursorMapper, IdentityFilter
+from fingermouse.cursor import DEFAULT_HOLD_MOVING_BETA, CursorMapper, HoldFilter, IdentityFilter
 from fingermouse.events import ButtonEvent, CursorEvent, Event, TrackingEvent
 from fingermouse.gestures import (
     DEFAULT_MIN_DWELL_S,
@@ -633,7 +633,15 @@ def test_make_finger_mouse_routes_options() -> None:
     assert isinstance(m.key_filter, HmmKeyFilter) and m.key_filter.scale == 0.05
     assert m.recognizer.hold_s == 0.6
     assert m.cursor.mode == "relative" and m.cursor.gain == 2.0
-    assert m.cursor.point_filter.beta == 0.02  # type: ignore[attr-defined]
+    # One Euro options tune the default hold filter's One Euro filters; the
+    # hold stays (a plain One Euro filter is point_filter=OneEuroFilter(...))
+    hold = m.cursor.point_filter
+    assert isinstance(hold, HoldFilter)
+    assert hold.inner.beta == 0.02 and hold.moving.beta == 0.02  # type: ignore[attr-defined]
+    slow = make_finger_mouse(min_cutoff=0.3).cursor.point_filter
+    assert isinstance(slow, HoldFilter) and slow.inner.min_cutoff == 0.3  # type: ignore[attr-defined]
+    assert slow.moving.min_cutoff == 0.3  # type: ignore[union-attr]
+    assert slow.moving.beta == DEFAULT_HOLD_MOVING_BETA  # type: ignore[union-attr]
     assert m.gate.lost_confidence == 0.2 and m.rewind_s == 0.0
     with pytest.raises(TypeError, match="unknown option"):
         make_finger_mouse(bogus=1)
