@@ -433,7 +433,8 @@ class FingerTracker:
 
         def anneal(problem, feats: lk.Features):
             assert self.model is not None
-            lengths = np.array([p.length * self._prior_scale() for p in self.model.parts])
+            scale = self._prior_scale()
+            lengths = np.array([p.length * scale for p in self.model.parts])
             return lk.anneal_parts(
                 problem, feats, parts, arrays, self.g_half, lengths, self.params.likelihood
             )
