@@ -14,6 +14,8 @@ import math
 
 import numba as nb
 import numpy as np
+from numba import types
+from numba.extending import intrinsic
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -28,8 +30,16 @@ _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 _LOG2E = 1.4426950408889634
 _LN2 = 0.6931471805599453
-#: 2^-k for the range reduction of :func:`exp_neg`
-_POW2_NEG = 2.0 ** -np.arange(64.0)
+
+
+@intrinsic
+def _bits_as_float64(typingctx, bits):
+    """The float64 whose IEEE-754 bits are the int64 ``bits`` (a bitcast)."""
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(types.float64))
+
+    return types.float64(types.int64), codegen
 
 
 @nb.njit(cache=True, inline="always", fastmath=_FAST)
@@ -37,13 +47,14 @@ def exp_neg(x):
     """exp(x) for x in [-40, 0] to 3e-10 relative (0 below -40): range
     reduction to 2^-k exp(r), |r| <= ln2 / 2, and a degree-8 Taylor
     polynomial. Unlike ``math.exp`` it vectorises, which makes the
-    kernel-density sums below several times faster."""
+    kernel-density sums below several times faster; 2^-k is made from its
+    exponent bits (a table lookup would be a gather in the vector loop)."""
     xc = max(x, -40.0)
     k = int(0.5 - xc * _LOG2E)
     r = xc + k * _LN2
     p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (
         1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0 + r * (1.0 / 40320.0))))))))  # fmt: skip
-    return p * _POW2_NEG[k] if x >= -40.0 else 0.0
+    return p * _bits_as_float64((1023 - k) << 52) if x >= -40.0 else 0.0
 
 
 @nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
@@ -106,7 +117,20 @@ def kde_pair_log_sums(offsets_t, base, g, terms_plus, terms_minus):
         dot = terms_plus[m]
         terms_plus[m] = base[m] - half_gg - dot
         terms_minus[m] = base[m] - half_gg + dot
-    return _log_sum_exp(terms_plus), _log_sum_exp(terms_minus)
+    # both log-sum-exps in the same loops: two independent chains overlap
+    top_p = -np.inf
+    top_m = -np.inf
+    for m in range(l_n):
+        top_p = max(top_p, terms_plus[m])
+        top_m = max(top_m, terms_minus[m])
+    acc_p = 0.0
+    acc_m = 0.0
+    for m in range(l_n):
+        acc_p += exp_neg(terms_plus[m] - top_p)
+        acc_m += exp_neg(terms_minus[m] - top_m)
+    plus = -np.inf if top_p == -np.inf else top_p + math.log(acc_p)
+    minus = -np.inf if top_m == -np.inf else top_m + math.log(acc_m)
+    return plus, minus
 
 
 def kde_pair_log_sums_ref(offsets_t, base, g, terms_plus=None, terms_minus=None):
