@@ -152,9 +152,14 @@ class FingerModel:
     def joint_points(self, states: Sequence[np.ndarray]) -> np.ndarray:
         """(4, 2) mcp, pip, dip, tip. A shared joint is the midpoint of the two
         parts' versions of it (they differ by the potentials' slack)."""
-        ends = part_ends(np.asarray(states, dtype=float))
-        base, end = ends[:, 0], ends[:, 1]
-        return np.array([base[0], (end[0] + base[1]) / 2, (end[1] + base[2]) / 2, end[2]])
+        s = np.asarray(states, dtype=float)
+        base = s[:, 4:6]
+        end = base + s[:, 0:4:2]  # part_ends, without the stacking
+        out = np.empty((4, 2))
+        out[0] = base[0]
+        out[1:3] = (end[:2] + base[1:]) / 2
+        out[3] = end[2]
+        return out
 
     def angles_deg(self, joints: np.ndarray) -> tuple[float, float]:
         """``(theta1_deg, theta2_deg)`` of (4, 2) joint points."""

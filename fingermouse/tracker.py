@@ -239,6 +239,7 @@ class FingerTracker:
         widths = measure_widths(frame, p)
         model = FingerModel.from_points(dict(zip(JOINT_NAMES, p, strict=True)), widths, flex_sign)
         self.model = model
+        self._part_lengths = np.array([part.length for part in model.parts])
         states = model.states_from_points(dict(zip(JOINT_NAMES, p, strict=True)))
         self.sample_points = [
             lk.PartSamplePoints.for_part(part, is_tip=(i == 2))
@@ -349,7 +350,7 @@ class FingerTracker:
         rotate), and a little shape jitter."""
         assert self.model is not None
         prm = self.params
-        lengths = np.array([p.length for p in self.model.parts])
+        lengths = self._part_lengths
         rotation = np.asarray(prm.sigma_rotation)
         # a part's base moves with every parent's rotation
         parents_var = np.concatenate([[0.0], np.cumsum((lengths * rotation) ** 2)[:-1]])
@@ -583,8 +584,7 @@ class FingerTracker:
         )  # type: ignore[arg-type]
         self._next_noise = self._noise_factors(estimates)
         if self.params.structured_t_max and isinstance(self.engine, SVMAP):
-            for i, t_max in enumerate(self._t_max(estimates)):
-                self.engine.set_t_max(i, t_max)
+            self.engine.set_t_max_all(self._t_max(estimates))
 
     def _track(self, frame: np.ndarray, t: float) -> FingerState:
         roi = self._next_roi
@@ -656,11 +656,12 @@ class FingerTracker:
         margin = self.finger_length
         beliefs = self.engine.beliefs
         est = np.array(states, dtype=float)
-        est = np.where(np.isfinite(est), est, np.array([b.previous_estimate for b in beliefs]))
+        finite = np.isfinite(est)
+        if not finite.all():
+            est = np.where(finite, est, np.array([b.previous_estimate for b in beliefs]))
         # (np.minimum/np.maximum: np.clip costs several times more on 3 rows)
         est[:, 4:6] = np.minimum(np.maximum(est[:, 4:6], -margin), [w + margin, h + margin])
-        lengths = np.array([part.length for part in self.model.parts])
-        norm = np.sqrt(np.sum(est[:, :4] ** 2, axis=1) / 2.0) / lengths
+        norm = np.sqrt(np.sum(est[:, :4] ** 2, axis=1) / 2.0) / self._part_lengths
         est[:, :4] *= (np.minimum(np.maximum(norm, 0.25), 4.0) / np.maximum(norm, 1e-9))[:, None]
         out = list(est)
         for b, s in zip(beliefs, out, strict=True):

@@ -533,6 +533,23 @@ class SVMAP(_SequentialInference):
             self.t_max[i] = diag
             self._t_factor[i] = factor
 
+    def set_t_max_all(self, t_max: np.ndarray) -> None:
+        """:meth:`set_t_max` of every node at once from an (n, d, d) stack of
+        positive-definite matrices (all nodes of one dimension d), with one
+        batched Cholesky factorisation."""
+        t = np.asarray(t_max, dtype=float)
+        n = len(self.network)
+        d = self.network.nodes[0].dim
+        if t.shape != (n, d, d) or any(node.dim != d for node in self.network.nodes):
+            raise ValueError(f"t_max stack must be ({n}, {d}, {d}) for {n} nodes of dimension {d}")
+        try:
+            factors = np.linalg.cholesky(t)
+        except np.linalg.LinAlgError:
+            raise ValueError("t_max matrix must be positive definite") from None
+        diags = np.diagonal(t, axis1=1, axis2=2).copy()
+        self.t_max = list(diags)
+        self._t_factor = list(factors)
+
     def _annealing_draws(self) -> list[list[np.ndarray]] | np.ndarray:
         """Standard normal draws of every sweep and node, (H, d_i) each (H = K/2
         with antithetic pairs): one (S, n, H, d) array when all nodes have the

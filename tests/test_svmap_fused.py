@@ -140,3 +140,25 @@ def test_drawing_ahead_changes_no_step(fused):
         a, b = lazy.step(z), eager.step(z)
         assert np.array_equal(np.array(a.estimates), np.array(b.estimates))
     assert lazy.rng.bit_generator.state == eager.rng.bit_generator.state
+
+
+def test_set_t_max_all_equals_setting_each_node():
+    """One batched call sets what a call per node sets, and refuses a stack of
+    the wrong shape or a matrix that is not positive definite."""
+    net = _network()
+    each, batch = (SVMAP(net, np.random.default_rng(1), t_max=[[1.0, 1.0]] * 3) for _ in "ab")
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(3, 2, 2))
+    stack = a @ a.transpose(0, 2, 1) + 0.5 * np.eye(2)
+    for i in range(3):
+        each.set_t_max(i, stack[i])
+    batch.set_t_max_all(stack)
+    for i in range(3):
+        assert np.array_equal(each.t_max[i], batch.t_max[i])
+        assert np.array_equal(each._t_factor[i], batch._t_factor[i])
+    with pytest.raises(ValueError, match="must be"):
+        batch.set_t_max_all(stack[:2])
+    bad = stack.copy()
+    bad[1] = -np.eye(2)
+    with pytest.raises(ValueError, match="positive definite"):
+        batch.set_t_max_all(bad)
