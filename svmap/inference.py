@@ -495,6 +495,8 @@ class SVMAP(_SequentialInference):
         self.trace: list[list[np.ndarray]] | np.ndarray = []
         #: the next step's random numbers when drawn ahead (:meth:`draw_ahead`)
         self._ahead: tuple[list[tuple[np.ndarray, np.ndarray]], Any] | None = None
+        #: take :meth:`_step_stacked` when it applies (False: the general path)
+        self._stacked = True
 
     def draw_ahead(self) -> None:
         if self._ahead is None:
@@ -572,6 +574,8 @@ class SVMAP(_SequentialInference):
         n = len(self.network)
         # 1. predict
         centres = [self._prior_centres(i) for i in range(n)]
+        if self.fused_unconstrained and self._stacked and len({c.shape for c in centres}) == 1:
+            return self._step_stacked(centres, observation)
         # the whitened priors, made once: the fused annealer needs them all, the
         # prior densities those of full-covariance dynamics
         if self.annealer is not None:
@@ -679,6 +683,56 @@ class SVMAP(_SequentialInference):
                 trace.append([v.copy() for v in mu])
                 s += 1
         return mu, last
+
+    def _step_stacked(self, centres: list[np.ndarray], observation: Any) -> FrameResult:
+        """The fused step (steps 2 and 3 in the annealer's one call) when every
+        node has as many prior centres of one dimension: the same arithmetic
+        as the general path, node by node, with the per-node arrays stacked
+        (fewer NumPy calls per frame; tests/test_svmap_fused.py compares both)."""
+        n = len(self.network)
+        (prior_draws, draws), self._ahead = self._ahead or self._step_draws(), None
+        nodes = self.network.nodes
+        factors = np.stack([node.dynamics.noise_factor for node in nodes])
+        factors_t = factors.transpose(0, 2, 1)
+        whiten = np.linalg.inv(factors)
+        log_det = np.sum(np.log(np.abs(np.diagonal(factors, axis1=1, axis2=2))), axis=1)
+        stacked = np.stack(centres)
+        log_w = [self._centre_log_weights(i, centres[i]) for i in range(n)]
+        # the priors' samples (:meth:`_sample_prior`)
+        noise = np.matmul(np.stack([normals for _, normals in prior_draws]), factors_t)
+        picked = [
+            centres[i][resampling.ancestors(prior_draws[i][0], log_w[i])] for i in range(n)
+        ]
+        particles = np.stack(picked) + noise
+        problem = AnnealingProblem(
+            mu=np.zeros((n, stacked.shape[2])),
+            prior_centres=np.matmul(stacked, whiten.transpose(0, 2, 1)),
+            prior_log_w=np.stack(log_w),
+            prior_whiten=whiten,
+            prior_log_norm=-0.5 * stacked.shape[2] * np.log(2.0 * np.pi) - log_det,
+            t_factor=np.stack(self._t_factor),
+            t_diag=np.stack(self.t_max),
+            sweeps=np.asarray(self.iterations, dtype=np.int64),
+            draws=np.ascontiguousarray(draws),
+            antithetic=self.antithetic,
+            particles=particles,
+            unconstrained_iterations=self.unconstrained_iterations,
+        )
+        result = self.annealer(problem, observation)  # type: ignore[misc]
+        if result.particle_log_w is None:
+            raise TypeError("the annealer did not run step 2 (no particle_log_w)")
+        self.trace = result.trace
+        particle_list = list(particles)
+        particle_lw = list(result.particle_log_w)
+        last = [
+            (result.samples[i], result.log_w[i])
+            if result.updated[i]
+            else (particle_list[i], particle_lw[i])
+            for i in range(n)
+        ]
+        mu = [result.mu[i].copy() for i in range(n)]
+        carried = self._carried(particle_list, particle_lw, last)
+        return self._finish(*carried, mu, observation, result.log_likelihood)
 
     def _anneal_fused(self, mu, centres, whitened, draws, particles, log_w, observation):
         """The annealing loop through ``self.annealer`` (one call); with

@@ -162,3 +162,24 @@ def test_set_t_max_all_equals_setting_each_node():
     bad[1] = -np.eye(2)
     with pytest.raises(ValueError, match="positive definite"):
         batch.set_t_max_all(bad)
+
+
+@pytest.mark.parametrize("carry", ["annealed", "unconstrained", "mixed"])
+def test_stacked_fused_step_equals_the_general_path(carry):
+    """The fused step's stacked arrays (all nodes with as many prior centres)
+    give, bit for bit, what the general per-node path gives."""
+    net = _network()
+    kw = dict(t_max=[[1.0, 1.0]] * 3, carry=carry, fused_unconstrained=True)
+    stacked = SVMAP(net, np.random.default_rng(6), annealer=numpy_annealer(net), **kw)
+    general = SVMAP(net, np.random.default_rng(6), annealer=numpy_annealer(net), **kw)
+    general._stacked = False
+    for engine in (stacked, general):
+        engine.initialize([np.zeros(2)] * 3, [np.ones(2)] * 3)
+    for t in range(6):
+        z = [np.array([np.cos(t / 3) + i, np.sin(t / 4) - i]) for i in range(3)]
+        a, b = stacked.step(z), general.step(z)
+        assert np.array_equal(np.array(a.estimates), np.array(b.estimates))
+        assert np.array_equal(a.log_likelihoods, b.log_likelihoods)
+        for pa, pb in zip(stacked.beliefs, general.beliefs, strict=True):
+            assert np.array_equal(pa.particles, pb.particles)
+            assert np.array_equal(pa.log_weights, pb.log_weights)
