@@ -165,11 +165,14 @@ class FingerState:
         so far) is ``null``."""
 
         def num(v: float, nd: int) -> float | None:
-            return round(float(v), nd) if np.isfinite(v) else None
+            v = float(v)
+            return round(v, nd) if math.isfinite(v) else None
 
         out: dict[str, Any] = {"frame": self.frame, "t": round(self.t, 6)}
-        for name, p in zip(JOINT_NAMES, self.points, strict=True):
-            out[name] = [num(p[0], 3), num(p[1], 3)] if np.all(np.isfinite(p)) else None
+        # (plain floats: NumPy's scalar isfinite costs a microsecond a call)
+        for name, (x, y) in zip(JOINT_NAMES, self.points.tolist(), strict=True):
+            finite = math.isfinite(x) and math.isfinite(y)
+            out[name] = [round(x, 3), round(y, 3)] if finite else None
         out.update(
             theta1_deg=num(self.theta1_deg, 3),
             theta2_deg=num(self.theta2_deg, 3),
