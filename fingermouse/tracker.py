@@ -221,6 +221,7 @@ class FingerTracker:
         self._checked = -(10**9)
         self._pending: tuple | None = None
         self._lost_gray: np.ndarray | None = None
+        self._last_pose: tuple[list[np.ndarray], np.ndarray, float, float] | None = None
         if self.params.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.params.method!r}")
         self.rng = rng if rng is not None else np.random.default_rng(self.params.seed)
@@ -370,8 +371,7 @@ class FingerTracker:
         part about the DIP joint, which the middle part's turn carries along."""
         assert self.engine is not None and self.model is not None
         states = [b.estimate for b in self.engine.beliefs]
-        joints = self.model.joint_points(states)
-        t1, t2 = self.model.angles_deg(joints)
+        joints, t1, t2 = self._pose(states)
         dt = min(max(t - self._last_t, 1e-3), 0.1) if self._last_t is not None else 1 / 30
         extend = -1.0 if key_is_down(t1, t2) else 1.0
         d1, d2 = (
@@ -721,9 +721,10 @@ class FingerTracker:
         flow = new[:, 0, :].astype(float) - local
         flow[~good] = _median_rows(flow[good])  # unreliable points move with the finger
         flow = flow.reshape(len(states), len(_FLOW_POINTS), 2)
-        # each part's axis moves with the mean flow of its two end points at either end
-        d_base = flow[:, :2].mean(axis=1)
-        d_axis = flow[:, -2:].mean(axis=1) - d_base
+        # each part's axis moves with the mean flow of its two end points at
+        # either end (the sum over two and a halving: what .mean(axis=1) does)
+        d_base = (flow[:, 0] + flow[:, 1]) / 2
+        d_axis = (flow[:, -2] + flow[:, -1]) / 2 - d_base
         return list(_similarity_step(d_base, d_axis))
 
     def _predicted_points(self) -> np.ndarray:
@@ -739,12 +740,24 @@ class FingerTracker:
         chroma = feats.ycrcb[mask > 0][:, 1:3]
         self.skin.adapt(chroma, rate)
 
-    def _state(self, states: Sequence[np.ndarray], t: float, confidence: float) -> FingerState:
+    def _pose(self, states: Sequence[np.ndarray]) -> tuple[np.ndarray, float, float]:
+        """Joint points and angles of part states; those of the last call
+        again when ``states`` are the same arrays (the estimates a frame
+        ended with are where the next frame's bend prediction starts)."""
         assert self.model is not None
+        last = self._last_pose
+        if last is not None and len(last[0]) == len(states):
+            if all(a is b for a, b in zip(last[0], states, strict=True)):
+                return last[1], last[2], last[3]
         joints = self.model.joint_points(states)
         t1, t2 = self.model.angles_deg(joints)
+        self._last_pose = (list(states), joints, t1, t2)
+        return joints, t1, t2
+
+    def _state(self, states: Sequence[np.ndarray], t: float, confidence: float) -> FingerState:
+        joints, t1, t2 = self._pose(states)
         key = "down" if key_is_down(t1, t2) else "up"
-        return FingerState(self.frame_index, t, joints, t1, t2, key, confidence)
+        return FingerState(self.frame_index, t, joints.copy(), t1, t2, key, confidence)
 
     @property
     def states(self) -> list[np.ndarray]:
@@ -825,8 +838,12 @@ def _similarity_step(d_base: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
     """(n, 6) state change of parts whose base moves by ``d_base`` (n, 2) and
     whose axis vector (base to end) changes by ``d_axis`` (n, 2): the change of
     ``state_from_segment``, which is linear in the segment."""
-    dx, dy = d_axis[:, 0], d_axis[:, 1]
-    return np.stack([dx, -dy, dy, dx, d_base[:, 0], d_base[:, 1]], axis=1)
+    out = np.empty((len(d_base), 6))
+    out[:, 0] = out[:, 3] = d_axis[:, 0]
+    out[:, 1] = -d_axis[:, 1]
+    out[:, 2] = d_axis[:, 1]
+    out[:, 4:] = d_base
+    return out
 
 
 def _check_frame(frame: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:
