@@ -3,7 +3,8 @@
 Two figures on a generated 640x480 clip (50 samples, 6 annealing steps,
 single thread): the tracker alone (feature maps + inference, frames already
 in memory) and the tracker with video decoding (reading the mp4 through
-OpenCV). Each is the median over the frames of the per-frame wall time.
+OpenCV). Each is the median over the frames of the per-frame wall time,
+after ``--warmup`` frames tracked untimed.
 """
 
 from __future__ import annotations
@@ -26,6 +27,12 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=300, help="frames to time (default 300)")
     parser.add_argument("--scene", default="plain", choices=sorted(synth.STANDARD_SCENES))
     parser.add_argument("--samples", type=int, default=50)
+    parser.add_argument(
+        "--warmup",
+        type=int,
+        default=30,
+        help="frames tracked untimed first (kernels loaded, caches warm; default 30)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -38,6 +45,12 @@ def run_cli(args: argparse.Namespace) -> int:
         first = truth[0]
         init = {k: first[k] for k in JOINT_NAMES}
         params = TrackerParams(n_samples=args.samples)
+
+        # one-time costs (numba loading its cached kernels, cold caches) out of the figures
+        warm = FingerTracker(params)
+        warm.initialize(frames[0], init, first.get("flex_sign"))
+        for i, frame in enumerate(frames[1 : 1 + max(args.warmup, 0)], start=1):
+            warm.update(frame, i / spec.fps)
 
         tracker = FingerTracker(params)
         tracker.initialize(frames[0], init, first.get("flex_sign"))

@@ -241,3 +241,14 @@ def test_eval_command_over_several_seeds(capsys):
     assert main(args) == 0
     single = capsys.readouterr().out.splitlines()
     assert len(single) == 2 and single[1].split()[0] == "plain"
+
+
+def test_bench_command_prints_both_figures(capsys):
+    """``fingermouse bench`` runs end to end on a short clip and prints the
+    two frame rates it promises (the figures themselves are not judged here)."""
+    assert main(["bench", "--frames", "12", "--warmup", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "frames=12 size=640x480 samples=50 steps=6" in out
+    for name in ("tracker_alone_fps", "with_decoding_fps"):
+        line = next(x for x in out.splitlines() if x.startswith(name + "="))
+        assert float(line.split("=")[1].split()[0]) > 0
