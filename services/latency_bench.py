@@ -106,6 +106,17 @@ class Result:
                 f" at_worker_p50_ms={1e3 * float(np.median(self.at_worker)):.2f}"
                 f" at_worker_p99_ms={1e3 * float(np.percentile(self.at_worker, 99)):.2f}"
             )
+            # the three legs of each frame's way: capture -> tracking starts,
+            # tracking, the event built -> received here
+            at_worker, proc = np.asarray(self.at_worker), np.asarray(self.processing)
+            legs = {"to_worker": at_worker - proc}
+            if len(self.latencies) == len(at_worker):
+                legs["to_subscriber"] = np.asarray(self.latencies) - at_worker
+            for name, v in legs.items():
+                s += (
+                    f" {name}_p50_ms={1e3 * float(np.median(v)):.2f}"
+                    f" {name}_p99_ms={1e3 * float(np.percentile(v, 99)):.2f}"
+                )
         if self.note:
             s += f"  ({self.note})"
         return s

@@ -48,6 +48,13 @@ from services import bus, schemas
 
 log = logging.getLogger("fingermouse.tracker_worker")
 
+#: a short sleep right after a frame's finger event is published. The sending
+#: is done by ZeroMQ's I/O thread; on a small machine it is often woken on this
+#: thread's core and then waits a scheduler time slice behind the gesture
+#: layer and the tracker's bookkeeping: 1.5-2 ms at the p99 on two cores,
+#: 0.7-1.0 ms with this pause (docs/benchmarks.md, latency).
+IO_PAUSE_S = 0.0003
+
 __all__ = ["TrackerWorker", "WorkerConfig", "WorkerError", "add_cli_arguments", "main", "run_cli"]
 
 
@@ -434,6 +441,7 @@ class TrackerWorker:
             return
         # the finger state goes out first; the gesture layer's events follow
         self._publish(finger)
+        time.sleep(IO_PAUSE_S)  # ZeroMQ's I/O thread sends it now, not after the work below
         self._skipped_since = 0
         self.rates.frame_done(latency, processing)
         try:

@@ -700,9 +700,7 @@ class SVMAP(_SequentialInference):
         log_w = [self._centre_log_weights(i, centres[i]) for i in range(n)]
         # the priors' samples (:meth:`_sample_prior`)
         noise = np.matmul(np.stack([normals for _, normals in prior_draws]), factors_t)
-        picked = [
-            centres[i][resampling.ancestors(prior_draws[i][0], log_w[i])] for i in range(n)
-        ]
+        picked = [centres[i][resampling.ancestors(prior_draws[i][0], log_w[i])] for i in range(n)]
         particles = np.stack(picked) + noise
         problem = AnnealingProblem(
             mu=np.zeros((n, stacked.shape[2])),
