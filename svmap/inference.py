@@ -713,7 +713,7 @@ class SVMAP(_SequentialInference):
             sweeps=np.asarray(self.iterations, dtype=np.int64),
             draws=np.ascontiguousarray(draws),
             antithetic=self.antithetic,
-            particles=particles,
+            particles=particles.copy(),  # the annealer's own, as on the general path
             unconstrained_iterations=self.unconstrained_iterations,
         )
         result = self.annealer(problem, observation)  # type: ignore[misc]

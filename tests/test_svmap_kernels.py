@@ -225,3 +225,9 @@ def test_kde_pair_log_sums_equal_two_kde_sums(rng):
     want = [k.kde_log_sum(z, ct, lw, np.ones(d), terms) for z in (c0 + g, c0 - g)]
     assert_allclose(got, want, rtol=1e-12)
     assert_allclose(k.kde_pair_log_sums_ref(offsets_t, base, g), want, rtol=1e-12)
+    # no centre with weight: both sums are log 0, not NaN
+    none = np.full(n_c, -np.inf)
+    assert k.kde_pair_log_sums(offsets_t, none, g, np.empty(n_c), np.empty(n_c)) == (
+        -np.inf,
+        -np.inf,
+    )
