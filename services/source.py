@@ -40,11 +40,6 @@ from services import bus, schemas
 
 log = logging.getLogger("fingermouse.source")
 
-#: a short sleep after each frame is handed to ZeroMQ, so that its I/O thread
-#: (which does the sending) runs before this thread decodes the next frame
-#: on the same core (see services.tracker_worker.IO_PAUSE_S)
-SEND_PAUSE_S = 0.0003
-
 __all__ = ["FrameSource", "SourceConfig", "SourceError", "add_cli_arguments", "main", "run_cli"]
 
 
@@ -271,7 +266,6 @@ class FrameSource:
                         code = 1
                     break
                 self.sent += 1
-                time.sleep(SEND_PAUSE_S)  # the I/O thread sends it before we decode the next
                 if cfg.max_frames is not None and self.sent >= cfg.max_frames:
                     break
             return code
