@@ -170,7 +170,8 @@ class FingerState:
 
         out: dict[str, Any] = {"frame": self.frame, "t": round(self.t, 6)}
         # (plain floats: NumPy's scalar isfinite costs a microsecond a call)
-        for name, (x, y) in zip(JOINT_NAMES, self.points.tolist(), strict=True):
+        points = np.asarray(self.points, dtype=float).tolist()
+        for name, (x, y) in zip(JOINT_NAMES, points, strict=True):
             finite = math.isfinite(x) and math.isfinite(y)
             out[name] = [round(x, 3), round(y, 3)] if finite else None
         out.update(

@@ -252,3 +252,23 @@ def test_bench_command_prints_both_figures(capsys):
     for name in ("tracker_alone_fps", "with_decoding_fps"):
         line = next(x for x in out.splitlines() if x.startswith(name + "="))
         assert float(line.split("=")[1].split()[0]) > 0
+
+
+def test_state_json_rounds_and_nulls_what_is_unknown():
+    from fingermouse.tracker import FingerState
+
+    pts = [[1, 2], [3.14159, float("nan")], [5, 6], [7, float("inf")]]
+    row = FingerState(3, 0.1234567, pts, float("nan"), 2.00049, "up", 0.123456).to_json()
+    assert row == {
+        "frame": 3,
+        "t": 0.123457,
+        "mcp": [1.0, 2.0],
+        "pip": None,
+        "dip": [5.0, 6.0],
+        "tip": None,
+        "theta1_deg": None,
+        "theta2_deg": 2.0,
+        "key": "up",
+        "confidence": 0.1235,
+    }
+    assert all(isinstance(v, float) for v in row["mcp"])
