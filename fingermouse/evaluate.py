@@ -217,6 +217,11 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         help="render every scene with this seed instead of its own (another clip of the same kind)",
     )
     parser.add_argument(
+        "--fps",
+        type=float,
+        help="render every scene at this frame rate, keeping its duration (default: 30)",
+    )
+    parser.add_argument(
         "--no-steadiness", action="store_true", help="skip the cursor jitter/lag measurement"
     )
     parser.add_argument(
@@ -228,7 +233,26 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def scene_spec(
+    name: str, frames: int | None = None, scene_seed: int | None = None, fps: float | None = None
+) -> synth.SceneSpec:
+    """The standard scene ``name``, shortened to ``frames``, rendered from
+    ``scene_seed`` and at ``fps`` (keeping its duration unless ``frames`` is
+    given, as ``fingermouse synth --fps`` does)."""
+    spec = synth.STANDARD_SCENES[name]
+    if frames:
+        spec = synth.quick_scene(name, n_frames=frames)
+    if scene_seed is not None:
+        spec = dataclasses.replace(spec, seed=scene_seed)
+    if fps is not None:
+        n = spec.n_frames if frames else max(1, round(spec.duration * fps))
+        spec = dataclasses.replace(spec, fps=fps, n_frames=n)
+    return spec
+
+
 def run_cli(args: argparse.Namespace) -> int:
+    if args.fps is not None and not args.fps > 0:
+        raise SystemExit("fingermouse eval: --fps must be positive")
     scenes = args.scene or list(synth.STANDARD_SCENES)
     methods = args.method or list(METHODS)
     seeds = list(args.seed)
@@ -236,11 +260,7 @@ def run_cli(args: argparse.Namespace) -> int:
     worst: list[str] = []
     print(HEADER, flush=True)
     for name in scenes:
-        spec = synth.STANDARD_SCENES[name]
-        if args.frames:
-            spec = synth.quick_scene(name, n_frames=args.frames)
-        if args.scene_seed is not None:
-            spec = dataclasses.replace(spec, seed=args.scene_seed)
+        spec = scene_spec(name, args.frames, args.scene_seed, args.fps)
         truth = synth.generate_truth(spec)
         frames = list(synth.render_frames(spec, truth))
         runs: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}

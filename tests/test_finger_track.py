@@ -272,3 +272,18 @@ def test_state_json_rounds_and_nulls_what_is_unknown():
         "confidence": 0.1235,
     }
     assert all(isinstance(v, float) for v in row["mcp"])
+
+
+def test_eval_scenes_at_another_frame_rate(capsys):
+    from fingermouse.evaluate import scene_spec
+
+    std = synth.STANDARD_SCENES["fast_blur"]
+    slow = scene_spec("fast_blur", fps=15)
+    assert slow.fps == 15 and slow.n_frames == round(std.duration * 15)  # same duration
+    assert slow.seed == std.seed and scene_spec("fast_blur", 12, 7, 60).n_frames == 12
+    assert scene_spec("plain", scene_seed=5).seed == 5
+    args = ["eval", "--scene", "plain", "--method", "svmap", "--no-steadiness"]
+    assert main(args + ["--frames", "10", "--fps", "15"]) == 0
+    assert capsys.readouterr().out.splitlines()[1].split()[:2] == ["plain", "svmap"]
+    with pytest.raises(SystemExit, match="positive"):
+        main(args + ["--fps", "0"])
