@@ -263,9 +263,7 @@ class _SequentialInference:
         factors = [node.dynamics.noise_factor for node in self.network.nodes]
         if len({f.shape for f in factors}) != 1:
             return [self._whitened_prior(i, c) for i, c in enumerate(centres)]
-        stacked = np.stack(factors)
-        inv = np.linalg.inv(stacked)
-        log_det = np.sum(np.log(np.abs(np.diagonal(stacked, axis1=1, axis2=2))), axis=1)
+        inv, log_det = _whitening(np.stack(factors))
         return [
             (np.ascontiguousarray(c @ w.T), w, float(ld))
             for c, w, ld in zip(centres, inv, log_det, strict=True)
@@ -691,46 +689,24 @@ class SVMAP(_SequentialInference):
         (fewer NumPy calls per frame; tests/test_svmap_fused.py compares both)."""
         n = len(self.network)
         (prior_draws, draws), self._ahead = self._ahead or self._step_draws(), None
-        nodes = self.network.nodes
-        factors = np.stack([node.dynamics.noise_factor for node in nodes])
-        factors_t = factors.transpose(0, 2, 1)
-        whiten = np.linalg.inv(factors)
-        log_det = np.sum(np.log(np.abs(np.diagonal(factors, axis1=1, axis2=2))), axis=1)
+        factors = np.stack([node.dynamics.noise_factor for node in self.network.nodes])
+        whiten, log_det = _whitening(factors)
         stacked = np.stack(centres)
         log_w = [self._centre_log_weights(i, centres[i]) for i in range(n)]
         # the priors' samples (:meth:`_sample_prior`)
-        noise = np.matmul(np.stack([normals for _, normals in prior_draws]), factors_t)
-        picked = [centres[i][resampling.ancestors(prior_draws[i][0], log_w[i])] for i in range(n)]
-        particles = np.stack(picked) + noise
-        problem = AnnealingProblem(
-            mu=np.zeros((n, stacked.shape[2])),
-            prior_centres=np.matmul(stacked, whiten.transpose(0, 2, 1)),
-            prior_log_w=np.stack(log_w),
-            prior_whiten=whiten,
-            prior_log_norm=-0.5 * stacked.shape[2] * np.log(2.0 * np.pi) - log_det,
-            t_factor=np.stack(self._t_factor),
-            t_diag=np.stack(self.t_max),
-            sweeps=np.asarray(self.iterations, dtype=np.int64),
-            draws=np.ascontiguousarray(draws),
-            antithetic=self.antithetic,
-            particles=particles.copy(),  # the annealer's own, as on the general path
-            unconstrained_iterations=self.unconstrained_iterations,
+        noise = np.matmul(
+            np.stack([normals for _, normals in prior_draws]), factors.transpose(0, 2, 1)
         )
-        result = self.annealer(problem, observation)  # type: ignore[misc]
-        if result.particle_log_w is None:
-            raise TypeError("the annealer did not run step 2 (no particle_log_w)")
-        self.trace = result.trace
-        particle_list = list(particles)
-        particle_lw = list(result.particle_log_w)
-        last = [
-            (result.samples[i], result.log_w[i])
-            if result.updated[i]
-            else (particle_list[i], particle_lw[i])
-            for i in range(n)
-        ]
-        mu = [result.mu[i].copy() for i in range(n)]
-        carried = self._carried(particle_list, particle_lw, last)
-        return self._finish(*carried, mu, observation, result.log_likelihood)
+        picked = [centres[i][resampling.ancestors(prior_draws[i][0], log_w[i])] for i in range(n)]
+        particles = list(np.stack(picked) + noise)
+        prior = (
+            np.matmul(stacked, whiten.transpose(0, 2, 1)),
+            np.stack(log_w),
+            whiten,
+            -0.5 * stacked.shape[2] * np.log(2.0 * np.pi) - log_det,
+        )
+        mu, last, log_w, ll = self._run_annealer(None, prior, draws, particles, None, observation)
+        return self._finish(*self._carried(particles, log_w, last), mu, observation, ll)
 
     def _anneal_fused(self, mu, centres, whitened, draws, particles, log_w, observation):
         """The annealing loop through ``self.annealer`` (one call); with
@@ -738,7 +714,6 @@ class SVMAP(_SequentialInference):
         means, the last weighted samples per node, the particles' log weights
         and the log-likelihoods at the means (None if the annealer gave none)."""
         n = len(self.network)
-        fused = mu is None
         n_centres = max(c.shape[0] for c in centres)
         white = np.zeros((n, n_centres, centres[0].shape[1]))
         centre_log_w = np.full((n, n_centres), -np.inf)  # nodes with fewer: padded
@@ -749,12 +724,22 @@ class SVMAP(_SequentialInference):
             centre_log_w[i, : c.shape[0]] = self._centre_log_weights(i, centres[i])
             whiten.append(w)
             log_norm.append(-0.5 * c.shape[1] * np.log(2.0 * np.pi) - log_det)
+        prior = (white, centre_log_w, np.stack(whiten), np.array(log_norm))
+        return self._run_annealer(mu, prior, draws, particles, log_w, observation)
+
+    def _run_annealer(self, mu, prior, draws, particles, log_w, observation):
+        """Call ``self.annealer`` on the problem of these means (None: it runs
+        step 2 on ``particles`` too), whitened prior arrays ``prior`` (centres,
+        log weights, W, log norms; see :class:`AnnealingProblem`) and draws;
+        the returns of :meth:`_anneal_fused`."""
+        n = len(self.network)
+        fused = mu is None
         problem = AnnealingProblem(
-            mu=np.zeros((n, centres[0].shape[1])) if fused else np.array(mu, dtype=float),
-            prior_centres=white,
-            prior_log_w=centre_log_w,
-            prior_whiten=np.ascontiguousarray(np.stack(whiten)),
-            prior_log_norm=np.array(log_norm),
+            mu=np.zeros((n, prior[0].shape[2])) if fused else np.array(mu, dtype=float),
+            prior_centres=prior[0],
+            prior_log_w=prior[1],
+            prior_whiten=np.ascontiguousarray(prior[2]),
+            prior_log_norm=prior[3],
             t_factor=np.ascontiguousarray(np.stack(self._t_factor)),
             t_diag=np.ascontiguousarray(np.stack(self.t_max)),
             sweeps=np.asarray(self.iterations, dtype=np.int64),
@@ -763,7 +748,7 @@ class SVMAP(_SequentialInference):
             particles=np.ascontiguousarray(np.stack(particles)) if fused else None,
             unconstrained_iterations=self.unconstrained_iterations,
         )
-        result = self.annealer(problem, observation)
+        result = self.annealer(problem, observation)  # type: ignore[misc]
         if fused:
             if result.particle_log_w is None:
                 raise TypeError("the annealer did not run step 2 (no particle_log_w)")
@@ -774,6 +759,12 @@ class SVMAP(_SequentialInference):
             for i in range(n)
         ]
         return [result.mu[i].copy() for i in range(n)], last, log_w, result.log_likelihood
+
+
+def _whitening(factors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """W = B^-1 and log|det B| of a stack (n, d, d) of lower Cholesky factors B."""
+    inv = np.linalg.inv(factors)
+    return inv, np.sum(np.log(np.abs(np.diagonal(factors, axis1=1, axis2=2))), axis=1)
 
 
 def particle_max_product(
