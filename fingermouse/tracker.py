@@ -438,8 +438,7 @@ class FingerTracker:
 
         def anneal(problem, feats: lk.Features):
             assert self.model is not None
-            scale = self._prior_scale()
-            lengths = np.array([p.length * scale for p in self.model.parts])
+            lengths = self._part_lengths * self._prior_scale()
             return lk.anneal_parts(
                 problem, feats, parts, arrays, self.g_half, lengths, self.params.likelihood
             )
@@ -551,12 +550,7 @@ class FingerTracker:
         constant velocity would otherwise predict it standing still)."""
         assert self.engine is not None and self.model is not None
         now = self.model.joint_points(self.states).astype(np.float32)[:, None, :]
-        prm = self.params
-        back, status, _ = cv2.calcOpticalFlowPyrLK(
-            gray, before, now, None, winSize=(prm.flow_window, prm.flow_window),
-            maxLevel=prm.flow_levels,
-            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, prm.flow_iterations, 0.03),
-        )  # fmt: skip
+        back, status, _ = cv2.calcOpticalFlowPyrLK(gray, before, now, None, **self._lk_args())
         good = status[:, 0] == 1
         if good.sum() < 2:
             return
@@ -692,6 +686,15 @@ class FingerTracker:
         x0, y0, x1, y1 = rect
         return rect, cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
 
+    def _lk_args(self) -> dict[str, Any]:
+        """The Lucas-Kanade settings of ``TrackerParams`` (window, levels, iterations)."""
+        prm = self.params
+        return dict(
+            winSize=(prm.flow_window, prm.flow_window),
+            maxLevel=prm.flow_levels,
+            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, prm.flow_iterations, 0.03),
+        )
+
     def _flow_offsets(self, gray: np.ndarray) -> list[np.ndarray | None]:
         """Per-part state displacement predicted from the image motion of points
         along the finger (pyramidal Lucas-Kanade from the previous frame's patch
@@ -705,11 +708,7 @@ class FingerTracker:
         pts = states[:, None, 4:6] + _FLOW_POINTS[None, :, None] * states[:, None, [0, 2]]
         local = (pts.reshape(-1, 2) - np.array([x0, y0], dtype=float)).astype(np.float32)
         prm = self.params
-        lk_args = dict(
-            winSize=(prm.flow_window, prm.flow_window),
-            maxLevel=prm.flow_levels,
-            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, prm.flow_iterations, 0.03),
-        )
+        lk_args = self._lk_args()
         new, status, _ = cv2.calcOpticalFlowPyrLK(prev, gray, local[:, None, :], None, **lk_args)
         good = status[:, 0] == 1
         if prm.flow_check:
