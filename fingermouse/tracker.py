@@ -467,9 +467,8 @@ class FingerTracker:
             gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
             if not self._usable(found):
                 self._lost_gray = gray  # to measure the motion of a finger found next
-                last = self.model.joint_points(self.states)
-                t1, t2 = self.model.angles_deg(last)
-                return FingerState(self.frame_index, t, last, t1, t2, "up", 0.0)
+                last, t1, t2 = self._pose(self.states)
+                return FingerState(self.frame_index, t, last.copy(), t1, t2, "up", 0.0)
             before, self._lost_gray = self._lost_gray, None
             state = self._restart(frame, found, t)
             if before is not None:
