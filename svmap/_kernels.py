@@ -84,16 +84,22 @@ def kde_log_sum(x, centres_t, log_weights, inv_var, terms):
 
 
 @nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
-def _log_sum_exp(terms):
-    top = -np.inf
-    for m in range(terms.shape[0]):
-        top = max(top, terms[m])
-    if top == -np.inf:
-        return -np.inf
-    acc = 0.0
-    for m in range(terms.shape[0]):
-        acc += exp_neg(terms[m] - top)
-    return top + math.log(acc)
+def _log_sum_exp_pair(a, b):
+    """log sum exp of each of two arrays of one length, in the same loops (two
+    independent dependency chains overlap)."""
+    top_a = -np.inf
+    top_b = -np.inf
+    for m in range(a.shape[0]):
+        top_a = max(top_a, a[m])
+        top_b = max(top_b, b[m])
+    acc_a = 0.0
+    acc_b = 0.0
+    for m in range(a.shape[0]):
+        acc_a += exp_neg(a[m] - top_a)
+        acc_b += exp_neg(b[m] - top_b)
+    lse_a = -np.inf if top_a == -np.inf else top_a + math.log(acc_a)
+    lse_b = -np.inf if top_b == -np.inf else top_b + math.log(acc_b)
+    return lse_a, lse_b
 
 
 @nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
@@ -117,20 +123,7 @@ def kde_pair_log_sums(offsets_t, base, g, terms_plus, terms_minus):
         dot = terms_plus[m]
         terms_plus[m] = base[m] - half_gg - dot
         terms_minus[m] = base[m] - half_gg + dot
-    # both log-sum-exps in the same loops: two independent chains overlap
-    top_p = -np.inf
-    top_m = -np.inf
-    for m in range(l_n):
-        top_p = max(top_p, terms_plus[m])
-        top_m = max(top_m, terms_minus[m])
-    acc_p = 0.0
-    acc_m = 0.0
-    for m in range(l_n):
-        acc_p += exp_neg(terms_plus[m] - top_p)
-        acc_m += exp_neg(terms_minus[m] - top_m)
-    plus = -np.inf if top_p == -np.inf else top_p + math.log(acc_p)
-    minus = -np.inf if top_m == -np.inf else top_m + math.log(acc_m)
-    return plus, minus
+    return _log_sum_exp_pair(terms_plus, terms_minus)
 
 
 def kde_pair_log_sums_ref(offsets_t, base, g, terms_plus=None, terms_minus=None):
