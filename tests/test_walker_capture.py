@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from walker.body import ANGLE_NAMES
-from walker.capture import CaptureError, capture, read_video
+from walker.capture import STAGES, CaptureError, capture, read_video
 from walker.cli import main
 from walker.evaluate import SceneScore, event_error, format_table
 from walker.gait import available_models
@@ -48,9 +48,22 @@ def angle_array(record):
 
 @pytest.fixture(scope="module")
 def static_capture(tmp_path_factory):
-    """The static_cam scene (150 frames), written as mp4 and captured from the file."""
+    """The static_cam scene (150 frames), written as mp4 and captured from the file.
+
+    The capture reports its progress to a callback; the calls are kept in
+    ``PROGRESS_EVENTS``.
+    """
     tmp = tmp_path_factory.mktemp("capture")
-    return _capture_scene(STANDARD_WALKER_SCENES["static_cam"], tmp)
+    PROGRESS_EVENTS.clear()
+    return _capture_scene(
+        STANDARD_WALKER_SCENES["static_cam"],
+        tmp,
+        progress=lambda *event: PROGRESS_EVENTS.append(event),
+    )
+
+
+#: ``(stage, frames_done, frames_total)`` calls of the static_capture fixture's callback.
+PROGRESS_EVENTS: list[tuple[str, int, int]] = []
 
 
 def _capture_scene(spec, tmp, **kwargs):
@@ -58,7 +71,8 @@ def _capture_scene(spec, tmp, **kwargs):
     scene = json.loads((tmp / "scene" / f"{spec.name}.scene.json").read_text("utf-8"))
     lines = (tmp / "scene" / f"{spec.name}.truth.jsonl").read_text("utf-8").splitlines()
     truth = [json.loads(line) for line in lines]
-    res = capture(video, tmp / "out", progress=False, **kwargs)
+    kwargs.setdefault("progress", False)
+    res = capture(video, tmp / "out", **kwargs)
     return res, scene, truth, tmp / "out"
 
 
@@ -113,6 +127,44 @@ def test_meta_json_contract(static_capture):
     cap = cv2.VideoCapture(str(out / "overlay.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == n
     cap.release()
+
+
+def test_progress_callback(static_capture):
+    """Every stage is reported in order: begun at 0, ended at the frame count, and
+    the stages that loop over the frames report about 20 times in between."""
+    _, scene, _, _ = static_capture
+    n = scene["n_frames"]
+    events = PROGRESS_EVENTS
+    assert events and all(isinstance(x, int) for e in events for x in e[1:])
+    assert [e[0] for e in events if e[1] == 0] == list(STAGES)
+    ends = [e for e in events if e[1] == e[2] and e[1] > 0]
+    assert [e[0] for e in ends] == list(STAGES)
+    assert all(e[2] == n for e in events if e[0] != "read")
+    for stage in STAGES:
+        done = [e[1] for e in events if e[0] == stage]
+        assert done == sorted(done) and done[0] == 0 and done[-1] == n
+    for stage in ("read", "overlay", "resynthesis"):
+        inner = [e for e in events if e[0] == stage and 0 < e[1] < e[2]]
+        assert 15 <= len(inner) <= 25, (stage, len(inner))
+    # stages are contiguous: no stage is reported again after the next began
+    order = [e[0] for e in events]
+    assert [s for k, s in enumerate(order) if k == 0 or s != order[k - 1]] == list(STAGES)
+
+
+def test_progress_callback_error_aborts(tmp_path):
+    """An exception raised by the callback stops the capture (a cancelled job)."""
+
+    class Cancelled(Exception):
+        pass
+
+    def cancel(stage, done, total):
+        if stage == "stabilisation":
+            raise Cancelled(stage)
+
+    frames = [np.zeros((48, 64, 3), np.uint8)] * 20
+    with pytest.raises(Cancelled):
+        capture(frames, tmp_path / "out", progress=cancel)
+    assert not (tmp_path / "out" / "meta.json").exists()
 
 
 def test_capture_accuracy_on_static_cam(static_capture):

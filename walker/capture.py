@@ -42,7 +42,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,6 +78,8 @@ from walker.texture import recover_textures
 
 __all__ = [
     "SCHEMA",
+    "STAGES",
+    "ProgressCallback",
     "CaptureError",
     "CaptureResult",
     "read_video",
@@ -112,6 +114,24 @@ DEFAULT_MODEL = "cgm23"
 AUTO_FRAME_STEP = 3
 #: Candidate poses per cycle of the banks that score the priors (recognition uses 48).
 AUTO_BANK_POSES = 24
+#: The capture's stages, in order: the ``stage_name`` values given to a progress callback.
+STAGES = (
+    "read",
+    "stabilisation",
+    "detection",
+    "pursuit",
+    "model choice",
+    "recognition",
+    "tracking",
+    "textures",
+    "figures",
+    "overlay",
+    "resynthesis",
+)
+#: ``progress(stage_name, frames_done, frames_total)``: see :func:`capture`.
+ProgressCallback = Callable[[str, int, int], None]
+#: A callback hears from a stage that loops over the frames about this many times.
+PROGRESS_REPORTS_PER_STAGE = 20
 #: Overlay contour colours (BGR): detected frames, frames bridged without a detection.
 DETECTED_COLOUR = (0, 255, 0)
 BRIDGED_COLOUR = (0, 220, 255)
@@ -591,33 +611,28 @@ def _video_writer(path: Path, fps: float, size: tuple[int, int]) -> cv2.VideoWri
 
 
 class _Stages:
-    """Wall time per stage and a progress bar over the stages (drawn only on a terminal).
+    """Wall time per stage, and progress: a bar (drawn only on a terminal) or a callback.
 
     The bar counts ``frames x stages`` steps: each stage is worth one pass over
-    the frames, advanced per frame where a stage loops over frames itself.
+    the frames, advanced per frame where a stage loops over frames itself. A
+    callback hears ``(stage, 0, n)`` when a stage begins, ``(stage, k, n)``
+    about :data:`PROGRESS_REPORTS_PER_STAGE` times while a stage loops over
+    the frames, and ``(stage, n, n)`` when it ends.
     """
 
-    NAMES = (
-        "read",
-        "stabilisation",
-        "detection",
-        "pursuit",
-        "model choice",
-        "recognition",
-        "tracking",
-        "textures",
-        "figures",
-        "overlay",
-        "resynthesis",
-    )
+    NAMES = STAGES
 
-    def __init__(self, n_frames: int, progress: bool) -> None:
+    def __init__(self, n_frames: int, progress: bool | ProgressCallback) -> None:
         self.n = max(int(n_frames), 1)
         total = self.n * len(self.NAMES)
-        self.bar = ProgressBar(total, label="capture") if progress else None
+        self.callback: ProgressCallback | None = progress if callable(progress) else None
+        self.bar = (
+            ProgressBar(total, label="capture") if progress and self.callback is None else None
+        )
         self.seconds: dict[str, float] = {}
         self.current: str | None = None
         self._ticks = 0
+        self._reported = 0
         self._t = time.perf_counter()
 
     def set_frames(self, n_frames: int) -> None:
@@ -626,6 +641,11 @@ class _Stages:
         if self.bar is not None:
             self.bar.total = self.n * len(self.NAMES)
 
+    def _report(self, done: int) -> None:
+        if self.callback is not None and self.current is not None:
+            self._reported = done
+            self.callback(self.current, int(done), int(self.n))
+
     def begin(self, name: str) -> None:
         """End the current stage and start ``name``."""
         self.end()
@@ -633,12 +653,16 @@ class _Stages:
         if self.bar is not None:
             self.bar.label = f"capture: {name}"
             self.bar.update(0)
+        self._report(0)
 
     def tick(self, n: int = 1) -> None:
         """``n`` frames of the current stage done."""
         self._ticks += n
         if self.bar is not None:
             self.bar.update(n)
+        step = max(self.n // PROGRESS_REPORTS_PER_STAGE, 1)
+        if self._ticks - self._reported >= step and self._ticks < self.n:
+            self._report(self._ticks)
 
     def end(self) -> None:
         if self.current is None:
@@ -648,6 +672,7 @@ class _Stages:
         )
         if self.bar is not None and self._ticks < self.n:
             self.bar.update(self.n - self._ticks)
+        self._report(self.n)
         self.current = None
 
     def close(self) -> None:
@@ -665,7 +690,7 @@ def capture(
     *,
     fps: float | None = None,
     model: str = AUTO_MODEL,
-    progress: bool = True,
+    progress: bool | ProgressCallback = True,
     max_height: int | None = DEFAULT_MAX_HEIGHT,
     max_frames: int | None = None,
     direction: int | None = None,
@@ -689,8 +714,20 @@ def capture(
         the walker (mean best similarity on every :data:`AUTO_FRAME_STEP`-th
         span frame, :func:`_choose_model`); ``meta.json`` records the choice
         and every candidate's score (``model_choice``).
-    progress : bool
-        Show a progress bar on stderr when it is a terminal.
+    progress : bool or callable
+        True: show a progress bar on stderr when it is a terminal; False:
+        nothing. A callable ``progress(stage_name, frames_done,
+        frames_total)`` (:data:`ProgressCallback`) is called instead of any
+        bar, from the calling thread: with ``frames_done = 0`` when each stage
+        of :data:`STAGES` begins, with ``frames_done = frames_total`` when it
+        ends (stages skipped by ``resynth=False`` or ``overlay=False`` still
+        begin and end), and about :data:`PROGRESS_REPORTS_PER_STAGE` times in
+        between during the stages that loop over the frames (``read``,
+        ``overlay``, ``resynthesis``). ``frames_total`` is the number of
+        frames of the clip: during ``read`` the file's frame count (an
+        estimate, possibly 0 when the file does not say, reported as 1),
+        afterwards the number of frames read. Stages reached before an error
+        are reported; an exception raised by the callback aborts the capture.
     max_height : int or None
         Working height: taller videos are downscaled to it for the analysis.
     max_frames : int, optional
