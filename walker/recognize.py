@@ -809,7 +809,7 @@ def half_cycle_cue(
     ref = np.stack(
         [np.bincount(a[agree], weights=c[agree, k], minlength=n_lab) for k in range(c.shape[1])],
         axis=1,
-    )
+    ).astype(np.float64)  # bincount gives int64 when no pixel agrees (issue 17 crash)
     ok_ref = cnt >= min_pixels
     ref /= np.maximum(cnt, 1.0)[:, None]
     dis = use & (a != b)
