@@ -11,6 +11,7 @@ from walker import _kernels as k
 from walker import hwta
 from walker.body import ANGLE_NAMES, PART_NAMES, BodyShape, Pose, forward_kinematics
 from walker.gait import WalkingModel
+from walker.hwta.limbs import _Kinematics
 from walker.recognize import CanonicalFrame, recognize_walk
 from walker.render import render_textured
 from walker.stabilize import stabilize_sequence, transform_points
@@ -76,7 +77,7 @@ def test_manipulator_jacobian_matches_finite_differences(cgm23, direction):
 @pytest.mark.parametrize("direction", [1, -1])
 def test_fast_part_frames_match_forward_kinematics(cgm23, direction):
     geo = CanonicalFrame.for_height(96.0)
-    kin = hwta._Kinematics(geo, direction, hwta.joint_limits(cgm23), hwta.TrackSettings())
+    kin = _Kinematics(geo, direction, hwta.joint_limits(cgm23), hwta.TrackSettings())
     rng = np.random.default_rng(2)
     for p in (0.0, 0.3, 0.71):
         q = np.r_[rng.normal(0, 2, 2), cgm23.angles([p])[0] + rng.normal(0.0, 4.0, 12)]

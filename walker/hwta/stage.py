@@ -1,0 +1,156 @@
+"""The tracking stage as a whole: refined anchors, then limb tracking from them,
+with the placement corrected by the recognition's alignment (:mod:`walker.hwta`)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from walker.body import (
+    WINTER,
+    Proportions,
+)
+from walker.gait import WalkingModel
+from walker.hwta.anchors import AnchorSettings, locate_anchors
+from walker.hwta.limbs import TrackingResult, TrackSettings, track_limbs
+from walker.recognize import (
+    WalkRecognition,
+)
+
+__all__ = [
+    "placement_correction",
+    "track_walk",
+]
+
+
+def placement_correction(walk: WalkRecognition, window: float | None = None) -> NDArray[np.float64]:
+    """Torso correction from the recognition's model alignment, smoothed.
+
+    Recognition aligns the model walker to each frame's edges by a small
+    offset (:attr:`walker.recognize.RecognitionResult.offset`, frame pixels,
+    quantised to canonical pixels and varying with the pose); its running
+    mean over ``window`` frames (default: one recognised period; the
+    window is shifted inwards at the ends of the clip rather than cut)
+    estimates the slowly varying bias of the placement.
+
+    Parameters
+    ----------
+    walk : WalkRecognition
+    window : float, optional
+        Frames.
+
+    Returns
+    -------
+    (N, 2) ndarray
+        ``(du, dv)`` to add to the torso centres, frame pixels.
+    """
+    off = np.asarray(walk.result.offset, dtype=float).reshape(-1, 2)
+    n = off.shape[0]
+    win = float(walk.fit.period_frames if window is None else window)
+    half = max(int(round(win / 2)), 0)
+    if n == 0 or half == 0:
+        return off.copy()
+    width = min(2 * half + 1, n)
+    c = np.cumsum(np.vstack([np.zeros((1, 2)), off]), axis=0)
+    # whole windows, shifted inwards at the ends (a window cut short would
+    # keep part of the pose-dependent variation of the offsets)
+    lo = np.clip(np.arange(n) - half, 0, n - width)
+    return (c[lo + width] - c[lo]) / width
+
+
+def track_walk(
+    frames: Sequence[NDArray[np.uint8]] | NDArray[np.uint8],
+    walk: WalkRecognition,
+    torso: ArrayLike,
+    body_height: ArrayLike,
+    direction: int,
+    model: WalkingModel | str = "cgm23",
+    *,
+    durations_prior: tuple[float, float, float] | None = None,
+    correct_placement: bool = True,
+    anchor_settings: AnchorSettings | None = None,
+    settings: TrackSettings | None = None,
+    proportions: Proportions = WINTER,
+) -> TrackingResult:
+    """The tracking stage: refined anchors, then limb tracking from them.
+
+    Parameters
+    ----------
+    frames : sequence of (M, N) or (M, N, 3) ndarray of uint8
+        The frames given to :func:`walker.recognize.recognize_walk`.
+    walk : WalkRecognition
+        What :func:`walker.recognize.recognize_walk` returned.
+    torso, body_height, direction
+        The placement given to recognition (pursuit stage).
+    model : WalkingModel or str
+        The walking prior used by recognition.
+    durations_prior : (mean, a, sigma), optional
+        AR(1) cycle-duration parameters (:func:`locate_anchors`).
+    correct_placement : bool
+        Track with the torso centres moved by the recognition's model
+        alignment, smoothed over a cycle (:func:`placement_correction`): the
+        flow constraint measures increments only, so a constant placement
+        bias (the pursuit's torso point is not exactly the model's torso
+        centre) is not observable by the tracker itself. (The anchor search
+        aligns the model by itself and gets the placement as given.)
+    anchor_settings : AnchorSettings, optional
+    settings : TrackSettings, optional
+    proportions : Proportions
+
+    Returns
+    -------
+    TrackingResult
+        The walking prior at the pose through the refined anchors is the
+        starting point and regulariser of the tracking.
+
+    Examples
+    --------
+    >>> from walker.recognize import recognize_walk  # doctest: +SKIP
+    >>> walk = recognize_walk(frames, torso, height, +1, "cgm23")  # doctest: +SKIP
+    >>> track = track_walk(frames, walk, torso, height, +1, "cgm23")  # doctest: +SKIP
+    >>> track.angles_deg["knee_near"], track.anchors  # doctest: +SKIP
+    """
+    wm = WalkingModel.load(model) if isinstance(model, str) else model
+    n = len(frames)
+    if walk.pose.shape != (n,) or np.shape(walk.result.offset)[0] != n:
+        raise ValueError(f"recognition covers {walk.pose.shape[0]} frames, not {n}")
+    tor = np.asarray(torso, dtype=float).reshape(-1, 2)
+    if tor.shape[0] != n:
+        raise ValueError(f"{tor.shape[0]} torso centres for {n} frames")
+    t0 = time.perf_counter()
+    anchors = locate_anchors(
+        frames,
+        torso,
+        body_height,
+        direction,
+        walk.fit,
+        wm,
+        durations_prior=durations_prior,
+        settings=anchor_settings,
+        proportions=proportions,
+    )
+    t1 = time.perf_counter()
+    if anchors.anchor_times.size + anchors.complement_times.size == 0:
+        pose = walk.pose.copy()
+    else:
+        pose = anchors.pose(n)
+    prior = wm.angles(pose)
+    if correct_placement:
+        tor = tor + placement_correction(walk)
+    res = track_limbs(
+        frames,
+        tor,
+        body_height,
+        direction,
+        prior,
+        anchors,
+        wm,
+        pose=pose,
+        settings=settings,
+        proportions=proportions,
+    )
+    res.seconds["anchors"] = t1 - t0
+    return res
