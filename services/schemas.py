@@ -16,15 +16,24 @@ optional fields without a version bump.
 
 Every decoding failure (not JSON, not an object, wrong version, missing or
 ill-typed fields, unknown topic, a pixel buffer whose size does not match its
-header) raises :class:`SchemaError`, and only that.
+header, a JSON text longer than :data:`MAX_JSON_BYTES` or nested deeper than
+the parser's limit, a number out of its bounds) raises :class:`SchemaError`,
+and only that: :func:`_parse` is the one decoding path, and it turns any
+exception at all into one (``docs/reliability.md``).
+
+Every number has bounds (:data:`MAX_COUNT` for counters and indices,
+:data:`MAX_MEDIA_T` for media times, :data:`MAX_UNIX_T` for wall-clock
+times, :data:`MAX_COORD` for coordinates), so that no arithmetic on a decoded
+message (rates, gaps, means) can overflow.
 """
 
 from __future__ import annotations
 
-import json
 from typing import Annotated, Any, Literal, TypeAlias
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+import pydantic_core
+from pydantic import BaseModel, ConfigDict, Field
+
 
 __all__ = [
     "BUTTON_KINDS",
@@ -32,6 +41,11 @@ __all__ = [
     "DTYPES",
     "EVENT_MODELS",
     "EVENT_TOPICS",
+    "MAX_COORD",
+    "MAX_COUNT",
+    "MAX_JSON_BYTES",
+    "MAX_MEDIA_T",
+    "MAX_UNIX_T",
     "SCHEMA_VERSION",
     "BusEvent",
     "CursorEvent",
@@ -58,6 +72,21 @@ DTYPES: dict[str, int] = {"uint8": 1, "uint16": 2, "float32": 4}
 #: Button event kinds (topic ``gesture``), as in ``fingermouse.events``.
 BUTTON_KINDS = ("down", "up", "click", "double_click", "drag_start", "drag_end")
 
+#: longest JSON text a decoder accepts (headers and events are a few hundred
+#: bytes; an error message is cut at 2,000 characters)
+MAX_JSON_BYTES = 1 << 16
+#: bound of every counter, seq and frame index: 2**53, the largest integer a
+#: JSON number holds exactly in every language (and a float in Python)
+MAX_COUNT = 1 << 53
+#: bound of media times and durations, s (about 31 years)
+MAX_MEDIA_T = 1e9
+#: bound of wall-clock (Unix) times, s (the year 2286)
+MAX_UNIX_T = 1e10
+#: bound of |x|, |y| of points and screen coordinates, px
+MAX_COORD = 1e7
+#: longest ``message`` of an error or end of stream, characters
+MAX_MESSAGE = 4000
+
 
 class SchemaError(ValueError):
     """A message that does not follow the protocol (any decoding failure)."""
@@ -67,9 +96,15 @@ class BufferSizeError(SchemaError):
     """A pixel buffer whose size does not match its frame header."""
 
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-NonNegFinite = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
-Point = tuple[Finite, Finite]
+Finite = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_MEDIA_T, le=MAX_MEDIA_T)]
+NonNegFinite = Annotated[float, Field(ge=0.0, le=MAX_MEDIA_T, allow_inf_nan=False)]
+Coord = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)]
+UnixTime = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=MAX_UNIX_T)]
+Count = Annotated[int, Field(ge=0, le=MAX_COUNT)]
+Rate = Annotated[float, Field(ge=0.0, le=1e12, allow_inf_nan=False)]
+Message = Annotated[str, Field(max_length=MAX_MESSAGE)]
+StreamId = Annotated[str, Field(min_length=1, max_length=200)]
+Point = tuple[Coord, Coord]
 
 
 class _Message(BaseModel):
@@ -101,17 +136,17 @@ class FrameHeader(_Message):
     Colour frames are BGR (OpenCV order).
     """
 
-    stream: str = Field(min_length=1, max_length=200)
+    stream: StreamId
     #: message counter of the source, from 0, +1 per frame sent (gaps = drops)
-    seq: int = Field(ge=0)
+    seq: Count
     #: index of the frame within its clip (restarts at 0 when a clip loops);
     #: for a camera, the same as seq
-    frame: int = Field(ge=0)
+    frame: Count
     #: media time of the frame, seconds from the start of the stream;
     #: strictly increasing within a stream, loops included
     t: NonNegFinite
     #: wall-clock time at capture (``time.time()``, s since the Unix epoch)
-    capture_time: Finite
+    capture_time: UnixTime
     width: int = Field(gt=0, le=1 << 15)
     height: int = Field(gt=0, le=1 << 15)
     channels: int = Field(ge=1, le=4)
@@ -141,14 +176,14 @@ class EndOfStream(_Message):
     """The source has stopped sending frames (topic ``eos`` on the frame socket)."""
 
     type: Literal["eos"] = "eos"
-    stream: str = Field(min_length=1, max_length=200)
+    stream: StreamId
     #: frames sent in total (the last seq + 1)
-    frames_sent: int = Field(ge=0)
+    frames_sent: Count
     #: ``end``: the clip ended; ``stopped``: the source was asked to stop;
     #: ``error``: the source failed (see ``message``)
     reason: Literal["end", "stopped", "error"] = "end"
-    message: str = ""
-    capture_time: Finite
+    message: Message = ""
+    capture_time: UnixTime
 
 
 # ---------------------------------------------------------------------------
@@ -157,20 +192,20 @@ class EndOfStream(_Message):
 
 
 class _Event(_Message):
-    stream: str = Field(min_length=1, max_length=200)
+    stream: StreamId
 
 
 class _FrameEvent(_Event):
     """An event caused by one processed frame."""
 
     #: seq of the frame (FrameHeader.seq)
-    seq: int = Field(ge=0)
+    seq: Count
     #: index of the frame in its clip (FrameHeader.frame)
-    frame: int = Field(ge=0)
+    frame: Count
     #: media time of the frame (FrameHeader.t), s
     t: Finite
     #: capture time of the frame (FrameHeader.capture_time), Unix s
-    capture_time: Finite
+    capture_time: UnixTime
 
 
 class FingerStateEvent(_FrameEvent):
@@ -190,7 +225,7 @@ class FingerStateEvent(_FrameEvent):
     #: publish time minus capture time, s (includes transport and queueing)
     latency_s: Finite
     #: frames the worker skipped since the previous processed frame
-    skipped: int = Field(ge=0, default=0)
+    skipped: Count = 0
 
     def track_row(self) -> dict[str, Any]:
         """The TRACK.jsonl fields only (DESIGN.md, stable contract)."""
@@ -213,8 +248,8 @@ class CursorEvent(_FrameEvent):
 
     type: Literal["cursor"] = "cursor"
     kind: Literal["cursor"] = "cursor"
-    x: Finite
-    y: Finite
+    x: Coord
+    y: Coord
 
 
 class GestureEvent(_FrameEvent):
@@ -222,8 +257,8 @@ class GestureEvent(_FrameEvent):
 
     type: Literal["gesture"] = "gesture"
     kind: Literal["down", "up", "click", "double_click", "drag_start", "drag_end"]
-    x: Finite
-    y: Finite
+    x: Coord
+    y: Coord
     button: Literal["left"] = "left"
     #: for ``up`` / ``drag_end``: ``release`` or ``lost``
     reason: Literal["release", "lost"] | None = None
@@ -236,8 +271,8 @@ class TrackingEvent(_FrameEvent):
 
     type: Literal["tracking"] = "tracking"
     kind: Literal["lost", "found"]
-    x: Finite
-    y: Finite
+    x: Coord
+    y: Coord
     confidence: Annotated[float, Field(ge=0.0, le=1.0)]
 
 
@@ -249,24 +284,24 @@ class StatusEvent(_Event):
     #: ``tracking``; ``lost``: the finger is lost; ``ended``: the worker stops
     state: Literal["waiting", "tracking", "lost", "ended"]
     #: wall-clock time of the heartbeat, Unix s
-    time: Finite
+    time: UnixTime
     uptime_s: NonNegFinite
     interval_s: NonNegFinite
     #: counts since the worker started
-    frames_received: int = Field(ge=0)
-    frames_processed: int = Field(ge=0)
-    frames_skipped: int = Field(ge=0)
+    frames_received: Count
+    frames_processed: Count
+    frames_skipped: Count
     #: messages dropped as malformed (the ``bad_message`` / ``bad_frame`` errors)
-    messages_invalid: int = Field(ge=0)
+    messages_invalid: Count
     #: rates over the last interval, frames/s
-    fps_received: NonNegFinite
-    fps_processed: NonNegFinite
-    fps_skipped: NonNegFinite
+    fps_received: Rate
+    fps_processed: Rate
+    fps_skipped: Rate
     #: mean of FingerStateEvent.latency_s / processing_s over the last
     #: interval (None when no frame was processed in it), s
     latency_s: Finite | None = None
     processing_s: NonNegFinite | None = None
-    last_seq: int | None = None
+    last_seq: Count | None = None
 
 
 class ErrorEvent(_Event):
@@ -277,9 +312,9 @@ class ErrorEvent(_Event):
     #: shape), ``init`` (cannot initialise), ``tracker``, ``source`` (source
     #: failed or timed out), ``internal``
     code: Literal["bad_message", "bad_frame", "init", "tracker", "source", "internal"]
-    message: str
-    time: Finite
-    seq: int | None = None
+    message: Message
+    time: UnixTime
+    seq: Count | None = None
     fatal: bool = False
 
 
@@ -310,32 +345,81 @@ def encode(message: _Message) -> bytes:
     return message.to_bytes()
 
 
-def _parse(model: type[_Message], data: bytes | bytearray | memoryview | str, what: str) -> Any:
-    """Check JSON, object and version, then validate strictly against ``model``."""
-    raw = data if isinstance(data, str) else bytes(data)
+def _short(value: Any) -> str:
+    """``repr`` of a decoded JSON value, cut to 40 characters (a huge number's
+    repr is itself slow and long)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_COUNT:
+        return "(an integer out of range)"
+    if isinstance(value, str | int | float | bool) or value is None:
+        text = repr(value)
+    else:
+        text = f"(a JSON {type(value).__name__})"
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _describe(exc: BaseException) -> str:
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        try:
+            return "; ".join(
+                f"{'.'.join(str(p) for p in e['loc']) or '(root)'}: {e['msg']}" for e in errors()
+            )[:1000]
+        except Exception:  # noqa: BLE001 - the description must not fail either
+            pass
     try:
-        obj = json.loads(raw)
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise SchemaError(f"{what}: not valid JSON ({exc})") from None
+        text = str(exc)
+    except Exception:  # noqa: BLE001
+        text = ""
+    return f"{type(exc).__name__}: {text[:300]}"
+
+
+def _parse(model: type[_Message], data: bytes | bytearray | memoryview | str, what: str) -> Any:
+    """The one decoding path: size, JSON, object, version and type field, then
+    strict validation against ``model``. Any failure at all -- including a
+    ``RecursionError``, ``OverflowError``, ``MemoryError`` or an encoding
+    error -- comes out as :class:`SchemaError`."""
+    try:
+        return _parse_unchecked(model, data, what)
+    except SchemaError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - every failure is a SchemaError
+        raise SchemaError(f"{what}: {_describe(exc)}") from None
+
+
+def _parse_unchecked(
+    model: type[_Message], data: bytes | bytearray | memoryview | str, what: str
+) -> Any:
+    if isinstance(data, str):
+        raw: bytes = data.encode("utf-8", "strict")
+    elif isinstance(data, bytes | bytearray | memoryview):
+        raw = bytes(data)
+    else:
+        raise SchemaError(f"{what}: expected bytes or str, got {type(data).__name__}")
+    if len(raw) > MAX_JSON_BYTES:
+        raise SchemaError(f"{what}: {len(raw)} bytes, more than the limit of {MAX_JSON_BYTES}")
+    try:
+        # pydantic's parser (jiter): a depth limit instead of Python's recursion,
+        # and it refuses invalid UTF-8 and lone surrogates
+        obj = pydantic_core.from_json(raw)
+    except ValueError as exc:
+        raise SchemaError(f"{what}: not valid JSON ({str(exc)[:200]})") from None
     if not isinstance(obj, dict):
         raise SchemaError(f"{what}: expected a JSON object, got {type(obj).__name__}")
     version = obj.get("schema_version")
     if version != SCHEMA_VERSION or isinstance(version, bool):
         raise SchemaError(
-            f"{what}: schema_version {version!r} is not supported (expected {SCHEMA_VERSION})"
+            f"{what}: schema_version {_short(version)} is not supported "
+            f"(expected {SCHEMA_VERSION})"
         )
     expected_type = model.model_fields.get("type")
     if expected_type is not None and "type" in obj and obj["type"] != expected_type.default:
         raise SchemaError(
-            f"{what}: type field {obj['type']!r} differs from {expected_type.default!r}"
+            f"{what}: type field {_short(obj['type'])} differs from {expected_type.default!r}"
         )
     try:
         return model.model_validate_json(raw, strict=True)
-    except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or '(root)'}: {e['msg']}" for e in exc.errors()
-        )
-        raise SchemaError(f"{what}: {problems}") from None
+    except ValueError as exc:  # pydantic's ValidationError
+        raise SchemaError(f"{what}: {_describe(exc)}") from None
 
 
 def decode_frame_header(
@@ -369,8 +453,13 @@ def decode_event(topic: bytes | str, data: bytes | bytearray | memoryview | str)
         Unknown topic, bad JSON, wrong version, missing or bad fields, or a
         ``type`` field that differs from the topic.
     """
-    name = topic.decode("ascii", "replace") if isinstance(topic, bytes | bytearray) else topic
-    model = EVENT_MODELS.get(name)
+    if isinstance(topic, bytes | bytearray | memoryview):
+        name = bytes(topic[:64]).decode("ascii", "replace")
+    elif isinstance(topic, str):
+        name = topic[:64]
+    else:
+        raise SchemaError(f"event topic must be bytes or str, got {type(topic).__name__}")
+    model = EVENT_MODELS.get(name) if len(topic) <= 64 else None
     if model is None:
         raise SchemaError(f"unknown event topic {name!r} (expected one of {EVENT_TOPICS})")
     event: BusEvent = _parse(model, data, f"{name} event")
