@@ -6,12 +6,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from walker import _kernels
+from walker._lru import LRUCache
 from walker.body import (
     WINTER,
     BodyShape,
@@ -31,6 +31,7 @@ from walker.recognize import (
 from walker.render import edges_from_labels, render_part_masks
 
 __all__ = [
+    "LOCAL_BANK_CACHE_SIZE",
     "AnchorSettings",
     "Anchors",
     "fuse_events",
@@ -228,7 +229,10 @@ class _LocalBank:
     reach: NDArray[np.float32]  # (h, w)
 
 
-_LOCAL_BANKS: dict[tuple[Any, ...], _LocalBank] = {}
+#: Most local banks kept (one capture uses six per walking direction: the anchor and
+#: complement poses at three scales; about 1.2 MB each).
+LOCAL_BANK_CACHE_SIZE = 24
+_LOCAL_BANKS: LRUCache[_LocalBank] = LRUCache(LOCAL_BANK_CACHE_SIZE)
 
 
 def _local_bank(
@@ -282,7 +286,7 @@ def _local_bank(
         offsets=np.cumsum(counts).astype(np.int64),
         reach=dist.min(axis=0),
     )
-    _LOCAL_BANKS[key] = bank
+    _LOCAL_BANKS.put(key, bank)
     return bank
 
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from walker._lru import LRUCache
 from walker.body import PART_NAMES, WINTER, BodyShape, Pose, Proportions
 from walker.gait import WalkingModel
 from walker.recognize.features import distance_phase_maps, edge_orientation
@@ -18,6 +18,7 @@ from walker.recognize.geometry import CanonicalFrame
 from walker.render import edges_from_labels, render_part_masks
 
 __all__ = [
+    "BANK_CACHE_SIZE",
     "ModelBank",
     "model_bank",
 ]
@@ -182,7 +183,11 @@ class ModelBank:
         )
 
 
-_BANK_CACHE: dict[tuple[Any, ...], ModelBank] = {}
+#: Most model banks kept by :func:`model_bank` (one capture with ``model="auto"`` uses
+#: seven per walking direction: six priors at 24 poses, the chosen one at 48;
+#: a 48-pose bank is about 7 MB).
+BANK_CACHE_SIZE = 16
+_BANK_CACHE: LRUCache[ModelBank] = LRUCache(BANK_CACHE_SIZE)
 
 
 def model_bank(
@@ -199,7 +204,8 @@ def model_bank(
 
     ``model`` may be a :class:`WalkingModel` or a model name for
     :meth:`WalkingModel.load`. The cache key uses the model's name, so two
-    different models must not share a name.
+    different models must not share a name. The cache keeps the
+    :data:`BANK_CACHE_SIZE` most recently used banks.
     """
     wm = WalkingModel.load(model) if isinstance(model, str) else model
     key = (
@@ -212,9 +218,9 @@ def model_bank(
         int(margin),
         proportions,
     )
-    bank = _BANK_CACHE.get(key)
-    if bank is None:
-        bank = ModelBank.build(
+    return _BANK_CACHE.get_or_build(
+        key,
+        lambda: ModelBank.build(
             wm,
             direction,
             n_poses=n_poses,
@@ -222,6 +228,5 @@ def model_bank(
             canonical_height=canonical_height,
             margin=margin,
             proportions=proportions,
-        )
-        _BANK_CACHE[key] = bank
-    return bank
+        ),
+    )
