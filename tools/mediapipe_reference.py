@@ -276,7 +276,10 @@ def run_crops() -> None:
                 for r in res.hand_rects_from_palm_detections or []
             ]
             lms = [
-                [[round(p.x * side, 2), round(p.y * side, 2), round(p.z * side, 2)] for p in h.landmark]
+                [
+                    [round(p.x * side, 2), round(p.y * side, 2), round(p.z * side, 2)]
+                    for p in h.landmark
+                ]
                 for h in res.multi_hand_landmarks or []
             ]
             labels = [h.classification[0].label for h in res.multi_handedness or []]

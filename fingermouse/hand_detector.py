@@ -1,0 +1,527 @@
+"""A learned hand detector: MediaPipe's palm and hand-landmark models in OpenCV's DNN.
+
+The two networks are MediaPipe's ``palm_detection_lite.tflite`` and
+``hand_landmark_lite.tflite`` (Apache-2.0, shipped unchanged in
+``fingermouse/models/`` with their LICENSE and a NOTICE; nothing is
+downloaded). OpenCV (>= 4.8, ``cv2.dnn.readNetFromTFLite``) runs them; the
+pre- and post-processing of MediaPipe's hand graph is re-implemented here:
+
+1. **Palm detection** on the whole frame, letterboxed into 192 x 192 (RGB in
+   [0, 1], zero border): 2016 SSD anchors (strides 8, 16, 16, 16, two anchors
+   per cell, fixed size), box and 7 keypoints decoded relative to them, scores
+   by a sigmoid, weighted non-maximum suppression (IoU 0.3).
+2. **Hand rectangle** from each palm: rotated so that the wrist -> middle-MCP
+   keypoints point up, shifted by half its height toward the fingers, made
+   square on its long side and scaled 2.6 times.
+3. **Hand landmarks** on that rectangle warped to 224 x 224: 21 points (and a
+   hand-presence score), projected back into the frame.
+4. **The index finger** (landmarks 5 MCP, 6 PIP, 7 DIP, 8 TIP) becomes a
+   :class:`HandDetection` in the tracker's INIT form, with the flexion side
+   from where the other fingers lie and a score that says how much it looks
+   like a pointing finger (see :func:`finger_from_landmarks`).
+
+``tests/test_hand_detector.py`` checks steps 1-3 against MediaPipe's own
+graph on real crops (``tools/reference/hand_crops.jsonl``). On one core a
+640 x 480 frame costs about 50 ms (palm) plus 17 ms per hand (landmarks).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from fingermouse.geometry import JOINT_NAMES
+
+MODEL_DIR = Path(__file__).resolve().parent / "models"
+PALM_MODEL = MODEL_DIR / "palm_detection_lite.tflite"
+LANDMARK_MODEL = MODEL_DIR / "hand_landmark_lite.tflite"
+
+PALM_SIZE = 192
+LANDMARK_SIZE = 224
+#: SSD anchor options of MediaPipe's palm detection (palm_detection_cpu graph)
+ANCHOR_STRIDES = (8, 16, 16, 16)
+#: palms scoring below this are dropped (MediaPipe's min_detection_confidence)
+PALM_MIN_SCORE = 0.5
+NMS_IOU = 0.3
+#: the hand rectangle from a palm (MediaPipe's RectTransformationCalculator)
+RECT_SCALE = 2.6
+RECT_SHIFT_Y = -0.5
+#: MediaPipe's TensorsToLandmarksCalculator divides z by this (normalize_z)
+LANDMARK_Z_SCALE = 0.4
+#: a hand whose landmark model's presence score is below this is dropped
+MIN_PRESENCE = 0.5
+#: index landmarks: MCP, PIP, DIP, TIP
+INDEX = (5, 6, 7, 8)
+#: the curled fingers' landmarks (middle, ring, little: PIP, DIP, TIP)
+CURLED = (10, 11, 12, 14, 15, 16, 18, 19, 20)
+
+
+@dataclass(frozen=True)
+class Palm:
+    """A palm found by the palm detector, in pixels of the frame.
+
+    Attributes
+    ----------
+    score : float
+    box : (4,) ndarray of float
+        ``xmin, ymin, width, height``.
+    keypoints : (7, 2) ndarray of float
+        ``(x, y)``: wrist centre, index MCP, middle MCP, ring MCP, little MCP,
+        thumb CMC, thumb MCP (MediaPipe's order).
+    """
+
+    score: float
+    box: np.ndarray
+    keypoints: np.ndarray
+
+
+@dataclass(frozen=True)
+class HandRect:
+    """A rotated square around a hand: centre ``(x, y)`` and side in pixels,
+    rotation in radians (MediaPipe's convention: the wrist -> fingers
+    direction is turned to point up)."""
+
+    x: float
+    y: float
+    width: float
+    height: float
+    rotation: float
+
+    def corners(self) -> np.ndarray:
+        """(4, 2) corners as ``cv2.boxPoints`` orders them."""
+        return cv2.boxPoints(
+            ((self.x, self.y), (self.width, self.height), float(np.degrees(self.rotation)))
+        ).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class Hand:
+    """One hand: its 21 landmarks and where they came from.
+
+    Attributes
+    ----------
+    landmarks : (21, 3) ndarray of float
+        ``x, y`` pixels of the frame and ``z`` (depth relative to the wrist, in
+        the same scale as ``x``; smaller is nearer the camera).
+    presence : float
+        The landmark model's hand-presence score in [0, 1].
+    handedness : float
+        The landmark model's handedness output (MediaPipe's graph labels a
+        hand ``Left`` above 0.5, assuming a mirrored, selfie image).
+    palm : Palm
+    rect : HandRect
+    """
+
+    landmarks: np.ndarray
+    presence: float
+    handedness: float
+    palm: Palm
+    rect: HandRect
+
+
+@dataclass(frozen=True, eq=False)
+class HandDetection:
+    """An index finger found by the learned detector (the tracker's detection form).
+
+    Attributes
+    ----------
+    points : (4, 2) ndarray of float
+        ``mcp``, ``pip``, ``dip``, ``tip``, ``(x, y)`` pixels of the frame.
+    flex_sign : {+1, -1}
+        +1 when flexion turns the finger clockwise on screen (y down).
+    score : float
+        In [0, 1]: hand presence times how much the index looks like a
+        pointing finger; 0.6 and more is confident.
+    width : float
+        Estimated finger width, pixels (a fraction of the proximal length).
+    cues : dict of str to float
+    hand : Hand
+        The landmarks it came from.
+    """
+
+    points: np.ndarray
+    flex_sign: int
+    score: float
+    width: float = 0.0
+    cues: dict[str, float] = field(default_factory=dict)
+    hand: Hand | None = None
+
+    @property
+    def length(self) -> float:
+        """mcp -> pip -> dip -> tip, pixels."""
+        return float(np.sum(np.linalg.norm(np.diff(self.points, axis=0), axis=1)))
+
+    def to_init(self) -> dict[str, Any]:
+        """``{"mcp": [x, y], "pip": ..., "dip": ..., "tip": ..., "flex_sign": 1 | -1}``."""
+        out: dict[str, Any] = {
+            n: [round(float(p[0]), 3), round(float(p[1]), 3)]
+            for n, p in zip(JOINT_NAMES, self.points, strict=True)
+        }
+        out["flex_sign"] = int(self.flex_sign)
+        return out
+
+
+# ---------------------------------------------------------------------------
+# palm detection
+# ---------------------------------------------------------------------------
+
+
+@functools.cache
+def palm_anchors() -> np.ndarray:
+    """The 2016 anchor centres of the palm model, ``(x, y)`` in [0, 1].
+
+    MediaPipe's SsdAnchorsCalculator with 4 layers, strides 8, 16, 16, 16,
+    aspect ratio 1 plus the interpolated scale (two anchors per cell and
+    layer), offsets 0.5 and fixed anchor size (width = height = 1); layers of
+    equal stride share their cells, anchors of a cell are consecutive.
+    """
+    out = []
+    i = 0
+    while i < len(ANCHOR_STRIDES):
+        j = i
+        while j < len(ANCHOR_STRIDES) and ANCHOR_STRIDES[j] == ANCHOR_STRIDES[i]:
+            j += 1
+        n_per_cell = 2 * (j - i)
+        cells = int(np.ceil(PALM_SIZE / ANCHOR_STRIDES[i]))
+        c = (np.arange(cells) + 0.5) / cells
+        yy, xx = np.meshgrid(c, c, indexing="ij")
+        grid = np.stack([xx.ravel(), yy.ravel()], 1)
+        out.append(np.repeat(grid, n_per_cell, axis=0))
+        i = j
+    return np.concatenate(out)
+
+
+def decode_palms(
+    raw_boxes: np.ndarray, raw_scores: np.ndarray, min_score: float = PALM_MIN_SCORE
+) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Palm detections from the palm model's raw outputs.
+
+    Parameters
+    ----------
+    raw_boxes : (2016, 18) ndarray
+        Per anchor: box centre offset, width, height, 7 keypoint offsets, in
+        pixels of the 192 x 192 input.
+    raw_scores : (2016,) ndarray
+        Logits.
+    min_score : float
+
+    Returns
+    -------
+    list of (score, box, keypoints)
+        Best first, after weighted non-maximum suppression; ``box`` is
+        ``xmin, ymin, width, height`` and ``keypoints`` (7, 2), all relative to
+        the 192 x 192 input ([0, 1]).
+    """
+    raw_boxes = np.asarray(raw_boxes, np.float64).reshape(-1, 18)
+    scores = 1.0 / (1.0 + np.exp(-np.clip(np.asarray(raw_scores, np.float64).ravel(), -100, 100)))
+    anchors = palm_anchors()
+    keep = np.nonzero(scores >= min_score)[0]
+    if keep.size == 0:
+        return []
+    raw = raw_boxes[keep] / PALM_SIZE
+    a = anchors[keep]
+    centre = raw[:, 0:2] + a
+    size = raw[:, 2:4]
+    boxes = np.concatenate([centre - size / 2, centre + size / 2], 1)  # x0 y0 x1 y1
+    kps = raw[:, 4:18].reshape(-1, 7, 2) + a[:, None, :]
+    return _weighted_nms(scores[keep], boxes, kps)
+
+
+def _iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    x0 = np.maximum(box[0], boxes[:, 0])
+    y0 = np.maximum(box[1], boxes[:, 1])
+    x1 = np.minimum(box[2], boxes[:, 2])
+    y1 = np.minimum(box[3], boxes[:, 3])
+    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+    area = (box[2] - box[0]) * (box[3] - box[1])
+    areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    union = area + areas - inter
+    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+
+
+def _weighted_nms(
+    scores: np.ndarray, boxes: np.ndarray, kps: np.ndarray
+) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """MediaPipe's WEIGHTED non-maximum suppression: the best remaining box
+    and every box overlapping it by IoU > NMS_IOU are averaged, weighted by
+    score (box corners and keypoints); the best one's score is kept."""
+    order = np.argsort(-scores, kind="stable")
+    out = []
+    while order.size:
+        best = order[0]
+        sim = _iou(boxes[best], boxes[order])
+        group = order[sim > NMS_IOU]
+        group = group if group.size else order[:1]
+        w = scores[group][:, None]
+        box = (boxes[group] * w).sum(0) / w.sum()
+        kp = (kps[group] * w[:, :, None]).sum(0) / w.sum()
+        out.append(
+            (float(scores[best]), np.array([box[0], box[1], box[2] - box[0], box[3] - box[1]]), kp)
+        )
+        order = order[sim <= NMS_IOU]
+    return out
+
+
+def rect_from_palm(palm: Palm) -> HandRect:
+    """The hand rectangle MediaPipe crops for the landmark model (pixels).
+
+    The palm box's centre, rotated so that wrist -> middle MCP (keypoints 0
+    -> 2) points up, shifted by ``RECT_SHIFT_Y`` of its height along its own
+    up direction, squared on its long side and scaled ``RECT_SCALE`` times.
+    """
+    x0, y0, w, h = palm.box
+    cx, cy = x0 + w / 2, y0 + h / 2
+    (ax, ay), (bx, by) = palm.keypoints[0], palm.keypoints[2]
+    rot = _normalize_radians(np.pi / 2 - np.arctan2(-(by - ay), bx - ax))
+    # shift (in the rectangle's own axes), then square and scale
+    cx += -h * RECT_SHIFT_Y * np.sin(rot)
+    cy += h * RECT_SHIFT_Y * np.cos(rot)
+    side = max(w, h) * RECT_SCALE
+    return HandRect(float(cx), float(cy), float(side), float(side), float(rot))
+
+
+def _normalize_radians(a: float) -> float:
+    return float(a - 2 * np.pi * np.floor((a + np.pi) / (2 * np.pi)))
+
+
+# ---------------------------------------------------------------------------
+# the detector
+# ---------------------------------------------------------------------------
+
+
+@functools.cache
+def _nets() -> tuple[Any, Any]:
+    if not hasattr(cv2.dnn, "readNetFromTFLite"):
+        raise RuntimeError(
+            f"OpenCV {cv2.__version__} has no cv2.dnn.readNetFromTFLite (needs >= 4.8)"
+        )
+    for p in (PALM_MODEL, LANDMARK_MODEL):
+        if not p.is_file():
+            raise RuntimeError(f"model file missing: {p} (a broken installation)")
+    return cv2.dnn.readNetFromTFLite(str(PALM_MODEL)), cv2.dnn.readNetFromTFLite(
+        str(LANDMARK_MODEL)
+    )
+
+
+def available() -> bool:
+    """Whether the learned detector can run here (OpenCV's TFLite reader and the models)."""
+    try:
+        _nets()
+    except (RuntimeError, cv2.error):
+        return False
+    return True
+
+
+def _warp(image: np.ndarray, corners: np.ndarray, size: int, border: int) -> np.ndarray:
+    """The rotated rectangle with ``corners`` (as cv2.boxPoints gives them)
+    warped to ``size`` x ``size``, as a 1 x 3 x size x size float32 RGB blob in
+    [0, 1] (MediaPipe's ImageToTensorCalculator: corners onto corners)."""
+    dst = np.array([[0, size], [0, 0], [size, 0], [size, size]], np.float32)
+    m = cv2.getPerspectiveTransform(corners.astype(np.float32), dst)
+    warped = cv2.warpPerspective(
+        image, m, (size, size), flags=cv2.INTER_LINEAR, borderMode=border, borderValue=0
+    )
+    rgb = cv2.cvtColor(warped, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
+    return np.ascontiguousarray(rgb.transpose(2, 0, 1)[None])
+
+
+def detect_palms(frame: np.ndarray, min_score: float = PALM_MIN_SCORE) -> list[Palm]:
+    """Palms in a BGR frame, best first (pixels of the frame).
+
+    Parameters
+    ----------
+    frame : (H, W, 3) ndarray of uint8
+    min_score : float
+    """
+    palm_net, _ = _nets()
+    h, w = frame.shape[:2]
+    side = float(max(h, w))
+    # letterbox: the centred square of the long side, zero outside the image
+    corners = cv2.boxPoints(((w / 2, h / 2), (side, side), 0.0)).astype(np.float64)
+    palm_net.setInput(_warp(frame, corners, PALM_SIZE, cv2.BORDER_CONSTANT))
+    raw_boxes, raw_scores = palm_net.forward(palm_net.getUnconnectedOutLayersNames())
+    off = np.array([w / 2 - side / 2, h / 2 - side / 2])
+    out = []
+    for score, box, kps in decode_palms(raw_boxes, raw_scores, min_score):
+        out.append(
+            Palm(
+                score,
+                np.array(
+                    [box[0] * side + off[0], box[1] * side + off[1], box[2] * side, box[3] * side]
+                ),
+                kps * side + off,
+            )
+        )
+    return out
+
+
+def hand_landmarks(frame: np.ndarray, rect: HandRect) -> tuple[np.ndarray, float, float]:
+    """The landmark model on one hand rectangle.
+
+    Returns
+    -------
+    landmarks : (21, 3) ndarray
+        ``x, y`` pixels of the frame, ``z`` in the scale of ``x``.
+    presence, handedness : float
+    """
+    _, lm_net = _nets()
+    lm_net.setInput(_warp(frame, rect.corners(), LANDMARK_SIZE, cv2.BORDER_REPLICATE))
+    outs = dict(
+        zip(
+            lm_net.getUnconnectedOutLayersNames(),
+            lm_net.forward(lm_net.getUnconnectedOutLayersNames()),
+            strict=True,
+        )
+    )
+    raw = np.asarray(outs["Identity"], np.float64).reshape(21, 3) / LANDMARK_SIZE
+    presence = float(np.ravel(outs["Identity_1"])[0])
+    handedness = float(np.ravel(outs["Identity_2"])[0])
+    # MediaPipe's LandmarkProjectionCalculator: rotate about the centre, scale, shift
+    x, y = raw[:, 0] - 0.5, raw[:, 1] - 0.5
+    c, s = np.cos(rect.rotation), np.sin(rect.rotation)
+    out = np.empty((21, 3))
+    out[:, 0] = (c * x - s * y) * rect.width + rect.x
+    out[:, 1] = (s * x + c * y) * rect.height + rect.y
+    out[:, 2] = raw[:, 2] / LANDMARK_Z_SCALE * rect.width
+    return out, presence, handedness
+
+
+def detect_hands(
+    frame: np.ndarray, max_hands: int = 2, min_score: float = PALM_MIN_SCORE
+) -> list[Hand]:
+    """Palm detection, then landmarks for up to ``max_hands`` palms.
+
+    Parameters
+    ----------
+    frame : (H, W, 3) ndarray of uint8
+        BGR image.
+
+    Returns
+    -------
+    list of Hand
+        Those with presence >= :data:`MIN_PRESENCE`, in palm-score order.
+    """
+    frame = np.asarray(frame)
+    if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+        raise ValueError(f"frame must be (H, W, 3) uint8 BGR, got {frame.shape} {frame.dtype}")
+    hands = []
+    for palm in detect_palms(frame, min_score)[:max_hands]:
+        rect = rect_from_palm(palm)
+        lms, presence, handed = hand_landmarks(frame, rect)
+        if presence >= MIN_PRESENCE:
+            hands.append(Hand(lms, presence, handed, palm, rect))
+    return hands
+
+
+# ---------------------------------------------------------------------------
+# from landmarks to the tracker's finger
+# ---------------------------------------------------------------------------
+
+#: our fingertip lies past MediaPipe's tip landmark (8), which sits inside the
+#: fingertip pad, by this fraction of the DIP -> TIP segment
+TIP_EXTENSION = 0.15
+#: finger width as a fraction of the proximal (MCP -> PIP) length
+WIDTH_FRACTION = 0.45
+
+
+def _ramp(x: float, lo: float, hi: float) -> float:
+    return float(np.clip((x - lo) / (hi - lo), 0.0, 1.0))
+
+
+def finger_from_landmarks(lms: np.ndarray, presence: float = 1.0) -> HandDetection:
+    """The tracker's finger from a hand's 21 landmarks.
+
+    Points: MediaPipe's index MCP, PIP, DIP and its tip moved out along DIP ->
+    TIP by :data:`TIP_EXTENSION` (our tip is the far end of the finger).
+    ``flex_sign``: the curled fingers (middle, ring, little) lie on the palm
+    side, toward which flexion turns the finger; the palm side is
+    ``flex_sign * (-dy, dx)`` of the MCP -> TIP direction.
+
+    Score: ``presence`` times cues in [0, 1] for a pointing index seen well
+    enough to track: straight in the image (the turn at PIP and DIP), not
+    foreshortened (its image length against the middle finger's MCP ->
+    wrist length, which is about its own length), and sticking out past the
+    other fingers (its tip farther from the wrist than theirs).
+    """
+    lms = np.asarray(lms, np.float64)
+    p = lms[list(INDEX), :2].copy()
+    p[3] = p[3] + TIP_EXTENSION * (p[3] - p[2])
+    seg = np.diff(p, axis=0)
+    lens = np.linalg.norm(seg, axis=1)
+    d = (p[3] - p[0]) / max(float(np.linalg.norm(p[3] - p[0])), 1e-9)
+    nrm = np.array([-d[1], d[0]])
+    rest = lms[list(CURLED), :2] - p[0]
+    side = float(np.mean(rest @ nrm))
+    flex = 1 if side >= 0 else -1
+    # cues
+    ang = [
+        float(
+            np.degrees(
+                np.arccos(np.clip(seg[i] @ seg[i + 1] / max(lens[i] * lens[i + 1], 1e-9), -1, 1))
+            )
+        )
+        for i in (0, 1)
+    ]
+    palm_len = float(np.linalg.norm(lms[9, :2] - lms[0, :2]))
+    extent = float(lens.sum()) / max(palm_len, 1e-9)
+    wrist = lms[0, :2]
+    reach = float(np.linalg.norm(p[3] - wrist))
+    others = max(float(np.linalg.norm(lms[j, :2] - wrist)) for j in (12, 16, 20))
+    cues = {
+        "presence": float(np.clip(presence, 0.0, 1.0)),
+        "straight": _ramp(max(ang), 60.0, 25.0),
+        "extent": _ramp(extent, 0.45, 0.8),
+        "pointing": _ramp(reach / max(others, 1e-9), 0.95, 1.2),
+    }
+    vals = np.array(list(cues.values()))
+    score = float(np.prod(vals) ** (1.0 / len(vals))) if np.all(vals > 0) else 0.0
+    return HandDetection(p, flex, score, WIDTH_FRACTION * float(lens[0]), cues)
+
+
+def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | None:
+    """The best pointing index finger in a BGR frame by the learned detector.
+
+    Parameters
+    ----------
+    frame : (H, W, 3) ndarray of uint8
+        BGR image.
+    max_hands : int
+        Palms whose landmarks are computed (best palm scores first).
+
+    Returns
+    -------
+    HandDetection or None
+        The hand whose index finger scores highest, or None when no hand is
+        found (or the score is 0).
+    """
+    best: HandDetection | None = None
+    for hand in detect_hands(frame, max_hands):
+        det = finger_from_landmarks(hand.landmarks, hand.presence)
+        det = HandDetection(det.points, det.flex_sign, det.score, det.width, det.cues, hand)
+        if best is None or det.score > best.score:
+            best = det
+    if best is None or best.score <= 0:
+        return None
+    return best
+
+
+__all__ = [
+    "Hand",
+    "HandDetection",
+    "HandRect",
+    "Palm",
+    "available",
+    "decode_palms",
+    "detect_hands",
+    "detect_palms",
+    "find_finger",
+    "finger_from_landmarks",
+    "hand_landmarks",
+    "palm_anchors",
+    "rect_from_palm",
+]

@@ -1,0 +1,201 @@
+"""fingermouse.hand_detector: MediaPipe's lite hand models in OpenCV's DNN.
+
+The decoding is checked on planted raw outputs; the whole pipeline against
+MediaPipe's own graph on the same crops of real clips
+(tools/reference/hand_crops.jsonl, made once by tools/mediapipe_reference.py;
+those tests are skipped where ../shared/data is absent).
+"""
+
+import functools
+import hashlib
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from fingermouse import hand_detector as hd
+
+ROOT = Path(__file__).resolve().parents[1]
+FOOTAGE = ROOT.parent / "shared" / "data" / "footage"
+CROPS = ROOT / "tools" / "reference" / "hand_crops.jsonl"
+CLIPS = {
+    "cam0_test": "finger/handpose3d_stereo/cam0_test.mp4",
+    "cam1_test": "finger/handpose3d_stereo/cam1_test.mp4",
+    "asl_hand": "finger/tfjs_asl_hand/asl_hand.25fps.mp4",
+    "hand_landmarker_test_video": "finger/mediapipe_samples_hand/hand_landmarker_test_video.mp4",
+}
+
+
+def test_models_ship_with_licence_and_notice():
+    for name in ("palm_detection_lite.tflite", "hand_landmark_lite.tflite", "LICENSE", "NOTICE"):
+        assert (hd.MODEL_DIR / name).is_file(), name
+    notice = (hd.MODEL_DIR / "NOTICE").read_text()
+    for model in (hd.PALM_MODEL, hd.LANDMARK_MODEL):
+        digest = hashlib.sha256(model.read_bytes()).hexdigest()
+        assert digest in notice
+    assert "Apache License" in (hd.MODEL_DIR / "LICENSE").read_text()
+    assert hd.available()
+
+
+def test_networks_have_the_documented_shapes():
+    palm, lm = hd._nets()
+    palm.setInput(np.zeros((1, 3, 192, 192), np.float32))
+    boxes, scores = palm.forward(palm.getUnconnectedOutLayersNames())
+    assert boxes.shape == (1, 2016, 18) and scores.shape == (1, 2016, 1)
+    lm.setInput(np.zeros((1, 3, 224, 224), np.float32))
+    outs = lm.forward(lm.getUnconnectedOutLayersNames())
+    assert [o.shape for o in outs] == [(1, 63), (1, 1), (1, 1), (1, 63)]
+
+
+def test_anchors():
+    a = hd.palm_anchors()
+    assert a.shape == (2016, 2)
+    # 24 x 24 cells x 2 anchors at stride 8, then 12 x 12 x 6 at stride 16
+    assert np.allclose(a[0], [0.5 / 24, 0.5 / 24]) and np.allclose(a[1], a[0])
+    assert np.allclose(a[2], [1.5 / 24, 0.5 / 24])
+    assert np.allclose(a[1152], [0.5 / 12, 0.5 / 12]) and np.allclose(a[1157], a[1152])
+    assert np.allclose(a[-1], [11.5 / 12, 11.5 / 12])
+
+
+def test_decode_planted_palms_with_weighted_nms():
+    raw = np.zeros((2016, 18))
+    logits = np.full(2016, -20.0)
+    a = hd.palm_anchors()
+    # two overlapping detections around anchor 1200 (scores 0.9 and 0.6),
+    # one apart at anchor 100
+    k, j, far = 1200, 1201, 100
+    raw[k, :4] = [9.6, -4.8, 48.0, 38.4]  # pixels of the 192 input
+    raw[j, :4] = [9.6 + 1.92, -4.8, 48.0, 38.4]
+    raw[far, :4] = [0.0, 0.0, 20.0, 20.0]
+    raw[k, 4:] = np.tile([19.2, 0.0], 7)
+    raw[j, 4:] = np.tile([19.2, 0.0], 7)
+    logits[k], logits[j], logits[far] = np.log(9.0), np.log(1.5), 0.0  # 0.9, 0.6, 0.5
+    out = hd.decode_palms(raw, logits, min_score=0.55)
+    assert len(out) == 1
+    score, box, kps = out[0]
+    assert score == pytest.approx(0.9)
+    cx = a[k, 0] + 0.05 + 0.01 * 0.6 / 1.5  # score-weighted mean of the two centres
+    assert box[0] + box[2] / 2 == pytest.approx(cx)
+    assert box[1] + box[3] / 2 == pytest.approx(a[k, 1] - 0.025)
+    assert box[2:] == pytest.approx([0.25, 0.2])
+    assert kps[3] == pytest.approx([a[k, 0] + 0.1, a[k, 1]])
+    # the one apart survives at a lower threshold
+    out = hd.decode_palms(raw, logits, min_score=0.5)
+    assert [round(s, 2) for s, _, _ in out] == [0.9, 0.5]
+
+
+def test_rect_from_an_upright_and_a_sideways_palm():
+    # upright: wrist below the middle MCP, the rectangle moves up by half the box height
+    palm = hd.Palm(0.9, np.array([100.0, 200.0, 40.0, 60.0]), np.zeros((7, 2)))
+    palm.keypoints[0] = [120, 250]
+    palm.keypoints[2] = [120, 210]
+    r = hd.rect_from_palm(palm)
+    assert r.rotation == pytest.approx(0.0)
+    assert (r.x, r.y) == pytest.approx((120.0, 230.0 - 30.0))
+    assert r.width == pytest.approx(60 * 2.6) and r.height == r.width
+    # fingers pointing right (wrist left of the middle MCP): turned by +90 degrees
+    palm.keypoints[0] = [100, 230]
+    palm.keypoints[2] = [140, 230]
+    r = hd.rect_from_palm(palm)
+    assert r.rotation == pytest.approx(np.pi / 2)
+    assert (r.x, r.y) == pytest.approx((120.0 + 30.0, 230.0))
+
+
+def _landmarks(pointing: bool) -> np.ndarray:
+    """A right-pointing hand: wrist at the left, index along +x, the other
+    fingers curled below it (y down), so the palm side is +y."""
+    lm = np.zeros((21, 3))
+    lm[0] = [0, 20, 0]
+    lm[9] = [60, 25, 0]
+    if pointing:
+        lm[5:9, :2] = [[60, 0], [90, 0], [108, 0], [123, 0]]
+    else:  # curled into the palm like the others
+        lm[5:9, :2] = [[60, 0], [82, 22], [72, 36], [60, 32]]
+    for f in (10, 14, 18):
+        lm[f : f + 3, :2] = [[75, 40], [70, 50], [62, 45]]
+    lm[1:5, :2] = [[10, 10], [20, 0], [30, -5], [40, -8]]
+    lm[13], lm[17] = [58, 35, 0], [55, 45, 0]
+    return lm
+
+
+def test_finger_from_landmarks():
+    det = hd.finger_from_landmarks(_landmarks(True), presence=0.99)
+    assert det.points[:3] == pytest.approx(np.array([[60, 0], [90, 0], [108, 0]]))
+    assert det.points[3] == pytest.approx([123 + 0.15 * 15, 0])
+    # the curled fingers below (+y): palm side +y = flex_sign * (-dy, dx) = flex_sign * (0, 1)
+    assert det.flex_sign == 1
+    assert det.score > 0.9
+    init = det.to_init()
+    assert set(init) == {"mcp", "pip", "dip", "tip", "flex_sign"}
+    mirrored = _landmarks(True) * [1, -1, 1]
+    assert hd.finger_from_landmarks(mirrored).flex_sign == -1
+    # a curled index is no pointing finger
+    assert hd.finger_from_landmarks(_landmarks(False), 0.99).score < 0.3
+
+
+def test_no_hand_in_a_blank_frame():
+    assert hd.find_finger(np.full((240, 320, 3), 127, np.uint8)) is None
+    with pytest.raises(ValueError):
+        hd.find_finger(np.zeros((10, 10), np.uint8))
+
+
+def _crops():
+    if not CROPS.is_file():
+        return []
+    return [json.loads(line) for line in CROPS.read_text().splitlines()[1:]]
+
+
+@functools.cache
+def _frames(clip: str) -> dict[int, np.ndarray]:
+    """The frames of ``clip`` that the crops use (one decoding pass per clip)."""
+    wanted = {r["frame"] for r in _crops() if r["clip"] == clip}
+    out = {}
+    cap = cv2.VideoCapture(str(FOOTAGE / CLIPS[clip]))
+    try:
+        for i in range(max(wanted) + 1):
+            ok, frame = cap.read() if i in wanted else (cap.grab(), None)
+            assert ok
+            if i in wanted:
+                out[i] = frame
+    finally:
+        cap.release()
+    return out
+
+
+def _crop_pixels(row: dict) -> np.ndarray:
+    frame = _frames(row["clip"])[row["frame"]]
+    x0, y0, side = row["box"]
+    crop = np.ascontiguousarray(frame[y0 : y0 + side, x0 : x0 + side])
+    if hashlib.sha256(crop.tobytes()).hexdigest() != row["sha256"]:
+        pytest.skip("this OpenCV decodes the clip to other pixels than the reference's")
+    return crop
+
+
+@pytest.mark.skipif(not FOOTAGE.is_dir(), reason=f"real footage not available ({FOOTAGE})")
+@pytest.mark.parametrize("row", _crops(), ids=lambda r: f"{r['clip']}-{r['frame']}")
+def test_matches_mediapipe_on_real_crops(row):
+    crop = _crop_pixels(row)
+    side = row["box"][2]
+    palms = hd.detect_palms(crop)
+    assert len(palms) == len(row["palms"])
+    for p, ref in zip(palms, row["palms"], strict=True):
+        assert p.score == pytest.approx(ref["score"], abs=0.01)
+        assert np.abs(p.box - np.array(ref["box"]) * side).max() < 0.002 * side
+        assert np.abs(p.keypoints - np.array(ref["keypoints"]) * side).max() < 0.002 * side
+    for p, ref in zip(palms, row["rects"], strict=True):
+        r = hd.rect_from_palm(p)
+        assert np.abs(np.array([r.x, r.y, r.width, r.height]) - np.array(ref[:4]) * side).max() < (
+            0.003 * side
+        )
+        assert r.rotation == pytest.approx(ref[4], abs=0.005)
+    hands = hd.detect_hands(crop)
+    assert len(hands) == len(row["landmarks"])
+    for hand, ref in zip(hands, row["landmarks"], strict=True):
+        err = np.linalg.norm(hand.landmarks[:, :2] - np.array(ref)[:, :2], axis=1)
+        # MediaPipe's and OpenCV's warps differ by rounding: well under a pixel
+        # on most points (measured: median 0.05-0.5 px, max 0.2-1.6 px on 317-620 px crops)
+        assert np.median(err) < 0.0015 * side
+        assert err.max() < 0.004 * side
+        assert np.abs(hand.landmarks[:, 2] - np.array(ref)[:, 2]).max() < 0.004 * side
