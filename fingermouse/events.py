@@ -11,26 +11,27 @@ each kind, their units and why they exist are listed in ``docs/gestures.md``.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, Literal, get_args
 
-#: Every event kind, in the order they are documented.
-EVENT_KINDS = (
-    "down",
-    "up",
-    "click",
-    "double_click",
-    "drag_start",
-    "drag_end",
-    "cursor",
-    "lost",
-    "found",
-)
-BUTTON_KINDS = ("down", "up", "click", "double_click", "drag_start", "drag_end")
-TRACKING_KINDS = ("lost", "found")
+# The event kinds are declared here and only here: ``services.schemas`` types
+# the ``kind`` of its bus events with these aliases (``tests/test_layers.py``
+# checks that the two agree).
 
+#: kind of a button event (bus topic ``gesture``)
+ButtonKind = Literal["down", "up", "click", "double_click", "drag_start", "drag_end"]
+#: kind of a tracking event (bus topic ``tracking``)
+TrackingKind = Literal["lost", "found"]
+#: kind of a cursor event (bus topic ``cursor``)
+CursorKind = Literal["cursor"]
 #: ``reason`` of an ``up`` / ``drag_end`` event: the key was released, or the
 #: finger was lost while the key was down.
-RELEASE_REASONS = ("release", "lost")
+ReleaseReason = Literal["release", "lost"]
+
+BUTTON_KINDS: tuple[str, ...] = get_args(ButtonKind)
+TRACKING_KINDS: tuple[str, ...] = get_args(TrackingKind)
+RELEASE_REASONS: tuple[str, ...] = get_args(ReleaseReason)
+#: Every event kind, in the order they are documented.
+EVENT_KINDS: tuple[str, ...] = (*BUTTON_KINDS, *get_args(CursorKind), *TRACKING_KINDS)
 
 
 def _json_value(value: Any) -> Any:

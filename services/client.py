@@ -2,7 +2,7 @@
 
 ::
 
-    from fingermouse.client import Subscriber
+    from services.client import Subscriber
 
     with Subscriber("ipc:///run/user/1000/fingermouse/events", topics=["gesture"]) as sub:
         for event in sub:                       # schemas.GestureEvent, ...
@@ -115,7 +115,11 @@ class Subscriber:
         self.strict = strict
         self.rcvhwm = rcvhwm
         self.max_backoff = max_backoff
-        if isinstance(server_key, str | Path) and Path(server_key).is_file():
+        # a Path is always a certificate file (a missing one is a BusError); a
+        # str is one when such a file exists, else the Z85 key itself
+        if isinstance(server_key, Path) or (
+            isinstance(server_key, str) and Path(server_key).is_file()
+        ):
             server_key = bus.load_public_key(server_key)
         elif isinstance(server_key, str):
             server_key = server_key.encode()
@@ -253,7 +257,7 @@ class Subscriber:
             if left is not None and left <= 0:
                 return None
             step = self.heartbeat_timeout if left is None else min(left, self.heartbeat_timeout)
-            if await sock.poll(max(1, int(step * 1000)), zmq.POLLIN):
+            if await sock.poll(max(1, int(step * 1000))):  # POLLIN, the default flags
                 event = self._decode(await sock.recv_multipart())
                 if event is not None:
                     return event

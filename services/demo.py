@@ -392,7 +392,9 @@ def _state_of(ev: dict[str, Any]) -> Any:
     )
 
 
-def _track_rows(fingers: dict[int, dict[str, Any]], n_frames: int, fps: float) -> list[dict]:
+def _track_rows(
+    fingers: dict[int, dict[str, Any]], n_frames: int, fps: float
+) -> list[dict[str, Any]]:
     """One TRACK row per clip frame: the frame's ``finger`` event; a frame the
     worker skipped (``--realtime``) holds the previous one, a frame before the
     finger was first found (``--init auto``) has null points."""

@@ -639,8 +639,8 @@ def run_cli(args: argparse.Namespace) -> int:
     )
     import zmq
 
-    from fingermouse.client import Subscriber
     from services.bus import BusError
+    from services.client import Subscriber
     from services.source import install_stop_handlers
 
     stop = threading.Event()

@@ -34,6 +34,7 @@ from typing import Annotated, Any, Literal, TypeAlias
 import pydantic_core
 from pydantic import BaseModel, ConfigDict, Field
 
+from fingermouse.events import BUTTON_KINDS, ButtonKind, CursorKind, ReleaseReason, TrackingKind
 
 __all__ = [
     "BUTTON_KINDS",
@@ -68,9 +69,6 @@ SCHEMA_VERSION: Literal[1] = 1
 
 #: Pixel dtypes a frame header may name, with their item sizes in bytes.
 DTYPES: dict[str, int] = {"uint8": 1, "uint16": 2, "float32": 4}
-
-#: Button event kinds (topic ``gesture``), as in ``fingermouse.events``.
-BUTTON_KINDS = ("down", "up", "click", "double_click", "drag_start", "drag_end")
 
 #: longest JSON text a decoder accepts (headers and events are a few hundred
 #: bytes; an error message is cut at 2,000 characters)
@@ -247,7 +245,7 @@ class CursorEvent(_FrameEvent):
     """The pointer moved to ``(x, y)`` screen px."""
 
     type: Literal["cursor"] = "cursor"
-    kind: Literal["cursor"] = "cursor"
+    kind: CursorKind = "cursor"
     x: Coord
     y: Coord
 
@@ -256,12 +254,12 @@ class GestureEvent(_FrameEvent):
     """A button event of the gesture layer (docs/gestures.md)."""
 
     type: Literal["gesture"] = "gesture"
-    kind: Literal["down", "up", "click", "double_click", "drag_start", "drag_end"]
+    kind: ButtonKind
     x: Coord
     y: Coord
     button: Literal["left"] = "left"
     #: for ``up`` / ``drag_end``: ``release`` or ``lost``
-    reason: Literal["release", "lost"] | None = None
+    reason: ReleaseReason | None = None
     duration_s: NonNegFinite | None = None
     interval_s: NonNegFinite | None = None
 
@@ -270,7 +268,7 @@ class TrackingEvent(_FrameEvent):
     """The finger was ``lost`` or ``found`` again."""
 
     type: Literal["tracking"] = "tracking"
-    kind: Literal["lost", "found"]
+    kind: TrackingKind
     x: Coord
     y: Coord
     confidence: Annotated[float, Field(ge=0.0, le=1.0)]

@@ -44,8 +44,8 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
 def run_cli(args: argparse.Namespace) -> int:
     import zmq
 
-    from fingermouse.client import Subscriber
     from services.bus import BusError
+    from services.client import Subscriber
 
     topics = args.topic or list(DEFAULT_PRINTED)
     n = 0

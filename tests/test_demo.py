@@ -15,8 +15,8 @@ import time
 import pytest
 from helpers import gone
 
-from fingermouse import demo
 from fingermouse.video import read_frames
+from services import demo
 
 N_FRAMES = 40
 PIDS = re.compile(r"frame source pid (\d+) -> tracker worker pid (\d+) -> subscriber pid (\d+)")

@@ -20,11 +20,11 @@ import zmq
 from helpers import gone
 
 from fingermouse import synth
-from fingermouse.client import Subscriber
 from fingermouse.gestures import make_finger_mouse
 from fingermouse.tracker import FingerTracker, TrackerParams
 from fingermouse.video import read_frames
 from services import bus, schemas
+from services.client import Subscriber
 from services.serve import ConfigError, load_config
 from services.source import FrameSource, SourceConfig, SourceError, open_device
 from services.tracker_worker import TrackerWorker, WorkerConfig, WorkerError, load_auto_detector

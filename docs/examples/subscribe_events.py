@@ -2,7 +2,7 @@
 
 Writes a short generated clip, starts the service (frame source and tracker
 worker as two processes) with its events on a private ipc endpoint, and
-reads the gesture events with the typed client (``fingermouse.client``)
+reads the gesture events with the typed client (``services.client``)
 until the worker says the stream has ended.
 
     python docs/examples/subscribe_events.py
@@ -15,7 +15,7 @@ import tempfile
 from pathlib import Path
 
 from fingermouse import synth
-from fingermouse.client import Subscriber
+from services.client import Subscriber
 
 with tempfile.TemporaryDirectory() as tmp:
     spec = synth.quick_scene("plain", n_frames=90)
