@@ -1,0 +1,174 @@
+"""Exports (walker.exports): CSV read by numpy, OpenSim .mot against its documented header."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from walker.body import ANGLE_NAMES
+from walker.exports import (
+    opensim_coordinates,
+    read_mot,
+    write_angles_csv,
+    write_exports,
+    write_mot,
+)
+from walker.gait import WalkingModel
+from walker.gait_events import CYCLE_SAMPLES, gait_figures
+
+OPENSIM_IK = (
+    Path(__file__).resolve().parents[2]
+    / "shared/data/gait/raw/opensim_models/gait2392_subject01_walk1_ik.mot"
+)
+
+
+@pytest.fixture(scope="module")
+def walk():
+    period, n = 32.0, 160
+    model = WalkingModel.load("schwartz2008_Free")
+    pose = (0.2 + np.arange(n) / period) % 1.0
+    angles = model.angles(pose)
+    fig = gait_figures(angles, 30.0, None, period, prior_model="schwartz2008_Free")
+    return angles, pose, fig
+
+
+def test_angles_csv_loads_with_numpy(tmp_path, walk):
+    angles, pose, _ = walk
+    valid = np.ones(len(pose), bool)
+    valid[:5] = False
+    p = write_angles_csv(tmp_path / "angles.csv", angles, 30.0, valid=valid, pose=pose)
+    t = np.genfromtxt(p, delimiter=",", names=True)
+    assert t.dtype.names == ("frame", "time_s", "valid", "pose", *ANGLE_NAMES)
+    assert t.size == len(pose)
+    assert_allclose(t["frame"], np.arange(len(pose)))
+    assert_allclose(t["time_s"], np.arange(len(pose)) / 30.0, atol=1e-6)
+    assert_allclose(t["valid"], valid.astype(float))
+    assert_allclose(t["pose"], pose, atol=1e-5)
+    for j, name in enumerate(ANGLE_NAMES):
+        assert_allclose(t[name], angles[:, j], rtol=1e-5, atol=1e-4)
+
+
+def test_opensim_mapping_and_signs():
+    a = np.zeros((1, len(ANGLE_NAMES)))
+    values = {
+        "torso": 5.0,
+        "hip_near": 20.0,
+        "hip_far": -10.0,
+        "knee_near": 30.0,
+        "knee_far": 60.0,
+        "ankle_near": 4.0,
+        "ankle_far": -8.0,
+        "shoulder_near": 12.0,
+        "elbow_far": 40.0,
+    }
+    for k, v in values.items():
+        a[0, ANGLE_NAMES.index(k)] = v
+    names, vals = opensim_coordinates(a, near_side="r")
+    got = dict(zip(names, vals[0], strict=True))
+    assert got["pelvis_tilt"] == -5.0  # forward lean = anterior = negative in gait2392
+    assert got["lumbar_extension"] == 0.0
+    assert got["hip_flexion_r"] == 20.0 and got["hip_flexion_l"] == -10.0
+    assert got["knee_angle_r"] == -30.0 and got["knee_angle_l"] == -60.0
+    assert got["ankle_angle_r"] == 4.0 and got["ankle_angle_l"] == -8.0
+    assert got["arm_flex_r"] == 12.0 and got["elbow_flex_l"] == 40.0
+    names_l, vals_l = opensim_coordinates(a, near_side="l")
+    got_l = dict(zip(names_l, vals_l[0], strict=True))
+    assert got_l["hip_flexion_l"] == 20.0 and got_l["knee_angle_r"] == -60.0
+    with pytest.raises(ValueError):
+        opensim_coordinates(a, near_side="x")
+
+
+def check_documented_header(path: Path) -> tuple[list[str], list[str]]:
+    """OpenSim Storage v1: name, version=1, nRows, nColumns, inDegrees, ..., endheader, labels."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    end = lines.index("endheader")
+    head = lines[:end]
+    assert head[0].strip() and "=" not in head[0]  # the name
+    keys = dict(line.split("=", 1) for line in head[1:] if "=" in line)
+    assert keys["version"] == "1"
+    assert keys["inDegrees"] == "yes"
+    labels = lines[end + 1].split("\t")
+    assert labels[0] == "time"
+    rows = [line for line in lines[end + 2 :] if line.strip()]
+    assert int(keys["nRows"]) == len(rows)
+    assert int(keys["nColumns"]) == len(labels)
+    assert all(len(r.split("\t")) == len(labels) for r in rows)
+    return labels, rows
+
+
+def test_mot_header_follows_the_documented_format(tmp_path, walk):
+    angles, _, _ = walk
+    names, vals = opensim_coordinates(angles)
+    t = np.arange(len(angles)) / 30.0
+    p = write_mot(tmp_path / "a.mot", t, names, vals, notes=["", "made by a test", ""])
+    labels, rows = check_documented_header(p)
+    assert labels[1:] == names
+    header, cols, data = read_mot(p)
+    assert header["name"] == "walker capture" and header["nRows"] == str(len(t))
+    assert cols == labels
+    assert_allclose(data[:, 0], t, atol=1e-6)
+    assert_allclose(data[:, 1:], vals, atol=1e-5)
+    assert np.all(np.diff(data[:, 0]) > 0)
+
+
+def test_mot_rejects_nan_and_bad_header_lines(tmp_path):
+    with pytest.raises(ValueError):
+        write_mot(tmp_path / "x.mot", [0.0, 0.1], ["a"], [[1.0], [np.nan]])
+    with pytest.raises(ValueError):
+        write_mot(tmp_path / "x.mot", [0.0], ["a"], [[1.0]], notes=["endheader"])
+
+
+@pytest.mark.skipif(not OPENSIM_IK.exists(), reason="needs ../shared/data (an OpenSim IK file)")
+def test_reader_and_header_check_accept_a_file_written_by_opensim():
+    """The same checks pass on OpenSim's own IK output (gait2392 subject01)."""
+    labels, _ = check_documented_header(OPENSIM_IK)
+    header, cols, data = read_mot(OPENSIM_IK)
+    assert header["name"] == "Coordinates"
+    assert "knee_angle_r" in cols and data.shape == (211, 24)
+    # our column names are OpenSim's gait2392 coordinate names
+    names, _ = opensim_coordinates(np.zeros((1, len(ANGLE_NAMES))))
+    legs = [n for n in names if not n.startswith(("arm_", "elbow_"))]
+    assert set(legs) <= set(labels)
+
+
+def test_write_exports_all_files_load(tmp_path, walk):
+    angles, pose, fig = walk
+    files = write_exports(tmp_path, angles, 30.0, fig, pose=pose, span=(10, 149), source="test.mp4")
+    assert set(files) == {
+        "angles_csv",
+        "angles_mot",
+        "gait_events_csv",
+        "gait_strides_csv",
+        "gait_cycles_csv",
+    }
+    labels, rows = check_documented_header(files["angles_mot"])
+    assert len(rows) == 140
+    _, _, data = read_mot(files["angles_mot"])
+    assert data[0, 0] == pytest.approx(10 / 30.0, abs=1e-6)
+
+    strides = np.genfromtxt(
+        files["gait_strides_csv"], delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    assert strides.size == len(fig.strides) >= 6
+    assert set(strides["side"]) == {"near", "far"}
+    assert_allclose(strides["stance_pct"], [s.stance_pct for s in fig.strides], rtol=1e-5)
+    assert_allclose(strides["cadence_steps_per_min"], 120 * 30 / 32.0, rtol=0.02)
+
+    events = np.genfromtxt(
+        files["gait_events_csv"], delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    assert set(events["event"]) == {"heel_strike", "toe_off"}
+    assert np.all(np.diff(events["frame"]) >= 0)
+    n_events = sum(
+        fig.events.heel_strike[s].size + fig.events.toe_off[s].size for s in ("near", "far")
+    )
+    assert events.size == n_events
+
+    cycles = np.genfromtxt(files["gait_cycles_csv"], delimiter=",", names=True)
+    assert cycles.size == CYCLE_SAMPLES
+    assert_allclose(cycles["percent"], np.linspace(0, 100, CYCLE_SAMPLES))
+    m, sd = fig.curve_stats("near", "knee")
+    assert_allclose(cycles["knee_near_mean"], m, rtol=1e-5, atol=1e-4)
+    assert_allclose(cycles["knee_norm_mean"], fig.normative["knee"].mean, rtol=1e-5, atol=1e-4)
+    assert np.all(cycles["knee_norm_sd"] > 0)

@@ -1,0 +1,347 @@
+"""Files other tools load: per-frame angles (CSV, OpenSim ``.mot``), strides and cycles (CSV).
+
+Every CSV is plain comma-separated text with ONE header row of column names
+on the first line and no comment lines, so that
+``numpy.genfromtxt(path, delimiter=",", names=True)``, ``pandas.read_csv`` and
+spreadsheets read it as is. Missing values are written as ``nan``.
+
+* ``angles.csv`` -- one row per frame: ``frame``, ``time_s``, ``valid`` (1 where
+  the walker was detected inside the walker span, 0 where the values are
+  interpolated or continued), ``pose`` (cycles), then the 12 angles of
+  :data:`walker.body.ANGLE_NAMES` in degrees (image-plane conventions,
+  DESIGN.md).
+* ``angles.mot`` -- the same angles over the walker span as an OpenSim
+  motion (Storage) file: a header of ``name``, ``version=1``,
+  ``nRows=<rows>``, ``nColumns=<columns including time>``, ``inDegrees=yes``,
+  free text, ``endheader``, then a tab-separated table whose first column is
+  ``time`` (seconds). Columns carry OpenSim's gait2392 coordinate names (arms:
+  the Rajagopal 2016 full-body names); see :data:`OPENSIM_COLUMNS` for the
+  mapping and signs. OpenSim ignores columns a model does not have.
+* ``gait_strides.csv`` -- one row per stride (:class:`walker.gait_events.Stride`).
+* ``gait_events.csv`` -- one row per event: ``side``, ``event``
+  (``heel_strike``/``toe_off``), ``frame`` (fractional), ``time_s``.
+* ``gait_cycles.csv`` -- the normalised curves: ``percent`` (0..100) then for
+  each leg and joint ``<joint>_<side>_mean`` and ``_sd`` (over strides) and the
+  normative ``<joint>_norm_mean`` / ``_norm_sd``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from walker.body import ANGLE_NAMES
+from walker.gait_events import CYCLE_JOINTS, CYCLE_SAMPLES, SIDES, GaitFigures
+
+__all__ = [
+    "OPENSIM_COLUMNS",
+    "write_csv",
+    "write_angles_csv",
+    "opensim_coordinates",
+    "write_mot",
+    "read_mot",
+    "write_events_csv",
+    "write_strides_csv",
+    "write_cycles_csv",
+    "write_exports",
+]
+
+#: OpenSim coordinate <- walker angle and sign, ``{side}`` = ``r`` or ``l``:
+#: the walker has one rigid trunk, so the pelvis takes the torso lean
+#: (gait2392's ``pelvis_tilt`` is positive for a posterior tilt, so a forward
+#: lean is negative) and ``lumbar_extension`` is 0; gait2392's knee angle is
+#: negative in flexion.
+OPENSIM_COLUMNS: tuple[tuple[str, str, float], ...] = (
+    ("pelvis_tilt", "torso", -1.0),
+    ("lumbar_extension", "", 0.0),
+    ("hip_flexion_{side}", "hip", 1.0),
+    ("knee_angle_{side}", "knee", -1.0),
+    ("ankle_angle_{side}", "ankle", 1.0),
+    ("arm_flex_{side}", "shoulder", 1.0),
+    ("elbow_flex_{side}", "elbow", 1.0),
+)
+
+
+def _fmt(x: Any) -> str:
+    if isinstance(x, str):
+        if any(c in x for c in ',"\n'):
+            return '"' + x.replace('"', '""') + '"'
+        return x
+    if isinstance(x, bool | np.bool_):
+        return "1" if x else "0"
+    if isinstance(x, int | np.integer):
+        return str(int(x))
+    v = float(x)
+    return "nan" if not math.isfinite(v) else f"{v:.9g}"
+
+
+def write_csv(path: str | Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
+    """Write a CSV with one header line (no comments), ``nan`` for missing numbers."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    lines = [",".join(columns)]
+    for r in rows:
+        if len(r) != len(columns):
+            raise ValueError(f"row of {len(r)} values for {len(columns)} columns")
+        lines.append(",".join(_fmt(v) for v in r))
+    p.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return p
+
+
+def write_angles_csv(
+    path: str | Path,
+    angles: ArrayLike,
+    fps: float,
+    *,
+    valid: ArrayLike | None = None,
+    pose: ArrayLike | None = None,
+) -> Path:
+    """Per-frame angles as CSV (see the module docstring for the columns).
+
+    Parameters
+    ----------
+    path : path
+    angles : (N, 12) array_like
+        Degrees, ANGLE_NAMES order.
+    fps : float
+    valid : (N,) array_like of bool, optional
+        Default all True.
+    pose : (N,) array_like, optional
+        Default NaN.
+    """
+    a = np.asarray(angles, dtype=float).reshape(-1, len(ANGLE_NAMES))
+    n = a.shape[0]
+    ok = np.ones(n, bool) if valid is None else np.asarray(valid, bool).ravel()
+    ps = np.full(n, np.nan) if pose is None else np.asarray(pose, dtype=float).ravel()
+    if ok.size != n or ps.size != n:
+        raise ValueError("valid and pose must have one value per frame")
+    rows = [[i, i / fps, bool(ok[i]), ps[i], *a[i]] for i in range(n)]
+    return write_csv(path, ["frame", "time_s", "valid", "pose", *ANGLE_NAMES], rows)
+
+
+def opensim_coordinates(
+    angles: ArrayLike, near_side: str = "r"
+) -> tuple[list[str], NDArray[np.float64]]:
+    """Walker angles as OpenSim coordinates (:data:`OPENSIM_COLUMNS`).
+
+    Parameters
+    ----------
+    angles : (N, 12) array_like
+        Degrees, ANGLE_NAMES order.
+    near_side : {"r", "l"}
+        Which body side faced the camera (the ``near`` limbs); the far
+        limbs are the other side.
+
+    Returns
+    -------
+    names : list of str
+    values : (N, len(names)) ndarray
+        Degrees.
+    """
+    if near_side not in ("r", "l"):
+        raise ValueError(f"near_side must be 'r' or 'l', got {near_side!r}")
+    a = np.asarray(angles, dtype=float).reshape(-1, len(ANGLE_NAMES))
+    far_side = "l" if near_side == "r" else "r"
+    names: list[str] = []
+    cols: list[NDArray[np.float64]] = []
+    for pattern, joint, sign in OPENSIM_COLUMNS:
+        if "{side}" not in pattern:
+            names.append(pattern)
+            src = a[:, ANGLE_NAMES.index(joint)] if joint else np.zeros(a.shape[0])
+            cols.append(sign * src if joint else src)
+            continue
+        for walker_side, os_side in (("near", near_side), ("far", far_side)):
+            names.append(pattern.format(side=os_side))
+            cols.append(sign * a[:, ANGLE_NAMES.index(f"{joint}_{walker_side}")])
+    return names, np.stack(cols, axis=1)
+
+
+def write_mot(
+    path: str | Path,
+    time_s: ArrayLike,
+    columns: Sequence[str],
+    values: ArrayLike,
+    *,
+    name: str = "walker capture",
+    notes: Sequence[str] = (),
+) -> Path:
+    """Write an OpenSim motion (Storage, version 1) file, angles in degrees.
+
+    Parameters
+    ----------
+    path : path
+    time_s : (N,) array_like
+        Seconds, increasing.
+    columns : sequence of str
+        Names of the data columns (``time`` is added in front).
+    values : (N, len(columns)) array_like
+    name : str
+        First header line.
+    notes : sequence of str
+        Free-text lines placed before ``endheader`` (OpenSim skips them).
+    """
+    t = np.asarray(time_s, dtype=float).ravel()
+    v = np.asarray(values, dtype=float).reshape(t.size, len(columns))
+    if not np.all(np.isfinite(v)) or not np.all(np.isfinite(t)):
+        raise ValueError("OpenSim motion values must be finite")
+    if "\n" in name or any("\n" in s or s.strip() == "endheader" for s in notes):
+        raise ValueError("header lines must be single lines and not 'endheader'")
+    header = [
+        name,
+        "version=1",
+        f"nRows={t.size}",
+        f"nColumns={len(columns) + 1}",
+        "inDegrees=yes",
+        *notes,
+        "endheader",
+        "\t".join(["time", *columns]),
+    ]
+    body = ["\t".join(f"{x:.6f}" for x in (t[i], *v[i])) for i in range(t.size)]
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text("\n".join(header + body) + "\n", encoding="utf-8")
+    return p
+
+
+def read_mot(path: str | Path) -> tuple[dict[str, str], list[str], NDArray[np.float64]]:
+    """Read an OpenSim ``.mot``/``.sto`` file (version 1 header).
+
+    Returns
+    -------
+    header : dict
+        ``name`` (the first line) and every ``key=value`` line before
+        ``endheader``.
+    columns : list of str
+        Column labels, ``time`` first.
+    data : (nRows, nColumns) ndarray
+    """
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    try:
+        end = next(i for i, line in enumerate(lines) if line.strip() == "endheader")
+    except StopIteration:
+        raise ValueError(f"{path}: no endheader line") from None
+    header = {"name": lines[0].strip()}
+    for line in lines[1:end]:
+        if "=" in line:
+            k, v = line.split("=", 1)
+            header[k.strip()] = v.strip()
+    columns = lines[end + 1].split("\t")
+    rows = [[float(x) for x in line.split("\t")] for line in lines[end + 2 :] if line.strip()]
+    data = np.array(rows, dtype=float).reshape(len(rows), len(columns))
+    return header, columns, data
+
+
+def write_events_csv(path: str | Path, fig: GaitFigures, fps: float) -> Path:
+    """One row per gait event, in time order."""
+    rows: list[list[Any]] = []
+    for kind in ("heel_strike", "toe_off"):
+        for side in SIDES:
+            for t in getattr(fig.events, kind)[side]:
+                rows.append([side, kind, float(t), float(t) / fps])
+    rows.sort(key=lambda r: r[2])
+    return write_csv(path, ["side", "event", "frame", "time_s"], rows)
+
+
+def write_strides_csv(path: str | Path, fig: GaitFigures) -> Path:
+    """One row per stride (:meth:`walker.gait_events.Stride.as_row`)."""
+    cols = [
+        "side",
+        "start_frame",
+        "end_frame",
+        "start_s",
+        "stride_frames",
+        "stride_s",
+        "cadence_steps_per_min",
+        "toe_off_frame",
+        "stance_pct",
+        "swing_pct",
+        "opposite_foot_off_pct",
+        "opposite_foot_contact_pct",
+        "double_support_pct",
+    ]
+    rows = []
+    for s in fig.strides:
+        r = s.as_row()
+        rows.append([r[c] for c in cols])
+    return write_csv(path, cols, rows)
+
+
+def write_cycles_csv(path: str | Path, fig: GaitFigures) -> Path:
+    """Normalised cycle curves: mean and SD over strides per leg, and the normative band."""
+    cols = ["percent"]
+    data: list[NDArray[np.float64]] = [np.linspace(0.0, 100.0, CYCLE_SAMPLES)]
+    for joint in CYCLE_JOINTS:
+        for side in SIDES:
+            m, sd = fig.curve_stats(side, joint)
+            cols += [f"{joint}_{side}_mean", f"{joint}_{side}_sd"]
+            data += [m, sd]
+        band = fig.normative.get(joint)
+        if band is not None:
+            cols += [f"{joint}_norm_mean", f"{joint}_norm_sd"]
+            data += [band.mean, band.sd]
+    table = np.stack(data, axis=1)
+    return write_csv(path, cols, table.tolist())
+
+
+def write_exports(
+    out_dir: str | Path,
+    angles: ArrayLike,
+    fps: float,
+    fig: GaitFigures | None,
+    *,
+    valid: ArrayLike | None = None,
+    pose: ArrayLike | None = None,
+    span: tuple[int, int] | None = None,
+    near_side: str = "r",
+    source: str = "",
+) -> dict[str, Path]:
+    """Write every export of a capture into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+    angles : (N, 12) array_like
+    fps : float
+    fig : GaitFigures or None
+        Without it only the angle files are written.
+    valid, pose : (N,) array_like, optional
+        See :func:`write_angles_csv`.
+    span : (int, int), optional
+        First and last frame (inclusive) written to the ``.mot``; default all.
+    near_side : {"r", "l"}
+        Body side of the near limbs in the ``.mot`` column names.
+    source : str
+        Named in the ``.mot`` header notes.
+
+    Returns
+    -------
+    dict name -> Path
+        ``angles_csv``, ``angles_mot`` and, with ``fig``, ``gait_events_csv``,
+        ``gait_strides_csv``, ``gait_cycles_csv``.
+    """
+    out = Path(out_dir)
+    a = np.asarray(angles, dtype=float).reshape(-1, len(ANGLE_NAMES))
+    files = {"angles_csv": write_angles_csv(out / "angles.csv", a, fps, valid=valid, pose=pose)}
+    s0, s1 = (0, a.shape[0] - 1) if span is None else (int(span[0]), int(span[1]))
+    names, vals = opensim_coordinates(a[s0 : s1 + 1], near_side)
+    frames = np.arange(s0, s1 + 1)
+    notes = [
+        "",
+        "Joint angles from walker capture (monocular side view, sagittal plane only).",
+        f"Source: {source}" if source else "Source: walker capture",
+        f"Frames {s0}..{s1} of the video at {fps:g} fps; time = frame / fps.",
+        f"near (camera-facing) limbs = side {near_side}; pelvis_tilt = -torso lean, "
+        "knee_angle = -knee flexion. Angles are in degrees.",
+        "",
+    ]
+    files["angles_mot"] = write_mot(out / "angles.mot", frames / fps, names, vals, notes=notes)
+    if fig is not None:
+        files["gait_events_csv"] = write_events_csv(out / "gait_events.csv", fig, fps)
+        files["gait_strides_csv"] = write_strides_csv(out / "gait_strides.csv", fig)
+        files["gait_cycles_csv"] = write_cycles_csv(out / "gait_cycles.csv", fig)
+    return files

@@ -1,0 +1,256 @@
+"""Accuracy of the gait events and cadence on synthetic scenes (``python -m walker.gait_bench``).
+
+The renderer (:mod:`walker.synth`) drives its walker by a pose track with
+exact cycle starts, so the truth events are known exactly: the near heel
+strike at pose 0, the far one at pose 0.5, the near toe off at the model's
+foot-off fraction (``events["foot_off"]`` of the walking model: Schwartz
+models only; the CGM2.3 prior ships no foot-off event, so toe offs are not
+scored on its scenes) and the far one half a cycle later. Events are found
+(:func:`walker.gait_events.gait_figures`) from
+
+* the TRUE angles of the scene (``<name>.truth.jsonl``): the error of the
+  kinematic event rule alone, and
+* the CAPTURED angles (``meta.json`` of ``walker capture``): what a user gets.
+
+Usage::
+
+    walker synth SCENES                                  # render the scenes
+    python -m walker.gait_bench SCENES [--captures DIR]  # captures in DIR/<name>/meta.json
+    python -m walker.gait_bench SCENES --run-capture DIR # run the captures first
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from walker.body import ANGLE_NAMES
+from walker.gait import WalkingModel
+from walker.gait_events import SIDES, GaitFigures, gait_figures
+
+__all__ = ["truth_events", "score_events", "truth_cadence", "evaluate_scene", "main"]
+
+#: An estimated event further than this (frames) from every truth event is unmatched.
+MATCH_FRAMES = 4.0
+#: Target of issue 17: events within this many frames of the truth.
+TOLERANCE_FRAMES = 2.0
+
+
+def truth_events(scene: dict[str, Any]) -> dict[str, dict[str, NDArray[np.float64]]]:
+    """Exact events of a synthetic scene from its cycle starts and durations.
+
+    Returns
+    -------
+    dict kind -> side -> (K,) ndarray
+        ``heel_strike`` always, ``toe_off`` when the model has a foot-off
+        event; frames (fractional), possibly outside the clip.
+    """
+    starts = np.asarray(scene["cycle_start_frames"], dtype=float)[:-1]
+    durs = np.asarray(scene["cycle_durations_frames"], dtype=float)
+    model = WalkingModel.load(scene["walker"]["model"])
+    out: dict[str, dict[str, NDArray[np.float64]]] = {
+        "heel_strike": {"near": starts, "far": starts + 0.5 * durs}
+    }
+    foot_off = model.meta.get("events", {}).get("foot_off")
+    if foot_off is not None:
+        fo = float(foot_off)
+        out["toe_off"] = {"near": starts + fo * durs, "far": starts + ((fo - 0.5) % 1.0) * durs}
+    return out
+
+
+def score_events(
+    estimated: NDArray[np.float64], truth: NDArray[np.float64], n_frames: int, margin: float = 0.0
+) -> dict[str, Any]:
+    """Match estimated to truth events (nearest, within :data:`MATCH_FRAMES`).
+
+    Truth events closer than ``margin`` frames to either end of the clip are
+    not counted as missed (an extremum needs frames on both sides).
+    """
+    inside = truth[(truth >= margin) & (truth <= n_frames - 1 - margin)]
+    errors = []
+    for t in inside:
+        if estimated.size == 0:
+            break
+        j = int(np.argmin(np.abs(estimated - t)))
+        if abs(estimated[j] - t) <= MATCH_FRAMES:
+            errors.append(float(estimated[j] - t))
+    near_any = [
+        np.min(np.abs(truth - e)) <= MATCH_FRAMES if truth.size else False for e in estimated
+    ]
+    e = np.asarray(errors)
+    return {
+        "truth": int(inside.size),
+        "found": int(e.size),
+        "spurious": int(len(near_any) - int(np.sum(near_any))),
+        "mean_error": float(e.mean()) if e.size else math.nan,
+        "max_abs_error": float(np.abs(e).max()) if e.size else math.nan,
+        "within_tolerance": int(np.sum(np.abs(e) <= TOLERANCE_FRAMES)),
+        "errors": [round(x, 3) for x in errors],
+    }
+
+
+def truth_cadence(
+    truth_hs: dict[str, NDArray[np.float64]], lo: float, hi: float, fps: float
+) -> float:
+    """Steps per minute of the truth heel strikes inside ``[lo, hi]`` (both legs)."""
+    t = np.sort(np.concatenate([truth_hs[s] for s in SIDES]))
+    t = t[(t >= lo - 0.5) & (t <= hi + 0.5)]
+    if t.size < 2:
+        return math.nan
+    return float(60.0 * fps * (t.size - 1) / (t[-1] - t[0]))
+
+
+def _score(
+    fig: GaitFigures, truth: dict[str, dict[str, NDArray[np.float64]]], n: int, fps: float
+) -> dict[str, Any]:
+    margin = 0.15 * fig.events.period_frames if math.isfinite(fig.events.period_frames) else 0.0
+    out: dict[str, Any] = {}
+    for kind, per_side in truth.items():
+        est = getattr(fig.events, kind)
+        for side in SIDES:
+            out[f"{kind}_{side}"] = score_events(est[side], per_side[side], n, margin)
+    t_all, _ = fig.events.all_heel_strikes()
+    if t_all.size >= 2:
+        out["cadence_truth"] = truth_cadence(truth["heel_strike"], t_all[0], t_all[-1], fps)
+    else:
+        out["cadence_truth"] = math.nan
+    out["cadence"] = fig.cadence_steps_per_min
+    out["cadence_error"] = out["cadence"] - out["cadence_truth"]
+    out["stance_pct"] = fig.summary["all"]["stance_pct"]["mean"]
+    out["speed_class"] = fig.speed.get("class")
+    out["gps_deg"] = fig.gps_deg
+    return out
+
+
+def _angles_from_meta(meta: dict[str, Any]) -> NDArray[np.float64]:
+    return np.stack([np.asarray(meta["angles_deg"][n], dtype=float) for n in ANGLE_NAMES], axis=1)
+
+
+def figures_from_meta(meta: dict[str, Any]) -> GaitFigures:
+    """Gait figures of a capture from its ``meta.json`` content."""
+    n = int(meta["frames"])
+    valid = np.asarray(meta["walker_detected"], dtype=bool)
+    s0, s1 = meta["walker_span"]
+    span = np.zeros(n, bool)
+    span[s0 : s1 + 1] = True
+    return gait_figures(
+        _angles_from_meta(meta),
+        float(meta["fps"]),
+        valid & span,
+        float(meta["period_frames"]),
+        torso=np.asarray(meta["torso"], dtype=float),
+        body_height=np.asarray(meta["body_height_px"], dtype=float),
+        direction=int(meta["direction"]),
+        homographies=np.asarray(meta["homographies"], dtype=float),
+        prior_model=str(meta.get("model") or "cgm23"),
+    )
+
+
+def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]:
+    """Score the events from the true angles and (if present) from the capture of one scene."""
+    scene = json.loads(scene_json.read_text(encoding="utf-8"))
+    n, fps = int(scene["n_frames"]), float(scene["fps"])
+    recs = [
+        json.loads(line)
+        for line in (scene_json.parent / scene["truth_file"]).read_text("utf-8").splitlines()
+    ]
+    angles = np.array([[r["angles_deg"][a] for a in ANGLE_NAMES] for r in recs])
+    truth = truth_events(scene)
+    res: dict[str, Any] = {"scene": scene["name"], "model": scene["walker"]["model"]}
+    fig_true = gait_figures(
+        angles, fps, None, float(scene["period_frames"]), prior_model=scene["walker"]["model"]
+    )
+    res["true_angles"] = _score(fig_true, truth, n, fps)
+    meta_path = None if capture_dir is None else capture_dir / scene["name"] / "meta.json"
+    if meta_path is not None and meta_path.exists():
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        fig_cap = figures_from_meta(meta)
+        res["captured"] = _score(fig_cap, truth, n, fps)
+        res["captured"]["prior"] = meta.get("model")
+        # the capture's events against those of the true angles (toe offs of every model)
+        as_truth = {
+            kind: {side: getattr(fig_true.events, kind)[side] for side in SIDES}
+            for kind in ("heel_strike", "toe_off")
+        }
+        res["captured_vs_true_angles"] = _score(fig_cap, as_truth, n, fps)
+    return res
+
+
+def _fmt(block: dict[str, Any]) -> str:
+    parts = []
+    for key in ("heel_strike", "toe_off"):
+        found = truth_n = within = 0
+        worst = 0.0
+        means = []
+        for side in SIDES:
+            s = block.get(f"{key}_{side}")
+            if s is None:
+                continue
+            found += s["found"]
+            truth_n += s["truth"]
+            within += s["within_tolerance"]
+            if s["found"]:
+                worst = max(worst, s["max_abs_error"])
+                means.append(s["mean_error"])
+        if truth_n:
+            tag = "HS" if key == "heel_strike" else "TO"
+            mean = float(np.mean(means)) if means else math.nan
+            parts.append(
+                f"{tag} {within}/{truth_n} within 2 fr (found {found}, bias {mean:+.2f}, "
+                f"max {worst:.2f})"
+            )
+        else:
+            parts.append("TO n/a")
+    parts.append(
+        f"cadence {block['cadence']:.2f} vs {block['cadence_truth']:.2f} "
+        f"({block['cadence_error']:+.2f})"
+    )
+    parts.append(f"class {block['speed_class']}")
+    return "; ".join(parts)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the accuracy table; returns the exit status."""
+    ap = argparse.ArgumentParser(prog="python -m walker.gait_bench", description=__doc__)
+    ap.add_argument("scenes", type=Path, help="directory written by `walker synth`")
+    ap.add_argument("--captures", type=Path, default=None, help="DIR/<scene>/meta.json")
+    ap.add_argument(
+        "--run-capture", type=Path, default=None, help="capture every scene into this DIR first"
+    )
+    ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    args = ap.parse_args(argv)
+    cap_dir = args.captures
+    scenes = sorted(args.scenes.glob("*.scene.json"))
+    if args.run_capture is not None:
+        from walker.capture import capture  # lazily: the heavy pipeline
+
+        cap_dir = args.run_capture
+        for sj in scenes:
+            sc = json.loads(sj.read_text(encoding="utf-8"))
+            out = cap_dir / sc["name"]
+            if not (out / "meta.json").exists():
+                capture(
+                    sj.parent / sc["video_file"], out, progress=False, overlay=False, resynth=False
+                )
+    results = []
+    for sj in scenes:
+        r = evaluate_scene(sj, cap_dir)
+        results.append(r)
+        print(f"{r['scene']} ({r['model']})")
+        print(f"  true angles: {_fmt(r['true_angles'])}")
+        if "captured" in r:
+            print(f"  captured:    {_fmt(r['captured'])}")
+            print(f"  captured vs true-angle events: {_fmt(r['captured_vs_true_angles'])}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=1, default=float) + "\n", "utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
