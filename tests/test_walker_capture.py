@@ -233,6 +233,73 @@ def test_cli_corrupt_file(tmp_path, capsys):
         read_video(bad)
 
 
+def _tiny_video(path, side, fourcc, n=20):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 30.0, (side, side))
+    assert writer.isOpened()
+    for i in range(n):
+        writer.write(np.full((side, side, 3), 10 * i, np.uint8))
+    writer.release()
+    return path
+
+
+@pytest.mark.parametrize(
+    ("side", "name", "fourcc"), [(1, "one.avi", "MJPG"), (8, "eight.mp4", "mp4v")]
+)
+def test_cli_tiny_video_is_a_clear_error(tmp_path, capsys, side, name, fourcc):
+    """Issue 15: a 1x1 or 8x8 video ends in one line, exit 1, no traceback, nothing written."""
+    video = _tiny_video(tmp_path / name, side, fourcc)
+    code = main(["capture", str(video), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"{side}x{side} pixels" in err and "too small" in err
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(CaptureError, match="too small"):
+        capture([np.zeros((side, side, 3), np.uint8)] * 20, tmp_path / "out2", progress=False)
+    assert not (tmp_path / "out2").exists()
+
+
+@pytest.mark.parametrize("target", ["overlay.mp4", "resynth.mp4", "meta.json", "textures/x.mp4"])
+def test_cli_never_overwrites_its_input(tmp_path, capsys, target):
+    """Issue 15: the input at an output's place (e.g. --out DIR with DIR/overlay.mp4 as the
+    video) is refused before anything is written; the input is untouched."""
+    video = tmp_path / "out" / target
+    video.parent.mkdir(parents=True)
+    video.write_bytes(_tiny_video(tmp_path / "src.mp4", 32, "mp4v").read_bytes())
+    before = video.read_bytes()
+    code = main(["capture", str(video), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and err.count("\n") == 1 and "overwritten" in err
+    assert video.read_bytes() == before
+    assert sorted(p.name for p in (tmp_path / "out").rglob("*")) == sorted(
+        {video.name, *([] if video.parent == tmp_path / "out" else [video.parent.name])}
+    )
+    # the same through a symbolic link to the input, and through another spelling
+    link = tmp_path / "link.mp4"
+    link.symlink_to(video)
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    (other / "overlay.mp4").symlink_to(video)
+    runs = [
+        [str(video), "--out", str(tmp_path / "x" / ".." / "out")],
+        [str(link), "--out", str(tmp_path / "out")],
+    ]
+    if target == "overlay.mp4":
+        runs.append([str(video), "--out", str(other)])
+    for args in runs:
+        assert main(["capture", *args, "--quiet"]) == 1
+        assert "overwritten" in capsys.readouterr().err, args
+    assert video.read_bytes() == before
+
+
+def test_cli_out_is_a_file(tmp_path, capsys):
+    video = _tiny_video(tmp_path / "v.mp4", 32, "mp4v")
+    (tmp_path / "out").write_text("keep me")
+    assert main(["capture", str(video), "--out", str(tmp_path / "out"), "--quiet"]) == 1
+    assert "not a directory" in capsys.readouterr().err
+    assert (tmp_path / "out").read_text() == "keep me"
+
+
 def test_event_error_and_table():
     assert event_error([10, 46, 80], [11, 46, 80]) == 1
     assert event_error([10, 46], [10, 46, 80]) == 34  # a missed anchor counts

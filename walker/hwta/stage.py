@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from walker._series import shifted_running_mean
 from walker.body import (
     WINTER,
     Proportions,
@@ -34,7 +35,8 @@ def placement_correction(walk: WalkRecognition, window: float | None = None) -> 
     quantised to canonical pixels and varying with the pose); its running
     mean over ``window`` frames (default: one recognised period; the
     window is shifted inwards at the ends of the clip rather than cut)
-    estimates the slowly varying bias of the placement.
+    (:func:`walker._series.shifted_running_mean`) estimates the slowly
+    varying bias of the placement.
 
     Parameters
     ----------
@@ -48,17 +50,7 @@ def placement_correction(walk: WalkRecognition, window: float | None = None) -> 
         ``(du, dv)`` to add to the torso centres, frame pixels.
     """
     off = np.asarray(walk.result.offset, dtype=float).reshape(-1, 2)
-    n = off.shape[0]
-    win = float(walk.fit.period_frames if window is None else window)
-    half = max(int(round(win / 2)), 0)
-    if n == 0 or half == 0:
-        return off.copy()
-    width = min(2 * half + 1, n)
-    c = np.cumsum(np.vstack([np.zeros((1, 2)), off]), axis=0)
-    # whole windows, shifted inwards at the ends (a window cut short would
-    # keep part of the pose-dependent variation of the offsets)
-    lo = np.clip(np.arange(n) - half, 0, n - width)
-    return (c[lo + width] - c[lo]) / width
+    return shifted_running_mean(off, walk.fit.period_frames if window is None else window)
 
 
 def track_walk(

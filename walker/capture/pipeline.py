@@ -1,0 +1,368 @@
+"""The walker capture as a pure computation: frames in, a :class:`WalkCapture` out.
+
+No file is read or written here (:mod:`walker.capture.outputs` writes them;
+:func:`walker.capture.capture` does both). Stages, in order (the names of
+:data:`walker.capture.STAGES` after ``read``): stabilisation, detection,
+pursuit, model choice, recognition, tracking, textures. Coordinates are
+working pixels (the frames as given); :func:`walker.capture.outputs.build_meta`
+maps them to the pixels of the original video when the frames were
+downscaled.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from walker.body import BodyShape
+from walker.capture.progress import ProgressCallback, _Stages
+from walker.capture.steps import (
+    AUTO_BANK_POSES,
+    AUTO_FRAME_STEP,
+    AUTO_MODEL,
+    MIN_SPAN_FRAMES,
+    PREPROCESS_BLUR,
+    _choose_model,
+    _detect,
+    _direction,
+    _event_period,
+    _extrapolate_torso,
+    _placement,
+    scale_correction,
+)
+from walker.capture.video import CaptureError, _check_work_size, _to_bgr
+from walker.detect import Background, Detection
+from walker.gait import WalkingModel
+from walker.hwta import TrackingResult, placement_correction, pose_from_events, track_walk
+from walker.pursuit import Pursuit, track_head_torso
+from walker.recognize import WalkRecognition, recognize_walk
+from walker.stabilize import Stabilization, stabilize_sequence
+from walker.texture import PartTextures, recover_textures
+
+__all__ = ["WalkCapture", "analyze_walk"]
+
+
+@dataclass
+class WalkCapture:
+    """What the capture computes from the frames (working pixels), before any output.
+
+    Per-frame arrays have one row per frame of the whole clip unless said
+    otherwise; ``span`` arrays have one row per frame of the walker span.
+
+    Attributes
+    ----------
+    fps : float
+    n_frames : int
+    frame_size : (int, int)
+        ``(width, height)`` of the frames analysed.
+    model : str
+        The walking prior used; ``model_choice`` says how it was chosen.
+    walking_model : WalkingModel
+    direction, direction_estimated : {+1, -1}
+        Walking direction used, and the one estimated from the detections.
+    speed : float
+        Sideways speed of the detections in the reference frame, px/frame.
+    stabilization : Stabilization
+    detections : list of Detection or None
+    background : Background
+        Median mosaic of the frames (unsmoothed).
+    detection_info : dict
+        ``camera_moves``, ``walking_test``, ``travel_heights``.
+    detected : (N,) ndarray of bool
+    span : (int, int)
+        First and last frame of the walker span (inclusive).
+    pursuit : Pursuit
+        Over the span.
+    recognition : WalkRecognition
+        Over the span.
+    tracking : TrackingResult
+        Over the span.
+    height_factor : (M,) ndarray
+        :func:`scale_correction` applied to the span heights.
+    span_heights : (M,) ndarray
+        Standing heights over the span, corrected.
+    span_torso : (M, 2) ndarray
+        Torso centres over the span, with the placement and tracking
+        corrections.
+    line_period, period_frames : float
+        Period of the recognised line and through the refined events.
+    line_pose, pose : (N,) ndarrays
+        Pose of the line and through the refined events.
+    recognition_angles, angles : (N, 12) ndarrays
+        The prior at the line pose; tracked over the span, the prior at
+        ``pose`` outside it.
+    torso, body_height : (N, 2) and (N,) ndarrays
+        Whole-clip torso (continued outside the span) and heights.
+    anchor_frames, complement_anchor_frames : list of int
+        Refined events, clip frames.
+    textures : PartTextures
+    """
+
+    fps: float
+    n_frames: int
+    frame_size: tuple[int, int]
+    model: str
+    model_choice: dict[str, Any]
+    walking_model: WalkingModel = field(repr=False)
+    direction: int
+    direction_estimated: int
+    speed: float
+    stabilization: Stabilization = field(repr=False)
+    detections: list[Detection | None] = field(repr=False)
+    background: Background = field(repr=False)
+    detection_info: dict[str, Any]
+    detected: NDArray[np.bool_] = field(repr=False)
+    span: tuple[int, int]
+    pursuit: Pursuit = field(repr=False)
+    recognition: WalkRecognition = field(repr=False)
+    tracking: TrackingResult = field(repr=False)
+    height_factor: NDArray[np.float64] = field(repr=False)
+    span_heights: NDArray[np.float64] = field(repr=False)
+    span_torso: NDArray[np.float64] = field(repr=False)
+    line_period: float
+    period_frames: float
+    line_pose: NDArray[np.float64] = field(repr=False)
+    pose: NDArray[np.float64] = field(repr=False)
+    recognition_angles: NDArray[np.float64] = field(repr=False)
+    angles: NDArray[np.float64] = field(repr=False)
+    torso: NDArray[np.float64] = field(repr=False)
+    body_height: NDArray[np.float64] = field(repr=False)
+    anchor_frames: list[int]
+    complement_anchor_frames: list[int]
+    textures: PartTextures = field(repr=False)
+
+    @property
+    def span_slice(self) -> slice:
+        """The walker span as a slice of the clip's frames."""
+        return slice(self.span[0], self.span[1] + 1)
+
+
+@dataclass
+class _Preprocessed:
+    """Stabilisation and detection of the whole clip."""
+
+    prep: list[NDArray[np.uint8]]
+    stab: Stabilization
+    dets: list[Detection | None]
+    background: Background
+    info: dict[str, Any]
+    detected: NDArray[np.bool_]
+    span: tuple[int, int]
+    direction_estimated: int
+    speed: float
+
+
+def _preprocess(frames: list[NDArray[np.uint8]], stages: _Stages) -> _Preprocessed:
+    """Stabilisation and detection on a lightly smoothed copy (sensor noise, compression)."""
+    stages.begin("stabilisation")
+    prep = [cv2.GaussianBlur(f, (0, 0), PREPROCESS_BLUR) for f in frames]
+    stab = stabilize_sequence(prep)
+    hs = stab.homographies
+    stages.begin("detection")
+    dets, background, det_info = _detect(frames, prep, stab)
+    detected = np.array([d is not None for d in dets])
+    if not detected.any():
+        raise CaptureError("no walker detected in the video")
+    found = np.flatnonzero(detected)
+    s0, s1 = int(found[0]), int(found[-1])
+    if s1 - s0 + 1 < MIN_SPAN_FRAMES:
+        raise CaptureError(
+            f"the walker is visible in frames {s0}..{s1} only; at least "
+            f"{MIN_SPAN_FRAMES} frames are needed"
+        )
+    est_dir, speed = _direction(dets, hs)
+    return _Preprocessed(prep, stab, dets, background, det_info, detected, (s0, s1), est_dir, speed)
+
+
+def _prior(
+    sframes: list[NDArray[np.uint8]],
+    torso: NDArray[np.float64],
+    heights: NDArray[np.float64],
+    direction: int,
+    masks: list[NDArray[Any] | None],
+    model: str,
+    wm: WalkingModel | None,
+) -> tuple[str, WalkingModel, dict[str, Any]]:
+    """The walking prior: the one asked for, or the best-scoring one (``model="auto"``)."""
+    choice: dict[str, Any] = {"requested": model}
+    if wm is None:
+        model, scores = _choose_model(sframes, torso, heights, direction, masks)
+        wm = WalkingModel.load(model)
+        choice.update(
+            {
+                "chosen": model,
+                "score": "mean best pose similarity (Eq. 8)",
+                "frame_step": AUTO_FRAME_STEP,
+                "bank_poses": AUTO_BANK_POSES,
+                "scores": {k: round(v, 5) for k, v in scores.items()},
+            }
+        )
+    else:
+        choice["chosen"] = model
+    return model, wm, choice
+
+
+def _analyze(
+    frames: list[NDArray[np.uint8]],
+    rate: float,
+    model: str,
+    wm: WalkingModel | None,
+    direction: int | None,
+    stages: _Stages,
+) -> WalkCapture:
+    """:func:`analyze_walk` on checked frames (``wm``: the prior loaded, None for
+    ``"auto"``), reporting to ``stages``."""
+    n = len(frames)
+    rows, cols = frames[0].shape[:2]
+    pre = _preprocess(frames, stages)
+    s0, s1 = pre.span
+    walk_dir = pre.direction_estimated if direction is None else int(direction)
+
+    stages.begin("pursuit")
+    span = slice(s0, s1 + 1)
+    sdets = pre.dets[span]
+    hs = pre.stab.homographies
+    pursuit = track_head_torso(pre.prep[span], detections=sdets, homographies=hs[span])
+    torso, heights = _placement(sdets, pursuit, (rows, cols))
+
+    # ---- choice of the walking prior, posture recognition and tracking over the span
+    stages.begin("model choice")
+    sframes = frames[span]
+    masks = [None if d is None else d.mask for d in sdets]
+    model, wm, choice = _prior(sframes, torso, heights, walk_dir, masks, model, wm)
+    stages.begin("recognition")
+    try:
+        walk = recognize_walk(sframes, torso, heights, walk_dir, wm, masks=masks)
+    except ValueError as exc:  # no edges near the placement, no line fits
+        raise CaptureError(f"posture recognition failed on frames {s0}..{s1}: {exc}") from exc
+    stages.begin("tracking")
+    height_factor = scale_correction(walk)
+    heights = heights * height_factor
+    track = track_walk(sframes, walk, torso, heights, walk_dir, wm)
+
+    stages.begin("textures")
+    fit = walk.fit
+    line_period = float(fit.period_frames)
+    refined = _event_period(track.anchor_times, track.complement_times)
+    period = line_period if refined is None else refined
+    m = s1 - s0 + 1
+    torso_span = torso + placement_correction(walk) + track.offset
+    line_pose = fit.pose_at(np.arange(n) - s0)
+    if track.anchor_times.size + track.complement_times.size > 0:
+        # the pose through the refined events, continued at the line's slope outside them
+        pose = pose_from_events(
+            track.anchor_times + s0, track.complement_times + s0, n, line_period
+        )
+    else:
+        pose = line_pose.copy()
+    rec_angles = wm.angles(line_pose)
+    angles = wm.angles(pose)
+    angles[span] = track.angles
+    torso_all = _extrapolate_torso(torso_span, s0, s1, n, line_period)
+    heights_all = np.empty(n)
+    heights_all[span] = heights
+    heights_all[:s0] = heights[0]
+    heights_all[s1 + 1 :] = heights[-1]
+
+    # ---- textures from the frames around the refined events
+    use = sorted({j for a in track.anchors + track.complement_anchors for j in (a - 1, a, a + 1)})
+    use = [j for j in use if 0 <= j < m]
+    shapes = [BodyShape(float(h)) for h in heights]
+    textures = recover_textures(sframes, (torso_span, track.angles), shapes, walk_dir, use or None)
+    return WalkCapture(
+        fps=rate,
+        n_frames=n,
+        frame_size=(cols, rows),
+        model=model,
+        model_choice=choice,
+        walking_model=wm,
+        direction=walk_dir,
+        direction_estimated=pre.direction_estimated,
+        speed=pre.speed,
+        stabilization=pre.stab,
+        detections=pre.dets,
+        background=pre.background,
+        detection_info=pre.info,
+        detected=pre.detected,
+        span=(s0, s1),
+        pursuit=pursuit,
+        recognition=walk,
+        tracking=track,
+        height_factor=height_factor,
+        span_heights=heights,
+        span_torso=torso_span,
+        line_period=line_period,
+        period_frames=period,
+        line_pose=line_pose,
+        pose=pose,
+        recognition_angles=rec_angles,
+        angles=angles,
+        torso=torso_all,
+        body_height=heights_all,
+        anchor_frames=[a + s0 for a in track.anchors],
+        complement_anchor_frames=[a + s0 for a in track.complement_anchors],
+        textures=textures,
+    )
+
+
+def analyze_walk(
+    frames: Sequence[NDArray[np.uint8]] | NDArray[np.uint8],
+    fps: float = 30.0,
+    *,
+    model: str = AUTO_MODEL,
+    direction: int | None = None,
+    progress: bool | ProgressCallback = False,
+) -> WalkCapture:
+    """Capture a walker from frames already in memory, writing nothing.
+
+    The computation of :func:`walker.capture.capture` (which also reads the
+    video and writes the files): stabilisation, detection, pursuit, choice
+    of the walking prior, recognition, tracking and textures.
+
+    Parameters
+    ----------
+    frames : sequence of (M, N, 3) or (M, N) ndarray of uint8
+        BGR or grey frames, all of the first frame's size, at least
+        :data:`walker.capture.MIN_FRAME_SIDE` pixels each way.
+    fps : float
+        Frame rate (only reported: the analysis works in frames).
+    model : str
+        Walking prior, or ``"auto"``: as :func:`walker.capture.capture`.
+    direction : {+1, -1}, optional
+        Walking direction; default estimated.
+    progress : bool or callable
+        As :func:`walker.capture.capture` (without the ``read`` stage and
+        the output stages).
+
+    Returns
+    -------
+    WalkCapture
+
+    Raises
+    ------
+    CaptureError
+        Frames too small or of different sizes, no walker detected, a walk
+        too short, or recognition failing.
+    """
+    seq = [_to_bgr(f) for f in frames]
+    if not seq:
+        raise CaptureError("no frames")
+    size = (int(seq[0].shape[1]), int(seq[0].shape[0]))
+    _check_work_size(size, size)
+    if any(f.shape != seq[0].shape for f in seq):
+        raise CaptureError(f"the frames differ in size (the first is {size[0]}x{size[1]})")
+    if direction is not None and direction not in (1, -1):
+        raise ValueError("direction must be +1 or -1")
+    if not float(fps) > 0:
+        raise ValueError("fps must be positive")
+    wm = None if model == AUTO_MODEL else WalkingModel.load(model)
+    stages = _Stages(len(seq), progress)
+    try:
+        return _analyze(seq, float(fps), model, wm, direction, stages)
+    finally:
+        stages.close()

@@ -1,0 +1,283 @@
+"""The steps of the walker capture between the stage modules: detection with the
+walking test in reference coordinates, the walking direction, the choice of the
+walking prior, the placement over the span and its scale correction, and the
+continuation of the span's results over the whole clip (:mod:`walker.capture`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from walker._series import interp_missing, running_median, shifted_running_mean
+from walker.capture.video import CaptureError
+from walker.detect import Background, Detection, build_background, detect_walker
+from walker.gait import available_models
+from walker.pursuit import Pursuit
+from walker.recognize import (
+    MatchSettings,
+    WalkRecognition,
+    data_features,
+    match_features,
+    model_bank,
+    placement_from_boxes,
+)
+from walker.stabilize import Stabilization, transform_points
+
+__all__ = ["AUTO_MODEL", "DEFAULT_MODEL", "scale_correction"]
+
+#: Gaussian smoothing (working pixels) of the copy the preprocessing sees.
+PREPROCESS_BLUR = 1.0
+#: Running median window (frames) of the standing heights from the boxes.
+HEIGHT_WINDOW = 15
+#: Net sideways travel (blob heights, reference frame) of a walker track accepted when
+#: the detector's own walking test (1 height, frame pixels) found none.
+MIN_TRAVEL_HEIGHTS = 0.5
+#: Fewest frames in the walker span that recognition and tracking can use.
+MIN_SPAN_FRAMES = 12
+#: Pursuit statuses whose torso comes from a successful registration.
+REGISTERED_STATUS = frozenset({"template", "tracked", "relative", "reinit"})
+#: Registered frames fitted for the constant-velocity torso at the span ends.
+END_FIT_FRAMES = 15
+#: ``model`` value of :func:`capture` that chooses the walking prior by recognition score.
+AUTO_MODEL = "auto"
+#: Prior used when no choice is asked for, and for frames outside any choice.
+DEFAULT_MODEL = "cgm23"
+#: Every how many span frames the candidate priors are scored by ``model="auto"``.
+AUTO_FRAME_STEP = 3
+#: Candidate poses per cycle of the banks that score the priors (recognition uses 48).
+AUTO_BANK_POSES = 24
+
+
+def _camera_moves(hs: NDArray[np.float64], shape: tuple[int, int], tol: float = 0.02) -> bool:
+    """Whether the frame corners move by more than ``tol`` of the frame size.
+
+    Judged on the 90th percentile over the frames, so that a single poor
+    registration of a fixed camera does not count as camera motion.
+    """
+    rows, cols = shape
+    corners = np.array([[0, 0], [cols - 1, 0], [cols - 1, rows - 1], [0, rows - 1]], float)
+    moved = [float(np.abs(transform_points(h, corners) - corners).max()) for h in hs]
+    return bool(np.percentile(moved, 90) > tol * max(rows, cols))
+
+
+def _reference_track(
+    dets: Sequence[Detection | None], hs: NDArray[np.float64]
+) -> tuple[NDArray[np.int64], NDArray[np.float64], float]:
+    """Detected frames, their centroids in reference coordinates, median blob height."""
+    idx = np.array([i for i, d in enumerate(dets) if d is not None], dtype=np.int64)
+    if idx.size == 0:
+        return idx, np.zeros((0, 2)), 0.0
+    ref = np.array(
+        [transform_points(hs[i], np.array([dets[i].centroid]))[0] for i in idx]  # type: ignore[union-attr]
+    )
+    height = float(np.median([dets[i].bbox[3] for i in idx]))  # type: ignore[union-attr]
+    return idx, ref, height
+
+
+def _detect(
+    frames: Sequence[NDArray[np.uint8]],
+    prep: Sequence[NDArray[np.uint8]],
+    stab: Stabilization,
+) -> tuple[list[Detection | None], Background, dict[str, Any]]:
+    """Walker detections, with the walking test done in reference coordinates.
+
+    The background mosaic is the median of the original frames (it is also
+    the background of the metarepresentation); detection compares the
+    smoothed frames with the equally smoothed mosaic.
+
+    :func:`walker.detect.detect_walker` asks the walker's track to travel at
+    least one blob height sideways in the reference frame (its centroids
+    mapped by the homographies, so a camera panning after the walker does
+    not hide her walking). A short clip may show less than one height of
+    walking, so no track passes: then the test is switched off
+    (``min_travel=0``) and the travel of the track it returns, in the
+    reference frame, must be at least :data:`MIN_TRAVEL_HEIGHTS`.
+    """
+    hs = stab.homographies
+    moving = _camera_moves(hs, prep[0].shape[:2])
+    mosaic = build_background(frames, hs, stab.canvas)
+    smooth = cv2.GaussianBlur(mosaic.image, (0, 0), PREPROCESS_BLUR)
+    bg = Background(image=smooth, spread=mosaic.spread, valid=mosaic.valid, canvas=mosaic.canvas)
+    dets = detect_walker(prep, hs, bg)
+    relaxed = not any(d is not None for d in dets)
+    if relaxed:
+        dets = detect_walker(prep, hs, bg, min_travel=0.0)
+    idx, ref, height = _reference_track(dets, hs)
+    travel = float(abs(ref[-1, 0] - ref[0, 0]) / max(height, 1.0)) if idx.size else 0.0
+    info = {
+        "camera_moves": moving,
+        "walking_test": "reference" if relaxed else "detector",
+        "travel_heights": travel,
+    }
+    if relaxed and travel < MIN_TRAVEL_HEIGHTS:
+        dets = [None] * len(dets)
+    return dets, mosaic, info
+
+
+def _direction(dets: Sequence[Detection | None], hs: NDArray[np.float64]) -> tuple[int, float]:
+    """Walking direction from the detections' reference-frame centroids, and the speed."""
+    idx, ref, _ = _reference_track(dets, hs)
+    if idx.size < 2:
+        raise CaptureError("the walker was detected in fewer than 2 frames")
+    t = idx.astype(float)
+    slope = float(np.polyfit(t, ref[:, 0], 1)[0])
+    return (1 if slope >= 0 else -1), slope
+
+
+def _choose_model(
+    frames: Sequence[NDArray[np.uint8]],
+    torso: NDArray[np.float64],
+    heights: NDArray[np.float64],
+    direction: int,
+    masks: Sequence[NDArray[Any] | None],
+    candidates: Sequence[str] | None = None,
+    step: int = AUTO_FRAME_STEP,
+) -> tuple[str, dict[str, float]]:
+    """The walking prior whose poses match the walker best, and every candidate's score.
+
+    Each candidate prior (default every shipped one,
+    :func:`walker.gait.available_models`) is matched
+    (:func:`walker.recognize.match_features`, the per-frame matching of
+    recognition) to every ``step``-th frame of the span, with a cached bank of
+    :data:`AUTO_BANK_POSES` poses per cycle at the recognition's three scales;
+    the frames' edge features are computed once for all candidates. A
+    prior's score is the mean over those frames of the best similarity
+    (paper Eq. 8) over its poses. No ground truth is used. Ties go to the
+    earlier candidate; the default prior is tried first.
+    """
+    names = list(candidates) if candidates is not None else available_models()
+    if DEFAULT_MODEL in names:
+        names.remove(DEFAULT_MODEL)
+        names.insert(0, DEFAULT_MODEL)
+    banks = {name: model_bank(name, direction, n_poses=AUTO_BANK_POSES) for name in names}
+    geometry = banks[names[0]].geometry
+    st = MatchSettings()
+    feats = [
+        data_features(frames[i], torso[i], float(heights[i]), geometry, st, masks[i])
+        for i in range(0, len(frames), max(int(step), 1))
+    ]
+    feats = [f for f in feats if f.xs.size > 0]
+    scores: dict[str, float] = {}
+    for name, bank in banks.items():
+        peaks = [float(np.max(match_features(f, bank, st)[0])) for f in feats]
+        scores[name] = float(np.mean(peaks)) if peaks else 0.0
+    best = max(names, key=lambda k: scores[k])
+    return best, scores
+
+
+def _placement(
+    dets: Sequence[Detection | None],
+    pursuit: Pursuit,
+    shape: tuple[int, int],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Torso centres (pursuit) and standing heights (boxes, smoothed) over the span.
+
+    The pursuit's torso is kept where its registration succeeded; where it
+    fell back to the detection box or to a prediction (a blob merged with
+    something, a frame without detection) it is interpolated between the
+    registered frames on either side, and at the ends of the span (a walker
+    coming out from behind something, or half out of the frame) continued at
+    the velocity of the first or last :data:`END_FIT_FRAMES` registered
+    frames. Heights come from the boxes that do
+    not touch the frame border, as a running median over
+    :data:`HEIGHT_WINDOW` frames, interpolated elsewhere.
+    """
+    n = len(dets)
+    rows, cols = shape
+    boxes = np.zeros((n, 4))
+    ok = np.zeros(n, bool)
+    for i, d in enumerate(dets):
+        if d is None:
+            continue
+        x, y, w, h = d.bbox
+        boxes[i] = d.bbox
+        # a box cut by the frame border underestimates the height
+        ok[i] = y > 1 and y + h < rows - 1 and x > 1 and x + w < cols - 1
+    if not ok.any():
+        ok = np.array([d is not None for d in dets])
+    _, heights = placement_from_boxes(boxes)
+    heights = heights.astype(float)
+    known = np.flatnonzero(ok)
+    smooth = heights.copy()
+    smooth[known] = running_median(heights[known], HEIGHT_WINDOW)
+    heights = interp_missing(smooth, ok)
+    torso = np.asarray(pursuit.torso, dtype=float).copy()
+    registered = np.array([st in REGISTERED_STATUS for st in pursuit.status])
+    reg = np.flatnonzero(registered)
+    t = np.arange(n)
+    if reg.size >= 2:
+        inner = ~registered & (t > reg[0]) & (t < reg[-1])
+        for j in range(2):
+            torso[inner, j] = interp_missing(torso[:, j], registered)[inner]
+    if reg.size >= END_FIT_FRAMES:
+        # before the first / after the last registration (a walker entering from
+        # behind something or leaving the frame): constant velocity
+        ends = ((t < reg[0], reg[:END_FIT_FRAMES]), (t > reg[-1], reg[-END_FIT_FRAMES:]))
+        for outside, fitted in ends:
+            if outside.any():
+                for j in range(2):
+                    slope, icpt = np.polyfit(fitted.astype(float), torso[fitted, j], 1)
+                    torso[outside, j] = icpt + slope * t[outside]
+    return torso, heights
+
+
+def scale_correction(walk: WalkRecognition, window: float | None = None) -> NDArray[np.float64]:
+    """Height correction from the recognition's model scale, smoothed over a period.
+
+    Recognition aligns the model walker to each frame's edges at one of a few
+    scales around the given height (:attr:`walker.recognize.RecognitionResult.scale`);
+    their running mean over ``window`` frames (default: one recognised period,
+    the window shifted inwards at the clip ends) estimates the slowly varying
+    bias of the heights from the detection boxes. It is the scale counterpart
+    of :func:`walker.hwta.placement_correction`, which does the same for the
+    torso offset; the tracker's flow constraint cannot see either bias.
+
+    Returns
+    -------
+    (N,) ndarray
+        Factor for the standing heights.
+    """
+    sc = np.asarray(walk.result.scale, dtype=float).ravel()
+    return shifted_running_mean(sc, walk.fit.period_frames if window is None else window)
+
+
+def _extrapolate_torso(
+    torso: NDArray[np.float64], s0: int, s1: int, n: int, period: float
+) -> NDArray[np.float64]:
+    """Whole-clip torso track: the span's, continued at the mean velocity of its
+    first and last ``period`` frames."""
+    out = np.zeros((n, 2))
+    out[s0 : s1 + 1] = torso
+    w = int(max(1, min(round(period), s1 - s0)))
+    v0 = (torso[w] - torso[0]) / w if s1 > s0 else np.zeros(2)
+    v1 = (torso[-1] - torso[-1 - w]) / w if s1 > s0 else np.zeros(2)
+    before, after = np.arange(s0), np.arange(s1 + 1, n)
+    out[:s0] = torso[0] + (before - s0)[:, None] * v0
+    out[s1 + 1 :] = torso[-1] + (after - s1)[:, None] * v1
+    return out
+
+
+def _event_period(
+    anchor_times: NDArray[np.float64], complement_times: NDArray[np.float64]
+) -> float | None:
+    """Mean cycle duration (frames) between the first and the last refined event, or None.
+
+    Anchors are at pose 0 and complement anchors at pose 0.5; the events are
+    put in time order and their poses unwrapped, as in
+    :func:`walker.hwta.pose_from_events`.
+    """
+    ev = sorted(
+        [(float(t), 0.0) for t in anchor_times] + [(float(t), 0.5) for t in complement_times]
+    )
+    if len(ev) < 2:
+        return None
+    phi = np.array([e[1] for e in ev])
+    steps = np.mod(np.diff(phi), 1.0)
+    steps = np.where(steps == 0.0, 1.0, steps)
+    cycles = float(steps.sum())
+    return (ev[-1][0] - ev[0][0]) / cycles if cycles > 0 else None
