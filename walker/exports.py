@@ -36,7 +36,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from walker.body import ANGLE_NAMES
-from walker.gait_events import CYCLE_JOINTS, CYCLE_SAMPLES, SIDES, GaitFigures
+from walker.gait_events import (
+    CYCLE_JOINTS,
+    CYCLE_SAMPLES,
+    DEFAULT_SUBJECT_HEIGHT_M,
+    SIDES,
+    GaitFigures,
+    gait_figures,
+)
 
 __all__ = [
     "OPENSIM_COLUMNS",
@@ -49,6 +56,8 @@ __all__ = [
     "write_strides_csv",
     "write_cycles_csv",
     "write_exports",
+    "figures_from_meta",
+    "write_capture_outputs",
 ]
 
 #: OpenSim coordinate <- walker angle and sign, ``{side}`` = ``r`` or ``l``:
@@ -345,3 +354,103 @@ def write_exports(
         files["gait_strides_csv"] = write_strides_csv(out / "gait_strides.csv", fig)
         files["gait_cycles_csv"] = write_cycles_csv(out / "gait_cycles.csv", fig)
     return files
+
+
+# --------------------------------------------------------------------------- capture
+
+
+def _angles_from_meta(meta: dict[str, Any]) -> NDArray[np.float64]:
+    return np.stack([np.asarray(meta["angles_deg"][n], dtype=float) for n in ANGLE_NAMES], axis=1)
+
+
+def _valid_from_meta(meta: dict[str, Any]) -> NDArray[np.bool_]:
+    n = int(meta["frames"])
+    valid = np.asarray(meta.get("walker_detected", [True] * n), dtype=bool)
+    s0, s1 = meta.get("walker_span", [0, n - 1])
+    span = np.zeros(n, bool)
+    span[int(s0) : int(s1) + 1] = True
+    return valid & span
+
+
+def figures_from_meta(
+    meta: dict[str, Any], subject_height_m: float = DEFAULT_SUBJECT_HEIGHT_M
+) -> GaitFigures:
+    """Gait figures of a capture from the content of its ``meta.json``.
+
+    Events only in frames where the walker was detected inside the walker
+    span; the capture's period sets the extremum windows and its prior the
+    event calibration; torso, heights and homographies give the step length
+    for the speed matching.
+    """
+    hs = meta.get("homographies")
+    return gait_figures(
+        _angles_from_meta(meta),
+        float(meta["fps"]),
+        _valid_from_meta(meta),
+        float(meta["period_frames"]),
+        torso=np.asarray(meta["torso"], dtype=float),
+        body_height=np.asarray(meta["body_height_px"], dtype=float),
+        direction=int(meta.get("direction", 1)),
+        homographies=None if hs is None else np.asarray(hs, dtype=float),
+        prior_model=str(meta.get("model") or "cgm23"),
+        subject_height_m=subject_height_m,
+    )
+
+
+def _json_safe(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, bool | np.bool_):
+        return bool(x)
+    if isinstance(x, int | np.integer):
+        return int(x)
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(float(x)) else None
+    return x
+
+
+def write_capture_outputs(
+    out_dir: str | Path, meta: dict[str, Any], *, near_side: str = "r"
+) -> tuple[dict[str, Path], dict[str, Any]]:
+    """Gait figures, the cycle plot and every export of a capture.
+
+    Parameters
+    ----------
+    out_dir : path
+        The capture's output directory.
+    meta : dict
+        The capture's ``meta.json`` content (before it is written).
+    near_side : {"r", "l"}
+        Body side of the near limbs in ``angles.mot``.
+
+    Returns
+    -------
+    files : dict name -> Path
+        ``angles_csv``, ``angles_mot``, ``gait_events_csv``,
+        ``gait_strides_csv``, ``gait_cycles_csv``, ``gait_cycles_plot``.
+    gait : dict
+        JSON-ready summary for ``meta.json["gait"]`` (cadence, stride time,
+        stance/swing/double support per leg, events, deviation scores, speed
+        matching; NaN as null).
+    """
+    from walker.gait_plot import plot_gait_cycles  # cv2 drawing, only here
+
+    out = Path(out_dir)
+    fig = figures_from_meta(meta)
+    s0, s1 = meta.get("walker_span", [0, int(meta["frames"]) - 1])
+    files = write_exports(
+        out,
+        _angles_from_meta(meta),
+        float(meta["fps"]),
+        fig,
+        valid=_valid_from_meta(meta),
+        pose=np.asarray(meta["pose"], dtype=float) if "pose" in meta else None,
+        span=(int(s0), int(s1)),
+        near_side=near_side,
+        source=str(meta.get("source", "")),
+    )
+    files["gait_cycles_plot"] = out / "gait_cycles.png"
+    plot_gait_cycles(fig, files["gait_cycles_plot"])
+    return files, _json_safe(fig.summary)

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from walker.body import ANGLE_NAMES
+from walker.exports import figures_from_meta
 from walker.gait import WalkingModel
 from walker.gait_events import SIDES, GaitFigures, gait_figures
 
@@ -128,30 +129,6 @@ def _score(
     return out
 
 
-def _angles_from_meta(meta: dict[str, Any]) -> NDArray[np.float64]:
-    return np.stack([np.asarray(meta["angles_deg"][n], dtype=float) for n in ANGLE_NAMES], axis=1)
-
-
-def figures_from_meta(meta: dict[str, Any]) -> GaitFigures:
-    """Gait figures of a capture from its ``meta.json`` content."""
-    n = int(meta["frames"])
-    valid = np.asarray(meta["walker_detected"], dtype=bool)
-    s0, s1 = meta["walker_span"]
-    span = np.zeros(n, bool)
-    span[s0 : s1 + 1] = True
-    return gait_figures(
-        _angles_from_meta(meta),
-        float(meta["fps"]),
-        valid & span,
-        float(meta["period_frames"]),
-        torso=np.asarray(meta["torso"], dtype=float),
-        body_height=np.asarray(meta["body_height_px"], dtype=float),
-        direction=int(meta["direction"]),
-        homographies=np.asarray(meta["homographies"], dtype=float),
-        prior_model=str(meta.get("model") or "cgm23"),
-    )
-
-
 def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]:
     """Score the events from the true angles and (if present) from the capture of one scene."""
     scene = json.loads(scene_json.read_text(encoding="utf-8"))
@@ -215,6 +192,26 @@ def _fmt(block: dict[str, Any]) -> str:
     return "; ".join(parts)
 
 
+def render_scenes(outdir: Path, seeds: list[int]) -> list[Path]:
+    """Render the standard scenes with other seeds (held out: nothing was tuned on them)."""
+    from dataclasses import replace
+
+    from walker.synth import STANDARD_WALKER_SCENES, write_scene
+
+    videos = []
+    for seed in seeds:
+        for name, spec in STANDARD_WALKER_SCENES.items():
+            specs = [replace(spec, name=f"{name}_s{seed}", seed=seed)]
+            if spec.model == "cgm23":
+                specs.append(
+                    replace(spec, name=f"{name}_free_s{seed}", seed=seed, model="schwartz2008_Free")
+                )
+            for sp in specs:
+                if not (outdir / f"{sp.name}.scene.json").exists():
+                    videos.append(write_scene(sp, outdir))
+    return videos
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print the accuracy table; returns the exit status."""
     ap = argparse.ArgumentParser(prog="python -m walker.gait_bench", description=__doc__)
@@ -224,8 +221,20 @@ def main(argv: list[str] | None = None) -> int:
         "--run-capture", type=Path, default=None, help="capture every scene into this DIR first"
     )
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    ap.add_argument(
+        "--render",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="SEED",
+        help="first render every standard scene with these seeds into SCENES (<name>_s<seed>), "
+        "and the CGM2.3 ones once more with the Schwartz Free prior (<name>_free_s<seed>: "
+        "toe offs have a truth)",
+    )
     args = ap.parse_args(argv)
     cap_dir = args.captures
+    if args.render:
+        render_scenes(args.scenes, args.render)
     scenes = sorted(args.scenes.glob("*.scene.json"))
     if args.run_capture is not None:
         from walker.capture import capture  # lazily: the heavy pipeline
