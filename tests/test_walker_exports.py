@@ -172,3 +172,55 @@ def test_write_exports_all_files_load(tmp_path, walk):
     assert_allclose(cycles["knee_near_mean"], m, rtol=1e-5, atol=1e-4)
     assert_allclose(cycles["knee_norm_mean"], fig.normative["knee"].mean, rtol=1e-5, atol=1e-4)
     assert np.all(cycles["knee_norm_sd"] > 0)
+
+
+def _meta(angles, fps=30.0, period=32.0, model="schwartz2008_Free"):
+    n = len(angles)
+    return {
+        "frames": n,
+        "fps": fps,
+        "period_frames": period,
+        "angles_deg": {a: angles[:, j].tolist() for j, a in enumerate(ANGLE_NAMES)},
+        "walker_detected": [True] * n,
+        "walker_span": [0, n - 1],
+        "torso": [[2.0 * i, 100.0] for i in range(n)],
+        "body_height_px": [100.0] * n,
+        "direction": 1,
+        "homographies": [np.eye(3).tolist()] * n,
+        "model": model,
+        "pose": [0.0] * n,
+        "source": "test",
+    }
+
+
+def test_capture_outputs_from_meta(tmp_path, walk):
+    import json
+
+    from walker.exports import write_capture_outputs
+
+    angles, _, _ = walk
+    files, gait = write_capture_outputs(tmp_path, _meta(angles))
+    assert set(files) == {
+        "angles_csv",
+        "angles_mot",
+        "gait_events_csv",
+        "gait_strides_csv",
+        "gait_cycles_csv",
+        "gait_cycles_plot",
+    }
+    assert all(p.exists() for p in files.values())
+    text = json.dumps(gait, allow_nan=False)  # meta.json is written without NaN
+    assert gait["cadence_steps_per_min"] == pytest.approx(112.5, abs=0.5)
+    assert gait["all"]["stance_pct"]["n"] >= 6 and "deviation" in text
+
+
+def test_capture_outputs_without_a_single_stride(tmp_path):
+    """A walker standing still: no events, every figure null, every file still written."""
+    import json
+
+    from walker.exports import write_capture_outputs
+
+    files, gait = write_capture_outputs(tmp_path, _meta(np.zeros((20, len(ANGLE_NAMES)))))
+    json.dumps(gait, allow_nan=False)
+    assert gait["strides"] == 0 and gait["cadence_steps_per_min"] is None
+    assert np.genfromtxt(files["angles_csv"], delimiter=",", names=True).size == 20
