@@ -199,7 +199,9 @@ def test_events_from_the_true_angles_of_synthetic_scenes(scene):
             assert s["found"] == s["truth"] and s["spurious"] == 0, (kind, side, s)
             assert s["max_abs_error"] <= 1.0, (kind, side, s)
     t_all, _ = fig.events.all_heel_strikes()
-    cad_truth = truth_cadence(tev["heel_strike"], t_all[0], t_all[-1], spec.fps)
+    cad_truth = truth_cadence(
+        tev["heel_strike"], t_all[0], t_all[-1], spec.fps, sc["period_frames"]
+    )
     assert abs(fig.cadence_steps_per_min - cad_truth) < 1.0
     assert fig.speed["class"] == {"slow_walker": "Slow", "fast_walker_noisy": "Fast"}.get(
         scene, "Free"

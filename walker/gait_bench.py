@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from walker.body import ANGLE_NAMES
 from walker.exports import figures_from_meta
 from walker.gait import WalkingModel
-from walker.gait_events import SIDES, GaitFigures, gait_figures
+from walker.gait_events import SIDES, GaitFigures, cadence_from_heel_strikes, gait_figures
 
 __all__ = ["truth_events", "score_events", "truth_cadence", "evaluate_scene", "main"]
 
@@ -97,14 +97,14 @@ def score_events(
 
 
 def truth_cadence(
-    truth_hs: dict[str, NDArray[np.float64]], lo: float, hi: float, fps: float
+    truth_hs: dict[str, NDArray[np.float64]], lo: float, hi: float, fps: float, period: float
 ) -> float:
-    """Steps per minute of the truth heel strikes inside ``[lo, hi]`` (both legs)."""
-    t = np.sort(np.concatenate([truth_hs[s] for s in SIDES]))
-    t = t[(t >= lo - 0.5) & (t <= hi + 0.5)]
-    if t.size < 2:
-        return math.nan
-    return float(60.0 * fps * (t.size - 1) / (t[-1] - t[0]))
+    """Cadence of the truth heel strikes inside ``[lo, hi]`` (both legs), by the same
+    least-squares estimator as the estimate (:func:`cadence_from_heel_strikes`)."""
+    t = np.concatenate([truth_hs[s] for s in SIDES])
+    leg = np.concatenate([np.full(truth_hs[s].size, i) for i, s in enumerate(SIDES)])
+    keep = (t >= lo - 0.15 * period) & (t <= hi + 0.15 * period)
+    return cadence_from_heel_strikes(t[keep], leg[keep], fps, period)[0]
 
 
 def _score(
@@ -118,7 +118,9 @@ def _score(
             out[f"{kind}_{side}"] = score_events(est[side], per_side[side], n, margin)
     t_all, _ = fig.events.all_heel_strikes()
     if t_all.size >= 2:
-        out["cadence_truth"] = truth_cadence(truth["heel_strike"], t_all[0], t_all[-1], fps)
+        out["cadence_truth"] = truth_cadence(
+            truth["heel_strike"], t_all[0], t_all[-1], fps, fig.events.period_frames
+        )
     else:
         out["cadence_truth"] = math.nan
     out["cadence"] = fig.cadence_steps_per_min
@@ -141,7 +143,15 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
     truth = truth_events(scene)
     res: dict[str, Any] = {"scene": scene["name"], "model": scene["walker"]["model"]}
     fig_true = gait_figures(
-        angles, fps, None, float(scene["period_frames"]), prior_model=scene["walker"]["model"]
+        angles,
+        fps,
+        None,
+        float(scene["period_frames"]),
+        torso=np.array([r["torso"] for r in recs]),
+        body_height=np.array([r["body_height_px"] for r in recs]),
+        direction=int(scene["direction"]),
+        homographies=np.array([r["homography_to_ref"] for r in recs]),
+        prior_model=scene["walker"]["model"],
     )
     res["true_angles"] = _score(fig_true, truth, n, fps)
     meta_path = None if capture_dir is None else capture_dir / scene["name"] / "meta.json"

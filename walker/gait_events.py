@@ -78,6 +78,7 @@ __all__ = [
     "GaitFigures",
     "foot_forward_positions",
     "estimate_period",
+    "cadence_from_heel_strikes",
     "detect_events",
     "calibration_offsets",
     "stride_table",
@@ -327,8 +328,8 @@ def estimate_period(signal: ArrayLike, valid: ArrayLike | None = None, lo: int =
     """Period (frames) of a gait signal from its autocorrelation.
 
     The highest (biased) autocorrelation after the first zero crossing, up
-    to 3/4 of the run, refined by a parabola; NaN when none is found. ``valid`` frames only (the longest
-    run).
+    to 3/4 of the run, refined by a parabola; NaN when none is found.
+    ``valid`` frames only (the longest run).
     """
     x = np.asarray(signal, dtype=float)
     ok = np.ones(x.size, bool) if valid is None else np.asarray(valid, bool)
@@ -538,17 +539,60 @@ def stride_table(events: GaitEvents, fps: float) -> list[Stride]:
     return rows
 
 
+def cadence_from_heel_strikes(
+    times: ArrayLike, legs: ArrayLike, fps: float, period_frames: float
+) -> tuple[float, int]:
+    """Cadence (steps/min) as the least-squares slope of heel-strike times over step number.
+
+    Heel strikes of both legs in time order are numbered by steps (a gap of
+    about ``n`` half periods counts ``n`` steps, so a missed event does not
+    break the count); the times are fitted by ``t = a_segment + T k + c leg``
+    (one intercept per run separated by more than 1.5 periods without an
+    event, a constant offset of one leg against the other) and the cadence is
+    ``60 fps / T``. Using every event, not only the first and last, keeps the
+    event timing noise from the cadence (a 1-frame error at both ends of a
+    5 s clip would otherwise move it by about 1 step/min).
+
+    Returns
+    -------
+    cadence : float
+        NaN with fewer than three heel strikes.
+    steps : int
+        Steps spanned by the fitted heel strikes.
+    """
+    t = np.asarray(times, dtype=float).ravel()
+    leg = np.asarray(legs, dtype=float).ravel()
+    order = np.argsort(t, kind="stable")
+    t, leg = t[order], leg[order]
+    if t.size < 3 or not math.isfinite(period_frames) or period_frames <= 0:
+        return math.nan, 0
+    half = 0.5 * period_frames
+    k = np.zeros(t.size)
+    seg = np.zeros(t.size, dtype=np.int64)
+    for i in range(1, t.size):
+        d = t[i] - t[i - 1]
+        if d > 3 * half:
+            seg[i], k[i] = seg[i - 1] + 1, 0.0
+        else:
+            seg[i], k[i] = seg[i - 1], k[i - 1] + max(1.0, float(np.rint(d / half)))
+    cols = [k] + [(seg == j).astype(float) for j in range(int(seg.max()) + 1)]
+    if 0 < leg.sum() < leg.size and t.size >= 4:
+        cols.append(leg - leg.mean())
+    design = np.stack(cols, axis=1)
+    if np.linalg.matrix_rank(design) < design.shape[1]:
+        return math.nan, 0
+    coef, *_ = np.linalg.lstsq(design, t, rcond=None)
+    step = float(coef[0])
+    steps = int(sum(k[seg == j].max() for j in range(int(seg.max()) + 1)))
+    if not step > 0 or steps < 2:
+        return math.nan, 0
+    return 60.0 * fps / step, steps
+
+
 def _cadence(events: GaitEvents, fps: float) -> tuple[float, int]:
-    """Steps per minute over consecutive alternating heel strikes, and the number of steps."""
+    """Steps per minute and the number of steps (:func:`cadence_from_heel_strikes`)."""
     t, leg = events.all_heel_strikes()
-    if t.size < 2 or not math.isfinite(events.period_frames):
-        return math.nan, 0
-    d = np.diff(t)
-    alt = leg[1:] != leg[:-1]
-    good = alt & (d > 0.25 * events.period_frames) & (d < 0.75 * events.period_frames)
-    if not good.any():
-        return math.nan, 0
-    return float(60.0 * fps / np.mean(d[good])), int(good.sum())
+    return cadence_from_heel_strikes(t, leg, fps, events.period_frames)
 
 
 def step_lengths(
