@@ -784,6 +784,19 @@ class FingerMouse:
         _, _, pos, snap = self._history[k]
         return pos, snap
 
+    def _remember(self, t: float, c: float, pos: np.ndarray) -> None:
+        """Append this frame to the history and drop what no rewind can use
+        any more: only the last ``rewind_s`` seconds are ever looked at (and
+        nothing with rewinding off), so the history stays a few frames long
+        however long nobody clicks (it grew by ~10 KB a frame before)."""
+        history = self._history
+        if self.rewind_s <= 0:
+            history.clear()
+            return
+        history.append((t, c, pos, self.cursor.snapshot()))
+        while history and history[0][0] < t - self.rewind_s - _EPS_T:
+            history.popleft()
+
     def update(self, state: Any) -> list[Event]:
         """Process one frame.
 
@@ -850,7 +863,7 @@ class FingerMouse:
             elif not freeze and cur.frozen:
                 cur.unfreeze(follow=rec.dragging)
             pos = cur.update(t, point)
-        self._history.append((t, c, pos, cur.snapshot()))
+        self._remember(t, c, pos)
         x, y = float(pos[0]), float(pos[1])
         if status == "found_now":
             events.append(TrackingEvent(kind="found", t=t, frame=frame, x=x, y=y, confidence=conf))

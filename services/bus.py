@@ -17,10 +17,15 @@ Events socket (worker binds PUB, subscribers connect SUB)::
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import ipaddress
 import os
 import re
+import socket
+import stat
 import tempfile
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +48,11 @@ __all__ = [
     "decode_event_message",
     "decode_frame_message",
     "encode_event",
+    "check_ipc_path",
+    "check_private_dir",
+    "is_abstract_ipc",
     "is_local_endpoint",
+    "limit_inbound",
     "load_curve_server",
     "drain_subscriptions",
     "make_event_publisher",
@@ -73,6 +82,17 @@ FRAME_RCVHWM = 2
 #: high-water mark of the events PUB per subscriber (small JSON messages);
 #: a subscriber that falls this far behind loses events, the worker never waits
 EVENTS_SNDHWM = 1000
+#: largest message part a frame receiver accepts (ZMQ_MAXMSGSIZE), bytes: a
+#: 4K BGR frame is 24.9 MB. A peer sending more is disconnected by libzmq
+#: before anything is allocated for it.
+MAX_FRAME_BYTES = 1 << 25
+#: largest message part an events subscriber accepts (ZMQ_MAXMSGSIZE): the
+#: JSON limit of the schemas (events are a few hundred bytes)
+MAX_EVENT_BYTES = schemas.MAX_JSON_BYTES
+#: largest (un)subscription message an XPUB accepts (ZMQ_MAXMSGSIZE); topics
+#: are a few bytes (the limit also covers the CURVE handshake's INITIATE, a few
+#: hundred bytes). Without it a 4 MB SUBSCRIBE cost the worker +230 MB.
+MAX_SUBSCRIPTION_BYTES = 4096
 #: a subscriber retries a failed connect every 100 ms, backing off to 500 ms
 #: (longer gaps would lose the first events of a worker that starts late)
 RECONNECT_IVL_MS = 100
@@ -91,10 +111,43 @@ class BusError(RuntimeError):
 _IPC_MAX = 107
 
 
+def check_private_dir(path: Path) -> Path:
+    """Raise :class:`BusError` unless ``path`` is a real directory (not a
+    symlink) owned by this user with no permission for group or others (0700).
+
+    Another local user who created the directory first (or a symlink to one
+    of theirs) could otherwise replace the sockets in it and read or inject
+    events."""
+    try:
+        st = os.lstat(path)
+    except OSError as exc:
+        raise BusError(f"runtime directory {path}: {exc.strerror or exc}") from None
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+        raise BusError(
+            f"runtime directory {path} is not a directory (a symlink or a file); refusing to "
+            "use it: remove it or set FINGERMOUSE_RUNTIME_DIR to a private directory"
+        )
+    if st.st_uid != os.getuid():
+        raise BusError(
+            f"runtime directory {path} belongs to uid {st.st_uid}, not to this user "
+            f"(uid {os.getuid()}); refusing to use it (another user may have created it): "
+            "set XDG_RUNTIME_DIR or FINGERMOUSE_RUNTIME_DIR to a private directory"
+        )
+    if st.st_mode & 0o077:
+        raise BusError(
+            f"runtime directory {path} has mode {stat.S_IMODE(st.st_mode):04o}; it must be 0700 "
+            f"(chmod 700 {path}) so that no other user can reach the sockets in it"
+        )
+    return path
+
+
 def runtime_dir() -> Path:
     """Directory for ipc:// sockets, created with mode 0700:
     ``$FINGERMOUSE_RUNTIME_DIR``, else ``$XDG_RUNTIME_DIR/fingermouse``, else
-    ``<tmp>/fingermouse-<uid>``."""
+    ``<tmp>/fingermouse-<uid>``.
+
+    Whichever it is, it must be a directory owned by this user with mode 0700
+    (:func:`check_private_dir`); :class:`BusError` otherwise."""
     explicit = os.environ.get("FINGERMOUSE_RUNTIME_DIR")
     base = os.environ.get("XDG_RUNTIME_DIR")
     if explicit:
@@ -103,8 +156,16 @@ def runtime_dir() -> Path:
         path = Path(base) / "fingermouse"
     else:
         path = Path(tempfile.gettempdir()) / f"fingermouse-{os.getuid()}"
-    path.mkdir(mode=0o700, parents=True, exist_ok=True)
-    return path
+    if explicit:
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    try:
+        path.mkdir(mode=0o700)  # exactly 0700 whatever the umask: see below
+        os.chmod(path, 0o700)
+    except FileExistsError:
+        pass
+    except OSError as exc:
+        raise BusError(f"cannot create runtime directory {path}: {exc.strerror or exc}") from None
+    return check_private_dir(path)
 
 
 def default_endpoint(name: str) -> str:
@@ -124,6 +185,9 @@ def is_local_endpoint(endpoint: str) -> bool:
     ``ipc://`` and ``inproc://`` are local; ``tcp://`` is local for a
     loopback address (127.0.0.0/8, ::1) or ``localhost``. Wildcards
     (``*``, ``0.0.0.0``), interface names and any other address are not.
+    (An abstract ``ipc://@name`` is local too, but has no permissions at
+    all: :func:`check_bind` refuses it unless asked for, see
+    :data:`ALLOW_ABSTRACT_ENV`.)
     """
     if endpoint.startswith(("ipc://", "inproc://")):
         return True
@@ -137,6 +201,16 @@ def is_local_endpoint(endpoint: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+#: set to 1 to allow binding an abstract ``ipc://@name`` socket (Linux), which
+#: has no file permissions: any local user can connect to it
+ALLOW_ABSTRACT_ENV = "FINGERMOUSE_ALLOW_ABSTRACT_IPC"
+
+
+def is_abstract_ipc(endpoint: str) -> bool:
+    """True for ``ipc://@name`` (a Linux abstract socket: no permissions)."""
+    return endpoint.startswith("ipc://@")
 
 
 def _check_endpoint(endpoint: str) -> None:
@@ -222,28 +296,131 @@ def apply_curve_client(
     sock.curve_secretkey = secret
 
 
-def check_bind(endpoint: str, curve: CurveServer | None) -> None:
-    """Refuse a non-local bind without CURVE keys (DESIGN.md)."""
+def check_bind(endpoint: str, curve: CurveServer | None, allow_abstract: bool | None = None) -> None:
+    """Refuse a non-local bind without CURVE keys (DESIGN.md), and an abstract
+    ``ipc://@name`` unless ``allow_abstract`` (default: the environment
+    variable :data:`ALLOW_ABSTRACT_ENV` set to 1) or CURVE keys are given."""
     _check_endpoint(endpoint)
     if not is_local_endpoint(endpoint) and curve is None:
         raise BusError(
             f"refusing to listen on non-local {endpoint}: give CURVE keys "
             "(--curve-secret SERVER.key_secret) or bind ipc:// or tcp://127.0.0.1"
         )
+    if allow_abstract is None:
+        allow_abstract = os.environ.get(ALLOW_ABSTRACT_ENV, "") == "1"
+    if is_abstract_ipc(endpoint) and curve is None and not allow_abstract:
+        raise BusError(
+            f"refusing to listen on {endpoint}: an abstract ipc socket has no permissions, "
+            "so any local user could connect; use an ipc path (the default) or set "
+            f"{ALLOW_ABSTRACT_ENV}=1 to allow it"
+        )
 
 
-def _bind(sock: zmq.Socket[Any], endpoint: str, curve: CurveServer | None) -> str:
-    check_bind(endpoint, curve)
+def _socket_in_use(path: str) -> bool:
+    """True when a process accepts connections on the unix socket ``path``."""
+    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    probe.settimeout(1.0)
+    try:
+        probe.connect(path)
+    except OSError as exc:
+        if exc.errno in (errno.ECONNREFUSED, errno.ENOENT):
+            return False
+        return True  # EACCES, a timeout, ...: somebody else's or busy; do not take it
+    finally:
+        probe.close()
+    return True
+
+
+def check_ipc_path(endpoint: str) -> None:
+    """Before binding ``ipc://PATH``: refuse when ``PATH`` exists and is not a
+    socket (libzmq would delete it: a user's file), and when another process
+    is listening on it (a second ``serve`` must not take over the first's
+    endpoint); a stale socket left by a killed process is fine (libzmq
+    replaces it)."""
+    if not endpoint.startswith("ipc://") or is_abstract_ipc(endpoint):
+        return
+    path = endpoint[len("ipc://") :]
+    if path == "*":
+        return
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise BusError(f"cannot bind {endpoint}: {exc.strerror or exc}") from None
+    if not stat.S_ISSOCK(st.st_mode):
+        raise BusError(
+            f"refusing to bind {endpoint}: {path} exists and is not a socket "
+            "(binding would delete it); choose another path"
+        )
+    # a socket this process (or a process just killed) is closing may take a
+    # moment to stop accepting: look again before calling it taken
+    in_use = _socket_in_use(path)
+    for _ in range(3):
+        if not in_use:
+            break
+        time.sleep(0.1)
+        in_use = _socket_in_use(path)
+    if in_use:
+        raise BusError(
+            f"cannot bind {endpoint}: another process is already listening there "
+            "(is another fingermouse serve running?)"
+        )
+
+
+#: mode of every ipc socket file, whatever the umask (owner read/write only)
+IPC_SOCKET_MODE = 0o600
+
+
+@contextlib.contextmanager
+def _umask(mask: int) -> Any:
+    old = os.umask(mask)
+    try:
+        yield
+    finally:
+        os.umask(old)
+
+
+def _bind(
+    sock: zmq.Socket[Any],
+    endpoint: str,
+    curve: CurveServer | None,
+    allow_abstract: bool | None = None,
+) -> str:
+    check_bind(endpoint, curve, allow_abstract)
     if curve is not None:
         apply_curve_server(sock, curve)
-    if endpoint.startswith("ipc://"):
-        Path(endpoint[len("ipc://") :]).parent.mkdir(parents=True, exist_ok=True)
+    ipc_path = endpoint.startswith("ipc://") and not is_abstract_ipc(endpoint)
+    if ipc_path:
+        Path(endpoint[len("ipc://") :]).parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        check_ipc_path(endpoint)
     try:
-        sock.bind(endpoint)
+        if ipc_path:
+            # libzmq creates the socket file with the process's umask: 0600 from
+            # the start (no moment where another user could connect), and chmod
+            # after in case the file system ignores the umask
+            with _umask(0o177):
+                sock.bind(endpoint)
+        else:
+            sock.bind(endpoint)
     except zmq.ZMQError as exc:
         raise BusError(f"cannot bind {endpoint}: {exc}") from None
     last = sock.last_endpoint
-    return last.decode() if isinstance(last, bytes) else str(last)
+    bound = last.decode() if isinstance(last, bytes) else str(last)
+    if ipc_path:
+        try:
+            os.chmod(bound[len("ipc://") :], IPC_SOCKET_MODE)
+        except OSError as exc:
+            sock.unbind(bound)
+            raise BusError(f"cannot restrict {bound} to this user: {exc}") from None
+    return bound
+
+
+def limit_inbound(sock: zmq.Socket[Any], max_bytes: int) -> None:
+    """ZMQ_MAXMSGSIZE: a peer that sends a message part larger than
+    ``max_bytes`` is disconnected by libzmq before anything is allocated for
+    the message."""
+    sock.setsockopt(zmq.MAXMSGSIZE, int(max_bytes))
 
 
 # ---------------------------------------------------------------------------
@@ -263,6 +440,7 @@ def make_frame_sender(
     sock = ctx.socket(zmq.XPUB if mode == "newest" else zmq.PUSH)
     sock.linger = 0
     sock.sndhwm = FRAME_SNDHWM if mode == "newest" else 1
+    limit_inbound(sock, MAX_SUBSCRIPTION_BYTES)  # XPUB: subscriptions; PUSH: nothing
     try:
         return sock, _bind(sock, endpoint, curve)
     except BaseException:
@@ -275,13 +453,16 @@ def make_frame_receiver(
     endpoint: str,
     mode: FrameMode,
     server_public_key: bytes | None = None,
+    max_bytes: int = MAX_FRAME_BYTES,
 ) -> zmq.Socket[Any]:
     """The worker's frame socket, connected: SUB (``newest``) or PULL
-    (``lossless``), RCVHWM 2 / 1."""
+    (``lossless``), RCVHWM 2 / 1, message parts of at most ``max_bytes``
+    (:data:`MAX_FRAME_BYTES`; a larger one disconnects the sender)."""
     _check_endpoint(endpoint)
     sock: zmq.Socket[Any] = ctx.socket(zmq.SUB if mode == "newest" else zmq.PULL)
     sock.linger = 0
     sock.rcvhwm = FRAME_RCVHWM if mode == "newest" else 1
+    limit_inbound(sock, max_bytes)
     if server_public_key is not None:
         apply_curve_client(sock, server_public_key)
     if mode == "newest":
@@ -307,6 +488,9 @@ def make_event_publisher(
     sock = ctx.socket(zmq.XPUB)
     sock.linger = 0
     sock.sndhwm = hwm
+    # a subscription is a topic of a few bytes; a huge one would be kept in the
+    # XPUB's trie (and copied again on unsubscribe) for as long as it lives
+    limit_inbound(sock, MAX_SUBSCRIPTION_BYTES)
     try:
         return sock, _bind(sock, endpoint, curve)
     except BaseException:
@@ -341,6 +525,7 @@ def make_event_subscriber(
     sock: zmq.Socket[Any] = ctx.socket(zmq.SUB)
     sock.linger = 0
     sock.rcvhwm = rcvhwm
+    limit_inbound(sock, MAX_EVENT_BYTES)
     sock.reconnect_ivl = RECONNECT_IVL_MS
     sock.reconnect_ivl_max = RECONNECT_IVL_MAX_MS
     if server_public_key is not None:
