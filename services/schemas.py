@@ -34,6 +34,7 @@ from typing import Annotated, Any, Literal, TypeAlias
 import pydantic_core
 from pydantic import BaseModel, ConfigDict, Field
 
+from fingermouse.events import BUTTON_KINDS, ButtonKind, CursorKind, ReleaseReason, TrackingKind
 
 __all__ = [
     "BUTTON_KINDS",
@@ -68,9 +69,6 @@ SCHEMA_VERSION: Literal[1] = 1
 
 #: Pixel dtypes a frame header may name, with their item sizes in bytes.
 DTYPES: dict[str, int] = {"uint8": 1, "uint16": 2, "float32": 4}
-
-#: Button event kinds (topic ``gesture``), as in ``fingermouse.events``.
-BUTTON_KINDS = ("down", "up", "click", "double_click", "drag_start", "drag_end")
 
 #: longest JSON text a decoder accepts (headers and events are a few hundred
 #: bytes; an error message is cut at 2,000 characters)
@@ -247,7 +245,7 @@ class CursorEvent(_FrameEvent):
     """The pointer moved to ``(x, y)`` screen px."""
 
     type: Literal["cursor"] = "cursor"
-    kind: Literal["cursor"] = "cursor"
+    kind: CursorKind = "cursor"
     x: Coord
     y: Coord
 
@@ -256,12 +254,12 @@ class GestureEvent(_FrameEvent):
     """A button event of the gesture layer (docs/gestures.md)."""
 
     type: Literal["gesture"] = "gesture"
-    kind: Literal["down", "up", "click", "double_click", "drag_start", "drag_end"]
+    kind: ButtonKind
     x: Coord
     y: Coord
     button: Literal["left"] = "left"
     #: for ``up`` / ``drag_end``: ``release`` or ``lost``
-    reason: Literal["release", "lost"] | None = None
+    reason: ReleaseReason | None = None
     duration_s: NonNegFinite | None = None
     interval_s: NonNegFinite | None = None
 
@@ -270,7 +268,7 @@ class TrackingEvent(_FrameEvent):
     """The finger was ``lost`` or ``found`` again."""
 
     type: Literal["tracking"] = "tracking"
-    kind: Literal["lost", "found"]
+    kind: TrackingKind
     x: Coord
     y: Coord
     confidence: Annotated[float, Field(ge=0.0, le=1.0)]
@@ -464,3 +462,311 @@ def decode_event(topic: bytes | str, data: bytes | bytearray | memoryview | str)
         raise SchemaError(f"unknown event topic {name!r} (expected one of {EVENT_TOPICS})")
     event: BusEvent = _parse(model, data, f"{name} event")
     return event
+
+
+# ---------------------------------------------------------------------------
+# walker service (issue 16; docs/protocol.md section 9, docs/walker_service.md)
+#
+# Jobs socket (the service binds ROUTER, clients connect REQ):
+#     request [b"submit", WalkerSubmit JSON] or [b"jobs", WalkerJobsQuery JSON]
+#     reply   [b"reply",  WalkerReply JSON]
+# Events socket (the service binds XPUB, subscribers connect SUB):
+#     [topic, JSON] with topic one of WALKER_EVENT_TOPICS ("walker.accepted",
+#     "walker.started", "walker.progress", "walker.result", "walker.failed",
+#     "walker.status"); the JSON object's ``type`` equals the topic.
+# Self-contained: its bounds are its own, decoding goes through _parse.
+# ---------------------------------------------------------------------------
+
+#: most jobs in one submit request or one reply
+WALKER_MAX_JOBS = 1000
+#: longest path (video, output directory), characters
+WALKER_MAX_PATH = 4096
+
+_WCount = Annotated[int, Field(ge=0, le=1 << 53)]
+_WAttempt = Annotated[int, Field(ge=0, le=1 << 20)]
+_WUnixTime = Annotated[float, Field(ge=0.0, le=1e10, allow_inf_nan=False)]
+_WSeconds = Annotated[float, Field(ge=0.0, le=1e9, allow_inf_nan=False)]
+_WPath = Annotated[str, Field(min_length=1, max_length=WALKER_MAX_PATH)]
+_WText = Annotated[str, Field(max_length=4000)]
+_WName = Annotated[str, Field(min_length=1, max_length=200)]
+#: a job id: 16 lowercase hex digits
+WalkerJobId = Annotated[str, Field(pattern=r"^[0-9a-f]{16}$")]
+#: a job's content key: sha256 (hex) of the video bytes and the settings
+WalkerKey = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+
+#: ``accepted``: journaled, not started (or started and to be rerun);
+#: ``running``: a worker has started it; ``done``; ``failed``
+WalkerJobState = Literal["accepted", "running", "done", "failed"]
+WALKER_JOB_STATES: tuple[str, ...] = ("accepted", "running", "done", "failed")
+#: why a job failed: ``unreadable`` (missing, unreadable or undecodable
+#: video), ``capture`` (the capture refused the video: no walker, too short),
+#: ``worker`` (Dask gave up: workers kept dying on it), ``internal``
+WalkerFailureCode = Literal["unreadable", "capture", "worker", "internal"]
+
+
+class _WalkerPart(BaseModel):
+    """A nested object (no ``schema_version`` of its own)."""
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+
+
+class CaptureSettings(_WalkerPart):
+    """The ``walker.capture.capture`` keyword arguments a job may set.
+
+    Part of the job's content key: the same video with the same settings is
+    the same job.
+    """
+
+    fps: Annotated[float, Field(gt=0.0, le=1e4, allow_inf_nan=False)] | None = None
+    model: Annotated[str, Field(min_length=1, max_length=64)] = "auto"
+    #: walker.capture.DEFAULT_MAX_HEIGHT (checked by a test)
+    max_height: Annotated[int, Field(ge=16, le=1 << 15)] | None = 360
+    max_frames: Annotated[int, Field(ge=1, le=1 << 31)] | None = None
+    direction: Literal[1, -1] | None = None
+    resynth: bool = True
+    overlay: bool = True
+
+
+class WalkerJobSpec(_WalkerPart):
+    """One job of a submit request."""
+
+    #: the video, an absolute path valid on the service and on the workers
+    video: _WPath
+    #: directory under which the result directory is made (default: the
+    #: service's results directory)
+    out: _WPath | None = None
+    settings: CaptureSettings = CaptureSettings()
+
+
+class WalkerSubmit(_Message):
+    """Queue capture jobs (jobs socket, topic ``submit``)."""
+
+    type: Literal["submit"] = "submit"
+    jobs: list[WalkerJobSpec] = Field(min_length=1, max_length=WALKER_MAX_JOBS)
+
+
+class WalkerJobsQuery(_Message):
+    """Ask for jobs (jobs socket, topic ``jobs``): the given ids, or the
+    ``limit`` most recent."""
+
+    type: Literal["jobs"] = "jobs"
+    ids: list[WalkerJobId] | None = Field(default=None, max_length=WALKER_MAX_JOBS)
+    limit: Annotated[int, Field(ge=1, le=WALKER_MAX_JOBS)] = 100
+
+
+class WalkerJobInfo(_WalkerPart):
+    """A job as the journal holds it."""
+
+    job_id: WalkerJobId
+    state: WalkerJobState
+    video: _WPath
+    #: the result directory (final location; complete only when ``done``)
+    out: _WPath
+    key: WalkerKey
+    created: _WUnixTime
+    updated: _WUnixTime
+    #: times a worker started it
+    attempts: _WAttempt = 0
+    #: ``done`` from the stored result of an earlier job with the same key
+    cached: bool = False
+    code: WalkerFailureCode | None = None
+    error: _WText | None = None
+    #: for a submit reply: the job already existed (same key, not failed)
+    existing: bool = False
+
+
+class WalkerReply(_Message):
+    """The service's reply to a ``submit`` or ``jobs`` request."""
+
+    type: Literal["reply"] = "reply"
+    ok: bool = True
+    #: when not ``ok``: why the request was refused (nothing was accepted)
+    error: _WText | None = None
+    jobs: list[WalkerJobInfo] = Field(default_factory=list, max_length=WALKER_MAX_JOBS)
+    #: jobs in the journal per state
+    counts: dict[WalkerJobState, _WCount] = Field(default_factory=dict)
+
+
+class _WalkerJobEvent(_Message):
+    job_id: WalkerJobId
+    #: per job, from 1, +1 for each event of that job (journaled, so it keeps
+    #: counting across restarts of the service)
+    seq: Annotated[int, Field(ge=1, le=1 << 53)]
+    #: when it was published, Unix s
+    time: _WUnixTime
+
+
+class WalkerAccepted(_WalkerJobEvent):
+    """A job is in the journal."""
+
+    type: Literal["walker.accepted"] = "walker.accepted"
+    video: _WPath
+    out: _WPath
+    key: WalkerKey
+
+
+class WalkerStarted(_WalkerJobEvent):
+    """A worker started an attempt of the job."""
+
+    type: Literal["walker.started"] = "walker.started"
+    attempt: Annotated[int, Field(ge=1, le=1 << 20)]
+    #: the Dask worker's address, and the process id on its host
+    worker: _WName
+    host: _WName
+    pid: Annotated[int, Field(ge=0, le=1 << 31)]
+
+
+class WalkerProgress(_WalkerJobEvent):
+    """Progress of the running attempt: a stage of walker.capture.STAGES."""
+
+    type: Literal["walker.progress"] = "walker.progress"
+    attempt: Annotated[int, Field(ge=1, le=1 << 20)]
+    stage: Annotated[str, Field(min_length=1, max_length=64)]
+    #: 0-based index of ``stage`` in the stages, and their number
+    stage_index: Annotated[int, Field(ge=0, le=1000)]
+    stages: Annotated[int, Field(ge=1, le=1000)]
+    frames_done: _WCount
+    frames_total: _WCount
+    #: whole capture done, 0..1 (each stage one equal share)
+    fraction: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+    #: since the attempt started, s; estimated time left (None before any share is done)
+    elapsed_s: _WSeconds
+    eta_s: _WSeconds | None = None
+
+
+class WalkerResult(_WalkerJobEvent):
+    """The job is done: its result directory is complete."""
+
+    type: Literal["walker.result"] = "walker.result"
+    out: _WPath
+    #: ``out``/meta.json
+    meta: _WPath
+    cached: bool = False
+    attempts: _WAttempt = 0
+    frames: _WCount
+    fps: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)]
+    period_frames: Annotated[float, Field(ge=0.0, le=1e9, allow_inf_nan=False)]
+    phase: Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+    #: wall time of the successful attempt (None for a cached result), s
+    seconds: _WSeconds | None = None
+
+
+class WalkerFailed(_WalkerJobEvent):
+    """The job failed; the service goes on with the others."""
+
+    type: Literal["walker.failed"] = "walker.failed"
+    code: WalkerFailureCode
+    error: _WText
+    attempts: _WAttempt = 0
+
+
+class WalkerStatus(_Message):
+    """Heartbeat of the walker service, every ``interval_s`` and at the end."""
+
+    type: Literal["walker.status"] = "walker.status"
+    state: Literal["running", "ended"]
+    time: _WUnixTime
+    uptime_s: _WSeconds
+    interval_s: _WSeconds
+    #: the Dask scheduler's address and its number of workers
+    scheduler: _WText
+    workers: _WCount
+    #: jobs in the journal per state, and jobs handed to Dask now
+    accepted: _WCount
+    running: _WCount
+    done: _WCount
+    failed: _WCount
+    in_flight: _WCount
+
+
+WalkerEvent: TypeAlias = (
+    WalkerAccepted | WalkerStarted | WalkerProgress | WalkerResult | WalkerFailed | WalkerStatus
+)
+
+#: topic -> model of the walker service's events socket
+WALKER_EVENT_MODELS: dict[str, type[_Message]] = {
+    "walker.accepted": WalkerAccepted,
+    "walker.started": WalkerStarted,
+    "walker.progress": WalkerProgress,
+    "walker.result": WalkerResult,
+    "walker.failed": WalkerFailed,
+    "walker.status": WalkerStatus,
+}
+#: every topic of the walker events socket
+WALKER_EVENT_TOPICS: tuple[str, ...] = tuple(WALKER_EVENT_MODELS)
+#: topic -> model of the jobs socket's requests
+WALKER_REQUEST_MODELS: dict[str, type[_Message]] = {
+    "submit": WalkerSubmit,
+    "jobs": WalkerJobsQuery,
+}
+
+
+def _walker_topic(topic: bytes | str) -> str:
+    if isinstance(topic, bytes | bytearray | memoryview):
+        raw = bytes(topic)
+        if len(raw) > 64:
+            raise SchemaError(f"topic of {len(raw)} bytes is too long")
+        return raw.decode("ascii", "replace")
+    if isinstance(topic, str) and len(topic) <= 64:
+        return topic
+    raise SchemaError("topic must be bytes or str of at most 64 characters")
+
+
+def decode_walker_event(
+    topic: bytes | str, data: bytes | bytearray | memoryview | str
+) -> WalkerEvent:
+    """Parse one walker events message ``[topic, JSON]``; :class:`SchemaError`
+    on any failure (unknown topic included)."""
+    name = _walker_topic(topic)
+    model = WALKER_EVENT_MODELS.get(name)
+    if model is None:
+        raise SchemaError(f"unknown walker topic {name!r} (expected one of {WALKER_EVENT_TOPICS})")
+    event: WalkerEvent = _parse(model, data, f"{name} event")
+    return event
+
+
+def decode_walker_request(
+    topic: bytes | str, data: bytes | bytearray | memoryview | str
+) -> WalkerSubmit | WalkerJobsQuery:
+    """Parse one jobs-socket request; :class:`SchemaError` on any failure."""
+    name = _walker_topic(topic)
+    model = WALKER_REQUEST_MODELS.get(name)
+    if model is None:
+        known = tuple(WALKER_REQUEST_MODELS)
+        raise SchemaError(f"unknown request {name!r} (expected one of {known})")
+    request: WalkerSubmit | WalkerJobsQuery = _parse(model, data, f"{name} request")
+    return request
+
+
+def decode_walker_reply(data: bytes | bytearray | memoryview | str) -> WalkerReply:
+    """Parse the service's reply; :class:`SchemaError` on any failure."""
+    reply: WalkerReply = _parse(WalkerReply, data, "reply")
+    return reply
+
+
+__all__ += [
+    "CaptureSettings",
+    "WALKER_EVENT_MODELS",
+    "WALKER_EVENT_TOPICS",
+    "WALKER_JOB_STATES",
+    "WALKER_MAX_JOBS",
+    "WALKER_REQUEST_MODELS",
+    "WalkerAccepted",
+    "WalkerEvent",
+    "WalkerFailed",
+    "WalkerJobInfo",
+    "WalkerJobSpec",
+    "WalkerJobsQuery",
+    "WalkerProgress",
+    "WalkerReply",
+    "WalkerResult",
+    "WalkerStarted",
+    "WalkerStatus",
+    "WalkerSubmit",
+    "decode_walker_event",
+    "decode_walker_reply",
+    "decode_walker_request",
+]
+# ---------------------------------------------------------------------------
+# end of the walker service section
+# ---------------------------------------------------------------------------
