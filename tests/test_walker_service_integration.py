@@ -286,9 +286,9 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     ][0]
     os.kill(started.pid, signal.SIGKILL)
     events.wait_for(
-        lambda e: isinstance(e, schemas.WalkerStarted)
-        and e.job_id == victim.job_id
-        and e.attempt == 2,
+        lambda e: (
+            isinstance(e, schemas.WalkerStarted) and e.job_id == victim.job_id and e.attempt == 2
+        ),
         120,
         "Dask to run the killed worker's job again",
     )
@@ -297,9 +297,8 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     events.wait_for(
         lambda e: isinstance(e, schemas.WalkerResult), 120, "a first result before the kill"
     )
-    ended = {
-        e.job_id for e in events.poll() if isinstance(e, schemas.WalkerResult | schemas.WalkerFailed)
-    }
+    terminal = (schemas.WalkerResult, schemas.WalkerFailed)
+    ended = {e.job_id for e in events.poll() if isinstance(e, terminal)}
     pending_at_kill = [j for j in ids if j not in ended]
     assert len(pending_at_kill) >= 2, "the jobs ended too early to test a restart"
     workers = _children(service.pid)

@@ -1,0 +1,160 @@
+"""Throughput of the walker service: jobs per minute with 1 and 2 Dask workers.
+
+``python -m services.walker_bench [--jobs 8] [--workers 1 2] [--frames 40] [--size 160x120]``
+
+Renders ``--jobs`` short walking clips (``walker synth``, static camera, one
+seed each, so no two share a content key), then for each worker count starts
+the real service (``python -m services.walker_service --workers W``, a fresh
+state directory, so nothing is a stored result), waits until its workers are
+up, submits every clip at once through the jobs socket and times from the
+submission to the last ``walker.result`` on the events socket. Prints one
+line per worker count and the speed-up of the last over the first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import zmq
+
+from services import bus, schemas
+from services.walker_client import submit
+
+SETTINGS = schemas.CaptureSettings(model="cgm23", resynth=False, overlay=False)
+
+
+def make_clips(outdir: Path, n: int, frames: int, size: str) -> list[Path]:
+    """``n`` static-camera walking clips, seeds 1..n."""
+    from walker.cli import main as walker_main
+
+    clips = []
+    for seed in range(1, n + 1):
+        d = outdir / f"seed{seed}"
+        args = ["synth", str(d), "--scene", "static_cam", "--frames", str(frames)]
+        if walker_main([*args, "--size", size, "--seed", str(seed)]) != 0:
+            raise RuntimeError("walker synth failed")
+        clip = outdir / f"walk{seed}.mp4"
+        (d / "static_cam.mp4").rename(clip)
+        clips.append(clip)
+    return clips
+
+
+def run_once(clips: list[Path], workers: int, tmp: Path, timeout_s: float) -> dict[str, Any]:
+    """Start a service with ``workers`` workers and time all ``clips`` through it."""
+    run = tmp / f"w{workers}"
+    runtime = run / "rt"
+    runtime.mkdir(parents=True, mode=0o700)
+    jobs_ep, events_ep = f"ipc://{runtime}/jobs", f"ipc://{runtime}/events"
+    cmd = [sys.executable, "-m", "services.walker_service", "--workers", str(workers)]
+    cmd += ["--state-dir", str(run / "state"), "--jobs", jobs_ep, "--events", events_ep]
+    cmd += ["--heartbeat", "0.25"]
+    with open(run / "service.log", "w") as log:
+        service = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    ctx: zmq.Context[Any] = zmq.Context()
+    sub = bus.make_event_subscriber(ctx, events_ep, ["walker."], rcvhwm=100_000)
+    try:
+        deadline = time.monotonic() + 120
+        while True:  # the service is up when its heartbeat counts all workers
+            if time.monotonic() > deadline or service.poll() is not None:
+                raise RuntimeError(f"the service did not start (see {run / 'service.log'})")
+            if sub.poll(200):
+                topic, data = sub.recv_multipart()
+                event = schemas.decode_walker_event(topic, data)
+                if isinstance(event, schemas.WalkerStatus) and event.workers >= workers:
+                    break
+        specs = [
+            schemas.WalkerJobSpec(video=str(c), out=str(run / "res"), settings=SETTINGS)
+            for c in clips
+        ]
+        t0 = time.monotonic()
+        infos = submit(ctx, jobs_ep, specs, timeout_s=30)
+        ids = {i.job_id for i in infos}
+        ended: dict[str, schemas.WalkerEvent] = {}
+        while len(ended) < len(ids):
+            if time.monotonic() - t0 > timeout_s:
+                raise RuntimeError(f"timed out with {len(ended)} of {len(ids)} jobs done")
+            if not sub.poll(500):
+                continue
+            topic, data = sub.recv_multipart()
+            event = schemas.decode_walker_event(topic, data)
+            job_id = getattr(event, "job_id", None)
+            if job_id in ids and isinstance(event, schemas.WalkerResult | schemas.WalkerFailed):
+                ended[job_id] = event
+        seconds = time.monotonic() - t0
+    finally:
+        sub.close()
+        ctx.destroy(linger=0)
+        service.send_signal(signal.SIGTERM)
+        try:
+            service.wait(60)
+        except subprocess.TimeoutExpired:
+            service.kill()
+            service.wait()
+    failed = [e for e in ended.values() if isinstance(e, schemas.WalkerFailed)]
+    cpu = 0.0
+    for e in ended.values():
+        if isinstance(e, schemas.WalkerResult):
+            meta = json.loads(Path(e.meta).read_text())
+            cpu += float(meta.get("timings_s", {}).get("cpu", 0.0))
+    return {
+        "workers": workers,
+        "jobs": len(ids),
+        "failed": len(failed),
+        "seconds": seconds,
+        "jobs_per_minute": 60.0 * len(ids) / seconds,
+        "capture_cpu_s": cpu,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.walker_bench", description=__doc__)
+    parser.add_argument("--jobs", type=int, default=8, help="clips per run (default 8)")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts")
+    parser.add_argument("--frames", type=int, default=40, help="frames per clip (default 40)")
+    parser.add_argument("--size", default="160x120", help="clip size WxH (default 160x120)")
+    parser.add_argument("--timeout", type=float, default=900.0, help="per run, s")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = parser.parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix="wkb-"))
+    try:
+        clips = make_clips(tmp / "clips", args.jobs, args.frames, args.size)
+        print(
+            f"walker service throughput: {args.jobs} jobs of {args.frames} frames "
+            f"{args.size}, {os.cpu_count()} cores, load average "
+            f"{os.getloadavg()[0]:.1f} at the start"
+        )
+        results = []
+        for w in args.workers:
+            r = run_once(clips, w, tmp, args.timeout)
+            results.append(r)
+            print(
+                f"  {w} worker{'s' if w > 1 else ' '}: {r['jobs']} jobs in {r['seconds']:.1f} s = "
+                f"{r['jobs_per_minute']:.1f} jobs/min ({r['failed']} failed, capture CPU "
+                f"{r['capture_cpu_s'] / max(r['jobs'], 1):.2f} s/job)",
+                flush=True,
+            )
+        if len(results) > 1:
+            speedup = results[-1]["jobs_per_minute"] / results[0]["jobs_per_minute"]
+            print(
+                f"  speed-up {results[-1]['workers']} vs {results[0]['workers']} workers: "
+                f"{speedup:.2f}x (load average {os.getloadavg()[0]:.1f} at the end)"
+            )
+        if args.json is not None:
+            args.json.write_text(json.dumps(results, indent=1) + "\n")
+        return 0 if all(r["failed"] == 0 for r in results) else 1
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
