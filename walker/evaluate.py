@@ -35,6 +35,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from walker._args import frame_size
 from walker.body import ANGLE_NAMES
 from walker.capture import CaptureResult, capture
 from walker.synth import STANDARD_WALKER_SCENES, WalkerSceneSpec, write_scene
@@ -199,14 +200,7 @@ def format_table(scores: Sequence[SceneScore]) -> str:
 # --------------------------------------------------------------------------- CLI
 
 
-def _parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 320x240, got {text!r}") from exc
-    if w < 64 or h < 48:
-        raise argparse.ArgumentTypeError("size must be at least 64x48")
-    return w, h
+_parse_size = frame_size(64, 48)
 
 
 def add_cli_arguments(parser: argparse.ArgumentParser) -> None:

@@ -23,13 +23,13 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import TextIO
+from typing import Any, TextIO
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from walker.body import BodyShape, Pose
+from walker.body import ANGLE_NAMES, BodyShape, Pose
 from walker.render import render_edges
 
 __all__ = [
@@ -45,19 +45,9 @@ __all__ = [
     "ProgressBar",
 ]
 
-#: Panels of the angle plot: one row per joint, near side left, far side right.
-DEFAULT_PANELS: tuple[str, ...] = (
-    "hip_near",
-    "hip_far",
-    "knee_near",
-    "knee_far",
-    "ankle_near",
-    "ankle_far",
-    "shoulder_near",
-    "shoulder_far",
-    "elbow_near",
-    "elbow_far",
-)
+#: Panels of the angle plot: one row per joint, near side left, far side right (the
+#: joint angles of :data:`walker.body.ANGLE_NAMES`, whose order is that already).
+DEFAULT_PANELS: tuple[str, ...] = tuple(n for n in ANGLE_NAMES if n not in ("torso", "head"))
 
 #: Curve colours (BGR).
 TRACKED_COLOUR = (160, 80, 20)  # blue, solid
@@ -373,17 +363,7 @@ def plot_angles(
                 _polyline(sub, pts, colour, thick)
         area[:] = sub
 
-    # legend
-    ly = height - legend_h // 2
-    lx = width / 2 - 260 * k
-    for _, colour, label, style, thick in present:
-        seg = np.array([[lx, ly], [lx + 40 * k, ly]])
-        if style == "dashed":
-            draw_dashed_polyline(img, seg, colour, thick)
-        else:
-            _polyline(img, seg, colour, thick)
-        _text(img, f"{label} ({style})", (lx + 48 * k, ly), font, anchor="middle-left")
-        lx += 190 * k
+    _draw_legend(img, present, height - legend_h // 2, k, font)
     out = AnglePlot(img, panels, (x_lo, x_hi), y_ranges)
     if path is not None:
         p = Path(path)
@@ -392,6 +372,21 @@ def plot_angles(
             raise OSError(f"cannot write {p}")
         out.path = p
     return out
+
+
+def _draw_legend(
+    img: NDArray[np.uint8], present: Sequence[tuple[Any, ...]], ly: int, k: float, font: float
+) -> None:
+    """The legend of :func:`plot_angles`: one sample line and label per series, centred."""
+    lx = img.shape[1] / 2 - 260 * k
+    for _, colour, label, style, thick in present:
+        seg = np.array([[lx, ly], [lx + 40 * k, ly]])
+        if style == "dashed":
+            draw_dashed_polyline(img, seg, colour, thick)
+        else:
+            _polyline(img, seg, colour, thick)
+        _text(img, f"{label} ({style})", (lx + 48 * k, ly), font, anchor="middle-left")
+        lx += 190 * k
 
 
 # --------------------------------------------------------------------------- overlays

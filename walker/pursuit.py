@@ -38,6 +38,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -810,19 +811,8 @@ def track_head_torso(
         raise ValueError("no frames")
     if detections is not None and len(detections) != n:
         raise ValueError(f"{len(detections)} detections for {n} frames")
-    if appearance == "auto":
-        appearance = "gray" if detections is None else "silhouette"
-    if appearance not in ("gray", "silhouette"):
-        raise ValueError(f"unknown appearance {appearance!r}")
-    grays = [to_gray(np.asarray(f)) for f in frames]
+    grays = _pursuit_images(frames, detections, appearance)
     shape = grays[0].shape
-    for i, g in enumerate(grays):
-        if g.shape != shape:
-            raise ValueError(f"frames[{i}] has shape {g.shape}, expected {shape}")
-    if appearance == "silhouette":
-        if detections is None:
-            raise ValueError('appearance="silhouette" needs detections')
-        grays = silhouette_images(detections, shape)
     hs = None
     if homographies is not None:
         hs = np.asarray(homographies, dtype=float)
@@ -832,6 +822,49 @@ def track_head_torso(
         template_index = 0 if detections is None else _pick_template_frame(detections, shape)
     if not 0 <= template_index < n:
         raise IndexError(f"template_index {template_index} out of range")
+    b, c, template_mask, ref_bbox = _template_setup(
+        detections, template_index, box, template_mask, centre, shape
+    )
+    loop = _PursuitLoop(
+        base=_Template(grays[template_index], b, c, template_mask, levels),
+        grays=grays,
+        detections=detections,
+        homographies=hs,
+        template_index=template_index,
+        box=b,
+        centre=c,
+        ref_bbox=ref_bbox,
+        reg=dict(
+            max_iter=max_iter, prior_sigma=(zoom_sigma, float(np.radians(rotation_sigma_deg)))
+        ),
+        min_ncc=min_ncc,
+        update_template=update_template,
+        drift_tolerance=drift_tolerance,
+    )
+    params, mats, ncc, status = loop.run()
+    torso = params[:, :2] + np.asarray(c)
+    return Pursuit(
+        params=params,
+        torso=torso,
+        ncc=ncc,
+        status=status,
+        box=b,
+        centre=c,
+        template_index=template_index,
+        matrices=mats,
+    )
+
+
+def _template_setup(
+    detections: Sequence[Detection | None] | None,
+    template_index: int,
+    box: Sequence[int] | None,
+    template_mask: np.ndarray | None,
+    centre: Sequence[float] | None,
+    shape: tuple[int, ...],
+) -> tuple[tuple[int, int, int, int], tuple[float, float], np.ndarray | None, Any]:
+    """Template box, torso point, mask and walker box (for detection fallbacks) of
+    :func:`track_head_torso`, from its arguments or the template frame's detection."""
     det0 = detections[template_index] if detections is not None else None
     if template_mask is None and det0 is not None:
         template_mask = trunk_mask(det0.mask, det0.bbox[3])
@@ -848,78 +881,116 @@ def track_head_torso(
         ref_bbox = det0.bbox
     else:
         ref_bbox = (b[0], b[1], b[2], max(1, round(b[3] / HEAD_TORSO_FRACTION)))
+    return b, c, template_mask, ref_bbox
 
-    base = _Template(grays[template_index], b, c, template_mask, levels)
-    reg = dict(max_iter=max_iter, prior_sigma=(zoom_sigma, float(np.radians(rotation_sigma_deg))))
-    params = np.zeros((n, 4))
-    mats = np.zeros((n, 3, 3))
-    ncc = np.zeros(n)
-    status = [""] * n
-    params[template_index] = (0.0, 0.0, 0.0, 1.0)
-    mats[template_index] = np.eye(3)
-    ncc[template_index] = 1.0
-    status[template_index] = "template"
 
-    def good(fit: SimilarityFit) -> bool:
-        return fit.ncc >= min_ncc and fit.coverage >= 0.5 and 0.5 < fit.params[3] < 2.0
+def _pursuit_images(
+    frames: Sequence[np.ndarray] | np.ndarray,
+    detections: Sequence[Detection | None] | None,
+    appearance: str,
+) -> list[np.ndarray]:
+    """The images :func:`track_head_torso` registers: grey frames or silhouettes."""
+    if appearance == "auto":
+        appearance = "gray" if detections is None else "silhouette"
+    if appearance not in ("gray", "silhouette"):
+        raise ValueError(f"unknown appearance {appearance!r}")
+    grays = [to_gray(np.asarray(f)) for f in frames]
+    shape = grays[0].shape
+    for i, g in enumerate(grays):
+        if g.shape != shape:
+            raise ValueError(f"frames[{i}] has shape {g.shape}, expected {shape}")
+    if appearance == "silhouette":
+        if detections is None:
+            raise ValueError('appearance="silhouette" needs detections')
+        grays = silhouette_images(detections, shape)
+    return grays
 
-    def prior_for(i: int) -> np.ndarray:
+
+@dataclass
+class _PursuitLoop:
+    """The frame-by-frame registration of :func:`track_head_torso` (see its Notes)."""
+
+    base: _Template
+    grays: list[np.ndarray]
+    detections: Sequence[Detection | None] | None
+    homographies: np.ndarray | None
+    template_index: int
+    box: tuple[int, int, int, int]
+    centre: tuple[float, float]
+    ref_bbox: Any
+    reg: dict[str, Any]
+    min_ncc: float
+    update_template: bool
+    drift_tolerance: float
+
+    def good(self, fit: SimilarityFit) -> bool:
+        return fit.ncc >= self.min_ncc and fit.coverage >= 0.5 and 0.5 < fit.params[3] < 2.0
+
+    def prior_for(self, i: int) -> np.ndarray:
         """Similarity centred on the camera's zoom and roll from the template frame to ``i``."""
+        hs = self.homographies
         if hs is None:
             return np.eye(3)
-        cam = np.linalg.inv(hs[i]) @ hs[template_index]
+        cam = np.linalg.inv(hs[i]) @ hs[self.template_index]
         cam = cam / cam[2, 2]
-        return similarity_matrix((0.0, 0.0, *similarity_params(cam, c)[2:]), c)
+        return similarity_matrix((0.0, 0.0, *similarity_params(cam, self.centre)[2:]), self.centre)
 
-    for order in (range(template_index + 1, n), range(template_index - 1, -1, -1)):
-        prev_tmpl = base
-        hist = [params[template_index]]
-        for i in order:
-            prior = prior_for(i)
-            # constant-velocity prediction (damped) of the pose
-            pred = hist[-1].copy()
-            if len(hist) >= 2:
-                pred[:2] += 0.8 * (hist[-1][:2] - hist[-2][:2])
-            m_pred = similarity_matrix(pred, c)
-            if update_template and prev_tmpl is not base:
-                rel = _register_in_roi(prev_tmpl, grays[i], m_pred, prior=prior, **reg)
-                start = rel.matrix if good(rel) else m_pred
-            else:
-                rel, start = None, m_pred
-            fit = _register_in_roi(base, grays[i], start, prior=prior, **reg)
-            st = "tracked"
-            if rel is not None and good(rel):
-                drift = _corner_distance(fit.matrix, rel.matrix, b)
-                if not good(fit) or drift > drift_tolerance:
-                    fit, st = rel, "relative"
-            if not good(fit):
-                det = detections[i] if detections is not None else None
-                if det is not None:
-                    m_det = similarity_matrix(_from_detection(det, ref_bbox, c, pred[2]), c)
-                    fit = _register_in_roi(base, grays[i], m_det, prior=prior, **reg)
-                    st = "reinit"
-                    if not good(fit):
-                        p_det = similarity_params(m_det, c)
-                        fit = SimilarityFit(p_det, m_det, fit.ncc, fit.iterations, fit.coverage)
-                        st = "detection"
-                else:
-                    fit = SimilarityFit(pred, m_pred, fit.ncc, fit.iterations, fit.coverage)
-                    st = "predicted"
-            params[i] = fit.params
-            mats[i] = fit.matrix
-            ncc[i] = fit.ncc
-            status[i] = st
-            hist.append(fit.params)
-            if update_template and st in ("tracked", "relative", "reinit"):
-                prev_tmpl = base.recut(grays[i], fit.matrix)
-    torso = params[:, :2] + np.asarray(c)
-    return Pursuit(
-        params=params,
-        torso=torso,
-        ncc=ncc,
-        status=status,
-        box=b,
-        centre=c,
-        template_index=template_index,
-        matrices=mats,
-    )
+    def run(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+        """Params, matrices, NCC and status of every frame: forward from the template
+        frame, then backward."""
+        n, t0 = len(self.grays), self.template_index
+        params = np.zeros((n, 4))
+        mats = np.zeros((n, 3, 3))
+        ncc = np.zeros(n)
+        status = [""] * n
+        params[t0] = (0.0, 0.0, 0.0, 1.0)
+        mats[t0] = np.eye(3)
+        ncc[t0] = 1.0
+        status[t0] = "template"
+        for order in (range(t0 + 1, n), range(t0 - 1, -1, -1)):
+            prev_tmpl = self.base
+            hist = [params[t0]]
+            for i in order:
+                # constant-velocity prediction (damped) of the pose
+                pred = hist[-1].copy()
+                if len(hist) >= 2:
+                    pred[:2] += 0.8 * (hist[-1][:2] - hist[-2][:2])
+                fit, st = self.fit_frame(i, pred, prev_tmpl)
+                params[i] = fit.params
+                mats[i] = fit.matrix
+                ncc[i] = fit.ncc
+                status[i] = st
+                hist.append(fit.params)
+                if self.update_template and st in ("tracked", "relative", "reinit"):
+                    prev_tmpl = self.base.recut(self.grays[i], fit.matrix)
+        return params, mats, ncc, status
+
+    def fit_frame(
+        self, i: int, pred: np.ndarray, prev_tmpl: _Template
+    ) -> tuple[SimilarityFit, str]:
+        """Frame ``i`` registered from the prediction ``pred``, and its status."""
+        base, c, reg, good = self.base, self.centre, self.reg, self.good
+        prior = self.prior_for(i)
+        m_pred = similarity_matrix(pred, c)
+        if self.update_template and prev_tmpl is not base:
+            rel = _register_in_roi(prev_tmpl, self.grays[i], m_pred, prior=prior, **reg)
+            start = rel.matrix if good(rel) else m_pred
+        else:
+            rel, start = None, m_pred
+        fit = _register_in_roi(base, self.grays[i], start, prior=prior, **reg)
+        st = "tracked"
+        if rel is not None and good(rel):
+            drift = _corner_distance(fit.matrix, rel.matrix, self.box)
+            if not good(fit) or drift > self.drift_tolerance:
+                fit, st = rel, "relative"
+        if good(fit):
+            return fit, st
+        det = self.detections[i] if self.detections is not None else None
+        if det is None:
+            return SimilarityFit(pred, m_pred, fit.ncc, fit.iterations, fit.coverage), "predicted"
+        m_det = similarity_matrix(_from_detection(det, self.ref_bbox, c, pred[2]), c)
+        fit = _register_in_roi(base, self.grays[i], m_det, prior=prior, **reg)
+        if good(fit):
+            return fit, "reinit"
+        p_det = similarity_params(m_det, c)
+        return SimilarityFit(p_det, m_det, fit.ncc, fit.iterations, fit.coverage), "detection"

@@ -46,6 +46,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from walker._args import frame_size
 from walker.body import (
     ANGLE_NAMES,
     PART_NAMES,
@@ -673,14 +674,7 @@ def write_scene(spec: WalkerSceneSpec, outdir: str | Path) -> Path:
 # --------------------------------------------------------------------------- CLI
 
 
-def _parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"size must be WxH, e.g. 320x240, got {text!r}") from exc
-    if w < 16 or h < 16:
-        raise argparse.ArgumentTypeError("size must be at least 16x16")
-    return w, h
+_parse_size = frame_size(16, 16)
 
 
 def add_cli_arguments(parser: argparse.ArgumentParser) -> None:

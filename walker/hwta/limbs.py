@@ -16,7 +16,6 @@ from numpy.typing import ArrayLike, NDArray
 from walker import _kernels
 from walker.body import (
     ANGLE_NAMES,
-    DRAW_ORDER,
     PART_NAMES,
     WINTER,
     BodyPoints,
@@ -32,7 +31,9 @@ from walker.hwta.registration import canonical_gray
 from walker.recognize import (
     CanonicalFrame,
 )
-from walker.render import render_part_masks
+
+# the renderer's depth ranks: label (part index + 1) -> rank (0 drawn first), background -1
+from walker.render import _LABEL_RANK, render_part_masks
 
 __all__ = [
     "TrackSettings",
@@ -269,12 +270,6 @@ class _Kinematics:
 
     def labels(self, pts: BodyPoints) -> NDArray[np.uint8]:
         return render_part_masks(self.shape, pts, self.direction, self.geometry.size)
-
-
-#: Label (part index + 1) -> depth rank (0 = drawn first, furthest back); background -1.
-_LABEL_RANK = np.full(len(PART_NAMES) + 1, -1, dtype=np.int16)
-for _rank, _name in enumerate(DRAW_ORDER):
-    _LABEL_RANK[PART_NAMES.index(_name) + 1] = _rank
 
 
 _NEIGHBOURS = np.ones((3, 3), np.uint8)
