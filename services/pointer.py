@@ -15,8 +15,15 @@ pointer actions (``docs/pointer.md``):
   ``double_click``, ``drag_start`` and ``drag_end`` are derived from those
   downs and ups and are ignored, so a click is exactly one press and one
   release and a double click exactly two;
-* ``tracking`` ``lost``, the worker's final ``status`` (``ended``), a silent
-  connection and the end of this process release a held button.
+* ``tracking`` ``lost``, the worker's final ``status`` (``ended``) or a
+  ``waiting`` one (a restarted worker), a fatal ``error``, an event of
+  another stream than the press's, a silent connection and the end of this
+  process release a held button;
+* safety limits (``docs/reliability.md``): a button held longer than
+  ``max_hold_s`` without the pointer moving is released (a stuck ``down``,
+  heartbeats still coming), and presses beyond ``max_press_rate`` per second
+  (after a burst of ``press_burst``) are ignored, so a flood of ``down`` /
+  ``up`` events cannot click hundreds of times.
 
 Three parts: :class:`PointerDriver` (pure: events in, ``move`` / ``press`` /
 ``release`` calls on a backend out), the backends :class:`X11Backend` (XTEST
@@ -35,8 +42,9 @@ import os
 import struct
 import sys
 import threading
+import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
 log = logging.getLogger("fingermouse.pointer")
@@ -66,6 +74,13 @@ TOPICS = ("cursor", "gesture", "tracking", "status")
 BUTTONS: dict[str, int] = {"left": 1, "middle": 2, "right": 3}
 #: default ``--screen`` of the uinput backend: the tracker's default screen
 DEFAULT_UINPUT_SCREEN = (1920, 1080)
+#: default ``--max-hold``: a press longer than this without the pointer moving
+#: is released, s (the gesture layer's hold_s of 0.75 s plus 4 s)
+DEFAULT_MAX_HOLD_S = 4.75
+#: default ``--max-press-rate``: sustained presses per second at most
+DEFAULT_MAX_PRESS_RATE = 4.0
+#: default burst of presses allowed above the sustained rate (a double click is 2)
+DEFAULT_PRESS_BURST = 4
 
 
 class PointerError(RuntimeError):
@@ -124,6 +139,16 @@ class PointerDriver:
         given, event coordinates are scaled from ``[0, Wi-1] x [0, Hi-1]`` to
         the output screen; otherwise they are used as they are. Either way
         they are rounded and clamped to the output screen.
+    max_hold_s : float or None
+        A button held this long without the pointer moving is released
+        (None: never). A drag that keeps moving is not cut.
+    max_press_rate : float or None
+        Presses per second allowed on average (None: no limit); a ``down``
+        beyond it is ignored (counted in :attr:`limited`).
+    press_burst : int
+        Presses allowed at once above the average rate.
+    clock : callable, optional
+        Monotonic seconds (default ``time.monotonic``).
 
     Events are the models of :mod:`services.schemas` (or mappings with the
     same fields). Anything else -- other topics, unknown kinds or buttons,
@@ -138,7 +163,33 @@ class PointerDriver:
         backend: Backend,
         screen: Sequence[int] | None = None,
         input_screen: Sequence[int] | None = None,
+        *,
+        max_hold_s: float | None = DEFAULT_MAX_HOLD_S,
+        max_press_rate: float | None = DEFAULT_MAX_PRESS_RATE,
+        press_burst: int = DEFAULT_PRESS_BURST,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        if max_hold_s is not None and not (math.isfinite(max_hold_s) and max_hold_s > 0):
+            raise ValueError(f"max_hold_s must be a positive number or None: {max_hold_s}")
+        if max_press_rate is not None and not (
+            math.isfinite(max_press_rate) and max_press_rate > 0
+        ):
+            raise ValueError(f"max_press_rate must be a positive number or None: {max_press_rate}")
+        if press_burst < 1:
+            raise ValueError(f"press_burst must be >= 1: {press_burst}")
+        self.max_hold_s = None if max_hold_s is None else float(max_hold_s)
+        self.max_press_rate = None if max_press_rate is None else float(max_press_rate)
+        self.press_burst = int(press_burst)
+        self.clock = clock
+        self._tokens = float(self.press_burst)
+        self._tokens_t = clock()
+        #: when the held button(s) last pressed or moved (monotonic s)
+        self._active_t = 0.0
+        #: stream of the event that pressed the held button(s)
+        self._press_stream: Any = None
+        #: presses refused by the rate limit, and releases forced by max_hold_s
+        self.limited = 0
+        self.timeouts = 0
         size = tuple(screen) if screen is not None else tuple(backend.screen_size)
         if len(size) != 2 or min(size) < 1:
             raise ValueError(f"screen must be (width, height) >= 1: {size}")
@@ -179,17 +230,43 @@ class PointerDriver:
     # -- actions ---------------------------------------------------------------
 
     def _move(self, point: tuple[int, int]) -> None:
+        if self.held and point != self.position:
+            self._active_t = self.clock()  # a moving drag is not a stuck button
         self.backend.move(*point)
         self.position = point
         self.moves += 1
 
-    def _press(self, button: int) -> None:
+    def _allow_press(self) -> bool:
+        if self.max_press_rate is None:
+            return True
+        now = self.clock()
+        self._tokens = min(
+            float(self.press_burst), self._tokens + (now - self._tokens_t) * self.max_press_rate
+        )
+        self._tokens_t = now
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
+
+    def _press(self, button: int, stream: Any = None) -> None:
         if button in self.held:
             log.debug("button %d already held; down ignored", button)
+            return
+        if not self._allow_press():
+            self.limited += 1
+            if self.limited == 1 or self.limited % 100 == 0:
+                log.warning(
+                    "more than %.1f presses per second: down ignored (%d so far)",
+                    self.max_press_rate,
+                    self.limited,
+                )
             return
         self.backend.press(button)
         self.held.add(button)
         self.presses += 1
+        self._active_t = self.clock()
+        self._press_stream = stream
 
     def _release(self, button: int) -> None:
         if button not in self.held:
@@ -205,6 +282,19 @@ class PointerDriver:
             log.info("releasing button %d%s", button, f" ({why})" if why else "")
             self._release(button)
 
+    def tick(self) -> None:
+        """Release a button held longer than ``max_hold_s`` without the pointer
+        moving; call it regularly (:func:`run_cli` does, every 0.2 s, and
+        :meth:`handle` on every event)."""
+        if (
+            self.held
+            and self.max_hold_s is not None
+            and self.clock() - self._active_t > self.max_hold_s
+        ):
+            self.timeouts += 1
+            log.warning("a button was held %.1f s without moving: released", self.max_hold_s)
+            self.release_all(f"held longer than {self.max_hold_s:g} s")
+
     def _ignore(self, event: Any, why: str) -> None:
         self.ignored += 1
         log.debug("ignored event (%s): %.200r", why, event)
@@ -213,6 +303,11 @@ class PointerDriver:
         """Apply one event (see the class doc); never raises for a bad event."""
         topic = _field(event, "type")
         kind = _field(event, "kind")
+        self.tick()
+        if self.held and _field(event, "stream") != self._press_stream:
+            # another stream (a restarted source, another worker): whatever
+            # pressed the button will never send its up
+            self.release_all("the stream changed")
         if topic == "cursor":
             point = self._point(event)
             if point is None:
@@ -232,7 +327,7 @@ class PointerDriver:
                 return self._ignore(event, "bad button or position")
             self._move(point)
             if kind == "down":
-                self._press(button)
+                self._press(button, _field(event, "stream"))
             else:
                 self._release(button)
         elif topic == "tracking":
@@ -241,9 +336,15 @@ class PointerDriver:
             elif kind != "found":
                 self._ignore(event, f"unknown tracking kind {kind!r}")
         elif topic == "status":
-            if _field(event, "state") == "ended":
+            state = _field(event, "state")
+            if state == "ended":
                 self.release_all("worker ended")
-        elif topic not in ("finger", "error"):
+            elif state == "waiting":  # a worker (re)started: it holds no press
+                self.release_all("worker waiting")
+        elif topic == "error":
+            if _field(event, "fatal") is True:
+                self.release_all("fatal worker error")
+        elif topic != "finger":
             self._ignore(event, f"unknown topic {topic!r}")
         return None
 
@@ -586,6 +687,17 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _positive_or_off(text: str) -> float | None:
+    """argparse type: a positive finite number, or 0 for "off" (None)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value if value > 0 else None
+
+
 def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--events", required=True, metavar="ENDPOINT", help="events endpoint of the worker"
@@ -611,6 +723,22 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--client-secret", metavar="CERT", help="this client's CURVE secret certificate"
+    )
+    parser.add_argument(
+        "--max-hold",
+        type=_positive_or_off,
+        default=DEFAULT_MAX_HOLD_S,
+        metavar="S",
+        help="release a button held this long without the pointer moving "
+        "(default %(default)s; 0: never)",
+    )
+    parser.add_argument(
+        "--max-press-rate",
+        type=_positive_or_off,
+        default=DEFAULT_MAX_PRESS_RATE,
+        metavar="N",
+        help="at most N presses per second on average, after a burst of "
+        f"{DEFAULT_PRESS_BURST} (default %(default)s; 0: no limit)",
     )
     parser.add_argument("-v", "--verbose", action="store_true")
 
@@ -650,7 +778,12 @@ def run_cli(args: argparse.Namespace) -> int:
     except PointerError as exc:
         print(f"fingermouse pointer: {exc}", file=sys.stderr)
         return 1
-    driver = PointerDriver(backend, input_screen=args.input_screen)
+    driver = PointerDriver(
+        backend,
+        input_screen=args.input_screen,
+        max_hold_s=getattr(args, "max_hold", DEFAULT_MAX_HOLD_S),
+        max_press_rate=getattr(args, "max_press_rate", DEFAULT_MAX_PRESS_RATE),
+    )
     log.info(
         "%s backend, screen %dx%d, events from %s",
         args.backend,
@@ -671,6 +804,7 @@ def run_cli(args: argparse.Namespace) -> int:
                     driver.handle(event)
                 elif driver.held and not sub.connected:
                     driver.release_all("no message from the worker")
+                driver.tick()
     except (BusError, zmq.ZMQError) as exc:
         print(f"fingermouse pointer: {exc}", file=sys.stderr)
         code = 2
