@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from walker.body import ANGLE_NAMES
-from walker.capture import STAGES, CaptureError, capture, read_video
+from walker.capture import STAGES, CaptureError, WalkCapture, analyze_walk, capture, read_video
 from walker.cli import main
 from walker.evaluate import SceneScore, event_error, format_table
 from walker.gait import available_models
@@ -192,7 +192,7 @@ def test_capture_with_a_panning_zooming_camera(tmp_path):
     assert np.abs(a[:, :2] / a[:, 2:] - b[:, :2] / b[:, 2:]).max() < 2.0
 
 
-def test_frames_without_walker_are_filled_and_marked(tmp_path):
+def test_frames_without_walker_are_filled_and_marked(tmp_path, monkeypatch):
     """The first frames show only the background: no crash, marked, values filled."""
     spec = replace(STANDARD_WALKER_SCENES["static_cam"], n_frames=60)
     truth = generate_truth(spec)
@@ -212,6 +212,19 @@ def test_frames_without_walker_are_filled_and_marked(tmp_path):
     assert len(meta["pose"]) == len(meta["torso"]) == 60
     assert np.all(np.isfinite(res.angles)) and np.all(np.isfinite(res.torso))
     assert meta["fps"] == pytest.approx(30.0)
+    # the pure pipeline on the same frames: the same numbers, no file written
+    events = []
+    empty = tmp_path / "cwd"
+    empty.mkdir()
+    monkeypatch.chdir(empty)
+    pure = analyze_walk(frames, 30.0, progress=lambda *e: events.append(e))
+    assert isinstance(pure, WalkCapture) and pure.span == res.span
+    for name in ("angles", "recognition_angles", "pose", "detected", "body_height"):
+        assert np.array_equal(getattr(pure, name), getattr(res.analysis, name)), name
+    assert np.array_equal(pure.torso, res.torso)  # frames at the working size: same pixels
+    assert pure.anchor_frames == res.anchor_frames and pure.model == meta["model"]
+    assert [e[0] for e in events if e[1] == 0] == list(STAGES[1:8])
+    assert not any(empty.iterdir())
 
 
 def test_cli_missing_file(tmp_path, capsys):
