@@ -14,6 +14,8 @@ line per worker count and the speed-up of the last over the first.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -25,6 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import psutil  # type: ignore[import-untyped]
 import zmq
 
 from services import bus, schemas
@@ -41,7 +44,9 @@ def make_clips(outdir: Path, n: int, frames: int, size: str) -> list[Path]:
     for seed in range(1, n + 1):
         d = outdir / f"seed{seed}"
         args = ["synth", str(d), "--scene", "static_cam", "--frames", str(frames)]
-        if walker_main([*args, "--size", size, "--seed", str(seed)]) != 0:
+        with contextlib.redirect_stdout(io.StringIO()):
+            status = walker_main([*args, "--size", size, "--seed", str(seed)])
+        if status != 0:
             raise RuntimeError("walker synth failed")
         clip = outdir / f"walk{seed}.mp4"
         (d / "static_cam.mp4").rename(clip)
@@ -72,6 +77,7 @@ def run_once(clips: list[Path], workers: int, tmp: Path, timeout_s: float) -> di
                 event = schemas.decode_walker_event(topic, data)
                 if isinstance(event, schemas.WalkerStatus) and event.workers >= workers:
                     break
+        rss_ready = _rss(service.pid)
         specs = [
             schemas.WalkerJobSpec(video=str(c), out=str(run / "res"), settings=SETTINGS)
             for c in clips
@@ -91,6 +97,8 @@ def run_once(clips: list[Path], workers: int, tmp: Path, timeout_s: float) -> di
             if job_id in ids and isinstance(event, schemas.WalkerResult | schemas.WalkerFailed):
                 ended[job_id] = event
         seconds = time.monotonic() - t0
+        rss_end = _rss(service.pid)
+        workers_rss = _children_rss(service.pid)
     finally:
         sub.close()
         ctx.destroy(linger=0)
@@ -113,7 +121,27 @@ def run_once(clips: list[Path], workers: int, tmp: Path, timeout_s: float) -> di
         "seconds": seconds,
         "jobs_per_minute": 60.0 * len(ids) / seconds,
         "capture_cpu_s": cpu,
+        "service_rss_mb_ready": rss_ready / 2**20,
+        "service_rss_mb_end": rss_end / 2**20,
+        "worker_rss_mb_max": max(workers_rss, default=0) / 2**20,
     }
+
+
+def _rss(pid: int) -> int:
+    return int(psutil.Process(pid).memory_info().rss)
+
+
+def _children_rss(pid: int) -> list[int]:
+    """RSS of the worker processes (the children that are not the resource
+    tracker)."""
+    out = []
+    for child in psutil.Process(pid).children(recursive=True):
+        try:
+            if "resource_tracker" not in " ".join(child.cmdline()):
+                out.append(int(child.memory_info().rss))
+        except psutil.NoSuchProcess:
+            continue
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -140,7 +168,9 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"  {w} worker{'s' if w > 1 else ' '}: {r['jobs']} jobs in {r['seconds']:.1f} s = "
                 f"{r['jobs_per_minute']:.1f} jobs/min ({r['failed']} failed, capture CPU "
-                f"{r['capture_cpu_s'] / max(r['jobs'], 1):.2f} s/job)",
+                f"{r['capture_cpu_s'] / max(r['jobs'], 1):.2f} s/job; service RSS "
+                f"{r['service_rss_mb_ready']:.0f} -> {r['service_rss_mb_end']:.0f} MB, "
+                f"largest worker {r['worker_rss_mb_max']:.0f} MB)",
                 flush=True,
             )
         if len(results) > 1:

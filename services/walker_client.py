@@ -228,6 +228,7 @@ def _apply_event(view: _JobView, event: schemas.WalkerEvent) -> None:
 
 def _apply_info(view: _JobView, info: schemas.WalkerJobInfo) -> None:
     view.info = info
+    view.attempt = max(view.attempt, info.attempts)
     if info.state in ("done", "failed") or not view.ended:
         if info.state in ("done", "failed") or view.state == "accepted":
             view.state = info.state
@@ -252,7 +253,9 @@ def wait(
     for info in infos:
         if info.job_id in by_id:
             continue
-        view = _JobView(info=info, state=info.state, error=info.error or "")
+        view = _JobView(
+            info=info, state=info.state, error=info.error or "", attempt=info.attempts
+        )
         view.cached = info.existing and info.state == "done"
         views.append(view)
         by_id[info.job_id] = view

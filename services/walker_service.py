@@ -468,6 +468,11 @@ class WalkerService:
             future = active.future
             if future.status == "finished":
                 outcome = future.result()
+                started = outcome.get("started")
+                if isinstance(started, dict) and started.get("run_id") != active.run_id:
+                    self._active[job_id] = active  # a start we had not heard of
+                    self._worker_event(started)
+                    self._active.pop(job_id)
                 if outcome.get("status") == "done":
                     self._mark_done(active.row, outcome, active.attempt)
                 else:

@@ -181,28 +181,38 @@ def run_capture(
     dict
         ``{"status": "done", "out", "frames", "fps", "period_frames",
         "phase", "seconds", "reused"}`` or ``{"status": "failed", "code",
-        "error"}``.
+        "error"}``, and in both ``"started"``: the message the task sent when
+        it started (run id, worker, host, pid).
 
     Raises
     ------
     Exception
         Anything else that went wrong (Dask retries the task).
     """
+    run_id = uuid.uuid4().hex[:12]
+    started = {
+        "kind": "started",
+        "job_id": job_id,
+        "run_id": run_id,
+        "worker": _worker_address(),
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+    }
+    _emit(started)
+    outcome = _run(job_id, key, video, out, settings, run_id)
+    # the start again, for a service that has not heard of it yet (Dask's
+    # events and the task's result travel on different ways)
+    outcome["started"] = started
+    return outcome
+
+
+def _run(
+    job_id: str, key: str, video: str, out: str, settings: dict[str, Any], run_id: str
+) -> dict[str, Any]:
     from walker.capture import STAGES, CaptureError, capture
 
-    run_id = uuid.uuid4().hex[:12]
     t0 = time.monotonic()
     final = Path(out)
-    _emit(
-        {
-            "kind": "started",
-            "job_id": job_id,
-            "run_id": run_id,
-            "worker": _worker_address(),
-            "host": socket.gethostname(),
-            "pid": os.getpid(),
-        }
-    )
     if result_is_complete(final, key):
         return {"status": "done", "out": str(final), "reused": True, **result_summary(final)}
     if final.exists():

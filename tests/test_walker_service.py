@@ -502,3 +502,49 @@ def test_c_subscriber_follows_a_job(tmp_path):
         ["walker.result", JOB, "4"],
     ]
     assert lines[2][3:] == ["read", "4/40", "0.01"] and lines[3][3] == "/o"
+
+
+class _FinishedFuture:
+    """What the service reads of a finished Dask future."""
+
+    status = "finished"
+
+    def __init__(self, outcome: dict[str, Any]) -> None:
+        self._outcome = outcome
+
+    def result(self) -> dict[str, Any]:
+        return self._outcome
+
+    def release(self) -> None:
+        pass
+
+
+def test_a_start_only_the_result_told_of_comes_before_the_result(service, tmp_path):
+    """Dask's events and a task's result travel separately: when the result
+    arrives first, its copy of the start message is published before it."""
+    from services.walker_service import _Active
+
+    svc, sub = service
+    video = tmp_path / "walk.mp4"
+    video.write_bytes(b"frames")
+    info = svc._handle(schemas.WalkerSubmit(jobs=[schemas.WalkerJobSpec(video=str(video))])).jobs[0]
+    started = {"kind": "started", "job_id": info.job_id, "run_id": "r9", "worker": "w",
+               "host": "h", "pid": 3}  # fmt: skip
+    outcome = {"status": "done", "out": info.out, "reused": False, "seconds": 1.5, "frames": 40,
+               "fps": 30.0, "period_frames": 36.0, "phase": 0.5, "started": started}  # fmt: skip
+    svc._active[info.job_id] = _Active(
+        row=svc.journal.get(info.job_id), future=_FinishedFuture(outcome)
+    )
+    svc._done.put(info.job_id)
+    svc._finished()
+    svc._worker_event(started)  # Dask's copy, late: the job is no longer running
+    events = _received(sub)
+    assert [(e.type, e.seq) for e in events] == [
+        ("walker.accepted", 1),
+        ("walker.started", 2),
+        ("walker.result", 3),
+    ]
+    assert events[2].attempts == 1 and events[2].frames == 40
+    row = svc.journal.get(info.job_id)
+    assert row.state == "done" and row.attempts == 1 and row.result["seconds"] == 1.5
+    assert info.job_id not in svc._active
