@@ -29,7 +29,7 @@ def walk():
     model = WalkingModel.load("schwartz2008_Free")
     pose = (0.2 + np.arange(n) / period) % 1.0
     angles = model.angles(pose)
-    fig = gait_figures(angles, 30.0, None, period, prior_model="schwartz2008_Free")
+    fig = gait_figures(angles, 30.0, None, period, calibration_model="schwartz2008_Free")
     return angles, pose, fig
 
 

@@ -187,9 +187,7 @@ def test_events_from_the_true_angles_of_synthetic_scenes(scene):
     spec = STANDARD_WALKER_SCENES[scene]
     truth = generate_truth(spec)
     sc = dict(truth.scene)
-    fig = gait_figures(
-        truth.arrays["angles"], spec.fps, None, sc["period_frames"], prior_model=spec.model
-    )
+    fig = gait_figures(truth.arrays["angles"], spec.fps, None, sc["period_frames"])
     tev = truth_events(sc)
     margin = 0.15 * sc["period_frames"]
     for kind, per_side in tev.items():
@@ -216,7 +214,7 @@ def test_gait_figures_summary_and_plot(tmp_path):
         30.0,
         None,
         period,
-        prior_model="schwartz2008_Free",
+        calibration_model="schwartz2008_Free",
         normative_model="schwartz2008_Free",
     )
     s = fig.summary
@@ -255,7 +253,7 @@ def test_events_against_force_plates_on_real_treadmill_walking():
         for j in ("knee", "ankle", "shoulder", "elbow"):
             ang[:, ANGLE_NAMES.index(f"{j}_{side}")] = ts[f"{j}_{s}"]
     step = 2  # 30 fps
-    fig = gait_figures(ang[::step], 30.0, None, 73.6 / step, prior_model="schwartz2008_Free")
+    fig = gait_figures(ang[::step], 30.0, None, 73.6 / step)  # calibrated on the speed class
     for side, s in (("near", "right"), ("far", "left")):
         rows = st[st["side"] == s]
         hs = rows["hs_frame"] / step

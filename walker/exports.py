@@ -378,9 +378,9 @@ def figures_from_meta(
     """Gait figures of a capture from the content of its ``meta.json``.
 
     Events only in frames where the walker was detected inside the walker
-    span; the capture's period sets the extremum windows and its prior the
-    event calibration; torso, heights and homographies give the step length
-    for the speed matching.
+    span; the capture's period sets the extremum windows; torso, heights and
+    homographies give the step length for the speed matching, whose
+    Schwartz class calibrates the events and gives the band.
     """
     hs = meta.get("homographies")
     return gait_figures(
@@ -392,7 +392,6 @@ def figures_from_meta(
         body_height=np.asarray(meta["body_height_px"], dtype=float),
         direction=int(meta.get("direction", 1)),
         homographies=None if hs is None else np.asarray(hs, dtype=float),
-        prior_model=str(meta.get("model") or "cgm23"),
         subject_height_m=subject_height_m,
     )
 

@@ -52,6 +52,11 @@ def truth_events(scene: dict[str, Any]) -> dict[str, dict[str, NDArray[np.float6
         ``heel_strike`` always, ``toe_off`` when the model has a foot-off
         event; frames (fractional), possibly outside the clip.
     """
+    if "gait_events_truth" in scene:  # scenes driven by measured motion carry their own events
+        return {
+            kind: {side: np.asarray(v, dtype=float) for side, v in per.items()}
+            for kind, per in scene["gait_events_truth"].items()
+        }
     starts = np.asarray(scene["cycle_start_frames"], dtype=float)[:-1]
     durs = np.asarray(scene["cycle_durations_frames"], dtype=float)
     model = WalkingModel.load(scene["walker"]["model"])
@@ -66,14 +71,20 @@ def truth_events(scene: dict[str, Any]) -> dict[str, dict[str, NDArray[np.float6
 
 
 def score_events(
-    estimated: NDArray[np.float64], truth: NDArray[np.float64], n_frames: int, margin: float = 0.0
+    estimated: NDArray[np.float64],
+    truth: NDArray[np.float64],
+    n_frames: int,
+    margin: float = 0.0,
+    span: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     """Match estimated to truth events (nearest, within :data:`MATCH_FRAMES`).
 
-    Truth events closer than ``margin`` frames to either end of the clip are
-    not counted as missed (an extremum needs frames on both sides).
+    Truth events closer than ``margin`` frames to either end of the clip (or
+    of the walker ``span``, first and last frame with the walker) are not
+    counted as missed: an extremum needs frames on both sides.
     """
-    inside = truth[(truth >= margin) & (truth <= n_frames - 1 - margin)]
+    lo, hi = (0, n_frames - 1) if span is None else span
+    inside = truth[(truth >= lo + margin) & (truth <= hi - margin)]
     errors = []
     for t in inside:
         if estimated.size == 0:
@@ -108,14 +119,18 @@ def truth_cadence(
 
 
 def _score(
-    fig: GaitFigures, truth: dict[str, dict[str, NDArray[np.float64]]], n: int, fps: float
+    fig: GaitFigures,
+    truth: dict[str, dict[str, NDArray[np.float64]]],
+    n: int,
+    fps: float,
+    span: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     margin = 0.15 * fig.events.period_frames if math.isfinite(fig.events.period_frames) else 0.0
     out: dict[str, Any] = {}
     for kind, per_side in truth.items():
         est = getattr(fig.events, kind)
         for side in SIDES:
-            out[f"{kind}_{side}"] = score_events(est[side], per_side[side], n, margin)
+            out[f"{kind}_{side}"] = score_events(est[side], per_side[side], n, margin, span)
     t_all, _ = fig.events.all_heel_strikes()
     if t_all.size >= 2:
         out["cadence_truth"] = truth_cadence(
@@ -151,21 +166,21 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
         body_height=np.array([r["body_height_px"] for r in recs]),
         direction=int(scene["direction"]),
         homographies=np.array([r["homography_to_ref"] for r in recs]),
-        prior_model=scene["walker"]["model"],
     )
     res["true_angles"] = _score(fig_true, truth, n, fps)
     meta_path = None if capture_dir is None else capture_dir / scene["name"] / "meta.json"
     if meta_path is not None and meta_path.exists():
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
         fig_cap = figures_from_meta(meta)
-        res["captured"] = _score(fig_cap, truth, n, fps)
+        span = (int(meta["walker_span"][0]), int(meta["walker_span"][1]))
+        res["captured"] = _score(fig_cap, truth, n, fps, span)
         res["captured"]["prior"] = meta.get("model")
         # the capture's events against those of the true angles (toe offs of every model)
         as_truth = {
             kind: {side: getattr(fig_true.events, kind)[side] for side in SIDES}
             for kind in ("heel_strike", "toe_off")
         }
-        res["captured_vs_true_angles"] = _score(fig_cap, as_truth, n, fps)
+        res["captured_vs_true_angles"] = _score(fig_cap, as_truth, n, fps, span)
     return res
 
 
@@ -200,6 +215,113 @@ def _fmt(block: dict[str, Any]) -> str:
     )
     parts.append(f"class {block['speed_class']}")
     return "; ".join(parts)
+
+
+def _read_derived(path: Path) -> NDArray[Any]:
+    lines = path.read_text(encoding="utf-8").splitlines()
+    skip = sum(line.startswith("#") for line in lines)
+    return np.genfromtxt(
+        path, delimiter=",", names=True, skip_header=skip, dtype=None, encoding="utf-8"
+    )
+
+
+def subject01_walk(derived: Path) -> tuple[NDArray[np.float64], dict[str, Any], float]:
+    """OpenSim subject01's treadmill walk (60 Hz) as walker angles, its force-plate events.
+
+    Angles in the walker's conventions (near = right leg): ``hip`` = thigh angle
+    from the vertical + trunk lean, knee, ankle, shoulder, elbow as derived in
+    ``../shared/data/gait``. Events in 60 Hz frames.
+    """
+    ts = _read_derived(derived / "opensim_subject01_markers_timeseries.csv")
+    st = _read_derived(derived / "opensim_subject01_markers_strides.csv")
+    ang = np.zeros((ts.size, len(ANGLE_NAMES)))
+    ang[:, ANGLE_NAMES.index("torso")] = ts["trunk_tilt"]
+    ev: dict[str, Any] = {"heel_strike": {}, "toe_off": {}}
+    for side, s, name in (("near", "r", "right"), ("far", "l", "left")):
+        ang[:, ANGLE_NAMES.index(f"hip_{side}")] = ts[f"thigh_abs_{s}"] + ts["trunk_tilt"]
+        for j in ("knee", "ankle", "shoulder", "elbow"):
+            ang[:, ANGLE_NAMES.index(f"{j}_{side}")] = ts[f"{j}_{s}"]
+        rows = st[st["side"] == name]
+        ev["heel_strike"][side] = np.append(rows["hs_frame"], rows["next_hs_frame"][-1]) * 1.0
+        ev["toe_off"][side] = rows["hs_frame"] + rows["stance_pct"] / 100 * rows["stride_frames"]
+    period = float(np.mean(st["stride_frames"]))
+    return ang, ev, period
+
+
+def render_mocap_scenes(outdir: Path, derived: Path, n_frames: int = 240) -> list[Path]:
+    """Scenes whose walker moves with measured joint angles (subject01), force-plate truth.
+
+    The 60 Hz walk is taken every other frame (30 fps); the renderer's walk
+    simulation is replaced by these angles (the pose track follows the right
+    heel strikes). Two cameras: static, and panning with the walker.
+    """
+    from dataclasses import replace
+    from unittest import mock
+
+    from walker.gait import PoseTrack, WalkSimulation
+    from walker.synth import STANDARD_WALKER_SCENES, write_scene
+
+    ang60, ev60, period60 = subject01_walk(derived)
+    ang = ang60[::2][:n_frames]
+    n = ang.shape[0]
+    events = {
+        kind: {side: (np.asarray(v) / 2.0).tolist() for side, v in per.items()}
+        for kind, per in ev60.items()
+    }
+    period = period60 / 2.0
+    hs = np.asarray(events["heel_strike"]["near"])
+    starts = np.concatenate([[hs[0] - period], hs[hs < n + period]])
+    starts = starts[np.searchsorted(starts, 0.0, side="right") - 1 :]
+    durs = np.diff(starts)
+    frames = np.arange(n, dtype=float)
+    k = np.searchsorted(starts, frames, side="right") - 1
+    track = PoseTrack(
+        pose=np.clip((frames - starts[k]) / durs[k], 0.0, np.nextafter(1.0, 0.0)),
+        cycle=k.astype(np.int64),
+        cycle_starts=starts[: int(k.max()) + 2],
+        durations=durs[: int(k.max()) + 1],
+    )
+
+    def measured(*_args: Any, **_kw: Any) -> WalkSimulation:
+        return WalkSimulation(track, ang.copy(), np.zeros_like(ang), ang.copy())
+
+    base = STANDARD_WALKER_SCENES["static_cam"]
+    specs = [
+        replace(
+            base,
+            name="mocap_static",
+            n_frames=n,
+            seed=201,
+            body_height=80.0,
+            period_frames=period,
+            phase=0.0,
+            model="schwartz2008_Free",
+            start_x_frac=0.05,
+        ),
+        replace(
+            STANDARD_WALKER_SCENES["pan"],
+            name="mocap_pan",
+            n_frames=n,
+            seed=202,
+            period_frames=period,
+            phase=0.0,
+            model="schwartz2008_Free",
+        ),
+    ]
+    videos = []
+    for spec in specs:
+        with mock.patch("walker.synth.simulate_walk", measured):
+            video = write_scene(spec, outdir)
+        sj = outdir / f"{spec.name}.scene.json"
+        scene = json.loads(sj.read_text(encoding="utf-8"))
+        scene["gait_events_truth"] = events
+        scene["walker"]["motion"] = (
+            "OpenSim subject01 treadmill walk (markers, 60 Hz, every other frame); events "
+            "from the force plates (vertical GRF > 30 N)"
+        )
+        sj.write_text(json.dumps(scene, indent=1) + "\n", "utf-8")
+        videos.append(video)
+    return videos
 
 
 def render_scenes(outdir: Path, seeds: list[int]) -> list[Path]:
@@ -241,10 +363,20 @@ def main(argv: list[str] | None = None) -> int:
         "and the CGM2.3 ones once more with the Schwartz Free prior (<name>_free_s<seed>: "
         "toe offs have a truth)",
     )
+    ap.add_argument(
+        "--mocap",
+        type=Path,
+        default=None,
+        metavar="DERIVED",
+        help="first render scenes driven by OpenSim subject01's measured walk "
+        "(../shared/data/gait/derived), truth events from its force plates",
+    )
     args = ap.parse_args(argv)
     cap_dir = args.captures
     if args.render:
         render_scenes(args.scenes, args.render)
+    if args.mocap is not None:
+        render_mocap_scenes(args.scenes, args.mocap)
     scenes = sorted(args.scenes.glob("*.scene.json"))
     if args.run_capture is not None:
         from walker.capture import capture  # lazily: the heavy pipeline

@@ -804,7 +804,7 @@ def gait_figures(
     body_height: ArrayLike | None = None,
     direction: int = 1,
     homographies: ArrayLike | None = None,
-    prior_model: str | None = "cgm23",
+    calibration_model: str | None = "speed",
     normative_model: str | None = None,
     subject_height_m: float = DEFAULT_SUBJECT_HEIGHT_M,
     calibrate: bool = True,
@@ -824,9 +824,10 @@ def gait_figures(
         Torso centre (N, 2) and standing height (N,) in pixels, the walking
         direction and frame -> reference homographies: give the step length
         for the speed matching.
-    prior_model : str or None
-        Walking model whose normative events calibrate the kinematic rule
-        (the capture's prior); ``None`` or ``calibrate=False``: raw events.
+    calibration_model : str or None
+        Walking model whose normative cycle calibrates the kinematic event
+        rule: ``"speed"`` (default) the speed-matched Schwartz class, or a
+        model name; ``None`` or ``calibrate=False``: raw events.
     normative_model : str, optional
         Band to compare with; default the speed-matched Schwartz class.
     subject_height_m : float
@@ -838,21 +839,26 @@ def gait_figures(
     GaitFigures
     """
     ang = np.asarray(angles, dtype=float).reshape(-1, len(ANGLE_NAMES))
-    cal = None
-    if calibrate and prior_model:
-        model = WalkingModel.load(prior_model)
-        ref_to = None
-        if "foot_off" not in model.meta.get("events", {}):
-            ref_to = WalkingModel.load("schwartz2008_Free").meta["events"]["foot_off"]
-        cal = calibration_offsets(model, ref_to)
-    events = detect_events(ang, valid, period_frames, calibration=cal)
-    strides = stride_table(events, fps)
+    # raw events first: the cadence and step length they give do not depend on a
+    # constant event offset, and choose the speed class
+    events = detect_events(ang, valid, period_frames)
     cadence, n_steps = _cadence(events, fps)
     sl = None
     if torso is not None and body_height is not None:
         steps = step_lengths(events, torso, body_height, direction, homographies)
         sl = float(np.median(steps)) if steps.size else None
     speed = match_speed_class(cadence, sl, subject_height_m)
+    cal = None
+    if calibrate and calibration_model:
+        name = speed["model"] if calibration_model == "speed" else calibration_model
+        model = WalkingModel.load(name)
+        ref_to = None
+        if "foot_off" not in model.meta.get("events", {}):
+            ref_to = WalkingModel.load("schwartz2008_Free").meta["events"]["foot_off"]
+        cal = calibration_offsets(model, ref_to)
+        events = detect_events(ang, valid, events.period_frames, calibration=cal)
+        cadence, n_steps = _cadence(events, fps)
+    strides = stride_table(events, fps)
     norm_name = normative_model or speed["model"]
     speed["normative_model"] = norm_name
     bands = normative_bands(WalkingModel.load(norm_name))
