@@ -28,7 +28,8 @@ graph on real crops (``tools/reference/hand_crops.jsonl``). On one core a
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -285,6 +286,31 @@ def rect_from_palm(palm: Palm) -> HandRect:
     return HandRect(float(cx), float(cy), float(side), float(side), float(rot))
 
 
+#: landmarks MediaPipe's landmarks-to-ROI step boxes (wrist, thumb base, the
+#: MCP and PIP of each finger), and its box's scale and shift
+ROI_LANDMARKS = (0, 1, 2, 3, 5, 6, 9, 10, 13, 14, 17, 18)
+ROI_SCALE = 2.0
+ROI_SHIFT_Y = -0.1
+
+
+def rect_from_landmarks(lms: np.ndarray) -> HandRect:
+    """The hand rectangle from a hand's landmarks, as MediaPipe makes it for
+    the next frame: rotated by wrist -> middle MCP (0 -> 9), the box of
+    :data:`ROI_LANDMARKS` in those axes, shifted by ``ROI_SHIFT_Y`` of its
+    height, squared on its long side and scaled ``ROI_SCALE`` times."""
+    lms = np.asarray(lms, np.float64)
+    (ax, ay), (bx, by) = lms[0, :2], lms[9, :2]
+    rot = _normalize_radians(np.pi / 2 - np.arctan2(-(by - ay), bx - ax))
+    c, s = np.cos(rot), np.sin(rot)
+    to_rect = np.array([[c, s], [-s, c]])  # image -> rectangle axes
+    q = lms[list(ROI_LANDMARKS), :2] @ to_rect.T
+    lo, hi = q.min(0), q.max(0)
+    w, h = hi - lo
+    centre = ((lo + hi) / 2) @ to_rect + h * ROI_SHIFT_Y * np.array([-s, c])
+    side = float(max(w, h)) * ROI_SCALE
+    return HandRect(float(centre[0]), float(centre[1]), side, side, float(rot))
+
+
 def _normalize_radians(a: float) -> float:
     return float(a - 2 * np.pi * np.floor((a + np.pi) / (2 * np.pi)))
 
@@ -344,7 +370,10 @@ def detect_palms(frame: np.ndarray, min_score: float = PALM_MIN_SCORE) -> list[P
     # letterbox: the centred square of the long side, zero outside the image
     corners = cv2.boxPoints(((w / 2, h / 2), (side, side), 0.0)).astype(np.float64)
     palm_net.setInput(_warp(frame, corners, PALM_SIZE, cv2.BORDER_CONSTANT))
-    raw_boxes, raw_scores = palm_net.forward(palm_net.getUnconnectedOutLayersNames())
+    outs = palm_net.forward(palm_net.getUnconnectedOutLayersNames())
+    # by shape: OpenCV versions list the two outputs in different orders
+    raw_boxes = next(o for o in outs if o.size == 18 * len(palm_anchors()))
+    raw_scores = next(o for o in outs if o.size == len(palm_anchors()))
     off = np.array([w / 2 - side / 2, h / 2 - side / 2])
     out = []
     for score, box, kps in decode_palms(raw_boxes, raw_scores, min_score):
@@ -429,8 +458,23 @@ TIP_EXTENSION = 0.15
 WIDTH_FRACTION = 0.45
 
 
+#: the index landmarks re-computed on the rectangle made from the landmarks
+#: move by at most this (proximal lengths) on a settled hand (cue 1), and by
+#: SETTLED_MAX and more on one that is not (cue 0)
+SETTLED_OK, SETTLED_MAX = 0.05, 0.10
+
+
 def _ramp(x: float, lo: float, hi: float) -> float:
     return float(np.clip((x - lo) / (hi - lo), 0.0, 1.0))
+
+
+def _combine(cues: dict[str, float]) -> float:
+    """sqrt(geometric mean x minimum) of the cues (as fingermouse.autoinit
+    scores): one bad cue weighs more than in a plain mean."""
+    vals = np.clip(np.array(list(cues.values()), float), 0.0, 1.0)
+    if vals.size == 0 or np.any(vals <= 0):
+        return 0.0
+    return float(np.sqrt(np.exp(np.mean(np.log(vals))) * vals.min()))
 
 
 def finger_from_landmarks(lms: np.ndarray, presence: float = 1.0) -> HandDetection:
@@ -478,9 +522,7 @@ def finger_from_landmarks(lms: np.ndarray, presence: float = 1.0) -> HandDetecti
         "extent": _ramp(extent, 0.45, 0.8),
         "pointing": _ramp(reach / max(others, 1e-9), 0.95, 1.2),
     }
-    vals = np.array(list(cues.values()))
-    score = float(np.prod(vals) ** (1.0 / len(vals))) if np.all(vals > 0) else 0.0
-    return HandDetection(p, flex, score, WIDTH_FRACTION * float(lens[0]), cues)
+    return HandDetection(p, flex, _combine(cues), WIDTH_FRACTION * float(lens[0]), cues)
 
 
 def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | None:
@@ -502,12 +544,125 @@ def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | Non
     best: HandDetection | None = None
     for hand in detect_hands(frame, max_hands):
         det = finger_from_landmarks(hand.landmarks, hand.presence)
+        if det.score > 0:
+            # settled: the landmarks again on the rectangle made from them
+            # agree (a hand moving into view or blurred gives landmarks that
+            # move when re-cropped; a start from those drifts on cam0_test)
+            again, _, _ = hand_landmarks(frame, rect_from_landmarks(hand.landmarks))
+            moved = np.linalg.norm(again[list(INDEX), :2] - hand.landmarks[list(INDEX), :2], axis=1)
+            proximal = max(float(np.linalg.norm(det.points[1] - det.points[0])), 1e-9)
+            cues = det.cues | {
+                "settled": _ramp(float(moved.max()) / proximal, SETTLED_MAX, SETTLED_OK)
+            }
+            det = replace(det, cues=cues, score=_combine(cues))
         det = HandDetection(det.points, det.flex_sign, det.score, det.width, det.cues, hand)
         if best is None or det.score > best.score:
             best = det
     if best is None or best.score <= 0:
         return None
     return best
+
+
+class StableFinder:
+    """:func:`find_finger` that, at start-up, answers only when two calls in a row agree.
+
+    Until it has answered once, a detection is returned only when its joints
+    all lie within ``agree`` proximal lengths of the previous call's
+    detection (so the finger starts being tracked from a frame where the
+    landmarks have settled, not from a hand still moving into view or
+    blurred: on cam0_test a start from the first detection drifts); otherwise
+    it is remembered and None is returned. Those calls are on consecutive
+    frames (the finger is searched in every frame until found). After the
+    first answer every confident detection is returned: the tracker's later
+    calls (re-finding after a loss, the doubt check every 15 frames) are not
+    on consecutive frames, and the tracker checks them itself.
+    """
+
+    def __init__(self, min_score: float = 0.6, agree: float = 0.15) -> None:
+        self.min_score = min_score
+        self.agree = agree
+        self._last: HandDetection | None = None
+        self.started = False
+
+    def __call__(self, frame: np.ndarray) -> HandDetection | None:
+        det = find_finger(frame)
+        if det is None or det.score < self.min_score:
+            self._last = None
+            return None
+        if self.started:
+            return det
+        last, self._last = self._last, det
+        if last is None:
+            return None
+        length = float(np.linalg.norm(det.points[1] - det.points[0]))
+        if np.all(np.linalg.norm(det.points - last.points, axis=1) <= self.agree * length):
+            self.started = True
+            return det
+        return None
+
+
+#: the model-based measurement replaces the learned points when its PIP and
+#: tip lie within this many (learned) proximal lengths of them
+REFINE_AGREE = 0.5
+#: the box searched by the model-based detector: the hand's landmarks' box
+#: grown by this fraction of its larger side on every side
+REFINE_MARGIN = 0.35
+
+
+def hand_box(hand: Hand, shape: tuple[int, ...], margin: float = REFINE_MARGIN) -> tuple:
+    """``(x0, y0, x1, y1)`` pixels: the box of a hand's landmarks grown by
+    ``margin`` of its larger side, clipped to an image of ``shape``."""
+    lo = hand.landmarks[:, :2].min(0)
+    hi = hand.landmarks[:, :2].max(0)
+    pad = margin * float(np.max(hi - lo))
+    h, w = shape[:2]
+    return (
+        int(max(lo[0] - pad, 0)),
+        int(max(lo[1] - pad, 0)),
+        int(min(hi[0] + pad + 1, w)),
+        int(min(hi[1] + pad + 1, h)),
+    )
+
+
+def find_finger_refined(
+    frame: np.ndarray,
+    measure: Callable[[np.ndarray, tuple], Any],
+    *,
+    min_score: float = 0.6,
+) -> Any:
+    """The learned detector finds the hand, a model-based detector measures the finger.
+
+    Parameters
+    ----------
+    frame : (H, W, 3) ndarray of uint8
+        BGR image.
+    measure : callable
+        ``measure(frame, (x0, y0, x1, y1)) -> detection | None``: a detector
+        searching only inside the box (e.g. ``fingermouse.autoinit.find_finger``
+        with ``search_box``), returning points, flex_sign and score.
+    min_score : float
+        A learned detection below this is not used (None is returned); the
+        measured one is used only from this score.
+
+    Returns
+    -------
+    detection or None
+        The measured finger when it is confident and its PIP and tip agree with
+        the learned landmarks within :data:`REFINE_AGREE` proximal lengths (its
+        points follow the skin's outline, as the tracker's model does);
+        otherwise the learned :class:`HandDetection`; None without a confident
+        learned detection.
+    """
+    det = find_finger(frame)
+    if det is None or det.score < min_score or det.hand is None:
+        return None
+    found = measure(frame, hand_box(det.hand, frame.shape))
+    if found is None or found.score < min_score:
+        return det
+    pts = np.asarray(found.points, float)
+    length = float(np.linalg.norm(det.points[1] - det.points[0]))
+    off = np.linalg.norm(pts[[1, 3]] - det.points[[1, 3]], axis=1)
+    return found if bool(np.all(off <= REFINE_AGREE * length)) else det
 
 
 __all__ = [
@@ -520,7 +675,9 @@ __all__ = [
     "detect_hands",
     "detect_palms",
     "find_finger",
+    "find_finger_refined",
     "finger_from_landmarks",
+    "hand_box",
     "hand_landmarks",
     "palm_anchors",
     "rect_from_palm",
