@@ -11,7 +11,12 @@ as child processes joined by a local frame endpoint, and publishes the
 worker's events on ``--events`` (default ``ipc://<runtime dir>/events``;
 ``docs/protocol.md``). Settings come from, lowest priority first: the
 defaults, the TOML file (``--config`` or ``$FINGERMOUSE_CONFIG``), environment
-variables ``FINGERMOUSE_<NAME>`` and the flags. SIGINT/SIGTERM stop both
+variables ``FINGERMOUSE_<NAME>`` and the flags, each setting under one name
+(the :class:`ServeConfig` field, TOML key, ``FINGERMOUSE_<FIELD>`` and
+``--<field>``); the settings of the worker are
+:class:`services.tracker_worker.WorkerConfig` fields of the same names, and
+the worker gets them as one JSON object (``--config``), not re-spelled as
+flags (:func:`worker_config`). SIGINT/SIGTERM stop both
 children (SIGKILL after ``shutdown_timeout`` s) and reap them; at the end of a
 non-looping clip both exit and so does ``serve``, with 0 when all went well.
 """
@@ -34,8 +39,17 @@ from types import FrameType
 from typing import Any
 
 from services import bus
+from services.tracker_worker import IDLE_TIMEOUT_S, WorkerConfig, config_to_json
 
-__all__ = ["ConfigError", "ServeConfig", "add_cli_arguments", "load_config", "run_cli"]
+__all__ = [
+    "ConfigError",
+    "ServeConfig",
+    "add_cli_arguments",
+    "child_commands",
+    "load_config",
+    "run_cli",
+    "worker_config",
+]
 
 
 class ConfigError(ValueError):
@@ -45,23 +59,27 @@ class ConfigError(ValueError):
 @dataclass(frozen=True)
 class ServeConfig:
     """Everything ``serve`` needs; each field is also a TOML key, an
-    environment variable ``FINGERMOUSE_<FIELD>`` and a flag ``--<field>``."""
+    environment variable ``FINGERMOUSE_<FIELD>`` and a flag ``--<field>``.
+    A field that is also a :class:`~services.tracker_worker.WorkerConfig`
+    field is a setting of the worker, handed over under the same name and
+    with the worker's default (:func:`worker_config`)."""
 
     source: str
     events: str = ""
     frames: str = ""
     init: str = "auto"
-    mode: str = "newest"
+    mode: str = WorkerConfig.mode
     fast: bool = False
     loop: bool = False
     stream: str | None = None
-    method: str = "svmap"
-    samples: int = 50
-    seed: int = 0
-    heartbeat: float = 1.0
-    idle_timeout: float = 5.0
+    method: str = WorkerConfig.method
+    samples: int = WorkerConfig.samples
+    seed: int = WorkerConfig.seed
+    heartbeat: float = WorkerConfig.heartbeat
+    #: also how long serve waits for the worker after the clip ended
+    idle_timeout: float = IDLE_TIMEOUT_S
     #: the worker waits up to this long for a first subscriber (0: no wait)
-    wait_subscriber: float = 0.0
+    wait_subscriber: float = WorkerConfig.wait_subscriber
     curve_secret: str | None = None
     curve_clients: str | None = None
     shutdown_timeout: float = 5.0
@@ -175,21 +193,30 @@ def _check(cfg: ServeConfig) -> tuple[str, str]:
     return events, frames
 
 
+#: the settings serve hands to its worker: the fields the two configs share
+#: (the endpoints are the resolved ones, see :func:`worker_config`)
+WORKER_SETTINGS: tuple[str, ...] = tuple(
+    f.name
+    for f in fields(ServeConfig)
+    if f.name in WorkerConfig.__dataclass_fields__ and f.name not in ("events", "frames")
+)
+
+
+def worker_config(cfg: ServeConfig, events: str, frames: str) -> WorkerConfig:
+    """The worker's settings: every field of ``cfg`` the worker has, by the
+    same name, with the resolved endpoints (an ``idle_timeout`` of 0 or less
+    is the worker's None, "wait forever")."""
+    shared = {name: getattr(cfg, name) for name in WORKER_SETTINGS}
+    shared["idle_timeout"] = cfg.idle_timeout if cfg.idle_timeout > 0 else None
+    return WorkerConfig(events=events, frames=frames, **shared)
+
+
 def child_commands(cfg: ServeConfig, events: str, frames: str) -> tuple[list[str], list[str]]:
-    """Command lines of the worker and the source."""
+    """Command lines of the worker (its settings as one JSON object) and the source."""
     py = [sys.executable, "-m"]
-    worker = [
-        *py, "services.tracker_worker", "--frames", frames, "--events", events,
-        "--mode", cfg.mode, "--init", cfg.init, "--method", cfg.method,
-        "--samples", str(cfg.samples), "--seed", str(cfg.seed),
-        "--heartbeat", str(cfg.heartbeat), "--idle-timeout", str(cfg.idle_timeout),
-        "--wait-subscriber", str(cfg.wait_subscriber),
-        "--mouse-options", json.dumps(dict(cfg.mouse)), "--exit-with-parent",
-    ]  # fmt: skip
-    if cfg.curve_secret:
-        worker += ["--curve-secret", cfg.curve_secret]
-    if cfg.curve_clients:
-        worker += ["--curve-clients", cfg.curve_clients]
+    worker = [*py, "services.tracker_worker",
+              "--config", config_to_json(worker_config(cfg, events, frames)),
+              "--exit-with-parent"]  # fmt: skip
     source = [*py, "services.source", cfg.source, "--frames", frames, "--mode", cfg.mode,
               "--exit-with-parent"]  # fmt: skip
     if cfg.fast:

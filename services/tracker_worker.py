@@ -3,7 +3,15 @@
 ::
 
     python -m services.tracker_worker --frames ENDPOINT --events ENDPOINT
-        [--mode newest|lossless] [--init auto|INIT.json] [--max-messages N]
+        [--mode newest|lossless] [--init auto|INIT.json] [--max-messages N] ...
+    python -m services.tracker_worker --config '{"frames": ..., "events": ...}'|FILE
+
+Every setting is a field of :class:`WorkerConfig`, under one name: the same
+name is its key in ``--config`` (a JSON object, or a ``.json`` / ``.toml``
+file; ``fingermouse serve`` hands its worker one JSON object) and its flag
+with ``-`` for ``_`` (``idle_timeout``, ``--idle-timeout``), and, for the
+settings ``fingermouse serve`` takes too, its ``ServeConfig`` field and TOML
+key. Flags override the config's keys.
 
 Connects to the source's frame endpoint, binds the events endpoint (PUB) and
 runs :class:`fingermouse.tracker.FingerTracker` and
@@ -18,10 +26,10 @@ runs :class:`fingermouse.tracker.FingerTracker` and
 
 Published topics (``docs/protocol.md``): ``finger`` for every processed frame,
 ``cursor``, ``gesture``, ``tracking``, ``status`` (heartbeat every
-``heartbeat_s``) and ``error``. A malformed message or a frame of the wrong
+``heartbeat``) and ``error``. A malformed message or a frame of the wrong
 size becomes an ``error`` event and is dropped; the worker keeps running. The
 worker ends on the source's end-of-stream marker (or waits for the next stream
-with ``keep_waiting``), when the source has been silent for ``idle_timeout_s``,
+with ``keep_waiting``), when the source has been silent for ``idle_timeout``,
 after ``max_messages`` messages, or on SIGINT/SIGTERM.
 """
 
@@ -36,8 +44,9 @@ import logging
 import sys
 import threading
 import time
+import tomllib
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +63,11 @@ log = logging.getLogger("fingermouse.tracker_worker")
 #: layer and the tracker's bookkeeping: 1.5-2 ms at the p99 on two cores,
 #: 0.7-1.0 ms with this pause (docs/benchmarks.md, latency).
 IO_PAUSE_S = 0.0003
+#: most frame-socket messages taken in one wake-up (newest mode drains, then
+#: tracks the newest of them)
+MAX_BATCH = 64
+#: longest wait for a message before the loop looks at the clock again, ms
+MAX_POLL_MS = 100
 
 __all__ = ["TrackerWorker", "WorkerConfig", "WorkerError", "add_cli_arguments", "main", "run_cli"]
 
@@ -62,9 +76,16 @@ class WorkerError(RuntimeError):
     """A configuration the worker cannot start with (exit code 2)."""
 
 
+#: default interval of the ``status`` heartbeat, s
+HEARTBEAT_S = 1.0
+#: default silence (s) after which the source is taken for gone
+IDLE_TIMEOUT_S = 5.0
+
+
 @dataclass(frozen=True)
 class WorkerConfig:
-    """Settings of a :class:`TrackerWorker`.
+    """Settings of a :class:`TrackerWorker`; each field name is also its
+    ``--config`` key and, with ``-`` for ``_``, its flag (module doc).
 
     Parameters
     ----------
@@ -79,14 +100,14 @@ class WorkerConfig:
         INIT.json, or the INIT mapping itself (frame 0's joint points).
     method, samples, seed :
         Tracker settings (``fingermouse track --method --samples --seed``).
-    mouse_options : mapping
+    mouse : mapping
         Options of :func:`fingermouse.gestures.make_finger_mouse`.
-    heartbeat_s : float
+    heartbeat : float
         Interval of ``status`` events, s.
-    idle_timeout_s : float or None
+    idle_timeout : float or None
         Once frames have arrived, this long without any message means the
         source is gone (None: wait forever).
-    start_timeout_s : float or None
+    start_timeout : float or None
         Give up when no message arrives this long after the start (None: never).
     keep_waiting : bool
         After an end of stream or an idle timeout, wait for a new stream
@@ -101,7 +122,7 @@ class WorkerConfig:
     events_hwm : int
         Events queued per subscriber before the PUB drops that subscriber's
         events (the worker never waits for a subscriber).
-    wait_subscriber_s : float
+    wait_subscriber : float
         Before connecting to the frame endpoint, wait up to this long for a
         first subscriber, so that it sees the first frame's events (0: do
         not wait; a lossless source then waits too).
@@ -118,17 +139,17 @@ class WorkerConfig:
     method: str = "svmap"
     samples: int = 50
     seed: int = 0
-    mouse_options: Mapping[str, Any] = field(default_factory=dict)
-    heartbeat_s: float = 1.0
-    idle_timeout_s: float | None = 5.0
-    start_timeout_s: float | None = None
+    mouse: Mapping[str, Any] = field(default_factory=dict)
+    heartbeat: float = HEARTBEAT_S
+    idle_timeout: float | None = IDLE_TIMEOUT_S
+    start_timeout: float | None = None
     keep_waiting: bool = False
     max_messages: int | None = None
     curve_secret: str | None = None
     curve_clients: str | None = None
     name: str = "fingermouse"
     events_hwm: int = bus.EVENTS_SNDHWM
-    wait_subscriber_s: float = 0.0
+    wait_subscriber: float = 0.0
     warm_up: bool = True
 
 
@@ -249,7 +270,7 @@ class TrackerWorker:
             else None
         )
         bus.check_bind(config.events, self.curve)
-        self._mouse_options = dict(config.mouse_options)
+        self._mouse_options = dict(config.mouse)
         self._make_mouse()  # fail early on bad options
         #: the context to use; None: :meth:`run` makes its own and terminates it
         self.context: zmq.Context[Any] | None = context
@@ -324,7 +345,7 @@ class TrackerWorker:
                 state=state or self._state_name(),  # type: ignore[arg-type]
                 time=time.time(),
                 uptime_s=now - self._started,
-                interval_s=self.config.heartbeat_s,
+                interval_s=self.config.heartbeat,
                 last_seq=self.last_seq,
                 **counts,
             )
@@ -533,7 +554,7 @@ class TrackerWorker:
                 ctx, cfg.events, self.curve, hwm=cfg.events_hwm
             )
             self._status()
-            if cfg.wait_subscriber_s > 0:
+            if cfg.wait_subscriber > 0:
                 self._wait_for_subscriber()
             frames_sock = bus.make_frame_receiver(ctx, cfg.frames, cfg.mode)
             log.info("frames from %s, events on %s", cfg.frames, self.events_endpoint)
@@ -556,18 +577,16 @@ class TrackerWorker:
 
     def _wait_for_subscriber(self) -> None:
         assert self._pub is not None
-        deadline = time.monotonic() + self.config.wait_subscriber_s
+        deadline = time.monotonic() + self.config.wait_subscriber
         while not self.stop.is_set() and time.monotonic() < deadline:
             if self.subscriptions > 0:
                 return
             if self._pub.poll(50, zmq.POLLIN):
                 self.subscriptions += bus.drain_subscriptions(self._pub)
-            if time.monotonic() - self._last_beat >= self.config.heartbeat_s:
+            if time.monotonic() - self._last_beat >= self.config.heartbeat:
                 self._status()
         if self.subscriptions == 0:
-            log.warning(
-                "no subscriber within %.1f s; starting anyway", self.config.wait_subscriber_s
-            )
+            log.warning("no subscriber within %.1f s; starting anyway", self.config.wait_subscriber)
 
     def _loop(self, sock: zmq.Socket[Any]) -> int:
         cfg = self.config
@@ -576,12 +595,12 @@ class TrackerWorker:
         streaming = False  # frames have arrived since the start or the last end
         while not self.stop.is_set():
             now = time.monotonic()
-            if now - self._last_beat >= cfg.heartbeat_s:
+            if now - self._last_beat >= cfg.heartbeat:
                 self._status()
-            wait_ms = max(0, min(100, int((self._last_beat + cfg.heartbeat_s - now) * 1000)))
+            wait_ms = max(0, min(MAX_POLL_MS, int((self._last_beat + cfg.heartbeat - now) * 1000)))
             if not sock.poll(wait_ms, zmq.POLLIN):
                 silent = time.monotonic() - last_message
-                if streaming and cfg.idle_timeout_s is not None and silent > cfg.idle_timeout_s:
+                if streaming and cfg.idle_timeout is not None and silent > cfg.idle_timeout:
                     self._error(
                         "source",
                         f"no frame for {silent:.1f} s: the source has gone",
@@ -594,13 +613,15 @@ class TrackerWorker:
                 elif (
                     not streaming
                     and messages == 0
-                    and cfg.start_timeout_s is not None
-                    and silent > cfg.start_timeout_s
+                    and cfg.start_timeout is not None
+                    and silent > cfg.start_timeout
                 ):
-                    self._error("source", f"no frame within {cfg.start_timeout_s} s", fatal=True)
+                    self._error("source", f"no frame within {cfg.start_timeout} s", fatal=True)
                     return 1
                 continue
-            limit = 64 if cfg.max_messages is None else max(1, min(64, cfg.max_messages - messages))
+            limit = MAX_BATCH
+            if cfg.max_messages is not None:
+                limit = max(1, min(MAX_BATCH, cfg.max_messages - messages))
             batch = bus.drain(sock, limit if cfg.mode == "newest" else 1)
             messages += len(batch)
             last_message = time.monotonic()
@@ -625,89 +646,173 @@ class TrackerWorker:
 # ---------------------------------------------------------------------------
 
 
+#: Python types a value of each kind of field may have (``int`` for a float
+#: field is fine; ``bool`` is never a number), by the field's annotation
+_TYPES: dict[str, tuple[type, ...]] = {
+    "str": (str,),
+    "int": (int,),
+    "float": (int, float),
+    "bool": (bool,),
+    "None": (type(None),),
+    "bus.FrameMode": (str,),
+    "Mapping[str, Any]": (Mapping,),
+}
+
+
+def _accepts(annotation: str, value: Any) -> bool:
+    for part in annotation.split(" | "):
+        types = _TYPES[part.strip()]
+        if isinstance(value, bool) and bool not in types:
+            continue
+        if isinstance(value, types):
+            return True
+    return False
+
+
+def config_from_mapping(data: Mapping[str, Any], origin: str = "--config") -> WorkerConfig:
+    """A :class:`WorkerConfig` from its fields by name (a ``--config`` object,
+    flags); :class:`WorkerError` for an unknown key, a missing endpoint or a
+    value of the wrong type. An ``idle_timeout`` of 0 or less (or None) means
+    "wait forever"; ``init`` other than ``auto`` is a path."""
+    known = {f.name: str(f.type) for f in fields(WorkerConfig)}
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise WorkerError(f"{origin}: unknown settings {unknown} (known: {sorted(known)})")
+    missing = [k for k in ("frames", "events") if not data.get(k)]
+    if missing:
+        flags = ", ".join(f"--{k}" for k in missing)
+        raise WorkerError(f"{origin}: the {' and '.join(missing)} endpoints are required ({flags})")
+    values = dict(data)
+    for name, value in values.items():
+        if not _accepts(known[name], value):
+            raise WorkerError(f"{origin}: bad value {value!r} for {name} ({known[name]})")
+    timeout = values.get("idle_timeout", IDLE_TIMEOUT_S)
+    values["idle_timeout"] = timeout if timeout is not None and timeout > 0 else None
+    init = values.get("init", "auto")
+    if isinstance(init, str) and init != "auto":
+        values["init"] = str(Path(init))
+    return WorkerConfig(**values)
+
+
+def config_to_json(config: WorkerConfig) -> str:
+    """``config`` as the JSON object :func:`config_from_mapping` reads back."""
+    data = {f.name: getattr(config, f.name) for f in fields(config)}
+    data["mouse"] = dict(config.mouse)
+    if isinstance(config.init, Mapping):
+        data["init"] = dict(config.init)
+    return json.dumps(data)
+
+
+def _read_config(text: str) -> dict[str, Any]:
+    """``--config``: a JSON object, or a ``.json`` / ``.toml`` file of one."""
+    try:
+        if text.lstrip().startswith("{"):
+            data = json.loads(text)
+        elif text.endswith(".toml"):
+            data = tomllib.loads(Path(text).read_text())
+        else:
+            data = json.loads(Path(text).read_text())
+    except OSError as exc:
+        raise WorkerError(f"--config {text}: {exc.strerror or exc}") from None
+    except (ValueError, tomllib.TOMLDecodeError) as exc:  # JSONDecodeError is a ValueError
+        raise WorkerError(f"--config: not valid JSON/TOML ({exc})") from None
+    if not isinstance(data, dict):
+        raise WorkerError("--config must be a JSON object")
+    return data
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    """``--mouse``: the make_finger_mouse options as a JSON object."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError("must be a JSON object")
+    return value
+
+
 def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
+    """One flag per :class:`WorkerConfig` field; absent flags are left out of
+    the namespace, so that only the given ones override ``--config``."""
     from fingermouse.tracker import METHODS
 
-    parser.add_argument("--frames", required=True, metavar="ENDPOINT", help="source endpoint")
-    parser.add_argument("--events", required=True, metavar="ENDPOINT", help="endpoint to bind")
-    parser.add_argument("--mode", choices=bus.FRAME_MODES, default="newest")
-    parser.add_argument("--init", default="auto", metavar="auto|INIT.json")
-    parser.add_argument("--method", choices=METHODS, default="svmap")
-    parser.add_argument("--samples", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
+    d = WorkerConfig.__dataclass_fields__
+    add = parser.add_argument
+    none = argparse.SUPPRESS
+
+    def default(name: str) -> str:
+        return f"(default {d[name].default})"
+
+    add("--config", metavar="JSON|FILE", help="settings as a JSON object or a .json/.toml file")
+    add("--frames", default=none, metavar="ENDPOINT", help="source endpoint (required)")
+    add("--events", default=none, metavar="ENDPOINT", help="endpoint to bind (required)")
+    add("--mode", choices=bus.FRAME_MODES, default=none, help=default("mode"))
+    add("--init", default=none, metavar="auto|INIT.json", help=default("init"))
+    add("--method", choices=METHODS, default=none, help=default("method"))
+    add("--samples", type=int, default=none, help=default("samples"))
+    add("--seed", type=int, default=none, help=default("seed"))
+    add(
+        "--mouse",
         "--mouse-options",
-        default="{}",
+        type=_json_object,
+        default=none,
         metavar="JSON",
         help="options of make_finger_mouse as a JSON object",
     )
-    parser.add_argument("--heartbeat", type=float, default=1.0, metavar="S")
-    parser.add_argument(
+    add("--heartbeat", type=float, default=none, metavar="S", help=default("heartbeat"))
+    add(
         "--idle-timeout",
         type=float,
-        default=5.0,
+        default=none,
         metavar="S",
-        help="source silent this long means it is gone (<= 0: wait forever)",
+        help="source silent this long means it is gone (<= 0: wait forever) "
+        + default("idle_timeout"),
     )
-    parser.add_argument("--start-timeout", type=float, default=None, metavar="S")
-    parser.add_argument(
-        "--keep-waiting", action="store_true", help="after an end of stream, wait for the next one"
+    add("--start-timeout", type=float, default=none, metavar="S")
+    add(
+        "--keep-waiting",
+        action="store_true",
+        default=none,
+        help="after an end of stream, wait for the next one",
     )
-    parser.add_argument("--max-messages", type=int, default=None, metavar="N")
-    parser.add_argument(
+    add("--max-messages", type=int, default=none, metavar="N")
+    add(
         "--events-hwm",
         type=int,
-        default=bus.EVENTS_SNDHWM,
+        default=none,
         metavar="N",
-        help="events queued per subscriber before dropping (default %(default)s)",
+        help=f"events queued per subscriber before dropping {default('events_hwm')}",
     )
-    parser.add_argument(
+    add(
         "--wait-subscriber",
         type=float,
-        default=0.0,
+        default=none,
         metavar="S",
         help="wait up to S s for a first subscriber before taking frames (default: no wait)",
     )
-    parser.add_argument(
+    add(
         "--warm-up",
         action=argparse.BooleanOptionalAction,
-        default=True,
-        help="load the tracker's kernels on a tiny generated clip before taking frames",
+        default=none,
+        help="load the tracker's kernels on a tiny generated clip before taking frames "
+        "(default: yes)",
     )
-    parser.add_argument("--curve-secret", metavar="SERVER.key_secret")
-    parser.add_argument("--curve-clients", metavar="DIR")
-    parser.add_argument("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("-v", "--verbose", action="store_true")
+    add("--curve-secret", default=none, metavar="SERVER.key_secret")
+    add("--curve-clients", default=none, metavar="DIR")
+    add("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
+    add("-v", "--verbose", action="store_true")
+
+
+#: namespace entries that are process options, not WorkerConfig fields
+_PROCESS_OPTIONS = ("config", "exit_with_parent", "verbose", "command")
 
 
 def config_from_args(args: argparse.Namespace) -> WorkerConfig:
-    try:
-        mouse = json.loads(args.mouse_options)
-    except json.JSONDecodeError as exc:
-        raise WorkerError(f"--mouse-options: not JSON ({exc})") from None
-    if not isinstance(mouse, dict):
-        raise WorkerError("--mouse-options must be a JSON object")
-    init = args.init if args.init == "auto" else str(Path(args.init))
-    return WorkerConfig(
-        frames=args.frames,
-        events=args.events,
-        mode=args.mode,
-        init=init,
-        method=args.method,
-        samples=args.samples,
-        seed=args.seed,
-        mouse_options=mouse,
-        heartbeat_s=args.heartbeat,
-        idle_timeout_s=args.idle_timeout if args.idle_timeout > 0 else None,
-        start_timeout_s=args.start_timeout,
-        keep_waiting=args.keep_waiting,
-        max_messages=args.max_messages,
-        curve_secret=args.curve_secret,
-        curve_clients=args.curve_clients,
-        events_hwm=args.events_hwm,
-        wait_subscriber_s=args.wait_subscriber,
-        warm_up=args.warm_up,
-    )
+    """WorkerConfig defaults < ``--config`` < the flags given."""
+    data = _read_config(args.config) if args.config else {}
+    flags = {k: v for k, v in vars(args).items() if k not in _PROCESS_OPTIONS}
+    return config_from_mapping({**data, **flags}, "--config and flags" if data else "flags")
 
 
 def run_cli(args: argparse.Namespace) -> int:

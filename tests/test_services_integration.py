@@ -215,7 +215,7 @@ def test_malformed_frames_become_error_events_and_the_worker_goes_on(clip, offli
             events="inproc://events",
             mode="lossless",
             init=clip["init"],
-            heartbeat_s=0.1,
+            heartbeat=0.1,
             max_messages=len(messages),
         )
         worker = TrackerWorker(cfg, context=ctx, stop=stop)
@@ -575,7 +575,7 @@ def test_curve_worker_admits_only_known_clients(tmp_path):
     ctx = zmq.Context()
     stop = threading.Event()
     worker = TrackerWorker(
-        WorkerConfig(events="tcp://127.0.0.1:*", heartbeat_s=0.1, **common), context=ctx, stop=stop
+        WorkerConfig(events="tcp://127.0.0.1:*", heartbeat=0.1, **common), context=ctx, stop=stop
     )
     thread = threading.Thread(target=worker.run)
     thread.start()
