@@ -99,6 +99,18 @@ def test_no_events_where_frames_are_invalid():
             assert np.any(t < 79) and np.any(t > 131)
 
 
+def test_a_frame_or_two_without_evidence_does_not_lose_events():
+    period, n = 32.0, 200
+    _, ang = model_walk("schwartz2008_Free", period, n)
+    full = detect_events(ang, None, period)
+    valid = np.ones(n, bool)
+    valid[[60, 101, 102, 140]] = False  # bridged frames, as a capture's filled_frames
+    gappy = detect_events(ang, valid, period)
+    for side in ("near", "far"):
+        assert_allclose(gappy.heel_strike[side], full.heel_strike[side])
+        assert_allclose(gappy.toe_off[side], full.toe_off[side])
+
+
 def test_period_estimated_when_not_given():
     _, ang = model_walk("cgm23", 31.0, 240)
     ev = detect_events(ang)

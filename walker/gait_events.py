@@ -121,6 +121,10 @@ STRIDE_RANGE = (0.6, 1.5)
 PEAK_WINDOW = 0.3
 #: An extremum must stand out from its window by this fraction of the signal's 5-95 % range.
 MIN_PROMINENCE = 0.25
+#: Invalid runs up to this fraction of the period (at least 2 frames) inside the walk are
+#: bridged: a frame or two without a detection (the capture interpolates them) does not
+#: cut a run and lose the events near it.
+MAX_GAP = 0.1
 
 
 @dataclass(frozen=True)
@@ -324,6 +328,16 @@ def _segments(valid: NDArray[np.bool_]) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist(), strict=True))
 
 
+def _close_gaps(valid: NDArray[np.bool_], max_gap: int) -> NDArray[np.bool_]:
+    """Valid runs joined across interior gaps of at most ``max_gap`` frames."""
+    out = valid.copy()
+    runs = _segments(valid)
+    for (_, e0), (s1, _) in zip(runs[:-1], runs[1:], strict=True):
+        if s1 - e0 - 1 <= max_gap:
+            out[e0 + 1 : s1] = True
+    return out
+
+
 def estimate_period(signal: ArrayLike, valid: ArrayLike | None = None, lo: int = 8) -> float:
     """Period (frames) of a gait signal from its autocorrelation.
 
@@ -492,6 +506,7 @@ def detect_events(
         empty = {s: np.zeros(0) for s in SIDES}
         return GaitEvents(empty, {s: np.zeros(0) for s in SIDES}, math.nan, {})
     sigma = period / 40.0 if smooth_sigma is None else float(smooth_sigma)
+    ok = _close_gaps(ok, max(2, int(round(MAX_GAP * period))))
     hs, to = _raw_events(ang, ok, period, sigma)
     cal = {"heel_strike": 0.0, "toe_off": 0.0, "model": None}
     if calibration is not None:
