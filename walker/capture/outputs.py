@@ -107,19 +107,11 @@ def _as_dict(a: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
 
 
 def _write_overlay(
-    out: Path,
-    frames: Sequence[NDArray[np.uint8]],
-    torso: NDArray[np.float64],
-    heights: NDArray[np.float64],
-    angles: NDArray[np.float64],
-    direction: int,
-    rate: float,
-    s0: int,
-    s1: int,
-    detected: NDArray[np.bool_],
-    stages: _Stages,
+    out: Path, frames: Sequence[NDArray[np.uint8]], cap: WalkCapture, stages: _Stages
 ) -> tuple[Path, Path]:
     """``overlay.mp4`` (contour writer where detected, yellow where bridged) and a montage."""
+    torso, heights, angles, direction = cap.torso, cap.body_height, cap.angles, cap.direction
+    rate, (s0, s1), detected = cap.fps, cap.span, cap.detected
     rows, cols = frames[0].shape[:2]
     path = out / "overlay.mp4"
     picks = set(np.linspace(s0, s1, 8).round().astype(int).tolist())
@@ -206,19 +198,7 @@ def write_files(
     files["angles_plot"] = Path(plot.path) if plot.path else out / "angles.png"
     stages.begin("overlay")
     if overlay:
-        files["overlay"], files["overlay_frames"] = _write_overlay(
-            out,
-            frames,
-            cap.torso,
-            cap.body_height,
-            cap.angles,
-            cap.direction,
-            cap.fps,
-            s0,
-            s1,
-            cap.detected,
-            stages,
-        )
+        files["overlay"], files["overlay_frames"] = _write_overlay(out, frames, cap, stages)
     stages.begin("resynthesis")
     if resynth:
         hs = cap.stabilization.homographies
