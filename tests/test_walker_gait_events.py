@@ -289,3 +289,29 @@ def test_pose_from_durations_truth_helper_consistency():
     assert_allclose(ev["heel_strike"]["near"], starts)
     assert_allclose(ev["heel_strike"]["far"] - starts, 0.5 * track.durations)
     assert_allclose(ev["toe_off"]["near"] - starts, 0.59 * track.durations)
+
+
+def test_normative_band_has_the_per_sample_sd_of_the_study():
+    from walker.gait_events import normative_bands
+
+    bands = normative_bands(WalkingModel.load("schwartz2008_Free"))
+    # Schwartz 2008, Free: ankle SD 5.5613 at 0 %, 5.1812 at 2 %; knee 5.6551 at 0 %
+    assert bands["ankle"].sd[0] == pytest.approx(5.5613, abs=1e-3)
+    assert bands["ankle"].sd[2] == pytest.approx(5.1812, abs=1e-3)
+    assert bands["ankle"].sd[1] == pytest.approx((5.5613 + 5.1812) / 2, abs=1e-3)
+    assert bands["knee"].sd[0] == pytest.approx(5.6551, abs=1e-3)
+    assert np.ptp(bands["ankle"].sd) > 4.0  # 3.7 to 9.5 degrees over the cycle
+    assert "cgm23 SD" in bands["shoulder"].source  # the arms are CGM2.3 curves
+
+
+@pytest.mark.skipif(not GAIT.exists(), reason="needs ../shared/data/gait (development data)")
+def test_shipped_normative_sd_is_what_the_tool_builds():
+    import json
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root))
+    from tools.build_normative_sd import build
+
+    shipped = json.loads((root / "walker/data/normative_sd.json").read_text(encoding="utf-8"))
+    assert shipped == json.loads(json.dumps(build(GAIT.parent)))

@@ -25,16 +25,16 @@ the camera's motion. Extrema are located to a fraction of a frame by a
 parabola through the best sample and its neighbours. Zeni's events are
 systematically offset from force-plate events by a few percent of the cycle;
 with ``calibrate=True`` (the default) that offset is measured on the
-normative mean cycle of the chosen model (the same kinematic rule applied to
-the model's curves, whose events are known from the force plates of the
-normative study) and subtracted. This uses only the shipped normative data,
+normative mean cycle of the speed-matched Schwartz class (the same
+kinematic rule applied to the model's curves, whose events are known from
+the force plates of the normative study) and subtracted. This uses only the shipped normative data,
 never the clip.
 
 Normative band and deviation score: the band of a joint is the model's mean
 curve (the shipped Fourier fit of Schwartz 2008, in the image-plane
-conventions) plus/minus one between-subject SD. The shipped SD is one number
-per joint (the cycle mean of the study's per-sample SD, which varies by about
-+-1 degree over the cycle), so the band has a constant width. The deviation
+conventions) plus/minus the study's between-subject SD at each sample of the
+cycle (``walker/data/normative_sd.json``; it varies a good deal, e.g. ankle
+3.7-9.5 degrees over the Free cycle). The deviation
 score per joint is the Gait Variable Score of Baker et al. (2009, *The Gait
 Profile Score and Movement Analysis Profile*, Gait & Posture 30:265-269): the
 RMS difference in degrees between the walker's mean curve and the normative
@@ -698,27 +698,50 @@ def cycle_curves(
     return out
 
 
+#: Per-sample between-subject SDs shipped beside the walking prior.
+NORMATIVE_SD_FILE = "normative_sd.json"
+
+
+def _load_normative_sd() -> dict[str, Any]:
+    import json
+    from importlib import resources
+
+    path = resources.files("walker.data").joinpath(NORMATIVE_SD_FILE)
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {"models": {}}
+
+
 def normative_bands(
     model: WalkingModel, joints: Sequence[str] = CYCLE_JOINTS
 ) -> dict[str, NormativeBand]:
     """Mean +- SD of a walking model over 0-100 % of the cycle (ipsilateral leg).
 
-    Uses the model's shipped curve and its between-subject SD (one number per
-    joint; the arms of the Schwartz models take the CGM2.3 SD, the source of
-    their curves). Joints without an SD are left out.
+    The mean is the model's shipped curve; the SD is the study's
+    between-subject SD at each sample of the cycle
+    (``walker/data/normative_sd.json``, interpolated to 1 % steps), falling
+    back to the model's one-number SD. The arms of the Schwartz models are
+    CGM2.3 curves and take CGM2.3's SD. Joints without an SD are left out.
     """
     u = np.linspace(0.0, 1.0, CYCLE_SAMPLES)
-    sd = dict(model.meta.get("between_subject_sd_deg", {}))
-    if any(j not in sd for j in joints) and model.name != "cgm23":
-        cgm = WalkingModel.load("cgm23").meta.get("between_subject_sd_deg", {})
-        for j in ("shoulder", "elbow"):
-            sd.setdefault(j, cgm.get(j))
+    pct = 100.0 * u
+    per_sample = _load_normative_sd()["models"]
+    scalar = dict(model.meta.get("between_subject_sd_deg", {}))
     out = {}
     for joint in joints:
-        if sd.get(joint) is None:
-            continue
+        source = model.name
+        entry = per_sample.get(model.name, {})
+        if joint not in entry.get("sd_deg", {}) and joint in ("shoulder", "elbow"):
+            entry, source = per_sample.get("cgm23", {}), "cgm23"
+        if joint in entry.get("sd_deg", {}):
+            sd = np.interp(pct, entry["percent"], entry["sd_deg"][joint])
+        elif scalar.get(joint) is not None:
+            sd = np.full(CYCLE_SAMPLES, float(scalar[joint]))
+        else:
+            cgm = WalkingModel.load("cgm23").meta.get("between_subject_sd_deg", {})
+            if cgm.get(joint) is None:
+                continue
+            sd, source = np.full(CYCLE_SAMPLES, float(cgm[joint])), "cgm23"
         mean = model.curves[joint](u)
-        out[joint] = NormativeBand(mean, np.full(CYCLE_SAMPLES, float(sd[joint])), model.name)
+        out[joint] = NormativeBand(mean, sd, f"{model.name} mean, {source} SD")
     return out
 
 
