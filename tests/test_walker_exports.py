@@ -224,3 +224,21 @@ def test_capture_outputs_without_a_single_stride(tmp_path):
     json.dumps(gait, allow_nan=False)
     assert gait["strides"] == 0 and gait["cadence_steps_per_min"] is None
     assert np.genfromtxt(files["angles_csv"], delimiter=",", names=True).size == 20
+
+
+def test_cli_rewrites_a_capture_and_lists_the_exports(tmp_path, walk, capsys):
+    import json
+
+    from walker.exports import main
+
+    angles, _, _ = walk
+    (tmp_path / "meta.json").write_text(json.dumps(_meta(angles)), encoding="utf-8")
+    assert main([str(tmp_path), "--near-side", "l"]) == 0
+    meta = json.loads((tmp_path / "meta.json").read_text(encoding="utf-8"))
+    assert meta["exports"]["angles_mot"] == "angles.mot"
+    assert meta["files"]["gait_cycles_plot"] == "gait_cycles.png"
+    assert meta["gait"]["strides"] >= 6
+    labels, _ = check_documented_header(tmp_path / "angles.mot")
+    assert "knee_angle_l" in labels
+    assert "strides, cadence" in capsys.readouterr().out
+    assert main([str(tmp_path / "missing")]) == 1

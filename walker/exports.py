@@ -58,6 +58,8 @@ __all__ = [
     "write_exports",
     "figures_from_meta",
     "write_capture_outputs",
+    "add_capture_outputs",
+    "main",
 ]
 
 #: OpenSim coordinate <- walker angle and sign, ``{side}`` = ``r`` or ``l``:
@@ -411,7 +413,11 @@ def _json_safe(x: Any) -> Any:
 
 
 def write_capture_outputs(
-    out_dir: str | Path, meta: dict[str, Any], *, near_side: str = "r"
+    out_dir: str | Path,
+    meta: dict[str, Any],
+    *,
+    near_side: str = "r",
+    subject_height_m: float = DEFAULT_SUBJECT_HEIGHT_M,
 ) -> tuple[dict[str, Path], dict[str, Any]]:
     """Gait figures, the cycle plot and every export of a capture.
 
@@ -423,6 +429,8 @@ def write_capture_outputs(
         The capture's ``meta.json`` content (before it is written).
     near_side : {"r", "l"}
         Body side of the near limbs in ``angles.mot``.
+    subject_height_m : float
+        Standing height assumed by the speed matching.
 
     Returns
     -------
@@ -437,7 +445,7 @@ def write_capture_outputs(
     from walker.gait_plot import plot_gait_cycles  # cv2 drawing, only here
 
     out = Path(out_dir)
-    fig = figures_from_meta(meta)
+    fig = figures_from_meta(meta, subject_height_m)
     s0, s1 = meta.get("walker_span", [0, int(meta["frames"]) - 1])
     files = write_exports(
         out,
@@ -453,3 +461,80 @@ def write_capture_outputs(
     files["gait_cycles_plot"] = out / "gait_cycles.png"
     plot_gait_cycles(fig, files["gait_cycles_plot"])
     return files, _json_safe(fig.summary)
+
+
+def add_capture_outputs(
+    out_dir: str | Path,
+    meta: dict[str, Any],
+    files: dict[str, Path] | None = None,
+    **kwargs: Any,
+) -> dict[str, Path]:
+    """Write the gait outputs of a capture and list them in ``meta`` (in place).
+
+    Adds ``meta["gait"]`` (the summary), ``meta["exports"]`` (name -> path
+    relative to ``out_dir``) and the same entries to ``meta["files"]``; adds
+    the paths to ``files`` when given. Keyword arguments go to
+    :func:`write_capture_outputs`.
+    """
+    out = Path(out_dir)
+    new, gait = write_capture_outputs(out, meta, **kwargs)
+    meta["gait"] = gait
+    meta["exports"] = {k: str(p.relative_to(out)) for k, p in new.items()}
+    meta.setdefault("files", {}).update(meta["exports"])
+    if files is not None:
+        files.update(new)
+    return new
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m walker.exports CAPTURE_DIR``: (re)write the gait outputs of a capture."""
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(
+        prog="python -m walker.exports",
+        description="write the gait figures and exports of a finished walker capture "
+        "(CAPTURE_DIR/meta.json) and list them in its meta.json",
+    )
+    ap.add_argument("capture_dir", type=Path)
+    ap.add_argument(
+        "--near-side",
+        choices=("r", "l"),
+        default="r",
+        help="body side facing the camera, for the .mot column names (default r)",
+    )
+    ap.add_argument(
+        "--height-m",
+        type=float,
+        default=DEFAULT_SUBJECT_HEIGHT_M,
+        help="standing height assumed for the speed matching (default 1.70)",
+    )
+    args = ap.parse_args(argv)
+    meta_path = args.capture_dir / "meta.json"
+    if not meta_path.is_file():
+        print(f"python -m walker.exports: error: no {meta_path}")
+        return 1
+    meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    files = add_capture_outputs(
+        args.capture_dir, meta, near_side=args.near_side, subject_height_m=args.height_m
+    )
+    meta_path.write_text(
+        json.dumps(meta, allow_nan=False, separators=(",", ":")) + "\n", encoding="utf-8"
+    )
+    g = meta["gait"]
+    cad = g["cadence_steps_per_min"]
+    stance = g["all"]["stance_pct"]["mean"]
+    print(
+        f"{g['strides']} strides, cadence "
+        + (f"{cad:.1f} steps/min" if cad is not None else "n/a")
+        + ", stance "
+        + (f"{stance:.1f} %" if stance is not None else "n/a")
+        + f", band {g['speed_matching']['normative_model']}"
+    )
+    for name, path in files.items():
+        print(f"  {name}: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
