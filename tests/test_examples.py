@@ -13,6 +13,7 @@ CASES = {
     "track_finger.py": "'kind': 'click'",
     "subscribe_events.py": "done: serve exited with 0",
     "walker_capture.py": "walking period",
+    "walker_gait_figures.py": "steps/min over",
 }
 
 
