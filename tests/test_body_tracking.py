@@ -1,0 +1,219 @@
+"""Full-body SV-MAP tracker (walker.body_tracking): kernels, model, tracker, command."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from walker.body import ANGLE_NAMES, BodyShape, Pose, forward_kinematics
+from walker.body_tracking import _kernels
+from walker.body_tracking.evaluate import score_frame
+from walker.body_tracking.likelihood import LikelihoodParams, PartCue, compute_features
+from walker.body_tracking.model import PART_SETS, BodyModel, apply_state, truth_joints
+from walker.body_tracking.scenes import ClipSpec, generate_clip, motion_script, render_clip
+from walker.body_tracking.tracker import BodyTracker, TrackerParams
+
+
+def _frame(rng: np.random.Generator, h: int = 60, w: int = 80) -> np.ndarray:
+    img = rng.uniform(0, 255, (h, w, 3)).astype(np.uint8)
+    return cv2.GaussianBlur(img, (0, 0), 2.0)
+
+
+def _kernel_args(rng: np.random.Generator, k: int = 40):
+    feats = compute_features(_frame(rng))
+    depth = np.zeros(feats.shape, np.uint8)
+    depth[10:30, 20:50] = 5  # another part in front here
+    states = np.tile([20.0, -3.0, 3.0, 20.0, 30.0, 15.0], (k, 1)) + rng.normal(0, 4, (k, 6))
+    states[0] = [20.0, 0.0, 0.0, -20.0, 30.0, 15.0]  # mirrored: impossible
+    states[1, 4] = -200.0  # far outside the image
+    edge_q = rng.uniform(-0.2, 1.2, (10, 2))
+    edge_t = rng.normal(0, 1, (10, 2))
+    app_q = rng.uniform(0, 1, (12, 2))
+    app_ref = rng.uniform(0, 20, (12, 3)).astype(np.float32)
+    app_w = (rng.uniform(size=12) > 0.2).astype(float)
+    params = LikelihoodParams().vector(20.0, 1.3)
+    return (
+        states,
+        edge_q,
+        edge_t,
+        app_q,
+        app_ref,
+        app_w,
+        feats.grad,
+        feats.colour,
+        depth,
+        3,
+        params,
+    )
+
+
+def test_likelihood_kernel_matches_numpy_twin():
+    args = _kernel_args(np.random.default_rng(0))
+    fast = _kernels.part_log_likelihood(*args)
+    ref = _kernels.part_log_likelihood_ref(*args)
+    assert np.isneginf(fast[0]) and np.isneginf(ref[0])
+    np.testing.assert_allclose(fast[1:], ref[1:], rtol=1e-5, atol=1e-5)
+    # the occlusion map matters (else the test above would not test it)
+    a = list(args)
+    a[8] = np.zeros_like(a[8])
+    assert not np.allclose(_kernels.part_log_likelihood(*a)[1:], fast[1:])
+
+
+def test_sample_colours_matches_numpy_twin():
+    rng = np.random.default_rng(1)
+    feats = compute_features(_frame(rng))
+    state = np.array([15.0, -2.0, 2.0, 15.0, 40.0, 20.0])
+    q = rng.uniform(-1, 3, (30, 2))
+    c1, in1 = _kernels.sample_colours(state, q, feats.colour)
+    c2, in2 = _kernels.sample_colours_ref(state, q, feats.colour)
+    np.testing.assert_array_equal(in1, in2)
+    np.testing.assert_allclose(c1, c2, rtol=1e-5, atol=1e-4)
+    assert 0 < in1.sum() < len(q)
+
+
+def _pose_joints(angles: dict[str, float], direction: int, height: float = 150.0):
+    shape = BodyShape(height)
+    full = {n: float(angles.get(n, 0.0)) for n in ANGLE_NAMES}
+    pts = forward_kinematics(shape, Pose.from_angles(200.0, 150.0, full), direction)
+    return truth_joints(pts)
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+@pytest.mark.parametrize("n_parts", [6, 10, 12, 14])
+def test_model_angles_recover_the_planted_pose(direction, n_parts):
+    rng = np.random.default_rng(n_parts + direction)
+    planted = {n: float(rng.uniform(-40, 40)) for n in ANGLE_NAMES}
+    model = BodyModel(_pose_joints(planted, direction), direction, 150.0, n_parts)
+    assert model.names == PART_SETS[n_parts]
+    got = model.angles_deg(model.states0)
+    for name in ANGLE_NAMES:
+        if got[name] is None:
+            assert n_parts < 12 and name.startswith("ankle") or n_parts == 6
+            continue
+        assert got[name] == pytest.approx(planted[name], abs=1e-6), name
+
+
+def test_shared_joints_coincide_at_the_start():
+    joints = _pose_joints({"hip_near": 20, "knee_near": 30, "elbow_far": 40}, 1)
+    model = BodyModel(joints, 1, 150.0, 12)
+    for a, b, name in model.edges:
+        pa = apply_state(model.states0[a], np.array(model.templates[a].joints[name]))
+        pb = apply_state(model.states0[b], np.array(model.templates[b].joints[name]))
+        np.testing.assert_allclose(pa, pb, atol=1e-9)
+        np.testing.assert_allclose(pa, joints[name], atol=1e-9)
+
+
+def test_likelihood_peaks_at_the_rendered_part():
+    spec = ClipSpec("t", width=320, height=240, body_height=110, walk_frames=4, segments=("walk",))
+    truth = generate_clip(spec)
+    frame = next(render_clip(truth))
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frame, truth.joints_at(0), 1, float(truth.shape(0).height))
+    feats = compute_features(frame)
+    k = tracker.model.index["shank_near"]
+    x = tracker.model.states0[k]
+    shifts = np.array([-8.0, -4.0, 0.0, 4.0, 8.0])
+    states = np.tile(x, (5, 1))
+    states[:, 4] += shifts
+    tracker._set_depth(feats, tracker.model.states0)
+    ll = tracker.cues[k].log_likelihood(states, feats)
+    assert int(np.argmax(ll)) == 2
+
+
+def test_appearance_of_a_hidden_part_is_borrowed_from_its_other_side():
+    cue = PartCue(np.zeros((1, 2)), np.ones((1, 2)), np.zeros((3, 2)), np.zeros(10))
+    other = PartCue(np.zeros((1, 2)), np.ones((1, 2)), np.zeros((3, 2)), np.zeros(10))
+    cue.app_ref, cue.app_w = np.zeros((3, 3), np.float32), np.array([1.0, 0.0, 0.0])
+    other.app_ref = np.full((3, 3), 7.0, np.float32)
+    other.app_w = np.array([1.0, 1.0, 0.0])
+    cue.borrow(other)
+    np.testing.assert_array_equal(cue.app_w, [1.0, 1.0, 0.0])
+    np.testing.assert_array_equal(cue.app_ref[1], [7.0, 7.0, 7.0])
+    assert cue.app_ref[0, 0] == 0.0
+
+
+def test_motion_script_is_long_and_has_every_activity():
+    spec = ClipSpec("s")
+    angles, dirs, hops, segs = motion_script(spec, np.random.default_rng(0))
+    assert angles.shape[0] >= 760 and angles.shape == (dirs.size, 12)
+    kinds = {s for s, _, _ in segs}
+    assert {"walk", "turn", "arms", "bend", "jacks"} <= kinds
+    assert set(np.unique(dirs)) == {-1, 1}  # turns to walk back
+    assert hops.max() > 0
+
+
+@pytest.fixture(scope="module")
+def short_clip():
+    spec = ClipSpec(
+        "short", seed=5, width=320, height=240, body_height=110, walk_frames=16, segments=("walk",)
+    )
+    truth = generate_clip(spec)
+    return truth, list(render_clip(truth))
+
+
+@pytest.mark.parametrize("method", ["svmap", "mfmc", "mict"])
+def test_tracker_runs_every_method_on_the_same_network(short_clip, method):
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(method=method, n_samples=20), np.random.default_rng(0))
+    st = tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    for f in frames[1:4]:
+        st = tracker.update(f)
+    rec = st.to_json(tracker.names, 0.1)
+    assert set(rec["parts"]) == set(PART_SETS[10])
+    assert len(rec["parts"]["torso"]["corners"]) == 4
+    assert set(rec["angles_deg"]) == set(ANGLE_NAMES)
+    assert rec["angles_deg"]["ankle_near"] is None  # no feet in the 10-part body
+    assert 0.0 <= rec["confidence"] <= 1.0
+    assert len(tracker.network.edges) == 9  # a tree over the 10 parts
+
+
+def test_svmap_tracks_a_short_walk(short_clip):
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    st = tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    held, errs = [], []
+    for i, f in enumerate(frames[1:], start=1):
+        st = tracker.update(f)
+        ok, ang, _ = score_frame(tracker, st, truth, i)
+        held.append(ok)
+        errs.append(ang)
+    assert np.mean(held) >= 0.9
+    assert np.nanmean(errs) < 8.0
+
+
+def test_track_body_command_writes_one_record_per_frame(short_clip, tmp_path):
+    from walker.cli import main
+
+    truth, frames = short_clip
+    video = tmp_path / "clip.mp4"
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (w, h))
+    for f in frames[:6]:
+        writer.write(f)
+    writer.release()
+    init = tmp_path / "init.json"
+    j0 = truth.joints_at(0)
+    init.write_text(json.dumps({"joints": {k: v.tolist() for k, v in j0.items()}, "direction": 1}))
+    out, overlay = tmp_path / "track.jsonl", tmp_path / "overlay.mp4"
+    rc = main(
+        [
+            "track-body",
+            str(video),
+            "--init",
+            str(init),
+            "--samples",
+            "20",
+            "--out",
+            str(out),
+            "--overlay",
+            str(overlay),
+        ]
+    )
+    assert rc == 0
+    rows = [json.loads(x) for x in out.read_text().splitlines()]
+    assert [r["frame"] for r in rows] == list(range(6))
+    assert set(rows[0]["joints"]) >= {"hip", "neck", "knee_near", "elbow_far"}
+    assert overlay.stat().st_size > 0

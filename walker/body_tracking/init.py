@@ -1,0 +1,124 @@
+"""Where the body is in the first frame: from the walker pipeline or an INIT.json.
+
+* :func:`auto_init` runs the walker capture's analysis
+  (:func:`walker.capture.analyze_walk`: stabilisation, detection, pursuit,
+  posture recognition) on the first frames and takes, at the first frame
+  where the walker is detected, the recognition stage's best-matching pose
+  (the walking prior at the recognised pose), its torso centre, standing
+  height and walking direction; the joint points are the walker model's
+  forward kinematics there. No pose is written by hand.
+* :func:`load_init` reads an INIT.json: ``{"joints": {name: [x, y], ...},
+  "direction": 1, "frame": 0, "body_height": 180}`` (``direction``,
+  ``frame`` and ``body_height`` optional), joint names as
+  :func:`walker.body_tracking.model.part_specs` (``hip``, ``neck``,
+  ``head``, ``shoulder``, ``elbow_near``, ``hand_near``, ``knee_near``,
+  ``ankle_near``, ... and ``_far``). A flat ``{name: [x, y]}`` object works
+  too.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from walker.body import BodyShape, Pose, forward_kinematics
+from walker.body_tracking.model import truth_joints
+
+__all__ = ["BodyInit", "auto_init", "load_init", "joints_from_pose"]
+
+
+@dataclass(frozen=True)
+class BodyInit:
+    """A start: frame index, joint points, direction, standing height (px)
+    and where it came from."""
+
+    frame: int
+    joints: dict[str, NDArray[np.float64]]
+    direction: int
+    body_height: float | None
+    source: str
+    info: dict[str, Any]
+
+
+def joints_from_pose(
+    torso: NDArray[np.float64], angles: NDArray[np.float64], body_height: float, direction: int
+) -> dict[str, NDArray[np.float64]]:
+    """Joint points of the walker model at a pose (torso centre (2,), angles (12,))."""
+    pts = forward_kinematics(
+        BodyShape(float(body_height)), Pose(float(torso[0]), float(torso[1]), angles), direction
+    )
+    return truth_joints(pts)
+
+
+def auto_init(
+    frames: list[NDArray[np.uint8]], fps: float = 30.0, max_frames: int = 150
+) -> BodyInit:
+    """Start from the walker pipeline's detection and posture recognition.
+
+    Parameters
+    ----------
+    frames : list of (H, W, 3) uint8
+        The clip (only the first ``max_frames`` are analysed).
+    fps : float
+    max_frames : int
+
+    Raises
+    ------
+    walker.capture.CaptureError
+        When the pipeline finds no walker (too short, no motion, ...).
+    """
+    from walker.capture import analyze_walk  # the capture is heavy; import on use
+
+    head = frames[: max(int(max_frames), 2)]
+    cap = analyze_walk(head, fps)
+    k = int(cap.span[0])
+    joints = joints_from_pose(
+        cap.torso[k], cap.recognition_angles[k], float(cap.body_height[k]), int(cap.direction)
+    )
+    return BodyInit(
+        k,
+        joints,
+        int(cap.direction),
+        float(cap.body_height[k]),
+        "auto",
+        {
+            "span": [int(cap.span[0]), int(cap.span[1])],
+            "pose": float(cap.line_pose[k]),
+            "model": cap.model,
+            "period_frames": float(cap.line_period),
+        },
+    )
+
+
+def load_init(path: str | Path) -> BodyInit:
+    """Read an INIT.json (see the module docstring)."""
+    data = json.loads(Path(path).read_text())
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: INIT.json must be a JSON object")
+    raw = data.get("joints", data)
+    joints: dict[str, NDArray[np.float64]] = {}
+    for k, v in raw.items():
+        if k in ("direction", "frame", "body_height"):
+            continue
+        try:
+            p = np.array([float(v[0]), float(v[1])])
+        except (TypeError, ValueError, IndexError, KeyError):
+            raise ValueError(f"{path}: joint {k!r} must be [x, y]") from None
+        joints[k] = p
+    direction = int(data.get("direction", 1))
+    if direction not in (1, -1):
+        raise ValueError(f"{path}: direction must be 1 or -1")
+    bh = data.get("body_height")
+    return BodyInit(
+        int(data.get("frame", 0)),
+        joints,
+        direction,
+        None if bh is None else float(bh),
+        str(path),
+        {},
+    )

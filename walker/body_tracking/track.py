@@ -1,0 +1,160 @@
+"""``walker track-body VIDEO``: full-body tracking by SV-MAP (or MFMC, MiCT).
+
+Writes one JSON object per input frame to ``--out`` (default: standard
+output)::
+
+    {"frame": 12, "t": 0.4,
+     "parts": {"torso": {"corners": [[x, y] x 4], "joints": [[x, y], [x, y]],
+                         "confidence": 0.9}, ...},
+     "joints": {"hip": [x, y], "neck": [x, y], ...},
+     "torso": [u, v],
+     "angles_deg": {"torso": 3.1, "head": -2.0, "hip_near": 12.5, ...},
+     "confidence": 0.87}
+
+``torso`` (the torso centre) and the 12 sagittal ``angles_deg`` are the 14
+degrees of freedom of the walker's conventions (DESIGN.md, "Walker
+conventions"; ``ankle_*`` are null unless the feet are tracked, ``--parts
+12``). Frames before the start (``--init auto`` starts at the first frame
+where the walker pipeline detects the walker) have null ``parts``, ``joints``,
+``torso`` and ``angles_deg`` and confidence 0. ``--overlay OUT.mp4`` draws
+every part's quadrangle (the paper's Fig. 4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from walker.body_tracking.init import BodyInit, auto_init, load_init
+from walker.body_tracking.overlay import draw_body
+from walker.body_tracking.tracker import METHODS, BodyState, BodyTracker, TrackerParams
+
+__all__ = ["read_video", "track_frames", "add_cli_arguments", "run_cli"]
+
+
+def read_video(path: str | Path) -> tuple[list[NDArray[np.uint8]], float]:
+    """All frames (BGR uint8) and the frame rate of a video file."""
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise OSError(f"{path}: cannot open the video")
+    fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
+    frames = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        frames.append(f if f.ndim == 3 else cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    cap.release()
+    if not frames:
+        raise OSError(f"{path}: no frames")
+    return frames, fps
+
+
+def _null_record(i: int, t: float) -> dict[str, Any]:
+    return {
+        "frame": i,
+        "t": round(t, 6),
+        "parts": None,
+        "joints": None,
+        "torso": None,
+        "angles_deg": None,
+        "confidence": 0.0,
+    }
+
+
+def track_frames(
+    frames: list[NDArray[np.uint8]],
+    init: BodyInit,
+    params: TrackerParams,
+    rng: np.random.Generator,
+    fps: float = 30.0,
+) -> tuple[list[dict[str, Any]], list[BodyState | None], BodyTracker]:
+    """Track from ``init.frame`` to the end; one record per frame (null before)."""
+    tracker = BodyTracker(params, rng)
+    records: list[dict[str, Any]] = []
+    states: list[BodyState | None] = []
+    for i in range(min(init.frame, len(frames))):
+        records.append(_null_record(i, i / fps))
+        states.append(None)
+    for i in range(init.frame, len(frames)):
+        if i == init.frame:
+            st = tracker.initialize(frames[i], init.joints, init.direction, init.body_height)
+        else:
+            st = tracker.update(frames[i])
+        st.frame = i
+        records.append(st.to_json(tracker.names, i / fps))
+        states.append(st)
+    return records, states, tracker
+
+
+def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("video", help="input video file")
+    parser.add_argument("--method", choices=METHODS, default="svmap")
+    parser.add_argument(
+        "--init",
+        default="auto",
+        help="'auto' (walker detection + posture recognition) or INIT.json",
+    )
+    parser.add_argument("--samples", type=int, default=50, help="samples per part (default 50)")
+    parser.add_argument("--parts", type=int, choices=(6, 10, 12, 14), default=10)
+    parser.add_argument("--out", default=None, help="TRACK.jsonl (default: standard output)")
+    parser.add_argument("--overlay", default=None, help="write the quadrangles over the video")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the inference")
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    try:
+        frames, fps = read_video(args.video)
+    except OSError as exc:
+        print(f"walker track-body: {exc}", file=sys.stderr)
+        return 2
+    try:
+        init = auto_init(frames, fps) if args.init == "auto" else load_init(args.init)
+    except (OSError, ValueError, RuntimeError) as exc:
+        print(f"walker track-body: no start pose: {exc}", file=sys.stderr)
+        return 2
+    params = TrackerParams(method=args.method, n_samples=args.samples, n_parts=args.parts)
+    t0 = time.perf_counter()
+    try:
+        records, states, tracker = track_frames(
+            frames, init, params, np.random.default_rng(args.seed), fps
+        )
+    except ValueError as exc:
+        print(f"walker track-body: {exc}", file=sys.stderr)
+        return 2
+    seconds = time.perf_counter() - t0
+    out: TextIO = open(args.out, "w") if args.out else sys.stdout  # noqa: SIM115
+    try:
+        for r in records:
+            out.write(json.dumps(r) + "\n")
+    finally:
+        if args.out:
+            out.close()
+    if args.overlay:
+        h, w = frames[0].shape[:2]
+        writer = cv2.VideoWriter(args.overlay, cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+        for i, f in enumerate(frames):
+            st = states[i]
+            if st is None:
+                writer.write(f)
+                continue
+            label = f"{args.method} frame {i} conf {st.confidence:.2f}"
+            writer.write(
+                draw_body(f, tracker.names, st.quads, st.joints, label, st.part_confidence < 0.05)
+            )
+        writer.release()
+    n = len(frames) - init.frame
+    print(
+        f"walker track-body: {n} frames tracked from frame {init.frame} ({init.source}) "
+        f"in {seconds:.1f} s ({n / max(seconds, 1e-9):.1f} fps)",
+        file=sys.stderr,
+    )
+    return 0

@@ -1,0 +1,437 @@
+"""The body tracker: a Markov network of quadrangle parts on :mod:`svmap`.
+
+One node per part (6-D affine state, :mod:`walker.body_tracking.model`),
+one Gaussian radial-basis potential per shared joint point
+(``svmap.model.GaussianJointPotential``: each side's joint point is affine
+in its part's state), one likelihood per part
+(:class:`~walker.body_tracking.likelihood.PartCue`), constant-velocity
+dynamics. SV-MAP, MFMC and MiCT (``svmap.inference``) run on the same
+network, likelihoods and number of samples per part.
+
+Per frame (:meth:`BodyTracker.update`): the feature maps, a depth map of the
+parts' predicted quadrangles (a part's points under a nearer part score as
+occluded), one inference step, the estimates; inside points of a part that
+were covered in the first frame are learned the first time they are seen.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from svmap.inference import MFMC, SVMAP, MiCT
+from svmap.model import ConstantVelocity, GaussianJointPotential, MarkovNetwork, Node
+from walker.body import DRAW_ORDER
+from walker.body_tracking.likelihood import (
+    Features,
+    LikelihoodParams,
+    PartCue,
+    compute_features,
+)
+from walker.body_tracking.model import ArrayLike2, BodyModel, joint_map
+
+__all__ = ["TrackerParams", "BodyState", "BodyTracker", "METHODS", "depth_ranks"]
+
+METHODS = ("svmap", "mfmc", "mict")
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Settings of :class:`BodyTracker`.
+
+    Lengths are in pixels for a body of ``reference_height`` pixels and scale
+    with the tracked body's height; matrix entries are fractions of the
+    part's length (the matrix is the part's length times a rotation at the
+    start).
+    """
+
+    method: str = "svmap"
+    n_samples: int = 50
+    steps: int = 6
+    first_iterations: int = 6
+    later_iterations: int = 3
+    unconstrained_iterations: int = 3
+    mfmc_iterations: int = 6
+    carry: str = "annealed"
+    n_parts: int = 10
+    reference_height: float = 200.0
+    joint_sigma: float = 1.5  # px, RBF potential on the joint points
+    noise_translation: float = 2.0  # px std per frame
+    #: rotation std per frame (rad) about the part's proximal joint, by part kind
+    noise_rotation: tuple[tuple[str, float], ...] = (
+        ("torso", 0.04),
+        ("head", 0.06),
+        ("upper_arm", 0.10),
+        ("forearm", 0.14),
+        ("hand", 0.14),
+        ("thigh", 0.08),
+        ("shank", 0.12),
+        ("foot", 0.12),
+    )
+    #: cue weight per part (a larger part shows more evidence)
+    cue_weights: tuple[tuple[str, float], ...] = (("torso", 3.0), ("head", 1.5))
+    pivot_factor: float = 1.0  # swing with the parent: x the parent's rotation noise
+    noise_scale: float = 0.02  # log-scale std per frame
+    noise_matrix: float = 0.02  # isotropic std of the matrix entries, fraction of the length
+    damping: float = 0.7
+    t_max_translation: float = 8.0  # px^2 (the paper's)
+    t_max_rotation_factor: float = 1.5  # T_max rotation std = this x the process noise's
+    t_max_scale: float = 0.05**2  # log-scale variance
+    t_max_matrix: float = 0.03**2  # isotropic matrix variance, (fraction of the length)^2
+    width_scale: float = 1.0
+    likelihood: LikelihoodParams = field(default_factory=LikelihoodParams)
+    occlusion: bool = True
+    learn_unseen: bool = False
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.n_samples < 2:
+            raise ValueError("n_samples must be >= 2")
+
+
+def depth_ranks(names: tuple[str, ...]) -> NDArray[np.int64]:
+    """Depth rank per part (1 = furthest back) from ``walker.body.DRAW_ORDER``;
+    a hand shares its forearm's rank."""
+    order = {n: i + 1 for i, n in enumerate(DRAW_ORDER)}
+    return np.array([order[n.replace("hand_", "forearm_")] for n in names], dtype=np.int64)
+
+
+@dataclass
+class BodyState:
+    """The tracker's output for one frame.
+
+    ``states`` (n, 6) affine states; ``quads`` (n, 4, 2) corners; ``ends``
+    (n, 2, 2) each part's proximal and distal joint points; ``joints`` name
+    -> (x, y); ``angles_deg`` the 12 sagittal angles (None where a part is
+    not tracked); ``torso_centre`` (u, v); ``confidence`` in [0, 1] and per
+    part; ``seconds`` spent on the frame.
+    """
+
+    frame: int
+    states: NDArray[np.float64]
+    quads: NDArray[np.float64]
+    ends: NDArray[np.float64]
+    joints: dict[str, NDArray[np.float64]]
+    angles_deg: dict[str, float | None]
+    torso_centre: NDArray[np.float64]
+    confidence: float
+    part_confidence: NDArray[np.float64]
+    seconds: float = 0.0
+
+    def to_json(self, names: tuple[str, ...], t: float) -> dict[str, Any]:
+        """The ``TRACK.jsonl`` record of this frame (see docs/body_tracking.md)."""
+
+        def pt(p: ArrayLike2) -> list[float]:
+            return [round(float(p[0]), 2), round(float(p[1]), 2)]
+
+        return {
+            "frame": self.frame,
+            "t": round(float(t), 6),
+            "parts": {
+                n: {
+                    "corners": [pt(c) for c in self.quads[i]],
+                    "joints": [pt(self.ends[i, 0]), pt(self.ends[i, 1])],
+                    "confidence": round(float(self.part_confidence[i]), 3),
+                }
+                for i, n in enumerate(names)
+            },
+            "joints": {k: pt(v) for k, v in self.joints.items()},
+            "torso": pt(self.torso_centre),
+            "angles_deg": {
+                k: (None if v is None else round(float(v), 2)) for k, v in self.angles_deg.items()
+            },
+            "confidence": round(float(self.confidence), 3),
+        }
+
+
+class BodyTracker:
+    """Full-body tracker on :mod:`svmap`.
+
+    Parameters
+    ----------
+    params : TrackerParams
+    rng : numpy.random.Generator
+        Every random draw of the inference.
+
+    Examples
+    --------
+    >>> tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))  # doctest: +SKIP
+    >>> tracker.initialize(frame0, joints, direction=1)                    # doctest: +SKIP
+    >>> state = tracker.update(frame1)                                      # doctest: +SKIP
+    """
+
+    def __init__(self, params: TrackerParams | None = None, rng: np.random.Generator | None = None):
+        self.params = params or TrackerParams()
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.model: BodyModel | None = None
+        self.cues: list[PartCue] = []
+        self.network: MarkovNetwork | None = None
+        self.engine: SVMAP | MFMC | MiCT | None = None
+        self.frame_index = -1
+        self.ranks = np.zeros(0, np.int64)
+        self._ll0 = np.zeros(0)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        assert self.model is not None
+        return self.model.names
+
+    # -- set-up -------------------------------------------------------------
+
+    def initialize(
+        self,
+        frame: NDArray[np.uint8],
+        joints: Mapping[str, ArrayLike2],
+        direction: int = 1,
+        body_height: float | None = None,
+    ) -> BodyState:
+        """Start on ``frame`` with the body at ``joints`` (name -> (x, y),
+        :func:`walker.body_tracking.model.part_specs` names)."""
+        prm = self.params
+        model = BodyModel(joints, direction, body_height, prm.n_parts, prm.width_scale)
+        self.model = model
+        self.ranks = depth_ranks(model.names)
+        scale = model.body_height / prm.reference_height
+        feats = compute_features(frame, prm.likelihood)
+        self.cues = [
+            PartCue.from_template(t, prm.likelihood, int(r), dict(prm.cue_weights).get(t.name, 1.0))
+            for t, r in zip(model.templates, self.ranks, strict=True)
+        ]
+        states = model.states0
+        self._set_depth(feats, states)
+        for i, cue in enumerate(self.cues):
+            cue.learn(states[i], feats, self._visible(i, cue, states, feats))
+        for i, name in enumerate(model.names):  # what one side hid, the other shows
+            for a, b in (("_far", "_near"), ("_near", "_far")):
+                if name.endswith(a) and name.replace(a, b) in model.index:
+                    self.cues[i].borrow(self.cues[model.index[name.replace(a, b)]])
+        kinds = dict(prm.noise_rotation)
+        self._rot = np.array(
+            [
+                kinds[n.rsplit("_", 1)[0] if n.endswith(("_near", "_far")) else n]
+                for n in model.names
+            ]
+        )
+        self._scale = scale
+        self._parent = np.array(
+            [-1 if s.parent is None else model.index[s.parent] for s in model.specs]
+        )
+        nodes = []
+        for i, name in enumerate(model.names):
+            nodes.append(Node(name, 6, self._callback(i), self._dynamics(i, states[i], states)))
+        net = MarkovNetwork(nodes)
+        for a, b, joint in model.edges:
+            qa, qb = model.templates[a].joints[joint], model.templates[b].joints[joint]
+            net.add_edge(
+                a,
+                b,
+                GaussianJointPotential(
+                    joint_map(qa), np.zeros(2), joint_map(qb), np.zeros(2), prm.joint_sigma * scale
+                ),
+            )
+        self.network = net
+        if prm.method == "svmap":
+            t_max = [self._t_max(i, states[i], states) for i in range(len(model))]
+            self.engine = SVMAP(
+                net,
+                self.rng,
+                t_max,
+                n_samples=prm.n_samples,
+                steps=prm.steps,
+                first_iterations=prm.first_iterations,
+                later_iterations=prm.later_iterations,
+                unconstrained_iterations=prm.unconstrained_iterations,
+                carry=prm.carry,
+            )
+        elif prm.method == "mfmc":
+            self.engine = MFMC(
+                net, self.rng, n_samples=prm.n_samples, iterations=prm.mfmc_iterations
+            )
+        else:
+            self.engine = MiCT(net, self.rng, n_samples=prm.n_samples)
+        self.engine.initialize(list(states), [np.zeros(6) for _ in states])
+        self._ll0 = np.array(
+            [cue.log_likelihood(states[i][None], feats)[0] for i, cue in enumerate(self.cues)]
+        )
+        self.frame_index = 0
+        return self._state(states, self._ll0, 0.0)
+
+    def _shaped(
+        self,
+        i: int,
+        state: NDArray[np.float64],
+        rot: float,
+        log_scale: float,
+        trans: float,
+        iso: float,
+        pivot: NDArray[np.float64] | None = None,
+        rot_pivot: float = 0.0,
+    ) -> NDArray[np.float64]:
+        """(6, 6) covariance: rotation about the part's proximal joint (std
+        ``rot`` rad), rigid rotation about ``pivot`` (its parent's proximal
+        joint, std ``rot_pivot``: a limb swinging with its parent), uniform
+        scale (``log_scale``), translation (``trans`` px) and an isotropic
+        ``iso`` (fraction of the length) on the matrix."""
+        assert self.model is not None
+        a11, a12, a21, a22 = state[:4]
+        r = np.array([-a21, -a22, a11, a12, 0.0, 0.0])  # d/dtheta of R(theta) M
+        m = np.array([a11, a12, a21, a22, 0.0, 0.0])  # d/ds of (1 + s) M
+        cov = rot**2 * np.outer(r, r) + log_scale**2 * np.outer(m, m)
+        if pivot is not None and rot_pivot > 0:
+            d = state[4:6] - pivot
+            rp = r.copy()
+            rp[4:6] = [-d[1], d[0]]  # d/dtheta of R (t - c) + c
+            cov += rot_pivot**2 * np.outer(rp, rp)
+        cov[:4, :4] += np.eye(4) * (iso * self.model.lengths[i]) ** 2
+        cov[4:, 4:] += np.eye(2) * trans**2
+        return cov
+
+    def _pivot(
+        self, i: int, states: NDArray[np.float64] | None
+    ) -> tuple[NDArray[np.float64] | None, float]:
+        p = int(self._parent[i])
+        if p < 0 or states is None:
+            return None, 0.0
+        return states[p, 4:6], float(self._rot[p])
+
+    def _dynamics(
+        self, i: int, state: NDArray[np.float64], states: NDArray[np.float64] | None = None
+    ) -> ConstantVelocity:
+        prm = self.params
+        pivot, rp = self._pivot(i, states)
+        cov = self._shaped(
+            i,
+            state,
+            self._rot[i],
+            prm.noise_scale,
+            prm.noise_translation * self._scale,
+            prm.noise_matrix,
+            pivot,
+            prm.pivot_factor * rp,
+        )
+        return ConstantVelocity(cov=cov, damping=prm.damping)
+
+    def _t_max(
+        self, i: int, state: NDArray[np.float64], states: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        prm = self.params
+        pivot, rp = self._pivot(i, states)
+        f = prm.t_max_rotation_factor
+        return self._shaped(
+            i,
+            state,
+            f * self._rot[i],
+            np.sqrt(prm.t_max_scale),
+            np.sqrt(prm.t_max_translation * self._scale),
+            np.sqrt(prm.t_max_matrix),
+            pivot,
+            f * prm.pivot_factor * rp,
+        )
+
+    def _callback(self, i: int):
+        def log_likelihood(x: NDArray[np.float64], feats: Features) -> NDArray[np.float64]:
+            return self.cues[i].log_likelihood(x, feats)
+
+        return log_likelihood
+
+    # -- occlusion ------------------------------------------------------------
+
+    def _set_depth(self, feats: Features, states: NDArray[np.float64]) -> None:
+        """Draw every part's quadrangle at ``states`` with its depth rank, back
+        to front, into ``feats.depth``."""
+        assert self.model is not None
+        depth = np.zeros(feats.shape, np.uint8)
+        if self.params.occlusion:
+            quads = self.model.quads(states)
+            for i in np.argsort(self.ranks, kind="stable"):
+                q = quads[i]
+                if np.all(np.isfinite(q)):
+                    cv2.fillConvexPoly(
+                        depth, np.round(q * 16).astype(np.int32), int(self.ranks[i]), cv2.LINE_8, 4
+                    )
+        feats.depth = depth
+
+    def _visible(
+        self, i: int, cue: PartCue, states: NDArray[np.float64], feats: Features
+    ) -> NDArray[np.bool_]:
+        """Which inside points of part i no nearer part covers at ``states``."""
+        p = cue.inside_points(states[i])
+        xi = np.floor(p[:, 0] + 0.5).astype(int)
+        yi = np.floor(p[:, 1] + 0.5).astype(int)
+        h, w = feats.shape
+        ok = (xi >= 0) & (yi >= 0) & (xi < w) & (yi < h)
+        vis = np.zeros(len(p), bool)
+        vis[ok] = feats.depth[yi[ok], xi[ok]] <= self.ranks[i]
+        return vis
+
+    # -- per frame ------------------------------------------------------------
+
+    def predicted_states(self) -> NDArray[np.float64]:
+        """Each part's estimate moved on by its damped velocity."""
+        assert self.engine is not None
+        d = self.params.damping
+        return np.array(
+            [b.estimate + d * (b.estimate - b.previous_estimate) for b in self.engine.beliefs]
+        )
+
+    def update(self, frame: NDArray[np.uint8]) -> BodyState:
+        """Track one frame (H, W, 3) BGR uint8."""
+        if self.engine is None or self.model is None:
+            raise RuntimeError("call initialize() first")
+        t0 = time.perf_counter()
+        feats = compute_features(frame, self.params.likelihood)
+        predicted = self.predicted_states()
+        self._set_depth(feats, predicted)
+        # noise and annealing shaped along each part's rotation about its joint
+        assert self.network is not None
+        for i, node in enumerate(self.network.nodes):
+            node.dynamics = self._dynamics(i, predicted[i], predicted)
+        if isinstance(self.engine, SVMAP):
+            self.engine.set_t_max_all(
+                np.stack([self._t_max(i, predicted[i], predicted) for i in range(len(predicted))])
+            )
+        result = self.engine.step(feats)
+        states = np.array(result.estimates)
+        self.frame_index += 1
+        if self.params.learn_unseen:  # colours of inside points first seen now
+            self._set_depth(feats, states)
+            for i, cue in enumerate(self.cues):
+                if cue.learned_fraction < 1.0:
+                    cue.learn(states[i], feats, self._visible(i, cue, states, feats))
+        return self._state(states, np.asarray(result.log_likelihoods), time.perf_counter() - t0)
+
+    def _state(
+        self, states: NDArray[np.float64], ll: NDArray[np.float64], seconds: float
+    ) -> BodyState:
+        assert self.model is not None
+        m = self.model
+        joints = m.joint_points(states)
+        # confidence: each part's log-likelihood against its first frame's
+        w_e = self.params.likelihood.edge_weight
+        part_conf = np.clip(np.exp(np.minimum(ll - self._ll0, 0.0) / (0.25 * w_e)), 0.0, 1.0)
+        part_conf = np.where(np.isfinite(part_conf), part_conf, 0.0)
+        torso = states[m.index["torso"]]
+        centre = torso[4:6] + 0.45 * torso[[0, 2]]  # the walker's torso centre (hip + 0.135 H)
+        return BodyState(
+            self.frame_index,
+            states.copy(),
+            m.quads(states),
+            m.part_ends(states),
+            joints,
+            m.angles_deg(states),
+            centre,
+            float(np.mean(part_conf)),
+            part_conf,
+            seconds,
+        )
+
+    def with_params(self, **changes: Any) -> TrackerParams:
+        """A copy of the parameters with some changed (convenience for benches)."""
+        return replace(self.params, **changes)
