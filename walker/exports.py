@@ -371,7 +371,8 @@ def _valid_from_meta(meta: dict[str, Any]) -> NDArray[np.bool_]:
     s0, s1 = meta.get("walker_span", [0, n - 1])
     span = np.zeros(n, bool)
     span[int(s0) : int(s1) + 1] = True
-    return valid & span
+    out: NDArray[np.bool_] = valid & span
+    return out
 
 
 def figures_from_meta(

@@ -508,7 +508,7 @@ def detect_events(
     sigma = period / 40.0 if smooth_sigma is None else float(smooth_sigma)
     ok = _close_gaps(ok, max(2, int(round(MAX_GAP * period))))
     hs, to = _raw_events(ang, ok, period, sigma)
-    cal = {"heel_strike": 0.0, "toe_off": 0.0, "model": None}
+    cal: dict[str, Any] = {"heel_strike": 0.0, "toe_off": 0.0, "model": None}
     if calibration is not None:
         cal = dict(calibration)
         for side in SIDES:
