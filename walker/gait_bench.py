@@ -248,6 +248,59 @@ def subject01_walk(derived: Path) -> tuple[NDArray[np.float64], dict[str, Any], 
     return ang, ev, period
 
 
+#: Measured walks with events of their own: (CSV prefix in ../shared/data/gait/derived,
+#: sampling rate, where the events come from).
+MEASURED_WALKS: tuple[tuple[str, float, str], ...] = (
+    ("opensim_subject01_markers", 60.0, "treadmill force plates"),
+    ("qualisys", 200.0, "events stored in the c3d (origin not documented)"),
+    ("ktk_walk", 100.0, "Vicon Nexus events stored in the c3d"),
+)
+
+
+def measured_walk_events(derived: Path, fps: float = 30.0) -> list[dict[str, Any]]:
+    """The event rule on measured joint angles against each walk's own events.
+
+    The angles (walker conventions: hip = thigh angle from the vertical, or
+    hip flexion - pelvic tilt, + trunk lean) are resampled to ``fps`` by
+    linear interpolation; errors in frames at ``fps``.
+    """
+    rows = []
+    for prefix, rate, origin in MEASURED_WALKS:
+        ts = _read_derived(derived / f"{prefix}_timeseries.csv")
+        st = _read_derived(derived / f"{prefix}_strides.csv")
+        names = ts.dtype.names or ()
+        ang = np.zeros((ts.size, len(ANGLE_NAMES)))
+        trunk = ts["trunk_tilt"] if "trunk_tilt" in names else np.zeros(ts.size)
+        ang[:, ANGLE_NAMES.index("torso")] = trunk
+        for side, s in (("near", "r"), ("far", "l")):
+            thigh = (
+                ts[f"thigh_abs_{s}"]
+                if f"thigh_abs_{s}" in names
+                else (ts[f"hip_{s}"] - ts["pelvis_tilt"])
+            )
+            ang[:, ANGLE_NAMES.index(f"hip_{side}")] = thigh + trunk
+            for j in ("knee", "ankle", "shoulder", "elbow"):
+                if f"{j}_{s}" in names:
+                    ang[:, ANGLE_NAMES.index(f"{j}_{side}")] = ts[f"{j}_{s}"]
+        t0 = np.arange(ts.size) / rate
+        t1 = np.arange(0.0, t0[-1], 1.0 / fps)
+        res = np.stack([np.interp(t1, t0, ang[:, j]) for j in range(ang.shape[1])], axis=1)
+        period = float(np.mean(st["stride_frames"])) * fps / rate
+        fig = gait_figures(res, fps, None, period)
+        row: dict[str, Any] = {"walk": prefix, "rate_hz": rate, "events_from": origin}
+        for side, name in (("near", "right"), ("far", "left")):
+            sel = st[st["side"] == name]
+            hs = np.append(sel["hs_frame"], sel["next_hs_frame"][-1]) * fps / rate
+            to = (sel["hs_frame"] + sel["stance_pct"] / 100 * sel["stride_frames"]) * fps / rate
+            row[f"heel_strike_{side}"] = score_events(fig.events.heel_strike[side], hs, t1.size)
+            row[f"toe_off_{side}"] = score_events(fig.events.toe_off[side], to, t1.size)
+        row["cadence"] = fig.cadence_steps_per_min
+        row["cadence_truth"] = float(np.mean(st["cadence_steps_per_min"]))
+        row["speed_class"] = fig.speed["class"]
+        rows.append(row)
+    return rows
+
+
 def render_mocap_scenes(outdir: Path, derived: Path, n_frames: int = 240) -> list[Path]:
     """Scenes whose walker moves with measured joint angles (subject01), force-plate truth.
 
@@ -371,6 +424,14 @@ def main(argv: list[str] | None = None) -> int:
         help="first render scenes driven by OpenSim subject01's measured walk "
         "(../shared/data/gait/derived), truth events from its force plates",
     )
+    ap.add_argument(
+        "--measured",
+        type=Path,
+        default=None,
+        metavar="DERIVED",
+        help="also score the event rule on measured walks (../shared/data/gait/derived) "
+        "against their own events, at 30 fps",
+    )
     args = ap.parse_args(argv)
     cap_dir = args.captures
     if args.render:
@@ -398,6 +459,15 @@ def main(argv: list[str] | None = None) -> int:
         if "captured" in r:
             print(f"  captured:    {_fmt(r['captured'])}")
             print(f"  captured vs true-angle events: {_fmt(r['captured_vs_true_angles'])}")
+    if args.measured is not None:
+        for row in measured_walk_events(args.measured):
+            print(f"{row['walk']} ({row['rate_hz']:g} Hz, events: {row['events_from']}), at 30 fps")
+            for key in ("heel_strike_near", "heel_strike_far", "toe_off_near", "toe_off_far"):
+                s = row[key]
+                errs = ", ".join(f"{e:+.2f}" for e in s["errors"])
+                print(f"  {key}: {s['found']}/{s['truth']} found, errors (frames) {errs}")
+            print(f"  cadence {row['cadence']:.2f} vs {row['cadence_truth']:.2f} per stride")
+            results.append(row)
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=1, default=float) + "\n", "utf-8")
     return 0
