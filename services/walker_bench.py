@@ -20,6 +20,7 @@ import json
 import os
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -54,9 +55,11 @@ def make_clips(outdir: Path, n: int, frames: int, size: str) -> list[Path]:
     return clips
 
 
-def run_once(clips: list[Path], workers: int, tmp: Path, timeout_s: float) -> dict[str, Any]:
+def run_once(
+    clips: list[Path], workers: int, tmp: Path, timeout_s: float, name: str = ""
+) -> dict[str, Any]:
     """Start a service with ``workers`` workers and time all ``clips`` through it."""
-    run = tmp / f"w{workers}"
+    run = tmp / (name or f"w{workers}")
     runtime = run / "rt"
     runtime.mkdir(parents=True, mode=0o700)
     jobs_ep, events_ep = f"ipc://{runtime}/jobs", f"ipc://{runtime}/events"
@@ -120,6 +123,7 @@ def run_once(clips: list[Path], workers: int, tmp: Path, timeout_s: float) -> di
         "failed": len(failed),
         "seconds": seconds,
         "jobs_per_minute": 60.0 * len(ids) / seconds,
+        "load_average": os.getloadavg()[0],
         "capture_cpu_s": cpu,
         "service_rss_mb_ready": rss_ready / 2**20,
         "service_rss_mb_end": rss_end / 2**20,
@@ -151,6 +155,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=40, help="frames per clip (default 40)")
     parser.add_argument("--size", default="160x120", help="clip size WxH (default 160x120)")
     parser.add_argument("--timeout", type=float, default=900.0, help="per run, s")
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="rounds, the worker counts alternating in each; the medians are compared",
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="wkb-"))
@@ -162,28 +172,42 @@ def main(argv: list[str] | None = None) -> int:
             f"{os.getloadavg()[0]:.1f} at the start"
         )
         results = []
-        for w in args.workers:
-            r = run_once(clips, w, tmp, args.timeout)
-            results.append(r)
+        for round_ in range(max(1, args.repeat)):
+            for w in args.workers:
+                r = run_once(clips, w, tmp, args.timeout, f"w{w}-r{round_}")
+                results.append(r)
+                _print_run(r)
+        medians = {
+            w: statistics.median(r["jobs_per_minute"] for r in results if r["workers"] == w)
+            for w in args.workers
+        }
+        if len(medians) > 1:
+            first, last = args.workers[0], args.workers[-1]
+            speedup = medians[last] / medians[first]
             print(
-                f"  {w} worker{'s' if w > 1 else ' '}: {r['jobs']} jobs in {r['seconds']:.1f} s = "
-                f"{r['jobs_per_minute']:.1f} jobs/min ({r['failed']} failed, capture CPU "
-                f"{r['capture_cpu_s'] / max(r['jobs'], 1):.2f} s/job; service RSS "
-                f"{r['service_rss_mb_ready']:.0f} -> {r['service_rss_mb_end']:.0f} MB, "
-                f"largest worker {r['worker_rss_mb_max']:.0f} MB)",
-                flush=True,
-            )
-        if len(results) > 1:
-            speedup = results[-1]["jobs_per_minute"] / results[0]["jobs_per_minute"]
-            print(
-                f"  speed-up {results[-1]['workers']} vs {results[0]['workers']} workers: "
-                f"{speedup:.2f}x (load average {os.getloadavg()[0]:.1f} at the end)"
+                "  median jobs/min: "
+                + ", ".join(f"{w} worker(s) {m:.1f}" for w, m in medians.items())
+                + f"; speed-up {last} vs {first} workers: {speedup:.2f}x "
+                f"(load average {os.getloadavg()[0]:.1f} at the end)"
             )
         if args.json is not None:
             args.json.write_text(json.dumps(results, indent=1) + "\n")
         return 0 if all(r["failed"] == 0 for r in results) else 1
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _print_run(r: dict[str, Any]) -> None:
+    w = r["workers"]
+    print(
+        f"  {w} worker{'s' if w > 1 else ' '}: {r['jobs']} jobs in {r['seconds']:.1f} s = "
+        f"{r['jobs_per_minute']:.1f} jobs/min ({r['failed']} failed, capture CPU "
+        f"{r['capture_cpu_s'] / max(r['jobs'], 1):.2f} s/job; service RSS "
+        f"{r['service_rss_mb_ready']:.0f} -> {r['service_rss_mb_end']:.0f} MB, "
+        f"largest worker {r['worker_rss_mb_max']:.0f} MB; load average "
+        f"{r['load_average']:.1f})",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

@@ -38,6 +38,10 @@ EVENTS_NAME = "walker-events"
 #: largest submit request sent at once, bytes of JSON (well under the
 #: decoders' limit, and its reply, with the keys and result paths, too)
 SUBMIT_BATCH_BYTES = 12_000
+#: job ids asked for at once by ``--wait`` (their reply fits 64 KiB)
+REFRESH_IDS = 100
+#: most progress lines drawn on a terminal
+TTY_LINES = 30
 
 
 class NoService(RuntimeError):
@@ -195,9 +199,18 @@ class _Display:
             self._last_draw = now
             if self.drawn:
                 self.out.write(f"\x1b[{self.drawn}F")
-            for v in self.views:
-                self.out.write("\x1b[2K" + _line(v) + "\n")
-            self.drawn = len(self.views)
+            lines = [_line(v) for v in self.views]
+            if len(lines) > TTY_LINES:
+                # a long queue: the jobs that have not ended, and a count of the rest
+                shown = [_line(v) for v in self.views if not v.ended][: TTY_LINES - 1]
+                done = sum(v.state == "done" for v in self.views)
+                failed = sum(v.state == "failed" for v in self.views)
+                hidden = len(self.views) - done - failed - len(shown)
+                lines = [*shown, f"... {done} done, {failed} failed, {hidden} more waiting"]
+            for text in lines:
+                self.out.write("\x1b[2K" + text + "\n")
+            self.out.write("\x1b[J")  # clear what a longer drawing left below
+            self.drawn = len(lines)
             self.out.flush()
             return
         for v in self.views:
@@ -253,9 +266,7 @@ def wait(
     for info in infos:
         if info.job_id in by_id:
             continue
-        view = _JobView(
-            info=info, state=info.state, error=info.error or "", attempt=info.attempts
-        )
+        view = _JobView(info=info, state=info.state, error=info.error or "", attempt=info.attempts)
         view.cached = info.existing and info.state == "done"
         views.append(view)
         by_id[info.job_id] = view
@@ -263,6 +274,7 @@ def wait(
     display.update(force=True)
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     next_refresh = time.monotonic() + refresh_s
+    rotation = 0
     while not all(v.ended for v in views):
         if deadline is not None and time.monotonic() > deadline:
             raise TimeoutError("timed out waiting for the jobs")
@@ -282,10 +294,12 @@ def wait(
             # service, a full queue) are made up for here
             next_refresh = time.monotonic() + refresh_s
             pending = [v.info.job_id for v in views if not v.ended]
+            # a window of REFRESH_IDS ids, turning: every reply fits the size limit
+            start = rotation % len(pending) if pending else 0
+            window = (pending[start:] + pending[:start])[:REFRESH_IDS]
+            rotation += REFRESH_IDS
             try:
-                reply = request(
-                    ctx, jobs_endpoint, schemas.WalkerJobsQuery(ids=pending[:1000]), 1.5, 1.5
-                )
+                reply = request(ctx, jobs_endpoint, schemas.WalkerJobsQuery(ids=window), 1.5, 1.5)
             except NoService:
                 reply = None
             if reply is not None:

@@ -225,6 +225,7 @@ class WalkerService:
             self._fill()
             now = time.monotonic()
             if now >= next_beat:
+                bus.drain_subscriptions(self.pub)  # the XPUB's queue of them stays short
                 self._publish(self._status("running"))
                 next_beat = now + self.config.heartbeat_s
         return 0

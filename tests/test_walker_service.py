@@ -548,3 +548,16 @@ def test_a_start_only_the_result_told_of_comes_before_the_result(service, tmp_pa
     row = svc.journal.get(info.job_id)
     assert row.state == "done" and row.attempts == 1 and row.result["seconds"] == 1.5
     assert info.job_id not in svc._active
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_bench_runs():
+    out = subprocess.run(
+        [sys.executable, "-m", "services.walker_bench", "--jobs", "2", "--workers", "1", "2"],
+        capture_output=True,
+        text=True,
+        timeout=580,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "1 worker : 2 jobs in" in out.stdout and "speed-up 2 vs 1 workers" in out.stdout
