@@ -131,7 +131,8 @@ def test_meta_json_contract(static_capture):
 
 def test_progress_callback(static_capture):
     """Every stage is reported in order: begun at 0, ended at the frame count, and
-    the stages that loop over the frames report about 20 times in between."""
+    the stages that loop over the frames report about 20 times in between (the
+    limb tracking once per pass)."""
     _, scene, _, _ = static_capture
     n = scene["n_frames"]
     events = PROGRESS_EVENTS
@@ -143,9 +144,11 @@ def test_progress_callback(static_capture):
     for stage in STAGES:
         done = [e[1] for e in events if e[0] == stage]
         assert done == sorted(done) and done[0] == 0 and done[-1] == n
-    for stage in ("read", "overlay", "resynthesis"):
-        inner = [e for e in events if e[0] == stage and 0 < e[1] < e[2]]
-        assert 15 <= len(inner) <= 25, (stage, len(inner))
+    inner = {s: [e for e in events if e[0] == s and 0 < e[1] < e[2]] for s in STAGES}
+    per_frame = ("read", "stabilisation", "detection", "model choice", "recognition")
+    for stage in (*per_frame, "overlay", "resynthesis"):
+        assert 12 <= len(inner[stage]) <= 25, (stage, len(inner[stage]))
+    assert 2 <= len(inner["tracking"]) <= 25  # one per filter pass
     # stages are contiguous: no stage is reported again after the next began
     order = [e[0] for e in events]
     assert [s for k, s in enumerate(order) if k == 0 or s != order[k - 1]] == list(STAGES)
@@ -224,6 +227,7 @@ def test_frames_without_walker_are_filled_and_marked(tmp_path, monkeypatch):
     assert np.array_equal(pure.torso, res.torso)  # frames at the working size: same pixels
     assert pure.anchor_frames == res.anchor_frames and pure.model == meta["model"]
     assert [e[0] for e in events if e[1] == 0] == list(STAGES[1:8])
+    assert all(e[1] <= e[2] == len(frames) for e in events)
     assert not any(empty.iterdir())
 
 

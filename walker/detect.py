@@ -20,7 +20,7 @@ Conventions
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -760,6 +760,7 @@ def detect_walker(
     min_travel: float = 1.0,
     max_gap: int = 30,
     max_foreground: float = 0.3,
+    progress: Callable[[int, int], None] | None = None,
 ) -> list[Detection | None]:
     """Detect the walker in every frame.
 
@@ -801,6 +802,9 @@ def detect_walker(
         A frame whose foreground covers more than this fraction of it is
         taken as a failure of the background model (a sudden exposure or
         flare change) and gets no detection.
+    progress : callable, optional
+        ``progress(done, total)``: called before each frame's candidates
+        are searched (``done`` frames of ``total`` done).
 
     Returns
     -------
@@ -836,6 +840,8 @@ def detect_walker(
     cand_lists: list[list[Candidate] | None] = []
     crops: list[list[np.ndarray]] = []  # each candidate's mask inside its bbox
     for i in range(n):
+        if progress is not None:
+            progress(i, n)
         frame = np.asarray(frames[i])
         if frame.shape != shape:
             raise ValueError(f"frames[{i}] has shape {frame.shape}, expected {shape}")

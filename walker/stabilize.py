@@ -37,7 +37,7 @@ chaining) and becomes the new keyframe.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -595,6 +595,7 @@ def stabilize_sequence(
     min_inliers: int = 15,
     refine_ecc: bool = False,
     max_canvas_scale: float = 4.0,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Stabilization:
     """Register every frame of a sequence to a reference frame.
 
@@ -617,6 +618,9 @@ def stabilize_sequence(
         tracker's square windows do not follow large zooms and rotations.
     max_canvas_scale : float
         See :meth:`Canvas.covering`.
+    progress : callable, optional
+        ``progress(done, total)``: called before each frame is registered
+        (``done`` of the ``total`` frames other than the reference done).
 
     Returns
     -------
@@ -664,9 +668,13 @@ def stabilize_sequence(
     infos: list[HomographyInfo | None] = [None] * n
     infos[ref_index] = perfect
     keyframes = [ref_index]
+    done = 0
     for order in (range(ref_index + 1, n), range(ref_index - 1, -1, -1)):
         key, prev = ref_index, ref_index
         for i in order:
+            if progress is not None:
+                progress(done, n - 1)
+            done += 1
             k_prep, c_prep = prep(key), prep(i)
             init = np.linalg.inv(hs[key]) @ hs[prev]
             g, info = _register(k_prep, c_prep, init, **kw)

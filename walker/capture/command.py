@@ -157,7 +157,9 @@ def capture(
         ends (stages skipped by ``resynth=False`` or ``overlay=False`` still
         begin and end), and about :data:`PROGRESS_REPORTS_PER_STAGE` times in
         between during the stages that loop over the frames (``read``,
-        ``overlay``, ``resynthesis``). ``frames_total`` is the number of
+        ``stabilisation``, ``detection``, ``model choice``, ``recognition``,
+        ``overlay``, ``resynthesis``; ``tracking`` once per filter pass, as
+        the fraction of its steps done, after the anchor search). ``frames_total`` is the number of
         frames of the clip: during ``read`` the file's frame count (an
         estimate, possibly 0 when the file does not say, reported as 1),
         afterwards the number of frames read. Stages reached before an error

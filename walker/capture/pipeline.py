@@ -11,7 +11,7 @@ downscaled.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -161,10 +161,10 @@ def _preprocess(frames: list[NDArray[np.uint8]], stages: _Stages) -> _Preprocess
     """Stabilisation and detection on a lightly smoothed copy (sensor noise, compression)."""
     stages.begin("stabilisation")
     prep = [cv2.GaussianBlur(f, (0, 0), PREPROCESS_BLUR) for f in frames]
-    stab = stabilize_sequence(prep)
+    stab = stabilize_sequence(prep, progress=stages.within)
     hs = stab.homographies
     stages.begin("detection")
-    dets, background, det_info = _detect(frames, prep, stab)
+    dets, background, det_info = _detect(frames, prep, stab, stages.within)
     detected = np.array([d is not None for d in dets])
     if not detected.any():
         raise CaptureError("no walker detected in the video")
@@ -187,11 +187,12 @@ def _prior(
     masks: list[NDArray[Any] | None],
     model: str,
     wm: WalkingModel | None,
+    progress: Callable[[int, int], None],
 ) -> tuple[str, WalkingModel, dict[str, Any]]:
     """The walking prior: the one asked for, or the best-scoring one (``model="auto"``)."""
     choice: dict[str, Any] = {"requested": model}
     if wm is None:
-        model, scores = _choose_model(sframes, torso, heights, direction, masks)
+        model, scores = _choose_model(sframes, torso, heights, direction, masks, progress=progress)
         wm = WalkingModel.load(model)
         choice.update(
             {
@@ -234,16 +235,18 @@ def _analyze(
     stages.begin("model choice")
     sframes = frames[span]
     masks = [None if d is None else d.mask for d in sdets]
-    model, wm, choice = _prior(sframes, torso, heights, walk_dir, masks, model, wm)
+    model, wm, choice = _prior(sframes, torso, heights, walk_dir, masks, model, wm, stages.within)
     stages.begin("recognition")
     try:
-        walk = recognize_walk(sframes, torso, heights, walk_dir, wm, masks=masks)
+        walk = recognize_walk(
+            sframes, torso, heights, walk_dir, wm, masks=masks, progress=stages.within
+        )
     except ValueError as exc:  # no edges near the placement, no line fits
         raise CaptureError(f"posture recognition failed on frames {s0}..{s1}: {exc}") from exc
     stages.begin("tracking")
     height_factor = scale_correction(walk)
     heights = heights * height_factor
-    track = track_walk(sframes, walk, torso, heights, walk_dir, wm)
+    track = track_walk(sframes, walk, torso, heights, walk_dir, wm, progress=stages.within)
 
     stages.begin("textures")
     fit = walk.fit

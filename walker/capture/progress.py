@@ -37,7 +37,8 @@ class _Stages:
     the frames, advanced per frame where a stage loops over frames itself. A
     callback hears ``(stage, 0, n)`` when a stage begins, ``(stage, k, n)``
     about :data:`PROGRESS_REPORTS_PER_STAGE` times while a stage loops over
-    the frames, and ``(stage, n, n)`` when it ends.
+    the frames (:meth:`tick`, or :meth:`within` for work counted in other
+    units), and ``(stage, n, n)`` when it ends.
     """
 
     NAMES = STAGES
@@ -83,6 +84,14 @@ class _Stages:
         step = max(self.n // PROGRESS_REPORTS_PER_STAGE, 1)
         if self._ticks - self._reported >= step and self._ticks < self.n:
             self._report(self._ticks)
+
+    def within(self, done: int, total: int) -> None:
+        """``done`` of ``total`` units of the current stage's work done (e.g. the
+        passes of the limb tracker); reported as that fraction of the frames,
+        never going back within a stage."""
+        k = min(int(self.n * done / max(total, 1)), self.n)
+        if k > self._ticks:
+            self.tick(k - self._ticks)
 
     def end(self) -> None:
         if self.current is None:

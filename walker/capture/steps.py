@@ -6,7 +6,7 @@ continuation of the span's results over the whole clip (:mod:`walker.capture`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import cv2
@@ -20,6 +20,7 @@ from walker.gait import available_models
 from walker.pursuit import Pursuit
 from walker.recognize import (
     MatchSettings,
+    ModelBank,
     WalkRecognition,
     data_features,
     match_features,
@@ -83,6 +84,7 @@ def _detect(
     frames: Sequence[NDArray[np.uint8]],
     prep: Sequence[NDArray[np.uint8]],
     stab: Stabilization,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[list[Detection | None], Background, dict[str, Any]]:
     """Walker detections, with the walking test done in reference coordinates.
 
@@ -103,10 +105,10 @@ def _detect(
     mosaic = build_background(frames, hs, stab.canvas)
     smooth = cv2.GaussianBlur(mosaic.image, (0, 0), PREPROCESS_BLUR)
     bg = Background(image=smooth, spread=mosaic.spread, valid=mosaic.valid, canvas=mosaic.canvas)
-    dets = detect_walker(prep, hs, bg)
+    dets = detect_walker(prep, hs, bg, progress=progress)
     relaxed = not any(d is not None for d in dets)
     if relaxed:
-        dets = detect_walker(prep, hs, bg, min_travel=0.0)
+        dets = detect_walker(prep, hs, bg, min_travel=0.0, progress=progress)
     idx, ref, height = _reference_track(dets, hs)
     travel = float(abs(ref[-1, 0] - ref[0, 0]) / max(height, 1.0)) if idx.size else 0.0
     info = {
@@ -137,6 +139,7 @@ def _choose_model(
     masks: Sequence[NDArray[Any] | None],
     candidates: Sequence[str] | None = None,
     step: int = AUTO_FRAME_STEP,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[str, dict[str, float]]:
     """The walking prior whose poses match the walker best, and every candidate's score.
 
@@ -148,22 +151,30 @@ def _choose_model(
     the frames' edge features are computed once for all candidates. A
     prior's score is the mean over those frames of the best similarity
     (paper Eq. 8) over its poses. No ground truth is used. Ties go to the
-    earlier candidate; the default prior is tried first.
+    earlier candidate; the default prior is tried first. ``progress(done,
+    total)`` hears each bank, frame and score.
     """
     names = list(candidates) if candidates is not None else available_models()
     if DEFAULT_MODEL in names:
         names.remove(DEFAULT_MODEL)
         names.insert(0, DEFAULT_MODEL)
-    banks = {name: model_bank(name, direction, n_poses=AUTO_BANK_POSES) for name in names}
+    picks = range(0, len(frames), max(int(step), 1))
+    total = 2 * len(names) + len(picks)  # banks, frames' features, scores
+    report = progress or (lambda done, total: None)
+    banks: dict[str, ModelBank] = {}
+    for name in names:
+        report(len(banks), total)
+        banks[name] = model_bank(name, direction, n_poses=AUTO_BANK_POSES)
     geometry = banks[names[0]].geometry
     st = MatchSettings()
-    feats = [
-        data_features(frames[i], torso[i], float(heights[i]), geometry, st, masks[i])
-        for i in range(0, len(frames), max(int(step), 1))
-    ]
+    feats = []
+    for k, i in enumerate(picks):
+        report(len(names) + k, total)
+        feats.append(data_features(frames[i], torso[i], float(heights[i]), geometry, st, masks[i]))
     feats = [f for f in feats if f.xs.size > 0]
     scores: dict[str, float] = {}
     for name, bank in banks.items():
+        report(len(names) + len(picks) + len(scores), total)
         peaks = [float(np.max(match_features(f, bank, st)[0])) for f in feats]
         scores[name] = float(np.mean(peaks)) if peaks else 0.0
     best = max(names, key=lambda k: scores[k])

@@ -5,7 +5,7 @@ information filter in passes between the anchors (:mod:`walker.hwta`)."""
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -612,6 +612,7 @@ def track_limbs(
     pose: ArrayLike | None = None,
     settings: TrackSettings | None = None,
     proportions: Proportions = WINTER,
+    progress: Callable[[int, int], None] | None = None,
 ) -> TrackingResult:
     """Track the limbs as planar manipulators between the anchor frames (HWTA).
 
@@ -647,6 +648,9 @@ def track_limbs(
         :class:`Anchors`, else ``nan``).
     settings : TrackSettings, optional
     proportions : Proportions
+    progress : callable, optional
+        ``progress(done, total)``: called after each filter pass (``done``
+        of ``total`` frame-to-frame steps of all passes done).
 
     Returns
     -------
@@ -695,11 +699,16 @@ def track_limbs(
     res_sum = np.zeros(n)
     res_cnt = np.zeros(n)
     segments = [(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+    steps_total = sum(b - a for a, b in segments) * (2 if st.bidirectional else 1)
+    steps_done = 0
     for a, b in segments:
         orders = [list(range(a, b + 1))]
         if st.bidirectional:
             orders.append(list(range(b, a - 1, -1)))
         for order in orders:
+            if progress is not None:
+                progress(steps_done, steps_total)
+            steps_done += len(order) - 1
             for t, x, p, res in passes.run(order):
                 p_inv = np.linalg.inv(p)
                 info_sum[t] += p_inv

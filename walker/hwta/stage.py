@@ -4,7 +4,7 @@ with the placement corrected by the recognition's alignment (:mod:`walker.hwta`)
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -66,6 +66,7 @@ def track_walk(
     anchor_settings: AnchorSettings | None = None,
     settings: TrackSettings | None = None,
     proportions: Proportions = WINTER,
+    progress: Callable[[int, int], None] | None = None,
 ) -> TrackingResult:
     """The tracking stage: refined anchors, then limb tracking from them.
 
@@ -91,6 +92,9 @@ def track_walk(
     anchor_settings : AnchorSettings, optional
     settings : TrackSettings, optional
     proportions : Proportions
+    progress : callable, optional
+        ``progress(done, total)`` of the limb tracking (:func:`track_limbs`);
+        the anchor search before it does not report.
 
     Returns
     -------
@@ -143,6 +147,7 @@ def track_walk(
         pose=pose,
         settings=settings,
         proportions=proportions,
+        progress=progress,
     )
     res.seconds["anchors"] = t1 - t0
     return res

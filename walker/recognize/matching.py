@@ -5,7 +5,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -341,6 +341,7 @@ def recognize_poses(
     bank: ModelBank | None = None,
     masks: Sequence[NDArray[Any] | None] | None = None,
     settings: MatchSettings | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> RecognitionResult:
     """Best model pose of every frame by edge distance/phase map matching.
 
@@ -370,6 +371,9 @@ def recognize_poses(
     masks : sequence of ((M, N) bool ndarray or None), optional
         Walker masks per frame: restrict the data edges to the walker.
     settings : MatchSettings, optional
+    progress : callable, optional
+        ``progress(done, total)``: called before each frame is matched
+        (``done`` of ``total`` frames done).
 
     Returns
     -------
@@ -387,6 +391,8 @@ def recognize_poses(
     acc = _Accumulator(n, bk)
     t0 = time.perf_counter()
     for i in range(n):
+        if progress is not None:
+            progress(i, n)
         m = None if masks is None else masks[i]
         feat = data_features(frames[i], tor[i], float(hts[i]), bk.geometry, st, m)
         acc.add(i, feat, bk, st)

@@ -3,7 +3,7 @@ line (:mod:`walker.recognize`)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,6 +75,7 @@ def recognize_walk(
     bank_options: Mapping[str, Any] | None = None,
     period_range: tuple[float, float] = (8.0, 120.0),
     inlier_tol: float = 0.06,
+    progress: Callable[[int, int], None] | None = None,
 ) -> WalkRecognition:
     """Posture recognition stage: per-frame poses, line fit, angles, anchors.
 
@@ -86,7 +87,7 @@ def recognize_walk(
 
     Parameters
     ----------
-    frames, torso, body_height, direction, masks, settings
+    frames, torso, body_height, direction, masks, settings, progress
         As :func:`recognize_poses`.
     model : WalkingModel or str
     bank_options : mapping, optional
@@ -108,7 +109,14 @@ def recognize_walk(
     wm = WalkingModel.load(model) if isinstance(model, str) else model
     bank = model_bank(wm, direction, **dict(bank_options or {}))
     res = recognize_poses(
-        frames, torso, body_height, direction, bank=bank, masks=masks, settings=settings
+        frames,
+        torso,
+        body_height,
+        direction,
+        bank=bank,
+        masks=masks,
+        settings=settings,
+        progress=progress,
     )
     n = res.best_pose.size
     frame_numbers = np.arange(n)
