@@ -119,7 +119,8 @@ def test_meta_json_contract(static_capture):
     assert meta["model"] == max(choice["scores"], key=choice["scores"].get)
     assert meta["model"] == STANDARD_WALKER_SCENES["static_cam"].model == "cgm23"
     assert meta["timings_s"]["model choice"] > 0.0
-    # the artefacts
+    # the artefacts (meta.json renamed into place, no temporary file left)
+    assert not list(out.glob(".meta.json*"))
     for name in ("angles.png", "overlay.mp4", "overlay_frames.png", "resynth.mp4"):
         assert (out / name).stat().st_size > 0, name
     for part in ("torso", "thigh_near", "foot_far"):
@@ -307,6 +308,13 @@ def test_cli_never_overwrites_its_input(tmp_path, capsys, target):
         assert main(["capture", *args, "--quiet"]) == 1
         assert "overwritten" in capsys.readouterr().err, args
     assert video.read_bytes() == before
+
+
+def test_cli_bad_max_height(tmp_path, capsys):
+    video = _tiny_video(tmp_path / "v.mp4", 32, "mp4v")
+    assert main(["capture", str(video), "--out", str(tmp_path / "o"), "--max-height", "8"]) == 2
+    assert "--max-height must be >= 16" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def test_cli_out_is_a_file(tmp_path, capsys):

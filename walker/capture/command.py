@@ -26,6 +26,7 @@ from walker.capture.progress import ProgressCallback, _Stages
 from walker.capture.steps import AUTO_MODEL
 from walker.capture.video import (
     DEFAULT_MAX_HEIGHT,
+    MIN_FRAME_SIDE,
     CaptureError,
     _check_work_size,
     _iter_video,
@@ -334,6 +335,9 @@ def run_cli(args: argparse.Namespace) -> int:
         return 2
     if args.max_frames is not None and args.max_frames < 1:
         print("walker capture: --max-frames must be >= 1", file=sys.stderr)
+        return 2
+    if args.max_height is not None and args.max_height < MIN_FRAME_SIDE:
+        print(f"walker capture: --max-height must be >= {MIN_FRAME_SIDE}", file=sys.stderr)
         return 2
     try:
         res = capture(

@@ -331,8 +331,17 @@ def build_meta(
 
 
 def write_meta(meta: dict[str, Any], out: Path, files: dict[str, Path]) -> None:
-    """Write ``meta.json`` (listing itself among the files) and add it to ``files``."""
+    """Write ``meta.json`` (listing itself among the files) and add it to ``files``.
+
+    Written last, to a temporary file renamed into place: a ``meta.json``
+    present is complete and says the capture finished.
+    """
     files["meta"] = out / "meta.json"
     meta["files"]["meta"] = "meta.json"
     text = json.dumps(meta, allow_nan=False, separators=(",", ":"))
-    files["meta"].write_text(text + "\n", encoding="utf-8")
+    tmp = out / f".meta.json.{os.getpid()}.tmp"
+    try:
+        tmp.write_text(text + "\n", encoding="utf-8")
+        os.replace(tmp, files["meta"])
+    finally:
+        tmp.unlink(missing_ok=True)
