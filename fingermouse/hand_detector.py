@@ -564,31 +564,53 @@ def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | Non
 
 
 class StableFinder:
-    """:func:`find_finger` that, at start-up, answers only when two calls in a row agree.
+    """A finger finder for one video: the learned detector first, a fallback after.
 
-    Until it has answered once, a detection is returned only when its joints
-    all lie within ``agree`` proximal lengths of the previous call's
-    detection (so the finger starts being tracked from a frame where the
-    landmarks have settled, not from a hand still moving into view or
-    blurred: on cam0_test a start from the first detection drifts); otherwise
-    it is remembered and None is returned. Those calls are on consecutive
-    frames (the finger is searched in every frame until found). After the
-    first answer every confident detection is returned: the tracker's later
-    calls (re-finding after a loss, the doubt check every 15 frames) are not
-    on consecutive frames, and the tracker checks them itself.
+    Parameters
+    ----------
+    min_score : float
+        Learned detections (and the fallback's) below this are not returned.
+    agree : float
+        At start-up, two consecutive learned detections agree when every
+        joint moved by at most this many proximal lengths.
+    fallback : callable, optional
+        ``fallback(frame) -> detection | None``, asked where the learned
+        detector finds no confident pointing finger (e.g. the model-based
+        ``fingermouse.autoinit`` search: the learned detector does not fire
+        on our rendered hands), and always where it cannot run.
+
+    Notes
+    -----
+    Until it has answered once, a learned detection is returned only when it
+    agrees with the previous call's (so tracking starts from a frame where
+    the landmarks have settled, not from a hand still moving into view: on
+    cam0_test a start from the first detection, two frames earlier, drifts);
+    otherwise it is remembered and None is returned, without asking the
+    fallback. Those calls are on consecutive frames (the finger is searched
+    in every frame until found). After the first answer every confident
+    detection is returned: the tracker's later calls (re-finding after a
+    loss, the doubt check every 15 frames) are not on consecutive frames, and
+    the tracker checks them itself.
     """
 
-    def __init__(self, min_score: float = 0.6, agree: float = 0.15) -> None:
+    def __init__(
+        self,
+        min_score: float = 0.6,
+        agree: float = 0.15,
+        fallback: Callable[[np.ndarray], Any] | None = None,
+    ) -> None:
         self.min_score = min_score
         self.agree = agree
+        self.fallback = fallback
+        self.learned = available()
         self._last: HandDetection | None = None
         self.started = False
 
-    def __call__(self, frame: np.ndarray) -> HandDetection | None:
-        det = find_finger(frame)
+    def __call__(self, frame: np.ndarray) -> Any:
+        det = find_finger(frame) if self.learned else None
         if det is None or det.score < self.min_score:
             self._last = None
-            return None
+            return self._fall_back(frame)
         if self.started:
             return det
         last, self._last = self._last, det
@@ -600,84 +622,28 @@ class StableFinder:
             return det
         return None
 
-
-#: the model-based measurement replaces the learned points when its PIP and
-#: tip lie within this many (learned) proximal lengths of them
-REFINE_AGREE = 0.5
-#: the box searched by the model-based detector: the hand's landmarks' box
-#: grown by this fraction of its larger side on every side
-REFINE_MARGIN = 0.35
-
-
-def hand_box(hand: Hand, shape: tuple[int, ...], margin: float = REFINE_MARGIN) -> tuple:
-    """``(x0, y0, x1, y1)`` pixels: the box of a hand's landmarks grown by
-    ``margin`` of its larger side, clipped to an image of ``shape``."""
-    lo = hand.landmarks[:, :2].min(0)
-    hi = hand.landmarks[:, :2].max(0)
-    pad = margin * float(np.max(hi - lo))
-    h, w = shape[:2]
-    return (
-        int(max(lo[0] - pad, 0)),
-        int(max(lo[1] - pad, 0)),
-        int(min(hi[0] + pad + 1, w)),
-        int(min(hi[1] + pad + 1, h)),
-    )
-
-
-def find_finger_refined(
-    frame: np.ndarray,
-    measure: Callable[[np.ndarray, tuple], Any],
-    *,
-    min_score: float = 0.6,
-) -> Any:
-    """The learned detector finds the hand, a model-based detector measures the finger.
-
-    Parameters
-    ----------
-    frame : (H, W, 3) ndarray of uint8
-        BGR image.
-    measure : callable
-        ``measure(frame, (x0, y0, x1, y1)) -> detection | None``: a detector
-        searching only inside the box (e.g. ``fingermouse.autoinit.find_finger``
-        with ``search_box``), returning points, flex_sign and score.
-    min_score : float
-        A learned detection below this is not used (None is returned); the
-        measured one is used only from this score.
-
-    Returns
-    -------
-    detection or None
-        The measured finger when it is confident and its PIP and tip agree with
-        the learned landmarks within :data:`REFINE_AGREE` proximal lengths (its
-        points follow the skin's outline, as the tracker's model does);
-        otherwise the learned :class:`HandDetection`; None without a confident
-        learned detection.
-    """
-    det = find_finger(frame)
-    if det is None or det.score < min_score or det.hand is None:
-        return None
-    found = measure(frame, hand_box(det.hand, frame.shape))
-    if found is None or found.score < min_score:
-        return det
-    pts = np.asarray(found.points, float)
-    length = float(np.linalg.norm(det.points[1] - det.points[0]))
-    off = np.linalg.norm(pts[[1, 3]] - det.points[[1, 3]], axis=1)
-    return found if bool(np.all(off <= REFINE_AGREE * length)) else det
+    def _fall_back(self, frame: np.ndarray) -> Any:
+        if self.fallback is None:
+            return None
+        found = self.fallback(frame)
+        if found is None or found.score < self.min_score:
+            return None
+        self.started = True
+        return found
 
 
 __all__ = [
     "Hand",
     "HandDetection",
     "HandRect",
+    "StableFinder",
     "Palm",
     "available",
     "decode_palms",
     "detect_hands",
     "detect_palms",
     "find_finger",
-    "find_finger_refined",
     "finger_from_landmarks",
-    "hand_box",
     "hand_landmarks",
     "palm_anchors",
     "rect_from_palm",

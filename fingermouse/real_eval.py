@@ -107,17 +107,7 @@ def finder_by_name(name: str) -> Finder:
         from fingermouse import hand_detector
 
         return hand_detector.StableFinder(min_score=AUTO_MIN_SCORE)
-    if name == "refined":
-        from fingermouse import hand_detector
-
-        def measure(frame: np.ndarray, box: tuple) -> Any:
-            return autoinit.find_finger(frame, search_box=box, **kwargs)
-
-        def refined(frame: np.ndarray) -> Any:
-            return hand_detector.find_finger_refined(frame, measure, min_score=AUTO_MIN_SCORE)
-
-        return refined
-    raise ValueError(f"unknown detector {name!r} (default, model, learned, refined)")
+    raise ValueError(f"unknown detector {name!r} (default, model, learned, stable)")
 
 
 def track_clip(
@@ -310,19 +300,25 @@ def add_cli_arguments(parser: Any) -> None:
     parser.add_argument(
         "--detector",
         default="default",
-        choices=["default", "model", "learned", "stable", "refined"],
+        choices=["default", "model", "learned", "stable"],
         help="the finger finder for the automatic start and re-finding (default: as --init auto)",
     )
     parser.add_argument(
         "--clip", action="append", choices=sorted(CLIPS), help="clip to run (default: all)"
     )
+    parser.add_argument("--seed", type=int, default=0, help="the tracker's seed")
 
 
 def run_cli(args: Any) -> int:
     if not Path(args.footage).is_dir():
         print(f"real footage not available ({args.footage} is absent): nothing to score")
         return 0
-    run_real(Path(args.footage), detector=args.detector, clips=args.clip)
+    run_real(
+        Path(args.footage),
+        detector=args.detector,
+        clips=args.clip,
+        params=TrackerParams(seed=args.seed),
+    )
     return 0
 
 

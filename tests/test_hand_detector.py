@@ -199,3 +199,47 @@ def test_matches_mediapipe_on_real_crops(row):
         assert np.median(err) < 0.0015 * side
         assert err.max() < 0.004 * side
         assert np.abs(hand.landmarks[:, 2] - np.array(ref)[:, 2]).max() < 0.004 * side
+
+
+class _Found:
+    def __init__(self, points, score=0.9):
+        self.points = np.asarray(points, float)
+        self.score = score
+        self.flex_sign = 1
+
+
+def test_stable_finder_waits_for_two_agreeing_detections_at_start_up(monkeypatch):
+    base = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    seq = iter(
+        [
+            None,  # no hand: the fallback is asked
+            hd.HandDetection(base + [0, 10], 1, 0.9),  # first learned: remembered, None
+            hd.HandDetection(base, 1, 0.9),  # moved 0.5 L: remembered, None
+            hd.HandDetection(base + [1, 0], 1, 0.9),  # moved 0.05 L: returned
+            hd.HandDetection(base + [40, 0], 1, 0.9),  # started: returned as it is
+            hd.HandDetection(base, 1, 0.3),  # not confident: the fallback
+        ]
+    )
+    monkeypatch.setattr(hd, "find_finger", lambda frame: next(seq))
+    asked = []
+
+    def fallback(frame):
+        asked.append(1)
+        return _Found(base, score=0.5)  # below min_score: not returned
+
+    finder = hd.StableFinder(min_score=0.6, fallback=fallback)
+    finder.learned = True
+    frame = np.zeros((8, 8, 3), np.uint8)
+    assert finder(frame) is None and len(asked) == 1 and not finder.started
+    assert finder(frame) is None
+    assert finder(frame) is None
+    assert np.allclose(finder(frame).points, base + [1, 0]) and finder.started
+    assert np.allclose(finder(frame).points, base + [40, 0])
+    assert finder(frame) is None and len(asked) == 2
+
+
+def test_stable_finder_falls_back_where_the_learned_detector_cannot_run():
+    found = _Found(np.zeros((4, 2)))
+    finder = hd.StableFinder(fallback=lambda frame: found)
+    finder.learned = False
+    assert finder(np.zeros((8, 8, 3), np.uint8)) is found and finder.started
