@@ -9,7 +9,8 @@ so does ``importlib.import_module("...")`` with a literal name.
   only, and ``fingermouse/client.py``, the old name of ``services.client``.
 
 Also here: the gesture event kinds are declared once (``fingermouse.events``)
-and the bus schemas use that declaration.
+and the bus schemas use that declaration; no module of ``services`` is over
+1,000 lines, no function in it over 150.
 """
 
 from __future__ import annotations
@@ -197,3 +198,24 @@ def test_no_other_module_spells_out_a_set_of_event_kinds():
                     if len(values) == len(node.elts) and frozenset(values) in sets:
                         spelled.append(f"{rel}:{node.lineno}: {values}")
     assert spelled == []
+
+
+# -- sizes: a module a newcomer can read ---------------------------------------------
+
+MAX_MODULE_LINES = 1000
+MAX_FUNCTION_LINES = 150
+
+
+def test_services_modules_and_functions_stay_small():
+    too_big: list[str] = []
+    for path in sorted((ROOT / "services").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        text = path.read_text(encoding="utf-8")
+        if text.count("\n") > MAX_MODULE_LINES:
+            too_big.append(f"{rel}: {text.count(chr(10))} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                length = (node.end_lineno or node.lineno) - node.lineno + 1
+                if length > MAX_FUNCTION_LINES:
+                    too_big.append(f"{rel}:{node.lineno}: {node.name} is {length} lines")
+    assert too_big == []
