@@ -1,4 +1,4 @@
-"""The command line is cheap: its help imports neither numba nor OpenCV, and
+"""The command lines are cheap: their help imports neither numba nor OpenCV, and
 only the module of the subcommand being run is imported (fingermouse/cli.py)."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ HEAVY = ("numba", "cv2")
 
 PROBE = """
 import json, sys
-from fingermouse.cli import main
+from {package}.cli import main
 try:
     code = main(sys.argv[1:])
 except SystemExit as exc:
@@ -24,9 +24,9 @@ print(json.dumps({"code": code, "loaded": sorted(m for m in sys.modules if "." n
 """
 
 
-def _run(*argv: str) -> tuple[int, list[str], str]:
+def _run(*argv: str, package: str = "fingermouse") -> tuple[int, list[str], str]:
     out = subprocess.run(
-        [sys.executable, "-c", PROBE, *argv],
+        [sys.executable, "-c", PROBE.replace("{package}", package), *argv],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -83,3 +83,9 @@ def test_the_full_parser_still_knows_every_subcommand():
     for name, (module_name, _) in SUBCOMMANDS.items():
         module = sub.choices[name].get_default("_module")
         assert module.__name__ == module_name and hasattr(module, "run_cli")
+
+
+def test_walker_help_is_cheap_too():
+    code, loaded, text = _run("--help", package="walker")
+    assert code == 0 and "usage: walker" in text
+    assert [m for m in (*HEAVY, "services", "dask") if m in loaded] == [], text
