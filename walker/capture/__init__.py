@@ -45,10 +45,22 @@ timing, progress bar or callback) and :mod:`walker.capture.command`
 """
 
 from walker.capture.command import CaptureResult, add_cli_arguments, capture, run_cli
-from walker.capture.outputs import OUTPUT_FILES, SCHEMA
+from walker.capture.outputs import BRIDGED_COLOUR, DETECTED_COLOUR, OUTPUT_FILES, SCHEMA
 from walker.capture.pipeline import WalkCapture, analyze_walk
 from walker.capture.progress import PROGRESS_REPORTS_PER_STAGE, STAGES, ProgressCallback
-from walker.capture.steps import AUTO_MODEL, DEFAULT_MODEL, scale_correction
+from walker.capture.steps import (
+    AUTO_BANK_POSES,
+    AUTO_FRAME_STEP,
+    AUTO_MODEL,
+    DEFAULT_MODEL,
+    END_FIT_FRAMES,
+    HEIGHT_WINDOW,
+    MIN_SPAN_FRAMES,
+    MIN_TRAVEL_HEIGHTS,
+    PREPROCESS_BLUR,
+    REGISTERED_STATUS,
+    scale_correction,
+)
 from walker.capture.video import DEFAULT_MAX_HEIGHT, MIN_FRAME_SIDE, CaptureError, read_video
 
 __all__ = [
@@ -58,6 +70,16 @@ __all__ = [
     "PROGRESS_REPORTS_PER_STAGE",
     "AUTO_MODEL",
     "DEFAULT_MODEL",
+    "AUTO_FRAME_STEP",
+    "AUTO_BANK_POSES",
+    "PREPROCESS_BLUR",
+    "HEIGHT_WINDOW",
+    "MIN_TRAVEL_HEIGHTS",
+    "MIN_SPAN_FRAMES",
+    "REGISTERED_STATUS",
+    "END_FIT_FRAMES",
+    "DETECTED_COLOUR",
+    "BRIDGED_COLOUR",
     "DEFAULT_MAX_HEIGHT",
     "MIN_FRAME_SIDE",
     "OUTPUT_FILES",

@@ -53,7 +53,16 @@ from walker.recognize.features import (
     edge_orientation,
     extract_roi,
 )
-from walker.recognize.geometry import CanonicalFrame, MatchSettings, placement_from_boxes
+from walker.recognize.geometry import (
+    BOX_HEIGHT_RATIO,
+    ROI_BOTTOM,
+    ROI_HALF_WIDTH,
+    ROI_TOP,
+    TOP_TO_TORSO,
+    CanonicalFrame,
+    MatchSettings,
+    placement_from_boxes,
+)
 from walker.recognize.linefit import LineFit, fit_pose_line, recognition_angles, resolve_half_cycle
 from walker.recognize.matching import (
     RecognitionResult,
@@ -67,6 +76,11 @@ from walker.recognize.stage import WalkRecognition, recognize_walk
 from walker.recognize.templates import ModelBank, model_bank
 
 __all__ = [
+    "ROI_HALF_WIDTH",
+    "ROI_TOP",
+    "ROI_BOTTOM",
+    "BOX_HEIGHT_RATIO",
+    "TOP_TO_TORSO",
     "CanonicalFrame",
     "MatchSettings",
     "ModelBank",
