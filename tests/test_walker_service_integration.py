@@ -208,6 +208,11 @@ def test_six_jobs_a_killed_worker_and_a_restarted_service():
 
 def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     t_start = time.monotonic()
+    phases: list[str] = []
+
+    def mark(what: str) -> None:
+        phases.append(f"{time.monotonic() - t_start:6.1f} s  {what}")
+
     runtime, state, res = tmp / "rt", tmp / "state", tmp / "res"
     runtime.mkdir(mode=0o700)
     env = _env(runtime)
@@ -228,6 +233,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     good = videos[0].read_bytes()
     corrupt.write_bytes(good[:64] + bytes(range(256)) * 40)  # an mp4 header, then garbage
     videos.insert(3, corrupt)
+    mark("clips rendered")
 
     # ---- subscribers, then the service
     events_file = tmp / "events.tsv"
@@ -252,6 +258,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     procs.append(service)
     events = _Events(events_file)
     events.wait_for(lambda e: e.type == "walker.status", 60, "the first heartbeat")
+    mark("service up")
 
     # ---- six jobs
     out = subprocess.run(
@@ -278,6 +285,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
             and e.stage_index >= 1
         )
 
+    mark("six jobs accepted")
     victim = events.wait_for(mid_job, 120, "a job in its second stage")
     started = [
         e
@@ -285,6 +293,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
         if isinstance(e, schemas.WalkerStarted) and e.attempt == 1
     ][0]
     os.kill(started.pid, signal.SIGKILL)
+    mark("worker killed")
     events.wait_for(
         lambda e: (
             isinstance(e, schemas.WalkerStarted) and e.job_id == victim.job_id and e.attempt == 2
@@ -300,6 +309,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     terminal = (schemas.WalkerResult, schemas.WalkerFailed)
     ended = {e.job_id for e in events.poll() if isinstance(e, terminal)}
     pending_at_kill = [j for j in ids if j not in ended]
+    mark(f"service killed with {len(pending_at_kill)} jobs pending")
     assert len(pending_at_kill) >= 2, "the jobs ended too early to test a restart"
     workers = _children(service.pid)
     os.kill(service.pid, signal.SIGKILL)
@@ -310,6 +320,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     assert not any(_alive(pid) for pid in workers), "the local cluster outlived its service"
     service = _start_service(state, jobs_ep, events_ep, env, log)
     procs.append(service)
+    mark("service restarted")
 
     # ---- the same six videos again, with --wait: the same jobs come back
     out = subprocess.run(
@@ -324,6 +335,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     )
     assert out.returncode == 1, out.stdout + out.stderr  # one job failed
     assert "6 jobs: 5 done, 1 failed" in out.stdout, out.stdout
+    mark("all jobs ended")
     for job_id in ids:
         assert job_id in out.stdout  # the same jobs, not new ones
 
@@ -401,4 +413,5 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
             python_side = [e.seq for e in events.of(j)]
             assert [int(x[2]) for x in mine] == python_side, j
             assert mine[-1][0] == ("walker.failed" if j == corrupt_id else "walker.result")
-    print(f"scenario took {time.monotonic() - t_start:.1f} s", file=sys.stderr)
+    mark(f"checked (load average {os.getloadavg()[0]:.1f})")
+    print("\n".join(phases), file=sys.stderr)
