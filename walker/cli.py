@@ -21,7 +21,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("walker.synth", "render walking test videos with exact ground truth"),
     "capture": ("walker.capture", "capture a walker from a side-view video (writes DIR/meta.json)"),
     "eval": ("walker.evaluate", "evaluate the whole capture on the standard synthetic scenes"),
-    "track-body": ("walker.body_tracking.track", "track the whole body by SV-MAP (quadrangle parts)"),
+    "track-body": (
+        "walker.body_tracking.track",
+        "track the whole body by SV-MAP (quadrangle parts)",
+    ),
     "service": ("services.walker_service", "run the walker capture as a service on the bus (Dask)"),
     "submit": ("services.walker_client", "queue capture jobs on the walker service"),
     "jobs": ("services.walker_client", "list the walker service's jobs and their states"),
