@@ -12,6 +12,10 @@
    DIP flexion from the 3-D joint positions, the same key rule).
 
 Prints one summary line per clip; the data is read in place, never copied.
+The cam1 run is also scored against MediaPipe Hands' landmarks
+(tools/reference/, frames 20-210 as they are tracked here); the automatic
+start on all the real clips is ``fingermouse eval --real``
+(fingermouse/real_eval.py).
 """
 
 from __future__ import annotations
@@ -94,6 +98,15 @@ def main(argv: list[str] | None = None) -> int:
         f"cam1_test frames 20-210: {len(states)} frames, confidence median {np.median(conf):.2f}, "
         f"fraction >= 0.5: {np.mean(conf >= 0.5):.2f}, key down in {down:.2f} of frames; "
         f"overlay {args.out / 'cam1_overlay.mp4'}"
+    )
+    # against MediaPipe Hands (tools/reference, made by tools/mediapipe_reference.py)
+    from fingermouse.real_eval import REFERENCE, load_reference, score_desk
+
+    if (REFERENCE / "hands_cam1_test.jsonl").is_file():
+        score = score_desk([s for _, s in states], load_reference("cam1_test"))
+        print("  from the hand-placed pose, " + score.line("cam1_test"))
+    print(
+        "  (from the automatic start, against MediaPipe on all real clips: fingermouse eval --real)"
     )
 
     asl = DATA / "tfjs_asl_hand"
