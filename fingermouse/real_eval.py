@@ -75,9 +75,12 @@ def load_reference(name: str, reference: Path = REFERENCE) -> dict[int, list[dic
 
 
 def finder_by_name(name: str) -> Finder:
-    """``default`` (what ``--init auto`` uses: ``fingermouse.track.confident_finder``),
-    ``model`` (the model-based ``autoinit`` search alone) or ``learned``
-    (``hand_detector`` alone); each keeps only detections scoring >= 0.6."""
+    """A finger finder for :func:`track_clip`: ``default`` (the one ``--init
+    auto`` uses at start-up and for re-finding; :func:`run_real` runs
+    ``fingermouse track``'s own loop for it), ``model`` (the model-based
+    ``autoinit`` search alone), ``learned`` (``hand_detector.find_finger``
+    alone) or ``stable`` (``hand_detector.StableFinder`` without a fallback);
+    each keeps only detections scoring >= 0.6."""
     from fingermouse import autoinit
     from fingermouse.track import AUTO_MIN_SCORE, confident_finder
 
@@ -131,6 +134,16 @@ def track_clip(
         state = tracker.initialize(frame, pose, pose.get("flex_sign"), frame_index=i, t=t)
         states.append(state)
         started = True
+    return states, time.process_time() - t0
+
+
+def track_auto(path: Path, params: TrackerParams | None = None) -> tuple[list[FingerState], float]:
+    """``fingermouse track VIDEO --init auto`` itself (``fingermouse.track.track_video``):
+    the state of every frame and the process time (s)."""
+    from fingermouse.track import track_video
+
+    t0 = time.process_time()
+    states = list(track_video(path, None, params))
     return states, time.process_time() - t0
 
 
@@ -266,7 +279,10 @@ def run_real(
             continue
         ref = load_reference(name, reference)
         # a fresh finder per clip (one with memory must not carry it over)
-        states, secs = track_clip(path, finder_by_name(detector), params)
+        if detector == "default":
+            states, secs = track_auto(path, params)
+        else:
+            states, secs = track_clip(path, finder_by_name(detector), params)
         rate = f" [{len(states)} frames, {len(states) / max(secs, 1e-9):.0f} fps]"
         if name.startswith("cam"):
             score: Any = score_desk(states, ref)
