@@ -21,6 +21,7 @@ same settings is the same job, whose stored result is returned again.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -102,6 +103,7 @@ def new_job_id() -> str:
     return secrets.token_hex(8)
 
 
+@functools.cache
 def _package_version() -> str:
     try:
         return metadata.version("fingermouse")

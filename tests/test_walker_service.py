@@ -561,3 +561,43 @@ def test_bench_runs():
     )
     assert out.returncode == 0, out.stdout + out.stderr
     assert "1 worker : 2 jobs in" in out.stdout and "speed-up 2 vs 1 workers" in out.stdout
+
+
+def test_the_service_keeps_nothing_per_finished_job(service, tmp_path):
+    """Bounded memory: jobs accepted, run and done leave nothing in the
+    service's memory (the journal on disk holds them)."""
+    import gc
+    import tracemalloc
+
+    from services.walker_service import _Active
+
+    svc, sub = service
+    video = tmp_path / "walk.mp4"
+
+    def one_job(i: int) -> None:
+        video.write_bytes(b"frames %d" % i)  # a new content key each time
+        info = svc._handle(schemas.WalkerSubmit(jobs=[schemas.WalkerJobSpec(video=str(video))]))
+        job = info.jobs[0]
+        outcome = {"status": "done", "out": job.out, "reused": False, "seconds": 1.0,
+                   "frames": 40, "fps": 30.0, "period_frames": 36.0, "phase": 0.5}  # fmt: skip
+        svc._active[job.job_id] = _Active(row=svc.journal.get(job.job_id), future=None)
+        svc._worker_event({"kind": "started", "job_id": job.job_id, "run_id": f"r{i}",
+                           "worker": "w", "host": "h", "pid": 1})  # fmt: skip
+        svc._active[job.job_id].future = _FinishedFuture(outcome)
+        svc._done.put(job.job_id)
+        svc._finished()
+        while sub.poll(0):  # the subscriber's side is not measured: no decoding
+            sub.recv_multipart()
+
+    for i in range(100):  # warm up (caches of pydantic, sqlite statements)
+        one_job(i)
+    gc.collect()
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    for i in range(100, 500):
+        one_job(i)
+    gc.collect()
+    grown = tracemalloc.get_traced_memory()[0] - before
+    tracemalloc.stop()
+    assert svc._active == {} and svc.journal.counts()["done"] == 500
+    assert grown < 400 * 50, f"{grown} bytes for 400 jobs"  # < 50 B a job
