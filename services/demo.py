@@ -38,11 +38,12 @@ when a child process fails or the events are incomplete; 130 on Ctrl-C
 (SIGINT) or SIGTERM, after all children have been stopped and reaped
 (``services.serve.stop_children``).
 
-Before starting the service the demo tracks the clip's first two frames once
-in this process and throws the result away: that compiles the numba kernels
-into their on-disk cache on a fresh install, so that the worker does not go
-silent for seconds on its first frame (the subscriber would take the silence
-for a dead connection, reconnect and could lose events). For the same reason
+Before starting the service the demo runs the tracker's warm-up once in this
+process (``fingermouse.tracker.warm_up``: a tiny generated clip, tracked and
+thrown away): that compiles the numba kernels into their on-disk cache on a
+fresh install, so that the worker does not go silent for seconds on its
+first frame (the subscriber would take the silence for a dead connection,
+reconnect and could lose events). For the same reason
 the lossless source waits up to 60 s, not 10, for the worker to take a frame.
 """
 
@@ -140,21 +141,13 @@ def _make_clip(
     return video, truth, init, spec.fps
 
 
-def _warm_up(video: Path, init: dict[str, Any]) -> None:
-    """Track two frames in this process (result discarded) so that the numba
-    kernels are compiled and cached before the worker needs them."""
-    from fingermouse.tracker import FingerTracker, TrackerParams
-    from fingermouse.video import read_frames
+def _warm_up() -> None:
+    """Compile (or load) the tracker's numba kernels in this process, with the
+    tracker's own warm-up (:func:`fingermouse.tracker.warm_up`, as the worker
+    does), so that they are in the on-disk cache before the worker needs them."""
+    from fingermouse.tracker import warm_up
 
-    t0 = time.perf_counter()
-    tracker = FingerTracker(TrackerParams())
-    for i, t, frame in read_frames(video):  # the reader is released when dropped
-        if i == 0:
-            tracker.initialize(frame, init, init.get("flex_sign"))
-        else:
-            tracker.update(frame, t)
-            break
-    elapsed = time.perf_counter() - t0
+    elapsed = warm_up()
     if elapsed > 2.0:
         _say(f"demo: compiled the tracker's kernels in {elapsed:.1f} s (cached for next time)")
 
@@ -520,7 +513,7 @@ def run_cli(args: argparse.Namespace) -> int:
     try:
         video, truth, init, fps = _make_clip(args.scene, args.frames, outdir)
         init_arg = {"truth": str(outdir / "init.json")}.get(args.init, args.init)
-        _warm_up(video, init)
+        _warm_up()
         run = _run_service(video, init_arg, args.realtime, len(truth), outdir / "events.jsonl")
     except DemoError as exc:
         print(f"fingermouse demo: {exc}", file=sys.stderr)
