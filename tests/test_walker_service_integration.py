@@ -415,3 +415,96 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
             assert mine[-1][0] == ("walker.failed" if j == corrupt_id else "walker.result")
     mark(f"checked (load average {os.getloadavg()[0]:.1f})")
     print("\n".join(phases), file=sys.stderr)
+
+
+@pytest.mark.timeout(240)
+def test_the_same_service_on_an_existing_cluster():
+    """--scheduler: the service uses a cluster someone else started (a
+    `dask scheduler` and a `dask worker` process), and leaves it running."""
+    tmp = Path(tempfile.mkdtemp(prefix="wkc-"))
+    procs: list[subprocess.Popen] = []
+    try:
+        runtime = tmp / "rt"
+        runtime.mkdir(mode=0o700)
+        env = _env(runtime)
+        jobs_ep, events_ep = f"ipc://{runtime}/jobs", f"ipc://{runtime}/events"
+        from walker.cli import main as walker_main
+
+        args = ["synth", str(tmp / "c"), "--scene", "static_cam", "--frames", "40"]
+        assert walker_main([*args, "--size", "160x120", "--seed", "7"]) == 0
+        clip = tmp / "c" / "static_cam.mp4"
+        sched_file = tmp / "scheduler.json"
+        dask = [sys.executable, "-m"]
+        procs.append(
+            subprocess.Popen(
+                [*dask, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0"]
+                + ["--no-dashboard", "--scheduler-file", str(sched_file)],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        )
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        worker = subprocess.Popen(
+            [*dask, "distributed.cli.dask_worker", address, "--nthreads", "1", "--nworkers", "1"]
+            + ["--no-dashboard"],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        procs.append(worker)
+        cmd = [sys.executable, "-m", "services.walker_service", "--scheduler", address]
+        cmd += ["--state-dir", str(tmp / "state"), "--jobs", jobs_ep, "--events", events_ep]
+        with open(tmp / "service.log", "w") as log:
+            service = subprocess.Popen(
+                cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+            )
+        procs.append(service)
+        events_file = tmp / "events.tsv"
+        procs.append(
+            subprocess.Popen(
+                [sys.executable, "-c", SUBSCRIBER, events_ep, str(events_file)],
+                env=env,
+                start_new_session=True,
+            )
+        )
+        events = _Events(events_file)
+        events.wait_for(
+            lambda e: isinstance(e, schemas.WalkerStatus) and e.workers >= 1,
+            90,
+            "the service to see the cluster's worker",
+        )
+        out = subprocess.run(
+            [sys.executable, "-m", "walker.cli", "submit", str(clip), "--out", str(tmp / "res")]
+            + SETTINGS
+            + ["--wait", "--wait-timeout", "150", "--jobs", jobs_ep, "--events", events_ep],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+        assert out.returncode == 0, out.stdout + out.stderr + (tmp / "service.log").read_text()
+        assert "1 jobs: 1 done, 0 failed" in out.stdout
+        meta = json.loads((tmp / "res" / "static_cam" / "meta.json").read_text())
+        assert meta["frames"] == 40
+        (status,) = [e for e in events.poll() if isinstance(e, schemas.WalkerStatus)][:1]
+        assert status.scheduler == address
+        service.send_signal(signal.SIGTERM)
+        assert service.wait(30) == 0
+        assert worker.poll() is None  # the cluster is not the service's to stop
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait(10)
+        shutil.rmtree(tmp, ignore_errors=True)
