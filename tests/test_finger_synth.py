@@ -257,7 +257,7 @@ def test_distractors_stay_off_the_finger() -> None:
     for i in range(0, 30, 5):
         mask = synth.finger_mask(spec, truth[i], hand=True)
         assert skin_bg[i][mask].mean() < 0.01
-    info_app = synth._appearance(spec, truth).info
+    info_app = synth.frames._appearance(spec, truth).info
     assert {d["kind"] for d in info_app["distractors"]} == {"hand", "blob", "moving"}
 
 
