@@ -79,25 +79,49 @@ class Features:
     + floor, so that a squared distance of 1 is one sigma; shading changes
     mostly the last channel) and
     ``depth`` (H, W) uint8, the depth rank of the part predicted in front at
-    each pixel (0: none; set by the tracker before each step)."""
+    each pixel (0: none; set by the tracker before each step). The maps may
+    cover only a region of the frame: ``origin`` is the frame pixel (x, y) of
+    their pixel [0, 0]."""
 
     grad: NDArray[np.float32]
     colour: NDArray[np.float32]
     depth: NDArray[np.uint8] = field(default_factory=lambda: np.zeros((1, 1), np.uint8))
+    origin: tuple[int, int] = (0, 0)
+
+    def local(self, states: NDArray[np.float64]) -> NDArray[np.float64]:
+        """States (K, 6) moved into the maps' pixel coordinates (a copy)."""
+        out = np.array(states, dtype=np.float64, ndmin=2)
+        out[:, 4] -= self.origin[0]
+        out[:, 5] -= self.origin[1]
+        return out
 
     @property
     def shape(self) -> tuple[int, int]:
         return int(self.grad.shape[0]), int(self.grad.shape[1])
 
 
-def compute_features(frame: NDArray[np.uint8], params: LikelihoodParams | None = None) -> Features:
-    """Gradient and smoothed colour maps of a BGR (H, W, 3) or grey (H, W) frame."""
+def compute_features(
+    frame: NDArray[np.uint8],
+    params: LikelihoodParams | None = None,
+    roi: tuple[int, int, int, int] | None = None,
+) -> Features:
+    """Gradient and smoothed colour maps of a BGR (H, W, 3) or grey (H, W)
+    frame, of the region ``roi = (x0, y0, x1, y1)`` (frame pixels, end
+    exclusive; default the whole frame)."""
     prm = params or LikelihoodParams()
     img = np.asarray(frame)
     if img.ndim == 2:
         img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     if img.ndim != 3 or img.shape[2] != 3:
         raise ValueError(f"frame must be (H, W, 3) BGR or (H, W) grey, got {img.shape}")
+    origin = (0, 0)
+    if roi is not None:
+        h, w = img.shape[:2]
+        x0, y0 = max(int(roi[0]), 0), max(int(roi[1]), 0)
+        x1, y1 = min(int(roi[2]), w), min(int(roi[3]), h)
+        if x1 - x0 >= 8 and y1 - y0 >= 8:
+            img = img[y0:y1, x0:x1]
+            origin = (x0, y0)
     grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32)
     grey = cv2.GaussianBlur(grey, (0, 0), prm.edge_blur)
     gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
@@ -116,6 +140,7 @@ def compute_features(frame: NDArray[np.uint8], params: LikelihoodParams | None =
         np.ascontiguousarray(np.dstack([gx, gy])),
         np.ascontiguousarray(colour),
         np.zeros(grey.shape, np.uint8),
+        origin,
     )
 
 
@@ -176,9 +201,7 @@ class PartCue:
     ) -> None:
         """Take the colours at the state's inside points where ``visible``
         (default all) and not yet learned."""
-        col, inside = _kernels.sample_colours(
-            np.ascontiguousarray(state, float), self.app_q, feats.colour
-        )
+        col, inside = _kernels.sample_colours(feats.local(state)[0], self.app_q, feats.colour)
         take = inside & (self.app_w == 0)
         if visible is not None:
             take &= visible
@@ -206,7 +229,7 @@ class PartCue:
     def log_likelihood(self, states: NDArray[np.float64], feats: Features) -> NDArray[np.float64]:
         """log phi at K states (K, 6) -> (K,)."""
         return _kernels.part_log_likelihood(
-            np.ascontiguousarray(states, dtype=np.float64),
+            feats.local(states),
             self.edge_q,
             self.edge_t,
             self.app_q,

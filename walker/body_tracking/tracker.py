@@ -87,6 +87,10 @@ class TrackerParams:
     width_scale: float = 1.0
     likelihood: LikelihoodParams = field(default_factory=LikelihoodParams)
     occlusion: bool = True
+    roi_margin: float | None = 0.3  # feature maps only around the body (None: whole frame)
+    hidden_boost: float = 0.0  # rotation noise x (1 + this x hidden fraction)
+    direction_smoothing: float = 0.15  # EMA weight of the mean knee/elbow flexion
+    direction_flip_deg: float = 6.0  # flip when that mean is below minus this
     learn_unseen: bool = False
 
     def __post_init__(self) -> None:
@@ -220,6 +224,7 @@ class BodyTracker:
             ]
         )
         self._scale = scale
+        self._boost = np.ones(len(model))
         self._parent = np.array(
             [-1 if s.parent is None else model.index[s.parent] for s in model.specs]
         )
@@ -261,6 +266,9 @@ class BodyTracker:
             [cue.log_likelihood(states[i][None], feats)[0] for i, cue in enumerate(self.cues)]
         )
         self.frame_index = 0
+        self._flexion = 0.0
+        #: frames where the facing direction was turned round
+        self.direction_flips: list[int] = []
         return self._state(states, self._ll0, 0.0)
 
     def _shaped(
@@ -299,7 +307,7 @@ class BodyTracker:
         p = int(self._parent[i])
         if p < 0 or states is None:
             return None, 0.0
-        return states[p, 4:6], float(self._rot[p])
+        return states[p, 4:6], float(self._rot[p] * self._boost[i])
 
     def _dynamics(
         self, i: int, state: NDArray[np.float64], states: NDArray[np.float64] | None = None
@@ -309,7 +317,7 @@ class BodyTracker:
         cov = self._shaped(
             i,
             state,
-            self._rot[i],
+            self._rot[i] * self._boost[i],
             prm.noise_scale,
             prm.noise_translation * self._scale,
             prm.noise_matrix,
@@ -327,7 +335,7 @@ class BodyTracker:
         return self._shaped(
             i,
             state,
-            f * self._rot[i],
+            f * self._rot[i] * self._boost[i],
             np.sqrt(prm.t_max_scale),
             np.sqrt(prm.t_max_translation * self._scale),
             np.sqrt(prm.t_max_matrix),
@@ -349,7 +357,7 @@ class BodyTracker:
         assert self.model is not None
         depth = np.zeros(feats.shape, np.uint8)
         if self.params.occlusion:
-            quads = self.model.quads(states)
+            quads = self.model.quads(states) - np.asarray(feats.origin, float)
             for i in np.argsort(self.ranks, kind="stable"):
                 q = quads[i]
                 if np.all(np.isfinite(q)):
@@ -362,7 +370,7 @@ class BodyTracker:
         self, i: int, cue: PartCue, states: NDArray[np.float64], feats: Features
     ) -> NDArray[np.bool_]:
         """Which inside points of part i no nearer part covers at ``states``."""
-        p = cue.inside_points(states[i])
+        p = cue.inside_points(states[i]) - np.asarray(feats.origin, float)
         xi = np.floor(p[:, 0] + 0.5).astype(int)
         yi = np.floor(p[:, 1] + 0.5).astype(int)
         h, w = feats.shape
@@ -386,9 +394,16 @@ class BodyTracker:
         if self.engine is None or self.model is None:
             raise RuntimeError("call initialize() first")
         t0 = time.perf_counter()
-        feats = compute_features(frame, self.params.likelihood)
         predicted = self.predicted_states()
+        feats = compute_features(frame, self.params.likelihood, self._roi(predicted))
         self._set_depth(feats, predicted)
+        # a part hidden behind others explores wider (nothing in the image holds it)
+        self._boost = 1.0 + self.params.hidden_boost * np.array(
+            [
+                1.0 - float(np.mean(self._visible(i, c, predicted, feats)))
+                for i, c in enumerate(self.cues)
+            ]
+        )
         # noise and annealing shaped along each part's rotation about its joint
         assert self.network is not None
         for i, node in enumerate(self.network.nodes):
@@ -405,7 +420,38 @@ class BodyTracker:
             for i, cue in enumerate(self.cues):
                 if cue.learned_fraction < 1.0:
                     cue.learn(states[i], feats, self._visible(i, cue, states, feats))
+        self._check_direction(states)
         return self._state(states, np.asarray(result.log_likelihoods), time.perf_counter() - t0)
+
+    def _roi(self, states: NDArray[np.float64]) -> tuple[int, int, int, int] | None:
+        """The region the likelihoods can look at: the parts' bounding box
+        plus a margin (``roi_margin`` body heights); None for the whole frame."""
+        assert self.model is not None
+        if self.params.roi_margin is None:
+            return None
+        q = self.model.quads(states).reshape(-1, 2)
+        if not np.all(np.isfinite(q)):
+            return None
+        m = self.params.roi_margin * self.model.body_height + 8.0
+        lo, hi = q.min(axis=0) - m, q.max(axis=0) + m
+        return int(lo[0]), int(lo[1]), int(np.ceil(hi[0])), int(np.ceil(hi[1]))
+
+    def _check_direction(self, states: NDArray[np.float64]) -> None:
+        """Turn the facing direction round when the body has turned: knees and
+        elbows bend one way only (flexion positive), so their angles, averaged
+        over the last frames, go negative when the direction is wrong."""
+        assert self.model is not None
+        ang = self.model.angles_deg(states)
+        flex = [ang[k] for k in ("knee_near", "knee_far", "elbow_near", "elbow_far")]
+        vals = [v for v in flex if v is not None]
+        if not vals:
+            return
+        a = self.params.direction_smoothing
+        self._flexion = (1 - a) * self._flexion + a * float(np.mean(vals))
+        if self._flexion < -self.params.direction_flip_deg:
+            self.model.direction = -self.model.direction
+            self._flexion = -self._flexion
+            self.direction_flips.append(self.frame_index)
 
     def _state(
         self, states: NDArray[np.float64], ll: NDArray[np.float64], seconds: float
