@@ -48,6 +48,7 @@ from walker.gait_events import (
 __all__ = [
     "OPENSIM_COLUMNS",
     "write_csv",
+    "write_numeric_csv",
     "write_angles_csv",
     "opensim_coordinates",
     "write_mot",
@@ -104,6 +105,23 @@ def write_csv(path: str | Path, columns: Sequence[str], rows: Sequence[Sequence[
     return p
 
 
+def write_numeric_csv(
+    path: str | Path, columns: Sequence[str], table: ArrayLike, integer_columns: Sequence[str] = ()
+) -> Path:
+    """A numeric table as CSV (one header line; ``%.9g``, integers as such, ``nan`` missing)."""
+    a = np.asarray(table, dtype=float)
+    a = a.reshape(-1, len(columns)) if a.size else np.zeros((0, len(columns)))
+    ints = set(integer_columns)
+    fmt = ["%d" if c in ints else "%.9g" for c in columns]
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with p.open("w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(columns) + "\n")
+        if a.shape[0]:
+            np.savetxt(fh, a, fmt=fmt, delimiter=",")
+    return p
+
+
 def write_angles_csv(
     path: str | Path,
     angles: ArrayLike,
@@ -131,8 +149,10 @@ def write_angles_csv(
     ps = np.full(n, np.nan) if pose is None else np.asarray(pose, dtype=float).ravel()
     if ok.size != n or ps.size != n:
         raise ValueError("valid and pose must have one value per frame")
-    rows = [[i, i / fps, bool(ok[i]), ps[i], *a[i]] for i in range(n)]
-    return write_csv(path, ["frame", "time_s", "valid", "pose", *ANGLE_NAMES], rows)
+    frames = np.arange(n, dtype=float)
+    table = np.column_stack([frames, frames / fps, ok.astype(float), ps, a])
+    cols = ["frame", "time_s", "valid", "pose", *ANGLE_NAMES]
+    return write_numeric_csv(path, cols, table, integer_columns=("frame", "valid"))
 
 
 def opensim_coordinates(
@@ -295,8 +315,7 @@ def write_cycles_csv(path: str | Path, fig: GaitFigures) -> Path:
         if band is not None:
             cols += [f"{joint}_norm_mean", f"{joint}_norm_sd"]
             data += [band.mean, band.sd]
-    table = np.stack(data, axis=1)
-    return write_csv(path, cols, table.tolist())
+    return write_numeric_csv(path, cols, np.stack(data, axis=1))
 
 
 def write_exports(

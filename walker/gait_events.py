@@ -55,6 +55,7 @@ length can be measured).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -391,7 +392,14 @@ def _maxima(
     edge = max(2, half_window // 2)
     for s0, s1 in _segments(valid):
         y = x[s0 : s1 + 1]
-        for i in range(edge, y.size - edge):
+        if y.size < 2 * edge + 1:
+            continue
+        # candidates: samples at least as high as both neighbours (the window test below
+        # then runs on these few only)
+        inner = np.arange(1, y.size - 1)
+        peak = inner[(y[inner] >= y[inner - 1]) & (y[inner] > y[inner + 1])]
+        for i in peak[(peak >= edge) & (peak < y.size - edge)]:
+            i = int(i)
             left, right = min(half_window, i), min(half_window, y.size - 1 - i)
             if max(left, right) < half_window:
                 continue  # truncated on both sides: too short a run to trust
@@ -432,6 +440,26 @@ def _raw_events(
     return hs, to
 
 
+def _offsets_for(
+    model: WalkingModel, toe_off_cycle: float | None
+) -> tuple[float, float, float | None]:
+    n = 200
+    p = np.arange(n * 3) / n
+    hs, to = _raw_events(model.angles(p), np.ones(p.size, bool), float(n), 0.0)
+
+    def offset(times: NDArray[np.float64], ref: float) -> float:
+        ph = times / n - ref
+        ph = (ph + 0.5) % 1.0 - 0.5
+        return float(np.median(ph)) if ph.size else 0.0
+
+    foot_off = model.meta.get("events", {}).get("foot_off", toe_off_cycle)
+    d_to = offset(to["near"], float(foot_off)) if foot_off is not None else 0.0
+    return offset(hs["near"], 0.0), d_to, None if foot_off is None else float(foot_off)
+
+
+_OFFSETS_CACHE: dict[tuple[Any, ...], tuple[float, float, float | None]] = {}
+
+
 def calibration_offsets(model: WalkingModel, toe_off_cycle: float | None = None) -> dict[str, Any]:
     """Offsets (cycles) of the kinematic events from the normative events of a model.
 
@@ -445,24 +473,19 @@ def calibration_offsets(model: WalkingModel, toe_off_cycle: float | None = None)
         ``toe_off`` (the same, or 0.0 when the model has no foot-off event),
         ``toe_off_reference`` (the cycle fraction used, or None), ``model``.
     """
-    n = 400
-    cycles = 4
-    p = np.arange(n * cycles) / n
-    ang = model.angles(p)
-    hs, to = _raw_events(ang, np.ones(p.size, bool), float(n), 0.0)
-
-    def offset(times: NDArray[np.float64], ref: float) -> float:
-        ph = times / n - ref
-        ph = (ph + 0.5) % 1.0 - 0.5
-        return float(np.median(ph)) if ph.size else 0.0
-
-    foot_off = model.meta.get("events", {}).get("foot_off", toe_off_cycle)
-    return {
-        "heel_strike": offset(hs["near"], 0.0),
-        "toe_off": offset(to["near"], float(foot_off)) if foot_off is not None else 0.0,
-        "toe_off_reference": None if foot_off is None else float(foot_off),
-        "model": model.name,
-    }
+    # keyed by the curves themselves: the same model is calibrated once per process
+    key: tuple[Any, ...] = (
+        model.name,
+        toe_off_cycle,
+        json.dumps({k: c.to_json() for k, c in sorted(model.curves.items())}),
+        json.dumps(model.meta.get("events", {}), sort_keys=True),
+    )
+    if key not in _OFFSETS_CACHE:
+        if len(_OFFSETS_CACHE) > 64:
+            _OFFSETS_CACHE.clear()
+        _OFFSETS_CACHE[key] = _offsets_for(model, toe_off_cycle)
+    d_hs, d_to, ref = _OFFSETS_CACHE[key]
+    return {"heel_strike": d_hs, "toe_off": d_to, "toe_off_reference": ref, "model": model.name}
 
 
 def detect_events(
@@ -703,7 +726,6 @@ NORMATIVE_SD_FILE = "normative_sd.json"
 
 
 def _load_normative_sd() -> dict[str, Any]:
-    import json
     from importlib import resources
 
     path = resources.files("walker.data").joinpath(NORMATIVE_SD_FILE)

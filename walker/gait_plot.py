@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from walker.figures import draw_dashed_polyline, nice_ticks
+from walker.figures import nice_ticks
 from walker.gait_events import CYCLE_SAMPLES, SIDES, GaitFigures
 
 __all__ = ["PANEL_JOINTS", "SIDE_COLOURS", "plot_gait_cycles"]
@@ -63,13 +63,46 @@ def _fill_band(
     colour: tuple[int, int, int],
     alpha: float,
 ) -> None:
+    """Fill between two curves, blended with ``alpha`` (only the band's bounding box is touched)."""
     ok = np.all(np.isfinite(top), axis=1) & np.all(np.isfinite(bottom), axis=1)
     if ok.sum() < 2:
         return
     poly = np.concatenate([top[ok], bottom[ok][::-1]])
-    layer = img.copy()
-    cv2.fillPoly(layer, [np.round(poly * 16).astype(np.int32)], colour, _AA, shift=4)
-    cv2.addWeighted(layer, alpha, img, 1 - alpha, 0, dst=img)
+    h, w = img.shape[:2]
+    x0, y0 = (int(max(0, np.floor(v) - 1)) for v in poly.min(axis=0))
+    x1 = int(min(w, np.ceil(poly[:, 0].max()) + 2))
+    y1 = int(min(h, np.ceil(poly[:, 1].max()) + 2))
+    if x1 <= x0 or y1 <= y0:
+        return
+    roi = img[y0:y1, x0:x1]
+    if alpha >= 1.0:
+        cv2.fillPoly(roi, [np.round((poly - (x0, y0)) * 16).astype(np.int32)], colour, _AA, shift=4)
+        return
+    layer = roi.copy()
+    cv2.fillPoly(layer, [np.round((poly - (x0, y0)) * 16).astype(np.int32)], colour, _AA, shift=4)
+    cv2.addWeighted(layer, alpha, roi, 1 - alpha, 0, dst=roi)
+
+
+def _dashed(
+    img: NDArray[np.uint8],
+    pts: NDArray[np.float64],
+    colour: tuple[int, int, int],
+    dash: float = 7.0,
+    gap: float = 5.0,
+) -> None:
+    """A dashed polyline through densely sampled points (dashes at sample resolution)."""
+    ok = np.all(np.isfinite(pts), axis=1)
+    q = pts[ok]
+    if q.shape[0] < 2:
+        return
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
+    on = (arc % (dash + gap)) < dash
+    # runs of "on" samples, each drawn as one polyline (the next sample closes the dash)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(np.int8), [0]])))
+    lines = [q[a : min(b + 1, q.shape[0])] for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    lines = [np.round(seg * 16).astype(np.int32).reshape(-1, 1, 2) for seg in lines if len(seg) > 1]
+    if lines:
+        cv2.polylines(img, lines, False, colour, 1, _AA, shift=4)
 
 
 def _line(
@@ -163,7 +196,7 @@ def plot_gait_cycles(
             _fill_band(
                 img, to_px(u, band.mean + band.sd), to_px(u, band.mean - band.sd), _BAND, 1.0
             )
-            draw_dashed_polyline(img, to_px(u, band.mean), _NORM_MEAN, 1)
+            _dashed(img, to_px(u, band.mean), _NORM_MEAN)
         for side in SIDES:
             m, sd = stats[side]
             col = SIDE_COLOURS[side]
@@ -201,7 +234,7 @@ def plot_gait_cycles(
             cv2.line(img, (int(lx), ly), (int(lx + 34 * k), ly), colour, 2, _AA)
         elif kind == "box":
             cv2.rectangle(img, (int(lx), ly - 6), (int(lx + 34 * k), ly + 6), colour, -1)
-            draw_dashed_polyline(img, np.array([[lx, ly], [lx + 34 * k, ly]]), _NORM_MEAN, 1)
+            _dashed(img, np.linspace([lx, ly], [lx + 34 * k, ly], 12), _NORM_MEAN)
         _text(img, label, (lx + 40 * k, ly + 5), font)
         lx += 230 * k
     if path is not None:
