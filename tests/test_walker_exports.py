@@ -242,3 +242,11 @@ def test_cli_rewrites_a_capture_and_lists_the_exports(tmp_path, walk, capsys):
     assert "knee_angle_l" in labels
     assert "strides, cadence" in capsys.readouterr().out
     assert main([str(tmp_path / "missing")]) == 1
+
+
+def test_export_file_names_are_the_files_written(tmp_path, walk):
+    from walker.exports import EXPORT_FILES, write_capture_outputs
+
+    angles, _, _ = walk
+    files, _ = write_capture_outputs(tmp_path, _meta(angles))
+    assert sorted(p.name for p in files.values()) == sorted(EXPORT_FILES)

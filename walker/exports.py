@@ -46,6 +46,7 @@ from walker.gait_events import (
 )
 
 __all__ = [
+    "EXPORT_FILES",
     "OPENSIM_COLUMNS",
     "write_csv",
     "write_numeric_csv",
@@ -62,6 +63,16 @@ __all__ = [
     "add_capture_outputs",
     "main",
 ]
+
+#: Files :func:`write_capture_outputs` writes in a capture's output directory.
+EXPORT_FILES: tuple[str, ...] = (
+    "angles.csv",
+    "angles.mot",
+    "gait_events.csv",
+    "gait_strides.csv",
+    "gait_cycles.csv",
+    "gait_cycles.png",
+)
 
 #: OpenSim coordinate <- walker angle and sign, ``{side}`` = ``r`` or ``l``:
 #: the walker has one rigid trunk, so the pelvis takes the torso lean
