@@ -80,6 +80,7 @@ def request(
     while True:
         sock: zmq.Socket[Any] = ctx.socket(zmq.REQ)
         sock.linger = 0
+        bus.limit_inbound(sock, schemas.MAX_JSON_BYTES)
         sock.connect(endpoint)
         try:
             sock.send_multipart(payload)

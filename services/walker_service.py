@@ -134,14 +134,13 @@ class WalkerService:
         try:
             self.router = ctx.socket(zmq.ROUTER)
             self.router.linger = 0
-            self.router.setsockopt(zmq.MAXMSGSIZE, MAX_REQUEST_BYTES)
-            bus.check_bind(cfg.jobs_endpoint, None)
-            if cfg.jobs_endpoint.startswith("ipc://"):
-                Path(cfg.jobs_endpoint[len("ipc://") :]).parent.mkdir(parents=True, exist_ok=True)
-            self.router.bind(cfg.jobs_endpoint)
+            bus.limit_inbound(self.router, MAX_REQUEST_BYTES)
+            # the bus's one way to bind: local only, ipc files 0600, never over
+            # a live socket or a file that is not one
+            jobs = bus._bind(self.router, cfg.jobs_endpoint, None)
             self.pub, events = bus.make_event_publisher(ctx, cfg.events_endpoint)
             print(
-                f"walker service: jobs on {cfg.jobs_endpoint}, events on {events}, "
+                f"walker service: jobs on {jobs}, events on {events}, "
                 f"journal {cfg.state_dir / JOURNAL_NAME}",
                 file=sys.stderr,
                 flush=True,
@@ -281,7 +280,7 @@ class WalkerService:
     def _fit(self, reply: schemas.WalkerReply) -> bytes:
         """The reply's JSON, jobs dropped from the front until it fits the
         decoders' size limit."""
-        limit = int(getattr(schemas, "MAX_JSON_BYTES", 1 << 20))
+        limit = schemas.MAX_JSON_BYTES
         data = reply.to_bytes()
         jobs = list(reply.jobs)
         while len(data) > limit and jobs:
