@@ -137,13 +137,16 @@ def track_clip(
     return states, time.process_time() - t0
 
 
-def track_auto(path: Path, params: TrackerParams | None = None) -> tuple[list[FingerState], float]:
-    """``fingermouse track VIDEO --init auto`` itself (``fingermouse.track.track_video``):
-    the state of every frame and the process time (s)."""
+def track_auto(
+    path: Path, params: TrackerParams | None = None, overlay: Path | None = None
+) -> tuple[list[FingerState], float]:
+    """``fingermouse track VIDEO --init auto`` itself (``fingermouse.track.track_video``,
+    writing its overlay video to ``overlay`` if given): the state of every
+    frame and the process time (s)."""
     from fingermouse.track import track_video
 
     t0 = time.process_time()
-    states = list(track_video(path, None, params))
+    states = list(track_video(path, None, params, overlay=overlay))
     return states, time.process_time() - t0
 
 
@@ -259,6 +262,7 @@ def run_real(
     clips: list[str] | None = None,
     params: TrackerParams | None = None,
     log: Callable[[str], None] = print,
+    overlay_dir: Path | None = None,
 ) -> dict[str, Any]:
     """Track every real clip from the automatic start and score it; prints a line per clip.
 
@@ -280,7 +284,11 @@ def run_real(
         ref = load_reference(name, reference)
         # a fresh finder per clip (one with memory must not carry it over)
         if detector == "default":
-            states, secs = track_auto(path, params)
+            overlay = None
+            if overlay_dir is not None:
+                overlay_dir.mkdir(parents=True, exist_ok=True)
+                overlay = overlay_dir / f"{name}_auto.mp4"
+            states, secs = track_auto(path, params, overlay)
         else:
             states, secs = track_clip(path, finder_by_name(detector), params)
         rate = f" [{len(states)} frames, {len(states) / max(secs, 1e-9):.0f} fps]"
@@ -323,6 +331,12 @@ def add_cli_arguments(parser: Any) -> None:
         "--clip", action="append", choices=sorted(CLIPS), help="clip to run (default: all)"
     )
     parser.add_argument("--seed", type=int, default=0, help="the tracker's seed")
+    parser.add_argument(
+        "--overlay",
+        type=Path,
+        metavar="DIR",
+        help="write each clip's overlay video (<clip>_auto.mp4) there (default detector only)",
+    )
 
 
 def run_cli(args: Any) -> int:
@@ -334,6 +348,7 @@ def run_cli(args: Any) -> int:
         detector=args.detector,
         clips=args.clip,
         params=TrackerParams(seed=args.seed),
+        overlay_dir=args.overlay,
     )
     return 0
 
