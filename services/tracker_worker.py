@@ -41,6 +41,7 @@ import importlib
 import importlib.util
 import json
 import logging
+import math
 import sys
 import threading
 import time
@@ -68,6 +69,17 @@ IO_PAUSE_S = 0.0003
 MAX_BATCH = 64
 #: longest wait for a message before the loop looks at the clock again, ms
 MAX_POLL_MS = 100
+#: shortest heartbeat interval accepted, s (0 published ~10,000 statuses a
+#: second; tests flood subscribers with 2 ms)
+MIN_HEARTBEAT_S = 0.001
+#: a frame whose media time jumps forward more than this past the stream's
+#: last frame is suspect (a single ``t = 1e9`` made every later frame "go
+#: back in time" for the gesture layer), s
+MAX_T_JUMP_S = 60.0
+#: consecutive frames that agree on a new size or time line before the
+#: stream is taken to have really changed (and restarts on it); fewer are
+#: dropped as ``bad_frame``, so one bad frame cannot poison the stream
+CONFIRM_FRAMES = 3
 
 __all__ = ["TrackerWorker", "WorkerConfig", "WorkerError", "add_cli_arguments", "main", "run_cli"]
 
@@ -189,6 +201,18 @@ def resolve_init(init: str | Mapping[str, Any]) -> dict[str, Any] | None:
     return data
 
 
+def check_interval(name: str, value: Any, minimum: float) -> float:
+    """``value`` as seconds, or :class:`WorkerError` unless it is a finite
+    number of at least ``minimum`` (``--heartbeat nan|inf|-1|0``)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise WorkerError(f"{name} must be a number of seconds, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or v < minimum or (minimum == 0.0 and v <= 0.0):
+        bound = f">= {minimum:g}" if minimum > 0 else "> 0"
+        raise WorkerError(f"{name} must be a finite number of seconds {bound}, got {value!r}")
+    return v
+
+
 class _Rates:
     """Counters and their rates over the last heartbeat interval."""
 
@@ -259,6 +283,11 @@ class TrackerWorker:
             raise WorkerError("samples must be at least 2")
         if config.mode not in bus.FRAME_MODES:
             raise WorkerError(f"mode must be one of {bus.FRAME_MODES}, got {config.mode!r}")
+        check_interval("heartbeat", config.heartbeat, MIN_HEARTBEAT_S)
+        for name in ("idle_timeout", "start_timeout"):
+            value = getattr(config, name)
+            if value is not None:
+                check_interval(name, value, 0.0)
         self.init_points = resolve_init(config.init)
         self.detector: Detector | None = load_auto_detector() if self.init_points is None else None
         self.params = TrackerParams(
@@ -279,6 +308,9 @@ class TrackerWorker:
         self._started = self._last_beat = time.monotonic()
         self.events_endpoint: str | None = None
         self._pub: zmq.Socket[Any] | None = None
+        #: fingermouse.autoinit's finder, for a first frame other than frame 0
+        #: when the init is INIT.json (which describes frame 0 only); loaded lazily
+        self._fallback: Detector | None = None
         #: subscription messages seen on the events socket
         self.subscriptions = 0
         #: (stream, frames_sent) of the last end of stream handled
@@ -295,9 +327,33 @@ class TrackerWorker:
         except (TypeError, ValueError) as exc:
             raise WorkerError(f"mouse options: {exc}") from None
 
+    def _release_owed(self, why: str) -> None:
+        """Publish the ``up`` (and ``drag_end``) the gesture layer owes for a
+        press in progress, before its state is thrown away (a new stream, a
+        loop restart, a reset): a pointer must never keep the button down."""
+        mouse = getattr(self, "mouse", None)
+        last = getattr(self, "_last_header", None)
+        if self._pub is None or mouse is None or last is None or not mouse.recognizer.pressed:
+            return
+        from fingermouse import events as fe
+
+        x, y = mouse._position()
+        t = mouse._t if mouse._t is not None else last.t
+        common: dict[str, Any] = {
+            "stream": last.stream, "seq": last.seq, "capture_time": last.capture_time,
+        }  # fmt: skip
+        log.info("releasing a press in progress (%s)", why)
+        for ev in mouse.recognizer.cancel(t, last.frame, x, y, reason="lost"):
+            if isinstance(ev, fe.ButtonEvent):
+                try:
+                    self._publish(schemas.GestureEvent(**{**ev.to_json(), **common}))
+                except ValueError as exc:  # pydantic ValidationError
+                    log.warning("could not publish the owed %s: %s", ev.kind, exc)
+
     def _reset_stream(self) -> None:
         from fingermouse.tracker import FingerTracker
 
+        self._release_owed("stream reset")
         self.tracker = FingerTracker(self.params, detector=self.detector)
         self.mouse = self._make_mouse()
         self.initialized = False
@@ -305,6 +361,12 @@ class TrackerWorker:
         self.last_seq: int | None = None
         self._skipped_since = 0
         self._init_error_sent = False
+        #: header of the last frame processed (for the ups owed at a reset)
+        self._last_header: schemas.FrameHeader | None = None
+        #: media time of the last frame accepted in this stream
+        self._last_t: float | None = None
+        #: a suspect change (size or time line) and how many frames in a row showed it
+        self._suspect: tuple[str, Any, int] | None = None
 
     def _state_name(self) -> str:
         if not self.initialized:
@@ -362,11 +424,74 @@ class TrackerWorker:
             self.stream = header.stream
         elif self.last_seq is not None and header.seq <= self.last_seq:
             self.last_seq = None  # the source restarted (its frame 0 re-initialises)
+            self._last_t = None
+        self._suspect = None
+        self._last_t = header.t
         if self.last_seq is not None and header.seq > self.last_seq + 1:
             gap = header.seq - self.last_seq - 1
             self.rates.skipped += gap
             self._skipped_since += gap
         self.last_seq = header.seq
+
+    def _restarts_source(self, h: schemas.FrameHeader) -> bool:
+        """A frame 0 whose seq went back: the source restarted the stream."""
+        return h.frame == 0 and self.last_seq is not None and h.seq <= self.last_seq
+
+    def _check_frame(self, h: schemas.FrameHeader) -> str | None:
+        """Why this frame must be dropped (``bad_frame``), or None to take it.
+
+        A frame of another stream is taken (it starts that stream). Within the
+        stream, a size other than the stream's, or a media time that does not
+        increase or jumps ahead by more than :data:`MAX_T_JUMP_S`, is dropped --
+        unless :data:`CONFIRM_FRAMES` frames in a row agree on the change: then
+        the stream restarts on it (a camera that changed its mode, a clock
+        reset), so neither one bad frame nor a bad first frame poisons it."""
+        if h.dtype != "uint8" or h.channels not in (1, 3):
+            return (
+                f"frame seq {h.seq}: {h.channels} channels of {h.dtype} cannot be tracked "
+                "(need 3 channels (BGR) or 1 (gray) of uint8)"
+            )
+        if h.stream != self.stream or self._restarts_source(h):
+            return None
+        problem: str | None = None
+        change: tuple[str, Any] | None = None
+        shape = self.tracker.image_shape
+        if self.initialized and shape is not None and (h.height, h.width) != tuple(shape):
+            problem = (
+                f"frame seq {h.seq}: size {h.width}x{h.height} differs from the stream's "
+                f"{shape[1]}x{shape[0]}; dropped"
+            )
+            change = ("size", (h.width, h.height))
+        elif self._last_t is not None and not h.t > self._last_t:
+            problem = f"frame seq {h.seq}: t = {h.t:.6g} s does not increase (last {self._last_t:.6g} s); dropped"
+            change = ("time", h.t)
+        elif self._last_t is not None and h.t - self._last_t > MAX_T_JUMP_S:
+            problem = (
+                f"frame seq {h.seq}: t = {h.t:.6g} s jumps {h.t - self._last_t:.6g} s ahead of "
+                f"the stream's last frame (more than {MAX_T_JUMP_S:g} s); dropped"
+            )
+            change = ("time", h.t)
+        if change is None:
+            return None
+        kind, key = change
+        prev = self._suspect
+        agrees = prev is not None and prev[0] == kind and (
+            prev[1] == key if kind == "size" else key > prev[1]
+        )
+        count = prev[2] + 1 if agrees and prev is not None else 1
+        if count >= CONFIRM_FRAMES:
+            log.warning("%d frames in a row with a new %s: the stream restarts", count, kind)
+            self._restart_stream_here()
+            return None
+        self._suspect = (kind, key, count)
+        return problem
+
+    def _restart_stream_here(self) -> None:
+        """Start the current stream afresh (same id and counters) from the next
+        frame: the owed ups, a new tracker and gesture layer."""
+        stream, last_seq = self.stream, self.last_seq
+        self._reset_stream()
+        self.stream, self.last_seq = stream, last_seq
 
     def _skip(self) -> None:
         self.rates.skipped += 1
@@ -376,27 +501,13 @@ class TrackerWorker:
         import cv2
 
         h = frame.header
-        if h.dtype != "uint8" or h.channels not in (1, 3):
-            self.rates.invalid += 1
-            self._error(
-                "bad_frame",
-                f"frame seq {h.seq}: {h.channels} channels of {h.dtype} cannot be tracked "
-                "(need 3 channels (BGR) or 1 (gray) of uint8)",
-                h.seq,
-            )
-            return None
         px = frame.pixels
         if h.channels == 1:
             px = cv2.cvtColor(px[:, :, 0], cv2.COLOR_GRAY2BGR)
         shape = self.tracker.image_shape
         if self.initialized and shape is not None and px.shape[:2] != tuple(shape):
-            self.rates.invalid += 1
-            self._error(
-                "bad_frame",
-                f"frame seq {h.seq}: size {h.width}x{h.height} differs from the stream's "
-                f"{shape[1]}x{shape[0]}; dropped",
-                h.seq,
-            )
+            # (checked by _check_frame when it arrived; a restart may come between)
+            self._error("bad_frame", f"frame seq {h.seq}: size differs; dropped", h.seq)
             return None
         return px
 
@@ -404,12 +515,25 @@ class TrackerWorker:
         """Initialise the tracker on this frame; the state or None (not yet)."""
         from fingermouse.geometry import JOINT_NAMES
 
-        if self.init_points is not None:
+        if self.init_points is not None and header.frame == 0:
             points: Mapping[str, Any] = self.init_points
             flex = self.init_points.get("flex_sign")
         else:
-            assert self.detector is not None
-            found = self.detector(px)
+            # INIT.json is frame 0's pose: any other frame (a worker restarted
+            # mid-clip, a stream restarted on a new size) is found by autoinit
+            detector = self.detector or self._fallback_detector()
+            if detector is None:
+                if not self._init_error_sent:
+                    self._error(
+                        "init",
+                        f"frame seq {header.seq} is frame {header.frame}, and the INIT pose is "
+                        "frame 0's: waiting for a frame 0 (fingermouse.autoinit, which would "
+                        "find the finger on any frame, is not available)",
+                        header.seq,
+                    )
+                    self._init_error_sent = True
+                return None
+            found = detector(px)
             if found is None or float(found.score) < self.params.refind_score:
                 return None
             points = dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
@@ -421,9 +545,18 @@ class TrackerWorker:
                 self._error("init", f"frame seq {header.seq}: initial pose: {exc}", header.seq)
                 self._init_error_sent = True
             return None
+        self._release_owed("tracking restarts")  # a loop restart mid-press
         self.mouse.reset()
         self.initialized = True
         return state
+
+    def _fallback_detector(self) -> Detector | None:
+        if self._fallback is None:
+            try:
+                self._fallback = load_auto_detector()
+            except WorkerError:
+                return None
+        return self._fallback
 
     def _process(self, frame: bus.Frame) -> None:
         from fingermouse import events as fe
@@ -462,6 +595,7 @@ class TrackerWorker:
             return
         # the finger state goes out first; the gesture layer's events follow
         self._publish(finger)
+        self._last_header = h
         time.sleep(IO_PAUSE_S)  # ZeroMQ's I/O thread sends it now, not after the work below
         self._skipped_since = 0
         self.rates.frame_done(latency, processing)
@@ -507,12 +641,29 @@ class TrackerWorker:
             if isinstance(msg, schemas.EndOfStream):
                 if (msg.stream, msg.frames_sent) == self._ended:
                     continue  # a repeat of an end already handled
+                if msg.stream != self.stream and not (
+                    self.last_seq is None and self.stream == self.config.name
+                ):
+                    # another stream's end (a stale or foreign source) does not
+                    # end this one; before any frame, any end is the end
+                    self.rates.invalid += 1
+                    self._error(
+                        "bad_message",
+                        f"end of stream {msg.stream[:80]!r} while receiving {self.stream!r}; "
+                        "ignored",
+                    )
+                    continue
                 self._ended = (msg.stream, msg.frames_sent)
                 if msg.stream == self.stream:  # frames dropped after the last one received
                     tail = msg.frames_sent - (-1 if self.last_seq is None else self.last_seq) - 1
                     self.rates.skipped += max(0, tail)
                 eos = msg
                 break
+            problem = self._check_frame(msg.header)
+            if problem is not None:  # dropped before it moves any counter or the stream
+                self.rates.invalid += 1
+                self._error("bad_frame", problem, msg.header.seq)
+                continue
             self._note_received(msg.header)
             if not newest:
                 self._process(msg)
