@@ -353,5 +353,16 @@ def run_cli(args: Any) -> int:
     return 0
 
 
+def run_from_eval(args: Any) -> int:
+    """``fingermouse eval --real``: every real clip from ``--init auto``, with
+    eval's first ``--seed``; skipped with the reason where the footage is absent."""
+    seeds = getattr(args, "seed", None) or [0]
+    if not FOOTAGE.is_dir():
+        print(f"fingermouse eval --real: skipped, real footage not available ({FOOTAGE} is absent)")
+        return 0
+    run_real(FOOTAGE, params=TrackerParams(seed=int(seeds[0])))
+    return 0
+
+
 if __name__ == "__main__":
     raise SystemExit(main())

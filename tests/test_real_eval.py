@@ -120,3 +120,11 @@ def test_real_clips_from_the_automatic_start():
     assert out["cam0_test"].agree >= 0.9
     assert out["cam1_test"].agree >= 0.9
     assert out["hand_landmarker_test_video"]["key_down"] <= 0.05
+
+
+def test_eval_real_skips_with_a_reason_without_footage(monkeypatch, capsys):
+    import argparse
+
+    monkeypatch.setattr(re, "FOOTAGE", re.ROOT / "no-such-footage")
+    assert re.run_from_eval(argparse.Namespace(seed=[0])) == 0
+    assert "skipped, real footage not available" in capsys.readouterr().out
