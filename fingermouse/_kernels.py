@@ -31,13 +31,15 @@ import math
 import numba as nb
 import numpy as np
 
+from svmap import _kernels as sk
 from svmap._kernels import (
+    add_kde_prior,
+    annealed_mean,
+    annealing_samples,
     exp_neg,
-    forest_max_product,
-    gaussian_mean_field,
-    kde_log_sum,
-    kde_pair_log_sums,
-    normalize_log_weights,
+    gaussian_edges_expected_log,
+    kde_prior_log,
+    max_product_start,
 )
 
 # fast-math without the no-inf/no-nan assumptions (impossible states are -inf)
@@ -420,14 +422,15 @@ def feature_maps_ref(ycrcb, lut):
 
 
 @nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
-def _score_part(
-    i, x, k_n, parts, maps, x0, y0, g_half, weights, ref_length, shape_sigma, st, ws, idx, out
-):
+def _score_part(i, x, k_n, parts, image, scratch, out):
     """Log-likelihood ``out[:k_n]`` of part i's states ``x`` (>= k_n, 6); NaN
     counts as impossible. ``parts`` is the packed template (offsets, edge_q,
-    edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond); ``weights``
-    (w_edge, w_colour, w_app, w_tip); st, ws, idx are scratch space."""
+    edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond); ``image`` the
+    frame's side of the likelihood (:func:`anneal_parts`); ``scratch``
+    (st, ws, idx) from :func:`_score_scratch`."""
     offsets, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond = parts
+    maps, x0, y0, g_half, weights, shape_sigma, ref_length = image
+    st, ws, idx = scratch
     e0, e1 = offsets[i, 0], offsets[i + 1, 0]
     s0, s1 = offsets[i, 1], offsets[i + 1, 1]
     i0, i1 = offsets[i, 2], offsets[i + 1, 2]
@@ -448,84 +451,63 @@ def _score_part(
             out[k] = -np.inf
 
 
-@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
-def _prior_log(x, whiten, centres_t, log_w, log_norm, z, ones, terms):
-    """log p(x) of a kernel-density prior in whitened coordinates (see
-    ``svmap.AnnealingProblem``) at one state x (d,)."""
-    d = x.shape[0]
-    for a in range(d):
-        acc = 0.0
-        for b in range(d):
-            acc += whiten[a, b] * x[b]
-        z[a] = acc
-    return log_norm + kde_log_sum(z, centres_t, log_w, ones, terms)
+@nb.njit(cache=True, inline="always")
+def _score_scratch(parts, n_parts, k_max):
+    """Scratch space of :func:`_score_part` for up to ``k_max`` states."""
+    offsets = parts[0]
+    max_sides = 0
+    for i in range(n_parts):
+        max_sides = max(max_sides, offsets[i + 1, 1] - offsets[i, 1])
+    st = np.empty((6, k_max))  # states as rows, translation relative to the ROI
+    return st, np.empty((_WS_ROWS + 2 * max_sides, k_max)), np.empty(k_max, np.uint64)
 
 
 @nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
-def anneal_parts(
-    mu0,
-    prior_centres,
-    prior_log_w,
-    prior_whiten,
-    prior_log_norm,
-    t_factor,
-    t_diag,
-    sweeps,
-    draws,
-    antithetic,
-    particles,
-    unconstrained_sweeps,
-    edge_nodes,
-    edge_a,
-    edge_b,
-    edge_c,
-    forest,
-    parts,
-    ref_length,
-    maps,
-    x0,
-    y0,
-    g_half,
-    weights,
-    shape_sigma,
-):
-    """SV-MAP's steps 2 and 3 (``svmap.SVMAP``) for n finger parts in one call.
+def anneal_parts(problem, edges, forest, parts, image):
+    """SV-MAP's steps 2 and 3 (``svmap.SVMAP``) for n finger parts in one call:
+    svmap's sweep kernels (``svmap._kernels``: :func:`max_product_start`,
+    :func:`annealing_samples`, :func:`add_kde_prior`,
+    :func:`gaussian_edges_expected_log`, :func:`annealed_mean`) around the
+    finger's likelihood (:func:`_score_part`), inlined.
 
-    The first ten arguments and ``particles`` (n, K, d) are the fields of
-    ``svmap.AnnealingProblem``. With K > 0 the particles' likelihoods are
-    evaluated, ``unconstrained_sweeps`` mean-field sweeps weight them, and the
-    annealing starts at their max-product joint MAP (``forest`` is
-    ``MarkovNetwork.forest_order()``); with K = 0 it starts at ``mu0``.
-    Potentials: edge e joins nodes ``edge_nodes[e] = (i, j)`` with
-    ``log psi = -edge_c[e] |A_e0 x_i + b_e0 - A_e1 x_j - b_e1|^2`` where
-    ``edge_a[e, s]`` (r, d) and ``edge_b[e, s]`` (r,) are side s's joint-point map.
-    ``parts``: the packed templates (``fingermouse.likelihood.PackedParts``);
-    ``weights``: w_edge, w_colour, w_app, w_tip.
+    problem : tuple
+        The fields of ``svmap.AnnealingProblem`` in order (mu, prior_centres,
+        prior_log_w, prior_whiten, prior_log_norm, t_factor, t_diag, sweeps,
+        draws, antithetic, particles, unconstrained_iterations), particles
+        (n, K, d). With K > 0 the particles' likelihoods are evaluated,
+        mean-field sweeps weight them and the annealing starts at their
+        max-product joint MAP; with K = 0 it starts at mu.
+    edges, forest : tuple
+        ``MarkovNetwork.gaussian_edge_arrays()`` and ``forest_order()``.
+    parts : tuple
+        The packed templates (``fingermouse.likelihood.PackedParts.as_tuple()``).
+    image : tuple
+        (maps (H, W, 4) float32, x0, y0, g_half, (w_edge, w_colour, w_app,
+        w_tip), shape_sigma (3,), ref_length (n,)): the frame's features and
+        the likelihood's settings.
 
     Returns mu (n, d), last samples (n, K, d), their log weights (n, K),
     updated (n,), the means after every sweep (S + 1, n, d) (the first row is
     the start), the particles' log weights (n, K) and the log-likelihood at
     each final mean (n,).
     """
+    mu0, prior_centres, prior_log_w, prior_whiten, prior_log_norm = problem[:5]
+    t_factor, t_diag, sweeps, draws, antithetic, particles, unconstrained_sweeps = problem[5:]
     n, d = mu0.shape
     n_sweeps, _, h_n, _ = draws.shape
     k_n = 2 * h_n if antithetic else h_n
     k_p = particles.shape[1]
-    k_max = max(k_n, k_p, 1)
-    z = np.empty(d)
-    ones = np.ones(d)
-    terms = np.empty(prior_centres.shape[1])
-    centres_t = np.empty((n, d, prior_centres.shape[1]))
+    n_centres = prior_centres.shape[1]
+    centres_t = np.empty((n, d, n_centres))
     for i in range(n):
         centres_t[i] = prior_centres[i].T
-    offsets = parts[0]
-    max_sides = 0
-    for i in range(n):
-        max_sides = max(max_sides, offsets[i + 1, 1] - offsets[i, 1])
-    st = np.empty((6, k_max))  # states as rows, translation relative to the ROI
-    ws = np.empty((_WS_ROWS + 2 * max_sides, k_max))
-    idx = np.empty(k_max, np.uint64)
-    ll = np.empty(k_max)
+    like = _score_scratch(parts, n, max(k_n, k_p, 1))
+    ll = np.empty(max(k_n, k_p, 1))
+    prior_scratch = (
+        np.empty(d), np.empty(d), np.ones(d), np.empty((d, n_centres)), np.empty(n_centres),
+        np.empty(n_centres), np.empty(n_centres),
+    )  # fmt: skip
+    z, ones, terms = prior_scratch[0], prior_scratch[2], prior_scratch[5]
     # step 2 and the start: the unconstrained particle sets
     mu = mu0.copy()
     particle_lw = np.empty((n, k_p))
@@ -533,190 +515,55 @@ def anneal_parts(
         ll_p = np.empty((n, k_p))
         unary = np.empty((n, k_p))
         for i in range(n):
-            _score_part(
-                i, particles[i], k_p, parts, maps, x0, y0, g_half, weights, ref_length,
-                shape_sigma, st, ws, idx, ll,
-            )  # fmt: skip
+            _score_part(i, particles[i], k_p, parts, image, like, ll)
             for k in range(k_p):
                 ll_p[i, k] = ll[k]
-                unary[i, k] = ll[k] + _prior_log(
+                unary[i, k] = ll[k] + kde_prior_log(
                     particles[i, k], prior_whiten[i], centres_t[i], prior_log_w[i],
                     prior_log_norm[i], z, ones, terms,
                 )  # fmt: skip
-            particle_lw[i] = normalize_log_weights(ll_p[i])
-        gaussian_mean_field(
-            particles, ll_p, particle_lw, edge_nodes, edge_a, edge_b, edge_c, unconstrained_sweeps
+        max_product_start(
+            particles, ll_p, unary, edges, forest, unconstrained_sweeps, mu, particle_lw
         )
-        best = forest_max_product(particles, unary, forest, edge_a, edge_b, edge_c)
-        for i in range(n):
-            mu[i] = particles[i, best[i]]
-    # step 3: anneal
+    # step 3: anneal, m = 1..M, T_m = T_max / m
+    edge_nodes, edge_a, edge_b, edge_c = edges
     last_x = np.zeros((n, k_n, d))
     last_lw = np.full((n, k_n), -math.log(k_n))
     updated = np.zeros(n, np.bool_)
     trace = np.empty((n_sweeps + 1, n, d))
     trace[0] = mu
-    x = np.empty((k_n, d))
-    lw = np.empty(k_n)
-    weight = np.empty(k_n)
-    factor = np.empty((d, d))
-    n_centres = prior_centres.shape[1]
-    step = np.empty((h_n, d))  # F e / sqrt(m) of each antithetic pair
-    g = np.empty(d)
-    pair_offsets = np.empty((d, n_centres))
-    pair_base = np.empty(n_centres)
-    terms2 = np.empty(n_centres)
-    r_n = edge_b.shape[2]
-    other_p = np.empty(r_n)
+    x, step, factor = np.empty((k_n, d)), np.empty((h_n, d)), np.empty((d, d))
+    lw, weight, other_p = np.empty(k_n), np.empty(k_n), np.empty(edge_b.shape[2])
     s = 0
     for m in range(1, sweeps.shape[0] + 1):
-        scale = 1.0 / math.sqrt(m)
         for _ in range(sweeps[m - 1]):
             for i in range(n):
-                # samples mu_i + F e / sqrt(m), in antithetic pairs
-                for a in range(d):
-                    for b in range(d):
-                        factor[a, b] = t_factor[i, a, b] * scale
-                for hh in range(h_n):
-                    for a in range(d):
-                        acc = 0.0
-                        for b in range(d):
-                            acc += draws[s, i, hh, b] * factor[a, b]
-                        step[hh, a] = acc
-                        x[hh, a] = mu[i, a] + acc
-                        if antithetic:
-                            x[h_n + hh, a] = mu[i, a] - acc
-                # likelihood x predicted prior
-                _score_part(
-                    i, x, k_n, parts, maps, x0, y0, g_half, weights, ref_length, shape_sigma,
-                    st, ws, idx, ll,
+                annealing_samples(mu[i], t_factor[i], m, draws[s, i], antithetic, x, step, factor)
+                _score_part(i, x, k_n, parts, image, like, ll)
+                add_kde_prior(
+                    i, ll, x, k_n, mu, step, antithetic, prior_whiten, centres_t,
+                    prior_log_w, prior_log_norm, lw, prior_scratch,
                 )  # fmt: skip
-                if antithetic:
-                    # the prior at each mirrored pair W (mu +/- step) in one pass
-                    white = prior_whiten[i]
-                    for a in range(d):
-                        acc = 0.0
-                        for b in range(d):
-                            acc += white[a, b] * mu[i, b]
-                        z[a] = acc
-                    for c in range(n_centres):
-                        sq = 0.0
-                        for a in range(d):
-                            off = z[a] - centres_t[i, a, c]
-                            pair_offsets[a, c] = off
-                            sq += off * off
-                        pair_base[c] = prior_log_w[i, c] - 0.5 * sq
-                    for hh in range(h_n):
-                        for a in range(d):
-                            acc = 0.0
-                            for b in range(d):
-                                acc += white[a, b] * step[hh, b]
-                            g[a] = acc
-                        plus, minus = kde_pair_log_sums(pair_offsets, pair_base, g, terms, terms2)
-                        lw[hh] = ll[hh] + prior_log_norm[i] + plus
-                        lw[h_n + hh] = ll[h_n + hh] + prior_log_norm[i] + minus
-                else:
-                    for k in range(k_n):
-                        lw[k] = ll[k] + _prior_log(
-                            x[k], prior_whiten[i], centres_t[i], prior_log_w[i], prior_log_norm[i],
-                            z, ones, terms,
-                        )  # fmt: skip
-                # E log psi over each neighbour's N(mu_j, diag(T_max / m))
-                for e in range(edge_nodes.shape[0]):
-                    if edge_nodes[e, 0] == i:
-                        side, j = 0, edge_nodes[e, 1]
-                    elif edge_nodes[e, 1] == i:
-                        side, j = 1, edge_nodes[e, 0]
-                    else:
-                        continue
-                    tr = 0.0
-                    for r in range(r_n):
-                        acc = edge_b[e, 1 - side, r]
-                        for b in range(d):
-                            coef = edge_a[e, 1 - side, r, b]
-                            acc += coef * mu[j, b]
-                            tr += coef * coef * t_diag[j, b] / m
-                        other_p[r] = acc
-                    for k in range(k_n):
-                        sq = tr
-                        for r in range(r_n):
-                            acc = edge_b[e, side, r] - other_p[r]
-                            for b in range(d):
-                                acc += edge_a[e, side, r, b] * x[k, b]
-                            sq += acc * acc
-                        lw[k] -= edge_c[e] * sq
-                # normalise; the weighted mean is the new mu_i
-                top = -np.inf
-                for k in range(k_n):
-                    if lw[k] > top:
-                        top = lw[k]
-                if top == -np.inf:
-                    continue  # no support around mu_i: keep it
-                tot = 0.0
-                for k in range(k_n):
-                    wk = math.exp(lw[k] - top)
-                    weight[k] = wk
-                    tot += wk
-                shift = top + math.log(tot)
-                for a in range(d):
-                    mu[i, a] = 0.0
-                for k in range(k_n):
-                    lw[k] -= shift
-                    w = weight[k] / tot
-                    for a in range(d):
-                        mu[i, a] += w * x[k, a]
-                    last_lw[i, k] = lw[k]
-                    for a in range(d):
-                        last_x[i, k, a] = x[k, a]
-                updated[i] = True
+                gaussian_edges_expected_log(
+                    i, x, k_n, mu, t_diag, m, edge_nodes, edge_a, edge_b, edge_c, lw, other_p
+                )
+                if annealed_mean(lw, x, k_n, mu[i], last_x[i], last_lw[i], weight):
+                    updated[i] = True
             trace[s + 1] = mu
             s += 1
     final_ll = np.empty(n)
     for i in range(n):
-        _score_part(
-            i, mu[i : i + 1], 1, parts, maps, x0, y0, g_half, weights, ref_length, shape_sigma,
-            st, ws, idx, ll,
-        )  # fmt: skip
+        _score_part(i, mu[i : i + 1], 1, parts, image, like, ll)
         final_ll[i] = ll[0]
     return mu, last_x, last_lw, updated, trace, particle_lw, final_ll
 
 
-def anneal_parts_ref(
-    mu0,
-    prior_centres,
-    prior_log_w,
-    prior_whiten,
-    prior_log_norm,
-    t_factor,
-    t_diag,
-    sweeps,
-    draws,
-    antithetic,
-    particles,
-    unconstrained_sweeps,
-    edge_nodes,
-    edge_a,
-    edge_b,
-    edge_c,
-    forest,
-    parts,
-    ref_length,
-    maps,
-    x0,
-    y0,
-    g_half,
-    weights,
-    shape_sigma,
-):
-    """NumPy twin of :func:`anneal_parts`."""
-    from svmap._kernels import (
-        forest_max_product_ref,
-        gaussian_mean_field_ref,
-        kde_logpdf_ref,
-        normalize_log_weights_ref,
-    )
-
+def anneal_parts_ref(problem, edges, forest, parts, image):
+    """NumPy twin of :func:`anneal_parts`, made of the twins of the same svmap kernels."""
+    mu0, prior_centres, prior_log_w, prior_whiten, prior_log_norm = problem[:5]
+    t_factor, t_diag, sweeps, draws, antithetic, particles, unconstrained_sweeps = problem[5:]
     offsets, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond = parts
+    maps, x0, y0, g_half, weights, shape_sigma, ref_length = image
     n, d = mu0.shape
 
     def score(i, x):
@@ -728,21 +575,20 @@ def anneal_parts_ref(
         )  # fmt: skip
         return np.where(np.isnan(out), -np.inf, out)
 
-    def prior(i, x):
-        white = kde_logpdf_ref(x @ prior_whiten[i].T, prior_centres[i], prior_log_w[i], np.ones(d))
-        return white + prior_log_norm[i] + 0.5 * d * np.log(2 * np.pi)
-
+    centres_t = np.ascontiguousarray(prior_centres.transpose(0, 2, 1))
     mu = mu0.copy()
     particle_lw = np.empty(particles.shape[:2])
     if particles.shape[1] > 0:
         ll_p = np.array([score(i, particles[i]) for i in range(n)])
-        unary = np.array([ll_p[i] + prior(i, particles[i]) for i in range(n)])
-        particle_lw = np.array([normalize_log_weights_ref(v) for v in ll_p])
-        gaussian_mean_field_ref(
-            particles, ll_p, particle_lw, edge_nodes, edge_a, edge_b, edge_c, unconstrained_sweeps
+        unary = np.array([
+            ll_p[i] + sk.kde_prior_log_ref(
+                particles[i], prior_whiten[i], centres_t[i], prior_log_w[i], prior_log_norm[i]
+            )
+            for i in range(n)
+        ])  # fmt: skip
+        sk.max_product_start_ref(
+            particles, ll_p, unary, edges, forest, unconstrained_sweeps, mu, particle_lw
         )
-        best = forest_max_product_ref(particles, unary, forest, edge_a, edge_b, edge_c)
-        mu = np.array([particles[i, best[i]] for i in range(n)])
     k_n = draws.shape[2] * (2 if antithetic else 1)
     last_x = np.zeros((n, k_n, d))
     last_lw = np.full((n, k_n), -np.log(k_n))
@@ -752,24 +598,14 @@ def anneal_parts_ref(
     for m, n_sw in enumerate(sweeps, start=1):
         for _ in range(n_sw):
             for i in range(n):
-                e = draws[s, i]
-                e = np.concatenate([e, -e]) if antithetic else e
-                x = mu[i] + e @ (t_factor[i] / np.sqrt(m)).T
-                lw = score(i, x) + prior(i, x)
-                for ed, (a, b) in enumerate(edge_nodes):
-                    if i not in (a, b):
-                        continue
-                    side, j = (0, b) if a == i else (1, a)
-                    a_o, b_o = edge_a[ed, 1 - side], edge_b[ed, 1 - side]
-                    p_other = a_o @ mu[j] + b_o
-                    tr = np.sum(a_o**2 * (t_diag[j] / m))
-                    p = x @ edge_a[ed, side].T + edge_b[ed, side]
-                    lw = lw - edge_c[ed] * (np.sum((p - p_other) ** 2, axis=1) + tr)
-                if np.all(np.isneginf(lw)):
-                    continue
-                lw = lw - np.logaddexp.reduce(lw)
-                mu[i] = np.exp(lw) @ x
-                last_x[i], last_lw[i], updated[i] = x, lw, True
+                x, step = sk.annealing_samples_ref(mu[i], t_factor[i], m, draws[s, i], antithetic)
+                lw = sk.add_kde_prior_ref(
+                    i, score(i, x), x, k_n, mu, step, antithetic, prior_whiten, centres_t,
+                    prior_log_w, prior_log_norm,
+                )  # fmt: skip
+                sk.gaussian_edges_expected_log_ref(i, x, k_n, mu, t_diag, m, *edges, lw)
+                if sk.annealed_mean_ref(lw, x, k_n, mu[i], last_x[i], last_lw[i]):
+                    updated[i] = True
             trace.append(mu.copy())
             s += 1
     final_ll = np.array([score(i, mu[i : i + 1])[0] for i in range(n)])

@@ -321,15 +321,17 @@ def anneal_parts(
     particles = p.particles
     if particles is None:
         particles = np.zeros((p.mu.shape[0], 0, p.mu.shape[1]))
-    out = kernel(
+    problem_arrays = (
         p.mu, p.prior_centres, p.prior_log_w, p.prior_whiten, p.prior_log_norm,
         p.t_factor, p.t_diag, p.sweeps, p.draws, p.antithetic,
-        particles, int(p.unconstrained_iterations), *edges, forest, parts.as_tuple(),
-        np.asarray(ref_lengths, dtype=float),
+        particles, int(p.unconstrained_iterations),
+    )  # fmt: skip
+    image = (
         features.maps, float(features.x0), float(features.y0), float(g_half),
         (params.w_edge, params.w_colour, params.w_app, params.w_tip),
-        np.asarray(params.shape_sigma, dtype=float),
+        np.asarray(params.shape_sigma, dtype=float), np.asarray(ref_lengths, dtype=float),
     )  # fmt: skip
+    out = kernel(problem_arrays, tuple(edges), forest, parts.as_tuple(), image)
     mu, samples, log_w, updated, trace, particle_log_w, final_ll = out
     return AnnealingResult(
         mu, samples, log_w, updated, trace,

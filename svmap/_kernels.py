@@ -550,6 +550,270 @@ def forest_max_product_ref(particles, unary, forest, edge_a, edge_b, edge_c):
 
 
 # ---------------------------------------------------------------------------
+# SV-MAP's annealing (step 3), one node's update at a time, and its start
+# (step 2's max-product joint MAP). svmap.SVMAP and the finger's fused step
+# (fingermouse._kernels.anneal_parts) both call these; a fused kernel inlines
+# them around its own likelihood.
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, inline="always")
+def hyperbolic_temperature(t_max, m):
+    """T_m = T_max / m at annealing step m = 1, 2, ... (the paper's schedule,
+    a scalar or an array; :func:`svmap.schedules.hyperbolic_temperatures`
+    is the list of them over m)."""
+    return t_max / m
+
+
+@nb.njit(cache=True, inline="always")
+def hyperbolic_factor_scale(m):
+    """1 / sqrt(m): a factor F of T_max (F F^T = T_max) times this is a factor
+    of the temperature T_max / m of step m."""
+    return 1.0 / math.sqrt(m)
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def annealing_samples(mu, t_factor, m, e, antithetic, x, step, factor):
+    """One node's annealing samples at step m: with F the factor ``t_factor``
+    (d, d) of its T_max scaled to step m (``factor`` (d, d) receives it),
+    ``x[h] = mu + F e[h]`` for the standard normal draws e (H, d) and, when
+    ``antithetic``, ``x[H + h] = mu - F e[h]``; ``step[h] = F e[h]`` (H, d).
+    x is (K, d), K = 2H or H."""
+    h_n, d = e.shape
+    scale = hyperbolic_factor_scale(m)
+    for a in range(d):
+        for b in range(d):
+            factor[a, b] = t_factor[a, b] * scale
+    for hh in range(h_n):
+        for a in range(d):
+            acc = 0.0
+            for b in range(d):
+                acc += e[hh, b] * factor[a, b]
+            step[hh, a] = acc
+            x[hh, a] = mu[a] + acc
+            if antithetic:
+                x[h_n + hh, a] = mu[a] - acc
+
+
+def annealing_samples_ref(mu, t_factor, m, e, antithetic, x=None, step=None, factor=None):
+    """NumPy twin of :func:`annealing_samples`; returns (x, step) (and fills
+    the arrays given)."""
+    f = t_factor * (1.0 / np.sqrt(m))
+    st = e @ f.T
+    out = np.concatenate([mu + st, mu - st]) if antithetic else mu + st
+    for dst, src in ((x, out), (step, st), (factor, f)):
+        if dst is not None:
+            dst[: src.shape[0]] = src
+    return out, st
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def kde_prior_log(x, whiten, centres_t, log_w, log_norm, z, ones, terms):
+    """log p(x) at one state x (d,) of a kernel-density prior given in
+    whitened coordinates z = W x (``whiten`` W (d, d), centres as columns
+    ``centres_t`` (d, L), log weights (L,), ``log_norm`` as in
+    ``svmap.AnnealingProblem``); z (d,), ones (d,) and terms (L,) are scratch."""
+    d = x.shape[0]
+    for a in range(d):
+        acc = 0.0
+        for b in range(d):
+            acc += whiten[a, b] * x[b]
+        z[a] = acc
+    return log_norm + kde_log_sum(z, centres_t, log_w, ones, terms)
+
+
+def kde_prior_log_ref(x, whiten, centres_t, log_w, log_norm, *scratch):
+    """NumPy twin of :func:`kde_prior_log` (x (d,) or (K, d))."""
+    x2 = np.atleast_2d(x)
+    d = x2.shape[1]
+    white = kde_logpdf_ref(x2 @ whiten.T, np.asarray(centres_t).T, log_w, np.ones(d))
+    out = white + log_norm + 0.5 * d * np.log(2 * np.pi)
+    return out if np.ndim(x) == 2 else float(out[0])
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def add_kde_prior(
+    i, ll, x, k_n, mu, step, antithetic, whiten, centres_t, log_w, log_norm, lw, scratch
+):
+    """``lw[k] = ll[k] + log p_i(x[k])`` for node i's K annealing samples x
+    (K, d) under its whitened kernel-density prior (as :func:`kde_prior_log`),
+    from the stacked arrays of all nodes: mu (n, d), ``whiten`` (n, d, d),
+    ``centres_t`` (n, d, L), ``log_w`` (n, L), ``log_norm`` (n,). With
+    ``antithetic`` pairs ``x = mu_i +/- step`` (:func:`annealing_samples`,
+    step (H, d)) each pair costs one pass over the centres
+    (:func:`kde_pair_log_sums`). ``scratch``: (z (d,), g (d,), ones (d,),
+    offsets (d, L), base (L,), terms (L,), terms2 (L,)).
+
+    (Node i of stacked arrays rather than views of node i: numba compiles
+    this form to the same floating-point operations as the kernel it was
+    taken from, bit for bit.)"""
+    z, g, ones, pair_offsets, pair_base, terms, terms2 = scratch
+    d = x.shape[1]
+    n_centres = centres_t.shape[2]
+    h_n = step.shape[0]
+    if antithetic:
+        white = whiten[i]
+        for a in range(d):
+            acc = 0.0
+            for b in range(d):
+                acc += white[a, b] * mu[i, b]
+            z[a] = acc
+        for c in range(n_centres):
+            sq = 0.0
+            for a in range(d):
+                off = z[a] - centres_t[i, a, c]
+                pair_offsets[a, c] = off
+                sq += off * off
+            pair_base[c] = log_w[i, c] - 0.5 * sq
+        for hh in range(h_n):
+            for a in range(d):
+                acc = 0.0
+                for b in range(d):
+                    acc += white[a, b] * step[hh, b]
+                g[a] = acc
+            plus, minus = kde_pair_log_sums(pair_offsets, pair_base, g, terms, terms2)
+            lw[hh] = ll[hh] + log_norm[i] + plus
+            lw[h_n + hh] = ll[h_n + hh] + log_norm[i] + minus
+    else:
+        for k in range(k_n):
+            lw[k] = ll[k] + kde_prior_log(
+                x[k], whiten[i], centres_t[i], log_w[i], log_norm[i], z, ones, terms
+            )
+
+
+def add_kde_prior_ref(
+    i, ll, x, k_n, mu, step, antithetic, whiten, centres_t, log_w, log_norm, lw=None, scratch=None
+):
+    """NumPy twin of :func:`add_kde_prior`; returns lw[:k_n] (and fills the lw given)."""
+    out = ll[:k_n] + kde_prior_log_ref(x[:k_n], whiten[i], centres_t[i], log_w[i], log_norm[i])
+    if lw is not None:
+        lw[:k_n] = out
+    return out
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def gaussian_edges_expected_log(
+    i, x, k_n, mu, t_diag, m, edge_nodes, edge_a, edge_b, edge_c, lw, other_p
+):
+    """``lw[k] += sum_j E log psi_ij(x[k], x_j)`` over node i's Gaussian joint
+    potentials (edges as in :func:`forest_max_product`), each neighbour j
+    distributed N(mu[j], diag(T_m)) with ``T_m`` its annealing temperature
+    ``hyperbolic_temperature(t_diag[j], m)``:
+    ``E log psi = -c (|A x + b - A_j mu_j - b_j|^2 + tr(A_j T_m A_j^T))``.
+    x (K, d), mu (n, d), t_diag (n, d); other_p (r,) is scratch."""
+    d = x.shape[1]
+    r_n = edge_b.shape[2]
+    for e in range(edge_nodes.shape[0]):
+        if edge_nodes[e, 0] == i:
+            side, j = 0, edge_nodes[e, 1]
+        elif edge_nodes[e, 1] == i:
+            side, j = 1, edge_nodes[e, 0]
+        else:
+            continue
+        tr = 0.0
+        for r in range(r_n):
+            acc = edge_b[e, 1 - side, r]
+            for b in range(d):
+                coef = edge_a[e, 1 - side, r, b]
+                acc += coef * mu[j, b]
+                tr += coef * coef * hyperbolic_temperature(t_diag[j, b], m)
+            other_p[r] = acc
+        for k in range(k_n):
+            sq = tr
+            for r in range(r_n):
+                acc = edge_b[e, side, r] - other_p[r]
+                for b in range(d):
+                    acc += edge_a[e, side, r, b] * x[k, b]
+                sq += acc * acc
+            lw[k] -= edge_c[e] * sq
+
+
+def gaussian_edges_expected_log_ref(
+    i, x, k_n, mu, t_diag, m, edge_nodes, edge_a, edge_b, edge_c, lw, other_p=None
+):
+    """NumPy twin of :func:`gaussian_edges_expected_log` (in place on lw)."""
+    for e, (a, b) in enumerate(edge_nodes):
+        if i not in (a, b):
+            continue
+        side, j = (0, b) if a == i else (1, a)
+        a_o, b_o = edge_a[e, 1 - side], edge_b[e, 1 - side]
+        tr = np.sum(a_o**2 * (t_diag[j] / m))
+        p = x[:k_n] @ edge_a[e, side].T + edge_b[e, side]
+        lw[:k_n] -= edge_c[e] * (np.sum((p - (a_o @ mu[j] + b_o)) ** 2, axis=1) + tr)
+    return lw
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def annealed_mean(lw, x, k_n, mu, last_x, last_lw, weight):
+    """The move of one annealing update: normalise the log weights ``lw[:k_n]``
+    of the samples x (K, d) in place, set mu (d,) to their weighted mean and
+    keep them (``last_x`` (K, d), ``last_lw`` (K,)). Returns False, changing
+    nothing, when every weight is zero (no support around mu: it stays).
+    ``weight`` (K,) is scratch."""
+    d = x.shape[1]
+    top = -np.inf
+    for k in range(k_n):
+        if lw[k] > top:
+            top = lw[k]
+    if top == -np.inf:
+        return False
+    tot = 0.0
+    for k in range(k_n):
+        wk = math.exp(lw[k] - top)
+        weight[k] = wk
+        tot += wk
+    shift = top + math.log(tot)
+    for a in range(d):
+        mu[a] = 0.0
+    for k in range(k_n):
+        lw[k] -= shift
+        w = weight[k] / tot
+        for a in range(d):
+            mu[a] += w * x[k, a]
+        last_lw[k] = lw[k]
+        for a in range(d):
+            last_x[k, a] = x[k, a]
+    return True
+
+
+def annealed_mean_ref(lw, x, k_n, mu, last_x, last_lw, weight=None):
+    """NumPy twin of :func:`annealed_mean`."""
+    v = lw[:k_n]
+    if not np.any(v > -np.inf):
+        return False
+    v -= np.logaddexp.reduce(v)
+    mu[:] = np.exp(v) @ x[:k_n]
+    last_x[:k_n], last_lw[:k_n] = x[:k_n], v
+    return True
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def max_product_start(particles, log_lik, unary, edges, forest, sweeps, mu, log_w):
+    """SV-MAP's step 2 on particle sets (n, K, d) whose log-likelihoods
+    ``log_lik`` (n, K) are known: their mean-field log weights ``log_w``
+    (n, K) after ``sweeps`` sweeps (:func:`gaussian_mean_field`), and the
+    annealing's start mu (n, d), the max-product joint MAP of ``unary``
+    (n, K) (likelihood x prior; :func:`forest_max_product`). ``edges`` is
+    ``MarkovNetwork.gaussian_edge_arrays()``, ``forest`` its ``forest_order()``."""
+    edge_nodes, edge_a, edge_b, edge_c = edges
+    for i in range(particles.shape[0]):
+        log_w[i] = normalize_log_weights(log_lik[i])
+    gaussian_mean_field(particles, log_lik, log_w, edge_nodes, edge_a, edge_b, edge_c, sweeps)
+    best = forest_max_product(particles, unary, forest, edge_a, edge_b, edge_c)
+    for i in range(particles.shape[0]):
+        mu[i] = particles[i, best[i]]
+
+
+def max_product_start_ref(particles, log_lik, unary, edges, forest, sweeps, mu, log_w):
+    """NumPy twin of :func:`max_product_start`."""
+    edge_nodes, edge_a, edge_b, edge_c = edges
+    log_w[:] = [normalize_log_weights_ref(v) for v in log_lik]
+    gaussian_mean_field_ref(particles, log_lik, log_w, edge_nodes, edge_a, edge_b, edge_c, sweeps)
+    best = forest_max_product_ref(particles, unary, forest, edge_a, edge_b, edge_c)
+    mu[:] = [particles[i, best[i]] for i in range(particles.shape[0])]
+
+
+# ---------------------------------------------------------------------------
 # Checks
 # ---------------------------------------------------------------------------
 
