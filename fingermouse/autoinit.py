@@ -54,6 +54,7 @@ import numpy as np
 
 from fingermouse.geometry import JOINT_NAMES
 from fingermouse.likelihood import SkinModel
+from fingermouse.params import CONFIDENT_SCORE  # a confident detection scores this or more
 
 #: the longer image side of the coarse search, about (pixels)
 WORK_SIDE = 288
@@ -68,8 +69,6 @@ DIP_FRACTION = 1.62 / 2.14
 MCP_SETBACK = 0.4
 #: below this score find_finger returns None
 MIN_SCORE = 0.3
-#: score from which find_finger_in_video accepts a detection
-CONFIDENT_SCORE = 0.6
 #: at most this many coarse candidates are measured at full resolution
 MAX_REFINED = 3
 

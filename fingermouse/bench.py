@@ -76,7 +76,7 @@ def run_cli(args: argparse.Namespace) -> int:
     med_a, med_d = float(np.median(alone)), float(np.median(with_decode))
     print(
         f"frames={len(alone)} size={spec.width}x{spec.height} samples={args.samples} "
-        f"steps={params.steps}"
+        f"steps={params.engine.steps}"
     )
     print(f"tracker_alone_fps={1 / med_a:.1f} (median {1e3 * med_a:.2f} ms/frame)")
     print(f"with_decoding_fps={1 / med_d:.1f} (median {1e3 * med_d:.2f} ms/frame)")

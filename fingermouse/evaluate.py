@@ -161,9 +161,8 @@ def run_scene(
         if pose is None:
             rows.append(FingerState.not_found(i, t["t"]).to_json())
             continue
-        state = tracker.initialize(frame, pose, pose.get("flex_sign"))
-        tracker.frame_index = i
-        rows.append(state.to_json() | {"frame": i, "t": t["t"]})
+        state = tracker.initialize(frame, pose, pose.get("flex_sign"), frame_index=i, t=t["t"])
+        rows.append(state.to_json() | {"t": t["t"]})  # (the first row's t unrounded)
         started = True
     elapsed = time.process_time() - t0
     return rows, len(frames) / max(elapsed, 1e-9)

@@ -20,6 +20,7 @@ import numpy as np
 
 from fingermouse import _kernels
 from fingermouse.model import PartTemplate
+from fingermouse.params import LikelihoodParams  # (defined there, light to import)
 
 #: chroma covariance floor (Cr/Cb units^2): keeps the model from collapsing
 CHROMA_VAR_FLOOR = 9.0
@@ -204,18 +205,6 @@ def appearance_reference(
     dev = vals - vals.mean()
     norm = np.linalg.norm(dev)
     return dev / norm if norm > 1e-6 else np.zeros_like(dev)
-
-
-@dataclass(frozen=True)
-class LikelihoodParams:
-    """Weights of the cues and of the shape prior (log-likelihood units)."""
-
-    w_edge: float = 12.0
-    w_colour: float = 12.0
-    w_app: float = 8.0
-    w_tip: float = 8.0
-    #: std of aspect (|c1|-|c2|)/(|c1|+|c2|), shear cos and log-scale of a part's map
-    shape_sigma: tuple[float, float, float] = (0.06, 0.08, 0.05)
 
 
 def part_log_likelihood(

@@ -18,7 +18,6 @@ import argparse
 import json
 import sys
 from collections.abc import Iterator
-from dataclasses import replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -27,11 +26,12 @@ import numpy as np
 from fingermouse.autoinit import Detection, find_finger
 from fingermouse.gestures import make_finger_mouse
 from fingermouse.overlay import draw_overlay
+from fingermouse.params import CONFIDENT_SCORE
 from fingermouse.tracker import METHODS, FingerState, FingerTracker, TrackerParams
 from fingermouse.video import VideoError, VideoWriter, read_frames, video_info
 
-#: detections below this score neither start nor restart tracking
-AUTO_MIN_SCORE = 0.6
+#: the former name of ``fingermouse.params.CONFIDENT_SCORE`` (the same constant)
+AUTO_MIN_SCORE = CONFIDENT_SCORE
 
 
 class InitError(ValueError):
@@ -52,9 +52,10 @@ def load_init(path: str | Path) -> dict[str, Any]:
 
 
 def confident_finder(frame: np.ndarray) -> Detection | None:
-    """``find_finger`` keeping only confident detections (score >= 0.6)."""
+    """``find_finger`` keeping only confident detections (score >= ``CONFIDENT_SCORE``):
+    below it a detection neither starts nor restarts tracking."""
     found = find_finger(frame)
-    return found if found is not None and found.score >= AUTO_MIN_SCORE else None
+    return found if found is not None and found.score >= CONFIDENT_SCORE else None
 
 
 def track_video(
@@ -86,11 +87,11 @@ def track_video(
                     state = FingerState.not_found(i, t)
                 else:
                     try:
-                        state = tracker.initialize(frame, pose, pose.get("flex_sign"))
+                        state = tracker.initialize(
+                            frame, pose, pose.get("flex_sign"), frame_index=i, t=t
+                        )
                     except ValueError as exc:
                         raise InitError(f"initial pose: {exc}") from None
-                    tracker.frame_index = i
-                    state = replace(state, frame=i, t=t)
                     started = True
             else:
                 state = tracker.update(frame, t)

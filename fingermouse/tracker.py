@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import cv2
@@ -29,6 +29,7 @@ from fingermouse.model import (
     part_ends,
     points_array,
 )
+from fingermouse.params import TrackerParams
 from svmap.inference import MFMC, SVMAP, MiCT
 from svmap.model import (
     ConstantVelocity,
@@ -40,100 +41,6 @@ from svmap.model import (
 )
 
 METHODS = ("svmap", "mfmc", "mict")
-
-
-@dataclass(frozen=True)
-class TrackerParams:
-    """Tracker settings; defaults chosen by measurement (docs/fingermouse.md).
-
-    Translations are pixels; matrix entries of a part's affine map are in
-    pixels too (template units are the part's length), so a rotation of phi
-    radians changes them by about ``length * phi``.
-    """
-
-    method: str = "svmap"
-    n_samples: int = 50
-    steps: int = 6
-    #: SV-MAP mean-field sweeps at the first annealing step, at each later
-    #: one, and on the unconstrained particle sets before annealing
-    first_sweeps: int = 6
-    later_sweeps: int = 3
-    unconstrained_sweeps: int = 3
-    #: process noise std: translation (px), rotation about each part's base
-    #: joint (radians), log-scale, and shape jitter (fraction of part length)
-    sigma_translation: float = 5.0
-    sigma_rotation: tuple[float, float, float] = (0.08, 0.2, 0.3)
-    sigma_log_scale: float = 0.03
-    sigma_shape: float = 0.015
-    velocity_damping: float = 0.8
-    #: add a "bend" hypothesis to each part's prior: the finger starting (or
-    #: continuing) a press from where it is, flexing the PIP and DIP joints
-    #: at these speeds (deg/s, theta1 then theta2); it extends instead when
-    #: the key is down. Fast presses move the fingertip by most of a finger
-    #: length between two frames, beyond what random-walk noise covers.
-    bend_prediction: bool = True
-    bend_speed_deg_s: tuple[float, float] = (400.0, 600.0)
-    #: particles per predictor in each block: flow, constant velocity, bend
-    #: (measured: giving any one fewer or more loses fast presses or fast moves)
-    prediction_shares: tuple[int, int, int] = (1, 1, 1)
-    #: predict each part's motion from the image motion of points along it
-    use_flow: bool = True
-    #: pyramidal Lucas-Kanade window (px), pyramid levels and iterations
-    flow_window: int = 19
-    flow_levels: int = 3
-    flow_iterations: int = 20
-    #: drop flow points that do not track back to where they started
-    flow_check: bool = True
-    #: the flow's patch: the finger's box plus this many proximal lengths
-    #: (and 24 px) on every side
-    flow_margin: float = 0.8
-    #: which particle sets SV-MAP carries to the next frame (see svmap.SVMAP)
-    carry: str = "annealed"
-    #: run SV-MAP's steps 2 and 3 (unconstrained mean field, max-product start,
-    #: annealing) in one numba kernel (the same result as svmap's loops for
-    #: the same draws, several times faster)
-    fused: bool = True
-    #: SV-MAP T_max (variances): translation px^2, matrix entries as (fraction of length)^2
-    t_max_translation: float = 8.0
-    t_max_matrix_fraction: float = 0.06
-    #: shape the annealing like finger motion instead (Sigma = C / m, see
-    #: svmap.SVMAP.set_t_max): rotation about the base joint (rad, per part),
-    #: log-scale, shape jitter (fraction of length); translation as above
-    structured_t_max: bool = True
-    t_max_rotation: tuple[float, float, float] = (0.08, 0.15, 0.2)
-    t_max_log_scale: float = 0.04
-    t_max_shape_fraction: float = 0.02
-    #: std (px) of the Gaussian joint potential between neighbouring parts
-    potential_sigma: float = 1.5
-    #: ROI margin around the predicted finger, in proximal lengths
-    roi_margin: float = 0.6
-    skin_adapt_rate: float = 0.02
-    #: adapt the skin model every this many confident frames (at the rate
-    #: that compounds to skin_adapt_rate per frame): rebuilding its lookup
-    #: table costs more than a frame's inference
-    skin_adapt_every: int = 8
-    scale_adapt_rate: float = 0.3
-    #: the shape prior's scale runs ahead of the adapted one by this many of
-    #: its last changes (measured: 2 keeps up with zooms; 0 lags them by 10%)
-    scale_lead: float = 2.0
-    #: confidence above which the skin model adapts
-    adapt_confidence: float = 0.6
-    #: below this confidence for ``lost_frames`` frames the finger is lost; a
-    #: detector (if any) then looks for it in every frame and re-initialises
-    lost_confidence: float = 0.3
-    lost_frames: int = 3
-    #: a detection re-initialises the tracker only above this score, and only
-    #: with every joint this many proximal lengths inside the image
-    refind_score: float = 0.6
-    refind_margin: float = 0.25
-    #: with a detector: below this confidence for ``doubt_frames`` frames the
-    #: detector is asked (at most every ``doubt_every`` frames) whether the
-    #: finger is where the tracker has it (0 turns the check off)
-    doubt_confidence: float = 0.8
-    doubt_frames: int = 4
-    doubt_every: int = 15
-    likelihood: lk.LikelihoodParams = field(default_factory=lk.LikelihoodParams)
-    seed: int = 0
 
 
 class FingerDetection(Protocol):
@@ -228,15 +135,32 @@ class FingerTracker:
         self.rng = rng if rng is not None else np.random.default_rng(self.params.seed)
         self.model: FingerModel | None = None
         self.engine: SVMAP | MFMC | MiCT | None = None
-        self.frame_index = -1
+        self._frame_index = -1
         self.image_shape: tuple[int, int] | None = None
 
     # -- set-up -------------------------------------------------------------
 
+    @property
+    def frame_index(self) -> int:
+        """The index of the last frame tracked (set by :meth:`initialize`,
+        counted on by :meth:`update`); -1 before the first."""
+        return self._frame_index
+
     def initialize(
-        self, frame: np.ndarray, points: Mapping[str, Sequence[float]], flex_sign: int | None = None
+        self,
+        frame: np.ndarray,
+        points: Mapping[str, Sequence[float]],
+        flex_sign: int | None = None,
+        *,
+        frame_index: int = 0,
+        t: float = 0.0,
     ) -> FingerState:
-        """Learn the model from frame 0 and its joint points; returns frame 0's state."""
+        """Learn the model from a first frame and its joint points; returns its state.
+
+        ``frame_index`` and ``t`` (s) are that frame's index in its stream and
+        its time (a finger found only at frame 40 starts there); the next
+        :meth:`update` is frame ``frame_index + 1``. They only label the states.
+        """
         frame = _check_frame(frame)
         p = points_array(points)
         self.image_shape = frame.shape[:2]
@@ -259,7 +183,7 @@ class FingerTracker:
         #: each part's scale near it, so parts cannot trade length along the axis
         self.hand_scale = 1.0
         self._scale_velocity = 0.0
-        roi = lk.roi_around(p, self.params.roi_margin * length, self.image_shape)
+        roi = lk.roi_around(p, self.params.likelihood.roi_margin * length, self.image_shape)
         feats = lk.compute_features(frame, roi, self.skin)
         self.g_half = edge_scale(feats, states, self.sample_points)
         self.app_ref = [
@@ -274,16 +198,16 @@ class FingerTracker:
         self._lost_gray = None  # no frame of a loss before this start
         self._last_t: float | None = None
         self.prev_gray: tuple[tuple[int, int, int, int], np.ndarray] | None = (
-            self._flow_crop(frame, states) if self.params.use_flow else None
+            self._flow_crop(frame, states) if self.params.flow.enabled else None
         )
         self.engine.initialize(states, [self._initial_spread(part.length) for part in model.parts])
         self._prepare_next()
         self.ref_score = np.array([self._score(i, states[i], feats) for i in range(3)])
-        self.frame_index = 0
+        self._frame_index = int(frame_index)
         self.lost = False
         self._low_frames = 0
         self._doubt_frames = 0
-        return self._state(states, 0.0, 1.0)
+        return self._state(states, float(t), 1.0)
 
     def _initial_spread(self, length: float) -> np.ndarray:
         return np.array([0.01 * length] * 4 + [0.5, 0.5])
@@ -309,13 +233,14 @@ class FingerTracker:
                     np.zeros(2),
                     joint_map(BASE_JOINT),
                     np.zeros(2),
-                    prm.potential_sigma,
+                    prm.engine.potential_sigma,
                 ),
             )
         if prm.method == "svmap":
             t_max = [
                 np.array(
-                    [(prm.t_max_matrix_fraction * p.length) ** 2] * 4 + [prm.t_max_translation] * 2
+                    [(prm.engine.t_max_matrix_fraction * p.length) ** 2] * 4
+                    + [prm.engine.t_max_translation] * 2
                 )
                 for p in model.parts
             ]
@@ -324,13 +249,13 @@ class FingerTracker:
                 self.rng,
                 t_max=t_max,
                 n_samples=prm.n_samples,
-                steps=prm.steps,
-                first_iterations=prm.first_sweeps,
-                later_iterations=prm.later_sweeps,
-                unconstrained_iterations=prm.unconstrained_sweeps,
-                carry=prm.carry,
-                annealer=self._fused_annealer(net) if prm.fused else None,
-                fused_unconstrained=prm.fused,
+                steps=prm.engine.steps,
+                first_iterations=prm.engine.first_sweeps,
+                later_iterations=prm.engine.later_sweeps,
+                unconstrained_iterations=prm.engine.unconstrained_sweeps,
+                carry=prm.engine.carry,
+                annealer=self._fused_annealer(net) if prm.engine.fused else None,
+                fused_unconstrained=prm.engine.fused,
             )
         if prm.method == "mfmc":
             return MFMC(net, self.rng, n_samples=prm.n_samples)
@@ -342,10 +267,10 @@ class FingerTracker:
         prm = self.params
         return _kernels.shaped_covs(
             states,
-            np.asarray(prm.t_max_rotation),
-            prm.t_max_log_scale,
-            prm.t_max_shape_fraction,
-            np.full(len(states), prm.t_max_translation),
+            np.asarray(prm.engine.t_max_rotation),
+            prm.engine.t_max_log_scale,
+            prm.engine.t_max_shape_fraction,
+            np.full(len(states), prm.engine.t_max_translation),
         )
 
     def _noise_factors(self, states: np.ndarray) -> np.ndarray:
@@ -356,12 +281,12 @@ class FingerTracker:
         assert self.model is not None
         prm = self.params
         lengths = self._part_lengths
-        rotation = np.asarray(prm.sigma_rotation)
+        rotation = np.asarray(prm.dynamics.sigma_rotation)
         # a part's base moves with every parent's rotation
         parents_var = np.concatenate([[0.0], np.cumsum((lengths * rotation) ** 2)[:-1]])
         covs = _kernels.shaped_covs(
-            states, rotation, prm.sigma_log_scale, prm.sigma_shape,
-            prm.sigma_translation**2 + parents_var,
+            states, rotation, prm.dynamics.sigma_log_scale, prm.dynamics.sigma_shape,
+            prm.dynamics.sigma_translation**2 + parents_var,
         )  # fmt: skip
         return np.linalg.cholesky(covs)
 
@@ -376,7 +301,8 @@ class FingerTracker:
         dt = min(max(t - self._last_t, 1e-3), 0.1) if self._last_t is not None else 1 / 30
         extend = -1.0 if key_is_down(t1, t2) else 1.0
         d1, d2 = (
-            np.radians(v) * dt * extend * self.model.flex_sign for v in self.params.bend_speed_deg_s
+            np.radians(v) * dt * extend * self.model.flex_sign
+            for v in self.params.dynamics.bend_speed_deg_s
         )
 
         def rot(phi: float) -> np.ndarray:
@@ -399,19 +325,19 @@ class FingerTracker:
         and the ``bend`` hypothesis (``bend_prediction``; None: no motion for
         this part)."""
         prm = self.params
-        velocity = ConstantVelocity(factor=factor, damping=prm.velocity_damping)
+        velocity = ConstantVelocity(factor=factor, damping=prm.dynamics.velocity_damping)
         # any predictor can be the right one: flow fails on textureless or
         # blurred parts, constant velocity at sudden starts and stops, and the
         # bend hypothesis covers the fast start of a press or release
         components: list[RandomWalk | ConstantVelocity] = [velocity]
-        shares = [prm.prediction_shares[1]]
+        shares = [prm.dynamics.prediction_shares[1]]
         if offset is not None:
             components.insert(0, RandomWalk.like(velocity, offset))
-            shares.insert(0, prm.prediction_shares[0])
-        if prm.bend_prediction:
+            shares.insert(0, prm.dynamics.prediction_shares[0])
+        if prm.dynamics.bend_prediction:
             step = np.zeros(STATE_DIM) if bend is None else bend
             components.append(RandomWalk.like(velocity, step))
-            shares.append(prm.prediction_shares[2])
+            shares.append(prm.dynamics.prediction_shares[2])
         if len(components) == 1:
             return velocity
         return MixtureDynamics(components, shares=shares)
@@ -460,7 +386,7 @@ class FingerTracker:
             raise RuntimeError("call initialize() first")
         frame = _check_frame(frame, self.image_shape)
         self.settle()
-        self.frame_index += 1
+        self._frame_index += 1
         t = self.frame_index / 30.0 if t is None else float(t)
         if self.lost and self.detector is not None:
             found = self.detector(frame)
@@ -476,9 +402,9 @@ class FingerTracker:
             return state
         state = self._track(frame, t)
         self._low_frames = (
-            self._low_frames + 1 if state.confidence < self.params.lost_confidence else 0
+            self._low_frames + 1 if state.confidence < self.params.recovery.lost_confidence else 0
         )
-        self.lost = self._low_frames >= self.params.lost_frames
+        self.lost = self._low_frames >= self.params.recovery.lost_frames
         if self.detector is not None and not self.lost:
             state = self._check_against_detector(frame, state)
         return state
@@ -490,11 +416,11 @@ class FingerTracker:
         fingertip is far from the tracked one."""
         prm = self.params
         self._doubt_frames = (
-            self._doubt_frames + 1 if state.confidence < prm.doubt_confidence else 0
+            self._doubt_frames + 1 if state.confidence < prm.recovery.doubt_confidence else 0
         )
         if (
-            self._doubt_frames < prm.doubt_frames
-            or self.frame_index - self._checked < prm.doubt_every
+            self._doubt_frames < prm.recovery.doubt_frames
+            or self.frame_index - self._checked < prm.recovery.doubt_every
         ):
             return state
         self._checked = self.frame_index
@@ -530,11 +456,11 @@ class FingerTracker:
         the whole finger inside the image, ``refind_margin`` proximal lengths
         from the border (a model learned from a finger cut off at the border,
         as it comes back in, has the wrong widths and appearance)."""
-        if found is None or found.score < self.params.refind_score:
+        if found is None or found.score < self.params.recovery.refind_score:
             return False
         assert self.image_shape is not None
         p = np.asarray(found.points, float)
-        margin = self.params.refind_margin * float(np.linalg.norm(p[1] - p[0]))
+        margin = self.params.recovery.refind_margin * float(np.linalg.norm(p[1] - p[0]))
         h, w = self.image_shape
         return bool(
             np.all(p >= margin) and np.all(p[:, 0] <= w - 1 - margin)
@@ -563,11 +489,9 @@ class FingerTracker:
 
     def _restart(self, frame: np.ndarray, found: FingerDetection, t: float) -> FingerState:
         """Initialise again on ``frame`` at a detection, keeping the frame count."""
-        index = self.frame_index
         points = dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
-        state = self.initialize(frame, points, found.flex_sign)
-        self.frame_index = index
-        return replace(state, frame=index, t=t, confidence=float(found.score))
+        state = self.initialize(frame, points, found.flex_sign, frame_index=self.frame_index, t=t)
+        return replace(state, confidence=float(found.score))
 
     def _prepare_next(self) -> None:
         """What the next frame's tracking needs from the estimates alone: the
@@ -577,26 +501,28 @@ class FingerTracker:
         assert self.engine is not None
         estimates = np.array([b.estimate for b in self.engine.beliefs])
         self._next_roi = lk.roi_around(
-            self._predicted_points(), self.params.roi_margin * self.finger_length, self.image_shape
+            self._predicted_points(),
+            self.params.likelihood.roi_margin * self.finger_length,
+            self.image_shape,
         )  # type: ignore[arg-type]
         self._next_noise = self._noise_factors(estimates)
-        if self.params.structured_t_max and isinstance(self.engine, SVMAP):
+        if self.params.engine.structured_t_max and isinstance(self.engine, SVMAP):
             self.engine.set_t_max_all(self._t_max(estimates))
 
     def _track(self, frame: np.ndarray, t: float) -> FingerState:
         roi = self._next_roi
         # one colour conversion for every patch of this frame: the features'
         # ROI, the flow's patch and (most often) the next frame's flow patch
-        flow_rect = self.prev_gray[0] if self.params.use_flow and self.prev_gray else None
+        flow_rect = self.prev_gray[0] if self.params.flow.enabled and self.prev_gray else None
         patch = _Patch.convert(frame, [roi] if flow_rect is None else [roi, flow_rect])
         feats = lk.features_from_ycrcb(patch.crop(roi), roi, self.skin)
         offsets = [None] * 3
         if flow_rect is not None:
             offsets = self._flow_offsets(np.ascontiguousarray(patch.crop(flow_rect)[:, :, 0]))
-        bends = self._bend_offsets(t) if self.params.bend_prediction else [None] * 3
-        for i, node in enumerate(self.engine.network.nodes):
-            node.dynamics = self._dynamics(self._next_noise[i], offsets[i], bends[i])
-        result = self.engine.step(feats)
+        bends = self._bend_offsets(t) if self.params.dynamics.bend_prediction else [None] * 3
+        # this frame's prediction, handed to the engine (its network stays as built)
+        dynamics = [self._dynamics(self._next_noise[i], offsets[i], bends[i]) for i in range(3)]
+        result = self.engine.step(feats, dynamics=dynamics)
         self._last_t = t
         states = self._keep_in_bounds(result.estimates)
         scores = result.log_likelihoods
@@ -618,19 +544,19 @@ class FingerTracker:
         frame, patch, feats, states, confidence = self._pending
         self._pending = None
         assert self.model is not None and self.engine is not None
-        if self.params.use_flow:
+        if self.params.flow.enabled:
             self.prev_gray = self._flow_crop(frame, states, patch)
-        if confidence >= self.params.adapt_confidence:
+        if confidence >= self.params.adaptation.confidence:
             self._confident_frames += 1
-            every = max(self.params.skin_adapt_every, 1)
-            if self.params.skin_adapt_rate > 0 and self._confident_frames % every == 0:
-                rate = 1.0 - (1.0 - self.params.skin_adapt_rate) ** every
+            every = max(self.params.adaptation.skin_every, 1)
+            if self.params.adaptation.skin_rate > 0 and self._confident_frames % every == 0:
+                rate = 1.0 - (1.0 - self.params.adaptation.skin_rate) ** every
                 self._adapt_skin(feats, states, rate)
             scales = [
                 np.sqrt(max(s[0] * s[3] - s[1] * s[2], 1e-9)) / p.length
                 for s, p in zip(states, self.model.parts, strict=True)
             ]
-            rate = self.params.scale_adapt_rate
+            rate = self.params.adaptation.scale_rate
             before = self.hand_scale
             self.hand_scale = float(
                 np.exp((1 - rate) * np.log(self.hand_scale) + rate * np.mean(np.log(scales)))
@@ -643,7 +569,9 @@ class FingerTracker:
         """The hand scale the shape prior expects in the next frame: the
         adapted scale plus ``scale_lead`` of its last steps (an average of
         past frames lags a steady zoom by (1 - rate) / rate frames)."""
-        return self.hand_scale * float(np.exp(self.params.scale_lead * self._scale_velocity))
+        return self.hand_scale * float(
+            np.exp(self.params.adaptation.scale_lead * self._scale_velocity)
+        )
 
     def _keep_in_bounds(self, states: list[np.ndarray]) -> list[np.ndarray]:
         """Clamp estimates to the image (plus one finger length) and to sane part
@@ -678,7 +606,7 @@ class FingerTracker:
         assert self.model is not None and self.image_shape is not None
         states = self.states if states is None else states
         ends = part_ends(np.asarray(states)).reshape(-1, 2)
-        margin = self.params.flow_margin * self.finger_length + 24
+        margin = self.params.flow.margin * self.finger_length + 24
         rect = lk.roi_around(ends, margin, self.image_shape)
         if patch is not None and patch.covers(rect):
             return rect, np.ascontiguousarray(patch.crop(rect)[:, :, 0])
@@ -689,9 +617,9 @@ class FingerTracker:
         """The Lucas-Kanade settings of ``TrackerParams`` (window, levels, iterations)."""
         prm = self.params
         return dict(
-            winSize=(prm.flow_window, prm.flow_window),
-            maxLevel=prm.flow_levels,
-            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, prm.flow_iterations, 0.03),
+            winSize=(prm.flow.window, prm.flow.window),
+            maxLevel=prm.flow.levels,
+            criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, prm.flow.iterations, 0.03),
         )
 
     def _flow_offsets(self, gray: np.ndarray) -> list[np.ndarray | None]:
@@ -710,7 +638,7 @@ class FingerTracker:
         lk_args = self._lk_args()
         new, status, _ = cv2.calcOpticalFlowPyrLK(prev, gray, local[:, None, :], None, **lk_args)
         good = status[:, 0] == 1
-        if prm.flow_check:
+        if prm.flow.check:
             # forward-backward check: keep points that come back to where they started
             back, status_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev, new, None, **lk_args)
             err = back[:, 0] - local

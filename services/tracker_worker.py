@@ -534,7 +534,7 @@ class TrackerWorker:
                     self._init_error_sent = True
                 return None
             found = detector(px)
-            if found is None or float(found.score) < self.params.refind_score:
+            if found is None or float(found.score) < self.params.recovery.refind_score:
                 return None
             points = dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
             flex = int(found.flex_sign)

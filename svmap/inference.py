@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from svmap import _kernels, resampling, schedules
-from svmap.model import MarkovNetwork
+from svmap.model import Dynamics, MarkovNetwork
 
 
 @dataclass
@@ -160,6 +160,9 @@ class _SequentialInference:
         self.resampling = resampling
         self.beliefs: list[NodeBelief] = []
         self.frame = -1
+        #: the dynamics of the frame being stepped: the nodes' own, or those
+        #: handed to :meth:`step` for that frame (:meth:`_begin_step`)
+        self._frame_dynamics: list[Dynamics] = [node.dynamics for node in network.nodes]
 
     # -- set-up -------------------------------------------------------------
 
@@ -198,7 +201,21 @@ class _SequentialInference:
         """:meth:`step` over a sequence of observations."""
         return [self.step(z) for z in observations]
 
-    def step(self, observation: Any) -> FrameResult:  # pragma: no cover - abstract
+    def step(
+        self, observation: Any, dynamics: Sequence[Dynamics] | None = None
+    ) -> FrameResult:  # pragma: no cover - abstract
+        """Track one frame.
+
+        Parameters
+        ----------
+        observation : any
+            Handed to the nodes' likelihoods.
+        dynamics : sequence of Dynamics, optional
+            This frame's prediction, one motion model per node (e.g. mixed
+            with a measured image motion), used instead of the nodes' own
+            for this frame only; each is checked like ``Node.dynamics``
+            (``noise_factor`` of shape (d_i, d_i)). The network is not changed.
+        """
         raise NotImplementedError
 
     # -- building blocks ------------------------------------------------------
@@ -207,17 +224,35 @@ class _SequentialInference:
         if not self.beliefs:
             raise RuntimeError("call initialize() before step()")
 
+    def _begin_step(self, dynamics: Sequence[Dynamics] | None) -> None:
+        """Check that the engine is initialised and set this frame's dynamics
+        (the nodes' own when ``dynamics`` is None)."""
+        self._check_ready()
+        nodes = self.network.nodes
+        if dynamics is None:
+            self._frame_dynamics = [node.dynamics for node in nodes]
+            return
+        dynamics = list(dynamics)
+        if len(dynamics) != len(nodes):
+            raise ValueError(f"need {len(nodes)} dynamics, one per node, got {len(dynamics)}")
+        for node, dyn in zip(nodes, dynamics, strict=True):
+            if not callable(getattr(dyn, "predict", None)):
+                raise TypeError(f"node {node.name!r}: dynamics has no predict()")
+            if np.shape(dyn.noise_factor) != (node.dim, node.dim):
+                raise ValueError(f"node {node.name!r}: dynamics has wrong dimension")
+        self._frame_dynamics = dynamics
+
     def _prior_centres(self, i: int) -> np.ndarray:
         """Last frame's particles of node i pushed through its dynamics (L, d)."""
         b = self.beliefs[i]
         velocity = b.estimate - b.previous_estimate
-        return np.ascontiguousarray(self.network.nodes[i].dynamics.predict(b.particles, velocity))
+        return np.ascontiguousarray(self._frame_dynamics[i].predict(b.particles, velocity))
 
     def _centre_log_weights(self, i: int, centres: np.ndarray) -> np.ndarray:
         """Log weights of the prior's centres: the particles' own, shared among
         the predictions per particle of a mixture of dynamics."""
         log_w = self.beliefs[i].log_weights
-        share = getattr(self.network.nodes[i].dynamics, "centre_log_weights", None)
+        share = getattr(self._frame_dynamics[i], "centre_log_weights", None)
         out = log_w if share is None else share(log_w)
         if out.shape[0] != centres.shape[0]:
             raise ValueError(f"node {i}: {centres.shape[0]} centres for {out.shape[0]} weights")
@@ -229,7 +264,7 @@ class _SequentialInference:
         """K draws from the kernel-density prior sum_l w_l N(centres_l, B B^T);
         ``draws``: the resampling uniforms and standard normals to use
         (:meth:`_prior_draws`), drawn now when None."""
-        factor = self.network.nodes[i].dynamics.noise_factor
+        factor = self._frame_dynamics[i].noise_factor
         log_w = self._centre_log_weights(i, centres)
         uniforms, normals = self._prior_draws(i) if draws is None else draws
         noise = normals @ factor.T
@@ -250,7 +285,7 @@ class _SequentialInference:
     def _whitened_prior(self, i: int, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Node i's kernel-density prior in whitened coordinates z = W x, W = B^-1:
         (white centres (L, d), W (d, d), log|det B|)."""
-        factor = self.network.nodes[i].dynamics.noise_factor
+        factor = self._frame_dynamics[i].noise_factor
         inv = np.linalg.inv(factor)
         log_det = float(np.sum(np.log(np.abs(np.diag(factor)))))
         return np.ascontiguousarray(centres @ inv.T), inv, log_det
@@ -260,7 +295,7 @@ class _SequentialInference:
     ) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """:meth:`_whitened_prior` of every node, the inverses in one call when
         the nodes have one dimension."""
-        factors = [node.dynamics.noise_factor for node in self.network.nodes]
+        factors = [dyn.noise_factor for dyn in self._frame_dynamics]
         if len({f.shape for f in factors}) != 1:
             return [self._whitened_prior(i, c) for i, c in enumerate(centres)]
         inv, log_det = _whitening(np.stack(factors))
@@ -278,7 +313,7 @@ class _SequentialInference:
     ):
         """log p_i(x) of the kernel-density prior, as a function of x (K, d);
         ``whitened`` is :meth:`_whitened_prior`'s result when already made."""
-        dyn = self.network.nodes[i].dynamics
+        dyn = self._frame_dynamics[i]
         if getattr(dyn, "is_diagonal", True):
             variances = dyn.variances
             return lambda x: _kernels.kde_logpdf(x, centres, log_w, variances)
@@ -347,8 +382,8 @@ class MiCT(_SequentialInference):
     weighted mean.
     """
 
-    def step(self, observation: Any) -> FrameResult:
-        self._check_ready()
+    def step(self, observation: Any, dynamics: Sequence[Dynamics] | None = None) -> FrameResult:
+        self._begin_step(dynamics)
         particles, log_w, estimates = [], [], []
         for i in range(len(self.network)):
             x = self._sample_prior(i, self._prior_centres(i))
@@ -374,8 +409,8 @@ class MFMC(_SequentialInference):
             raise ValueError("iterations must be >= 1")
         self.iterations = int(iterations)
 
-    def step(self, observation: Any) -> FrameResult:
-        self._check_ready()
+    def step(self, observation: Any, dynamics: Sequence[Dynamics] | None = None) -> FrameResult:
+        self._begin_step(dynamics)
         n = len(self.network)
         particles = [self._sample_prior(i, self._prior_centres(i)) for i in range(n)]
         log_lik = [self._log_likelihood(i, particles[i], observation) for i in range(n)]
@@ -573,8 +608,8 @@ class SVMAP(_SequentialInference):
         )  # fmt: skip
         return x
 
-    def step(self, observation: Any) -> FrameResult:
-        self._check_ready()
+    def step(self, observation: Any, dynamics: Sequence[Dynamics] | None = None) -> FrameResult:
+        self._begin_step(dynamics)
         n = len(self.network)
         # 1. predict
         centres = [self._prior_centres(i) for i in range(n)]
@@ -588,10 +623,8 @@ class SVMAP(_SequentialInference):
             )
         else:
             whitened = [
-                None
-                if getattr(node.dynamics, "is_diagonal", True)
-                else self._whitened_prior(i, centres[i])
-                for i, node in enumerate(self.network.nodes)
+                None if getattr(dyn, "is_diagonal", True) else self._whitened_prior(i, centres[i])
+                for i, dyn in enumerate(self._frame_dynamics)
             ]
         # 2. unconstrained mean field on samples of the predicted priors
         (prior_draws, draws), self._ahead = self._ahead or self._step_draws(), None
@@ -703,7 +736,7 @@ class SVMAP(_SequentialInference):
         (fewer NumPy calls per frame; tests/test_svmap_fused.py compares both)."""
         n = len(self.network)
         (prior_draws, draws), self._ahead = self._ahead or self._step_draws(), None
-        factors = np.stack([node.dynamics.noise_factor for node in self.network.nodes])
+        factors = np.stack([dyn.noise_factor for dyn in self._frame_dynamics])
         whiten, log_det = _whitening(factors)
         stacked = np.stack(centres)
         log_w = [self._centre_log_weights(i, centres[i]) for i in range(n)]

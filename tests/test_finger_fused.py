@@ -22,7 +22,7 @@ def clip():
 
 def _tracker(clip, fused: bool, frames: int = 6) -> FingerTracker:
     frames_, truth = clip
-    tr = FingerTracker(TrackerParams(fused=fused, seed=3))
+    tr = FingerTracker(TrackerParams.from_flat({"fused": fused, "seed": 3}))
     tr.initialize(frames_[0], {k_: truth[0][k_] for k_ in JOINT_NAMES}, truth[0]["flex_sign"])
     for f in frames_[1:frames]:
         tr.update(f)

@@ -143,7 +143,9 @@ def test_a_doubtful_track_is_restarted_where_a_disagreeing_detector_finds_it():
     right."""
     truth, frames = _plain_clip(12)
     detector = OracleDetector(truth)
-    tracker = FingerTracker(TrackerParams(doubt_confidence=1.01, doubt_frames=3), detector=detector)
+    tracker = FingerTracker(
+        TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 3}), detector=detector
+    )
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     states = []
     for i in range(1, 5):
@@ -166,7 +168,9 @@ def test_a_worse_detection_does_not_restart_a_good_track():
     true finger shifted 40 px, onto the background) leaves the track alone."""
     truth, frames = _plain_clip(12)
     detector = ShiftedDetector(truth)
-    tracker = FingerTracker(TrackerParams(doubt_confidence=1.01, doubt_frames=3), detector=detector)
+    tracker = FingerTracker(
+        TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 3}), detector=detector
+    )
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     for i in range(1, 8):
         detector.index = i
@@ -178,7 +182,7 @@ def test_a_worse_detection_does_not_restart_a_good_track():
 def test_the_doubt_check_leaves_an_agreeing_track_alone():
     truth, frames = _plain_clip(20)
     detector = OracleDetector(truth)
-    always_doubt = TrackerParams(doubt_confidence=1.01, doubt_frames=1)
+    always_doubt = TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 1})
     tracker = FingerTracker(always_doubt, detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     for i in range(1, 20):
@@ -186,7 +190,7 @@ def test_the_doubt_check_leaves_an_agreeing_track_alone():
         s = tracker.update(frames[i], truth[i]["t"])
         assert s.frame == i
     assert detector.calls >= 1  # asked, at most every doubt_every frames
-    assert detector.calls <= 1 + 19 // tracker.params.doubt_every
+    assert detector.calls <= 1 + 19 // tracker.params.recovery.doubt_every
 
 
 def test_a_finger_cut_off_by_the_border_is_not_restarted_from(leave_return):

@@ -195,7 +195,7 @@ def test_bend_hypothesis_flexes_when_up_and_extends_when_down(flex_sign):
     frame = rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)
     straight = {"mcp": [60.0, 120.0], "pip": [110.0, 120.0], "dip": [140.0, 120.0],
                 "tip": [165.0, 120.0]}  # fmt: skip
-    tr = FingerTracker(TrackerParams(bend_speed_deg_s=(300.0, 600.0)))
+    tr = FingerTracker(TrackerParams.from_flat({"bend_speed_deg_s": (300.0, 600.0)}))
     tr.initialize(frame, straight, flex_sign)
     tr._last_t = 0.0
     model = tr.model
@@ -287,3 +287,22 @@ def test_eval_scenes_at_another_frame_rate(capsys):
     assert capsys.readouterr().out.splitlines()[1].split()[:2] == ["plain", "svmap"]
     with pytest.raises(SystemExit, match="positive"):
         main(args + ["--fps", "0"])
+
+
+def test_the_tracker_hands_each_frame_its_prediction_and_counts_frames(clip):
+    """The engine's network is built once (no ``node.dynamics = ...`` per
+    frame: the prediction goes in ``engine.step(..., dynamics=)``); a first
+    frame that is not frame 0 is given to ``initialize``, not set by hand."""
+    _, truth, frames = clip
+    tr = FingerTracker(TrackerParams())
+    pose = {k: truth[0][k] for k in JOINT_NAMES}
+    first = tr.initialize(frames[0], pose, truth[0]["flex_sign"], frame_index=10, t=0.5)
+    assert (first.frame, first.t, tr.frame_index) == (10, 0.5, 10)
+    built = [node.dynamics for node in tr.engine.network.nodes]
+    for frame in frames[1:4]:
+        state = tr.update(frame)
+    assert state.frame == tr.frame_index == 13
+    assert all(n.dynamics is d for n, d in zip(tr.engine.network.nodes, built, strict=True))
+    assert all(d not in built for d in tr.engine._frame_dynamics)  # this frame's own
+    with pytest.raises(AttributeError):
+        tr.frame_index = 3  # type: ignore[misc]

@@ -1,0 +1,252 @@
+"""The finger tracker's settings, grouped by concern, and its named thresholds.
+
+:class:`TrackerParams` holds the choices a caller makes most (``method``,
+``n_samples``, ``seed``) and one frozen group per concern:
+
+* ``engine`` (:class:`EngineParams`): SV-MAP's schedule and annealing shapes;
+* ``dynamics`` (:class:`DynamicsParams`): the process noise and the predictors;
+* ``flow`` (:class:`FlowParams`): the Lucas-Kanade image motion;
+* ``adaptation`` (:class:`AdaptationParams`): the skin model and hand scale;
+* ``recovery`` (:class:`RecoveryParams`): loss, re-finding and doubt;
+* ``likelihood`` (``fingermouse.likelihood.LikelihoodParams``): the cues.
+
+Defaults were chosen by measurement (docs/fingermouse.md). Change one with
+:func:`dataclasses.replace`, e.g.
+``replace(p, recovery=replace(p.recovery, lost_frames=5))``, or build the
+whole from the flat names of a settings file with :meth:`TrackerParams.from_flat`
+(``{"lost_frames": 5}``; :data:`FLAT_NAMES` lists them).
+
+Translations are pixels; matrix entries of a part's affine map are in
+pixels too (template units are the part's length), so a rotation of phi
+radians changes them by about ``length * phi``.
+
+No heavy imports here (no numba, no OpenCV): a command line or a service can
+build settings cheaply.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+#: a detection (``fingermouse.autoinit.find_finger``) scoring this or more is
+#: confident: it may start the tracker, or restart it after a loss
+CONFIDENT_SCORE = 0.6
+
+
+@dataclass(frozen=True)
+class LikelihoodParams:
+    """Weights of the cues and of the shape prior (log-likelihood units), and
+    where the features are computed."""
+
+    w_edge: float = 12.0
+    w_colour: float = 12.0
+    w_app: float = 8.0
+    w_tip: float = 8.0
+    #: std of aspect (|c1|-|c2|)/(|c1|+|c2|), shear cos and log-scale of a part's map
+    shape_sigma: tuple[float, float, float] = (0.06, 0.08, 0.05)
+    #: the features' region: the predicted finger plus this many proximal lengths
+    roi_margin: float = 0.6
+
+
+@dataclass(frozen=True)
+class EngineParams:
+    """SV-MAP's settings (``svmap.SVMAP``)."""
+
+    #: annealing steps M (T_m = T_max / m)
+    steps: int = 6
+    #: mean-field sweeps at the first annealing step, at each later one, and
+    #: on the unconstrained particle sets before annealing
+    first_sweeps: int = 6
+    later_sweeps: int = 3
+    unconstrained_sweeps: int = 3
+    #: which particle sets SV-MAP carries to the next frame (see svmap.SVMAP)
+    carry: str = "annealed"
+    #: run SV-MAP's steps 2 and 3 (unconstrained mean field, max-product start,
+    #: annealing) in one numba kernel (the same result as svmap's loops for
+    #: the same draws, several times faster)
+    fused: bool = True
+    #: T_max (variances): translation px^2, matrix entries as (fraction of length)^2
+    t_max_translation: float = 8.0
+    t_max_matrix_fraction: float = 0.06
+    #: shape the annealing like finger motion instead (Sigma = C / m, see
+    #: svmap.SVMAP.set_t_max): rotation about the base joint (rad, per part),
+    #: log-scale, shape jitter (fraction of length); translation as above
+    structured_t_max: bool = True
+    t_max_rotation: tuple[float, float, float] = (0.08, 0.15, 0.2)
+    t_max_log_scale: float = 0.04
+    t_max_shape_fraction: float = 0.02
+    #: std (px) of the Gaussian joint potential between neighbouring parts
+    potential_sigma: float = 1.5
+
+
+@dataclass(frozen=True)
+class DynamicsParams:
+    """Each part's motion model: process noise and the predictors mixed in it."""
+
+    #: process noise std: translation (px), rotation about each part's base
+    #: joint (radians), log-scale, and shape jitter (fraction of part length)
+    sigma_translation: float = 5.0
+    sigma_rotation: tuple[float, float, float] = (0.08, 0.2, 0.3)
+    sigma_log_scale: float = 0.03
+    sigma_shape: float = 0.015
+    velocity_damping: float = 0.8
+    #: add a "bend" hypothesis to each part's prior: the finger starting (or
+    #: continuing) a press from where it is, flexing the PIP and DIP joints
+    #: at these speeds (deg/s, theta1 then theta2); it extends instead when
+    #: the key is down. Fast presses move the fingertip by most of a finger
+    #: length between two frames, beyond what random-walk noise covers.
+    bend_prediction: bool = True
+    bend_speed_deg_s: tuple[float, float] = (400.0, 600.0)
+    #: particles per predictor in each block: flow, constant velocity, bend
+    #: (measured: giving any one fewer or more loses fast presses or fast moves)
+    prediction_shares: tuple[int, int, int] = (1, 1, 1)
+
+
+@dataclass(frozen=True)
+class FlowParams:
+    """Predicting each part's motion from the image motion of points along it."""
+
+    enabled: bool = True
+    #: pyramidal Lucas-Kanade window (px), pyramid levels and iterations
+    window: int = 19
+    levels: int = 3
+    iterations: int = 20
+    #: drop flow points that do not track back to where they started
+    check: bool = True
+    #: the flow's patch: the finger's box plus this many proximal lengths
+    #: (and 24 px) on every side
+    margin: float = 0.8
+
+
+@dataclass(frozen=True)
+class AdaptationParams:
+    """What the tracker learns as it goes: the skin model and the hand scale."""
+
+    skin_rate: float = 0.02
+    #: adapt the skin model every this many confident frames (at the rate
+    #: that compounds to skin_rate per frame): rebuilding its lookup
+    #: table costs more than a frame's inference
+    skin_every: int = 8
+    scale_rate: float = 0.3
+    #: the shape prior's scale runs ahead of the adapted one by this many of
+    #: its last changes (measured: 2 keeps up with zooms; 0 lags them by 10%)
+    scale_lead: float = 2.0
+    #: tracking confidence from which the skin model and the scale adapt
+    confidence: float = 0.6
+
+
+@dataclass(frozen=True)
+class RecoveryParams:
+    """Losing the finger, finding it again, and doubting a middling track."""
+
+    #: below this confidence for ``lost_frames`` frames the finger is lost; a
+    #: detector (if any) then looks for it in every frame and re-initialises
+    lost_confidence: float = 0.3
+    lost_frames: int = 3
+    #: a detection re-initialises the tracker only from this score, and only
+    #: with every joint this many proximal lengths inside the image
+    refind_score: float = CONFIDENT_SCORE
+    refind_margin: float = 0.25
+    #: with a detector: below this confidence for ``doubt_frames`` frames the
+    #: detector is asked (at most every ``doubt_every`` frames) whether the
+    #: finger is where the tracker has it (0 turns the check off)
+    doubt_confidence: float = 0.8
+    doubt_frames: int = 4
+    doubt_every: int = 15
+
+
+#: the groups of :class:`TrackerParams`, by field name
+GROUPS: dict[str, type] = {
+    "engine": EngineParams,
+    "dynamics": DynamicsParams,
+    "flow": FlowParams,
+    "adaptation": AdaptationParams,
+    "recovery": RecoveryParams,
+    "likelihood": LikelihoodParams,
+}
+
+#: a flat settings name -> (group, field): the groups' own field names, plus
+#: the spellings whose group makes a prefix redundant (``flow_window`` is
+#: ``flow.window``); the top-level ``method``, ``n_samples``, ``seed`` as they are
+FLAT_NAMES: dict[str, tuple[str, str]] = {
+    **{f.name: (g, f.name) for g, cls in GROUPS.items() for f in fields(cls)},
+    "use_flow": ("flow", "enabled"),
+    "flow_window": ("flow", "window"),
+    "flow_levels": ("flow", "levels"),
+    "flow_iterations": ("flow", "iterations"),
+    "flow_check": ("flow", "check"),
+    "flow_margin": ("flow", "margin"),
+    "skin_adapt_rate": ("adaptation", "skin_rate"),
+    "skin_adapt_every": ("adaptation", "skin_every"),
+    "scale_adapt_rate": ("adaptation", "scale_rate"),
+    "adapt_confidence": ("adaptation", "confidence"),
+}
+assert len({(g, f.name) for g, c in GROUPS.items() for f in fields(c)}) == len(
+    {f.name for c in GROUPS.values() for f in fields(c)}
+), "a field name in two groups"
+for _bare in ("enabled", "window", "levels", "iterations", "check", "margin", "confidence"):
+    del FLAT_NAMES[_bare]  # ambiguous without their group: spelled with it above
+del _bare
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """The finger tracker's settings (see the module's docstring)."""
+
+    method: str = "svmap"
+    n_samples: int = 50
+    seed: int = 0
+    engine: EngineParams = field(default_factory=EngineParams)
+    dynamics: DynamicsParams = field(default_factory=DynamicsParams)
+    flow: FlowParams = field(default_factory=FlowParams)
+    adaptation: AdaptationParams = field(default_factory=AdaptationParams)
+    recovery: RecoveryParams = field(default_factory=RecoveryParams)
+    likelihood: LikelihoodParams = field(default_factory=LikelihoodParams)
+
+    @classmethod
+    def from_flat(cls, settings: Mapping[str, Any]) -> TrackerParams:
+        """Settings from one flat mapping, e.g. a TOML table or command-line
+        options: ``method``, ``n_samples``, ``seed`` and the names of
+        :data:`FLAT_NAMES` (``{"lost_frames": 5, "use_flow": False}``); a
+        group's name may also map to a mapping of its fields
+        (``{"flow": {"window": 15}}``). Lists become tuples. Unknown names
+        raise ``ValueError``."""
+        top: dict[str, Any] = {}
+        groups: dict[str, dict[str, Any]] = {g: {} for g in GROUPS}
+        for key, value in settings.items():
+            if key in ("method", "n_samples", "seed"):
+                top[key] = value
+            elif key in GROUPS and isinstance(value, Mapping):
+                known = {f.name for f in fields(GROUPS[key])}
+                unknown = sorted(set(value) - known)
+                if unknown:
+                    raise ValueError(f"unknown {key} settings {unknown}; known: {sorted(known)}")
+                groups[key].update({k: _plain(v) for k, v in value.items()})
+            elif key in FLAT_NAMES:
+                group, name = FLAT_NAMES[key]
+                groups[group][name] = _plain(value)
+            else:
+                names = set(FLAT_NAMES) | {"method", "n_samples", "seed"}
+                raise ValueError(f"unknown tracker setting {key!r}; known: {sorted(names)}")
+        base = cls()
+        return replace(
+            base, **top, **{g: replace(getattr(base, g), **kw) for g, kw in groups.items() if kw}
+        )
+
+    def to_flat(self) -> dict[str, Any]:
+        """The settings as one flat mapping that :meth:`from_flat` reads back."""
+        out: dict[str, Any] = {
+            "method": self.method,
+            "n_samples": self.n_samples,
+            "seed": self.seed,
+        }
+        for flat, (group, name) in FLAT_NAMES.items():
+            out[flat] = getattr(getattr(self, group), name)
+        return out
+
+
+def _plain(value: Any) -> Any:
+    """A settings value as the dataclasses hold it (lists from TOML as tuples)."""
+    return tuple(value) if isinstance(value, list) else value
