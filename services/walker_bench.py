@@ -113,6 +113,7 @@ def run_once(
             service.wait()
     failed = [e for e in ended.values() if isinstance(e, schemas.WalkerFailed)]
     cpu = 0.0
+    busy = sum(float(getattr(e, "seconds", None) or 0.0) for e in ended.values())
     for e in ended.values():
         if isinstance(e, schemas.WalkerResult):
             meta = json.loads(Path(e.meta).read_text())
@@ -125,6 +126,8 @@ def run_once(
         "jobs_per_minute": 60.0 * len(ids) / seconds,
         "load_average": os.getloadavg()[0],
         "capture_cpu_s": cpu,
+        # the jobs' own wall times over the run's: how many ran at once on average
+        "concurrency": busy / seconds,
         "service_rss_mb_ready": rss_ready / 2**20,
         "service_rss_mb_end": rss_end / 2**20,
         "worker_rss_mb_max": max(workers_rss, default=0) / 2**20,
@@ -202,7 +205,8 @@ def _print_run(r: dict[str, Any]) -> None:
     print(
         f"  {w} worker{'s' if w > 1 else ' '}: {r['jobs']} jobs in {r['seconds']:.1f} s = "
         f"{r['jobs_per_minute']:.1f} jobs/min ({r['failed']} failed, capture CPU "
-        f"{r['capture_cpu_s'] / max(r['jobs'], 1):.2f} s/job; service RSS "
+        f"{r['capture_cpu_s'] / max(r['jobs'], 1):.2f} s/job, {r['concurrency']:.2f} jobs "
+        f"running on average; service RSS "
         f"{r['service_rss_mb_ready']:.0f} -> {r['service_rss_mb_end']:.0f} MB, "
         f"largest worker {r['worker_rss_mb_max']:.0f} MB; load average "
         f"{r['load_average']:.1f})",

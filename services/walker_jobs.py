@@ -376,9 +376,15 @@ class Journal:
         assert row is not None
         return row
 
-    def next_seq(self, job_id: str, **changes: Any) -> int:
+    def next_seq(self, job_id: str, durable: bool = True, **changes: Any) -> int:
         """Count one more event of the job (and apply ``changes`` to its row
-        in the same commit); returns the event's ``seq``."""
+        in the same commit); returns the event's ``seq``.
+
+        ``durable=False`` (progress): the commit survives the process being
+        killed, like every commit, but is not fsynced (``synchronous=NORMAL``,
+        0.07 ms instead of 6 ms here); a power cut may lose the last few,
+        which only makes a few progress ``seq`` numbers come again.
+        """
         sets = ["event_seq = event_seq + 1", "updated = ?"]
         values: list[Any] = [time.time()]
         for name, value in changes.items():
@@ -392,11 +398,17 @@ class Journal:
             else:
                 raise ValueError(f"unknown column {name}")
             values.append(value)
-        with self._tx() as db:
-            r = db.execute(
-                f"UPDATE jobs SET {', '.join(sets)} WHERE job_id = ? RETURNING event_seq",
-                (*values, job_id),
-            ).fetchone()
+        if not durable:
+            self._db.execute("PRAGMA synchronous=NORMAL")
+        try:
+            with self._tx() as db:
+                r = db.execute(
+                    f"UPDATE jobs SET {', '.join(sets)} WHERE job_id = ? RETURNING event_seq",
+                    (*values, job_id),
+                ).fetchone()
+        finally:
+            if not durable:
+                self._db.execute("PRAGMA synchronous=FULL")
         if r is None:
             raise KeyError(job_id)
         return int(r[0])

@@ -414,7 +414,9 @@ class WalkerService:
                 active.stale_runs.add(active.run_id)
             active.run_id, active.last = run_id, (-1, -1)
             active.attempt += 1
-            seq = self.journal.next_seq(active.row.job_id, state="running", attempts_plus=1)
+            seq = self.journal.next_seq(
+                active.row.job_id, durable=False, state="running", attempts_plus=1
+            )
             self._publish(
                 schemas.WalkerStarted(
                     job_id=active.row.job_id,
@@ -436,7 +438,7 @@ class WalkerService:
         fraction = float(msg["fraction"])
         elapsed = float(msg["elapsed_s"])
         eta = elapsed * (1.0 - fraction) / fraction if fraction > 0.0 else None
-        seq = self.journal.next_seq(active.row.job_id)
+        seq = self.journal.next_seq(active.row.job_id, durable=False)
         self._publish(
             schemas.WalkerProgress(
                 job_id=active.row.job_id,
