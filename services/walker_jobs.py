@@ -1,7 +1,8 @@
 """The walker service's durable job journal (SQLite), content keys and paths.
 
 A job is *accepted* only once its row is committed to the journal (WAL mode,
-``synchronous=FULL``: the commit has reached the disk). Everything the
+``synchronous=FULL``: the commit has reached the disk); so are its end
+(done or failed). Progress only counts events, without fsync. Everything the
 service knows about a job lives in its row: state, the final result
 directory, attempts, the per-job event counter, the error of a failed job and
 the summary of a done one. The service keeps nothing per job in memory beyond
