@@ -19,14 +19,22 @@ the worker gets them as one JSON object (``--config``), not re-spelled as
 flags (:func:`worker_config`). SIGINT/SIGTERM stop both
 children (SIGKILL after ``shutdown_timeout`` s) and reap them; at the end of a
 non-looping clip both exit and so does ``serve``, with 0 when all went well.
+
+``serve`` supervises its children (``docs/reliability.md``): a worker or
+source that dies (killed, crashed) is reported in one line and started again,
+up to ``restarts`` times each; a restarted worker skips the kernels' warm-up
+so that events resume within about a second, and finds the finger on whatever
+frame comes first (INIT.json describes frame 0 only).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import signal
+import stat
 import subprocess
 import sys
 import threading
@@ -83,6 +91,11 @@ class ServeConfig:
     curve_secret: str | None = None
     curve_clients: str | None = None
     shutdown_timeout: float = 5.0
+    #: how many times a dead worker (or source) is started again (0: never)
+    restarts: int = 3
+    #: keep a hot spare worker (imported, waiting) so that a restart takes
+    #: milliseconds (costs the memory of one more idle Python process)
+    spare: bool = True
     verbose: bool = False
     #: options of fingermouse.gestures.make_finger_mouse (TOML table [mouse],
     #: or FINGERMOUSE_MOUSE / --mouse as a JSON object)
@@ -190,6 +203,19 @@ def _check(cfg: ServeConfig) -> tuple[str, str]:
     bus.check_bind(frames, None)  # frames stay on this machine
     if frames.endswith(":*"):
         raise ConfigError(f"--frames {frames}: give a fixed port (both processes need it)")
+    from services.tracker_worker import check_interval
+
+    try:
+        check_interval("heartbeat", cfg.heartbeat, 0.001)
+        check_interval("shutdown_timeout", cfg.shutdown_timeout, 0.0)
+    except WorkerError as exc:
+        raise ConfigError(str(exc)) from None
+    if cfg.restarts < 0:
+        raise ConfigError(f"restarts must be >= 0, got {cfg.restarts}")
+    # before starting anything: no user file under an ipc path, and no other
+    # serve already on it (the second one refuses instead of taking over)
+    bus.check_ipc_path(events)
+    bus.check_ipc_path(frames)
     return events, frames
 
 
@@ -248,6 +274,39 @@ def stop_children(procs: list[subprocess.Popen[bytes]], timeout: float) -> None:
             p.wait()
 
 
+def _how(name: str, p: subprocess.Popen[bytes]) -> str:
+    rc = p.returncode
+    if rc is not None and rc < 0:
+        try:
+            sig = signal.Signals(-rc).name
+        except ValueError:
+            sig = f"signal {-rc}"
+        return f"the {name} (pid {p.pid}) was killed by {sig}"
+    return f"the {name} (pid {p.pid}) exited with code {rc}"
+
+
+def _died(rc: int | None) -> bool:
+    """A child's end that is a failure to restart from (not the end of a clip
+    and not a configuration error): killed by a signal, or exit 1."""
+    return rc is not None and (rc < 0 or rc == 1)
+
+
+def _say(message: str) -> None:
+    print(f"fingermouse serve: {message}", file=sys.stderr, flush=True)
+
+
+def _remove_socket(endpoint: str) -> None:
+    """Remove an ipc socket file left behind, never anything else."""
+    if not endpoint.startswith("ipc://") or bus.is_abstract_ipc(endpoint):
+        return
+    path = endpoint[len("ipc://") :]
+    try:
+        if stat.S_ISSOCK(os.lstat(path).st_mode):
+            os.unlink(path)
+    except OSError:
+        pass
+
+
 def _exit_code(rc: int | None) -> int:
     """A child's return code as an exit status (killed by signal N: 128 + N)."""
     if rc is None:
@@ -260,17 +319,68 @@ def serve(cfg: ServeConfig, stop: threading.Event | None = None) -> int:
     stop = stop if stop is not None else threading.Event()
     events, frames = _check(cfg)
     worker_cmd, source_cmd = child_commands(cfg, events, frames)
+    # a restarted worker: no warm-up (the kernels are in numba's cache by now),
+    # so that its events resume within about a second
+    restart_cmd = [
+        *worker_cmd[: worker_cmd.index("--config") + 1],
+        config_to_json(dataclasses.replace(worker_config(cfg, events, frames), warm_up=False)),
+        *worker_cmd[worker_cmd.index("--config") + 2 :],
+    ]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     procs: list[subprocess.Popen[bytes]] = []
+    restarts = {"worker": 0, "source": 0}
+    spare: subprocess.Popen[bytes] | None = None
+
+    def new_spare() -> subprocess.Popen[bytes] | None:
+        if not cfg.spare or restarts["worker"] >= cfg.restarts:
+            return None
+        return subprocess.Popen([*restart_cmd, "--standby"], env=env, stdin=subprocess.PIPE)
+
+    def take_spare() -> subprocess.Popen[bytes]:
+        nonlocal spare
+        if spare is not None and spare.poll() is None and spare.stdin is not None:
+            try:
+                spare.stdin.write(b"go\n")
+                spare.stdin.close()
+                taken, spare = spare, None
+                return taken
+            except OSError:
+                pass
+        return subprocess.Popen(restart_cmd, env=env)
+
     try:
         worker = subprocess.Popen(worker_cmd, env=env)
         procs.append(worker)
         source = subprocess.Popen(source_cmd, env=env)
         procs.append(source)
+        spare = new_spare()
         print(f"fingermouse serve: events on {events}", file=sys.stderr, flush=True)
         clip_ended_at: float | None = None
         while not stop.wait(0.05):
             src_rc, wrk_rc = source.poll(), worker.poll()
+            if _died(wrk_rc) and src_rc is None and not stop.is_set():
+                if restarts["worker"] < cfg.restarts:
+                    restarts["worker"] += 1
+                    _say(f"{_how('tracker worker', worker)}; restarting it "
+                         f"({restarts['worker']} of {cfg.restarts})")  # fmt: skip
+                    _remove_socket(events)  # its stale socket (a live one is refused)
+                    worker = take_spare()
+                    procs[0] = worker
+                    spare = new_spare()
+                    continue
+                _say(f"{_how('tracker worker', worker)}; not restarting it again "
+                     f"(--restarts {cfg.restarts}); stopping")  # fmt: skip
+            if _died(src_rc) and wrk_rc is None and not stop.is_set():
+                if restarts["source"] < cfg.restarts:
+                    restarts["source"] += 1
+                    _say(f"{_how('frame source', source)}; restarting it "
+                         f"({restarts['source']} of {cfg.restarts})")  # fmt: skip
+                    _remove_socket(frames)
+                    source = subprocess.Popen(source_cmd, env=env)
+                    procs[1] = source
+                    continue
+                _say(f"{_how('frame source', source)}; not restarting it again "
+                     f"(--restarts {cfg.restarts}); stopping")  # fmt: skip
             if wrk_rc is not None:  # the worker ended (end of stream, failure): done
                 stop_children(procs, cfg.shutdown_timeout)
                 # a source still sending its end-of-stream when the worker has
@@ -296,9 +406,15 @@ def serve(cfg: ServeConfig, stop: threading.Event | None = None) -> int:
         bad = [p.returncode for p in procs if p.returncode not in (0, -signal.SIGTERM)]
         return _exit_code(bad[0]) if bad else 0
     finally:
+        if spare is not None:
+            if spare.stdin is not None:
+                try:
+                    spare.stdin.close()  # EOF: the spare exits
+                except OSError:
+                    pass
+            procs.append(spare)
         stop_children(procs, cfg.shutdown_timeout)
-        if frames.startswith("ipc://"):
-            Path(frames[len("ipc://") :]).unlink(missing_ok=True)
+        _remove_socket(frames)  # only a socket: never a user's file
 
 
 # ---------------------------------------------------------------------------
@@ -353,6 +469,19 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         "--curve-clients", metavar="DIR", help="directory of allowed client public certificates"
     )
     parser.add_argument("--mouse", metavar="JSON", help="make_finger_mouse options (JSON object)")
+    parser.add_argument(
+        "--spare",
+        action=b,
+        default=None,
+        help="keep a hot spare worker for fast restarts (default: yes)",
+    )
+    parser.add_argument(
+        "--restarts",
+        type=int,
+        default=None,
+        metavar="N",
+        help="start a dead worker or source again up to N times each (default 3)",
+    )
     parser.add_argument("--config", metavar="FILE.toml", help="settings file")
     parser.add_argument("-v", "--verbose", action=b, default=None)
 

@@ -76,6 +76,9 @@ MIN_HEARTBEAT_S = 0.001
 #: last frame is suspect (a single ``t = 1e9`` made every later frame "go
 #: back in time" for the gesture layer), s
 MAX_T_JUMP_S = 60.0
+#: exit code when the stream ended and tracking never started (an unusable
+#: initial pose): no failure a restart would mend (``serve`` does not restart it)
+EXIT_NEVER_TRACKED = 3
 #: consecutive frames that agree on a new size or time line before the
 #: stream is taken to have really changed (and restarts on it); fewer are
 #: dropped as ``bad_frame``, so one bad frame cannot poison the stream
@@ -191,13 +194,30 @@ def resolve_init(init: str | Mapping[str, Any]) -> dict[str, Any] | None:
         return None
     from fingermouse.track import InitError, load_init
 
+    if Path(init).is_dir():
+        raise WorkerError(f"{init}: is a directory, not an INIT.json file")
     try:
         data = load_init(init)
     except InitError as exc:
         raise WorkerError(str(exc)) from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise WorkerError(f"{init}: not a readable INIT.json ({type(exc).__name__})") from None
     missing = [k for k in ("mcp", "pip", "dip", "tip") if k not in data]
     if missing:
         raise WorkerError(f"{init}: missing {missing}")
+    for name in ("mcp", "pip", "dip", "tip"):
+        point = data[name]
+        ok = (
+            isinstance(point, list | tuple)
+            and len(point) == 2
+            and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                and abs(v) <= schemas.MAX_COORD
+                for v in point
+            )
+        )  # fmt: skip
+        if not ok:
+            raise WorkerError(f"{init}: {name} must be [x, y] of finite numbers, got {point!r:.80}")
     return data
 
 
@@ -713,6 +733,11 @@ class TrackerWorker:
         except bus.BusError as exc:
             log.error("%s", exc)
             code = 2
+        except Exception as exc:  # a crash: say so (a fatal error) before the final status
+            log.error("crashed: %s: %s", type(exc).__name__, exc)
+            if self._pub is not None:
+                self._error("internal", f"worker crashed: {type(exc).__name__}: {exc}", fatal=True)
+            code = 1
         finally:
             if self._pub is not None:
                 self._status("ended")
@@ -783,6 +808,12 @@ class TrackerWorker:
                 if eos.reason == "error":
                     self._error("source", f"source failed: {eos.message}")
                 if not cfg.keep_waiting:
+                    if self._init_error_sent and not self.initialized:
+                        # the clip ended without the initial pose ever being usable
+                        self._error(
+                            "init", "the stream ended and tracking never started", fatal=True
+                        )
+                        return EXIT_NEVER_TRACKED
                     return 0
                 streaming = False
                 self._status()
@@ -952,11 +983,14 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     add("--curve-secret", default=none, metavar="SERVER.key_secret")
     add("--curve-clients", default=none, metavar="DIR")
     add("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)
+    # serve's hot spare: everything imported and checked, then wait for a line
+    # on stdin before binding (a restart then takes milliseconds, not seconds)
+    add("--standby", action="store_true", help=argparse.SUPPRESS)
     add("-v", "--verbose", action="store_true")
 
 
 #: namespace entries that are process options, not WorkerConfig fields
-_PROCESS_OPTIONS = ("config", "exit_with_parent", "verbose", "command")
+_PROCESS_OPTIONS = ("config", "exit_with_parent", "verbose", "command", "standby")
 
 
 def config_from_args(args: argparse.Namespace) -> WorkerConfig:
@@ -986,6 +1020,10 @@ def run_cli(args: argparse.Namespace) -> int:
     except (WorkerError, bus.BusError) as exc:
         print(f"fingermouse tracker: {exc}", file=sys.stderr)
         return 2
+    if getattr(args, "standby", False):
+        worker._fallback_detector()  # autoinit loaded too: a restart starts mid-clip
+        if not sys.stdin.readline() or stop.is_set():
+            return 0  # serve ended without needing this spare
     return worker.run()
 
 

@@ -265,7 +265,9 @@ def clip(tmp_path_factory):
     return frames, init
 
 
-def _run_worker(messages: list[list[bytes]], init: dict[str, Any]) -> list[schemas.BusEvent]:
+def _run_worker(
+    messages: list[list[bytes]], init: dict[str, Any], expect: int = 0
+) -> list[schemas.BusEvent]:
     """An in-process worker (lossless, inproc) fed ``messages``; its events."""
     from services.tracker_worker import TrackerWorker, WorkerConfig
 
@@ -303,7 +305,7 @@ def _run_worker(messages: list[list[bytes]], init: dict[str, Any]) -> list[schem
                 break
         feeder.join(30)
         thread.join(30)
-        assert result == [0]
+        assert result == [expect]
     finally:
         stop.set()
         if thread is not None:

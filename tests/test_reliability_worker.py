@@ -181,3 +181,21 @@ def test_bad_heartbeat_flag_is_one_line_not_a_traceback(flag, tmp_path):
     assert "Traceback" not in out.stderr and "heartbeat" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
 
+
+
+def test_an_unusable_init_without_autoinit_ends_with_a_fatal_error(clip, monkeypatch):
+    """INIT outside the image and no autoinit: a fatal ``init`` error and exit
+    code 3 at the end of the clip (was: exit 0, and a camera waited forever)."""
+    import services.tracker_worker as tw
+
+    def unavailable():
+        raise WorkerError("no autoinit")
+
+    monkeypatch.setattr(tw, "load_auto_detector", unavailable)
+    frames, _, _ = clip
+    far = {"mcp": [5000, 5000], "pip": [5040, 5000], "dip": [5070, 5000], "tip": [5090, 5000]}
+    messages = clean(frames[:5]) + [eos("plain", 5)]
+    ctx_events = _run_worker(messages, far, expect=tw.EXIT_NEVER_TRACKED)
+    errors = of(ctx_events, "error")
+    assert errors[-1].code == "init" and errors[-1].fatal
+    assert not fingers(ctx_events)

@@ -368,7 +368,7 @@ def test_serve_runs_both_processes_to_the_end_of_the_clip(clip, sockdir, procs):
         children = _children(serve.pid)
         events = [first, *sub]
     assert serve.wait(30) == 0, procs.logs()
-    assert len(children) == 2
+    assert len(children) == 3  # worker, source and the worker's hot spare (--spare)
     assert all(gone(pid) for pid in children)
     assert [e.frame for e in events] == list(range(N_FRAMES))
 
@@ -383,7 +383,7 @@ def test_serve_stops_both_children_on_a_signal(clip, sockdir, procs, sig):
     with Subscriber(events_ep, topics=["finger"], idle_timeout=30) as sub:
         _wait_for(sub, "finger", 30)
     children = _children(serve.pid)
-    assert len(children) == 2
+    assert len(children) == 3  # worker, source and the worker's hot spare (--spare)
     serve.send_signal(sig)
     assert serve.wait(15) == 0, procs.logs()
     assert all(gone(pid) for pid in children)
