@@ -47,7 +47,10 @@ __all__ = [
     "Canvas",
     "HomographyInfo",
     "Stabilization",
+    "StaticTest",
     "estimate_homography",
+    "identity_stabilization",
+    "static_camera_test",
     "stabilize_sequence",
     "to_gray",
     "transform_points",
@@ -702,4 +705,89 @@ def stabilize_sequence(
         canvas=canvas,
         infos=[i if i is not None else perfect for i in infos],
         keyframes=keyframes,
+    )
+
+
+# --------------------------------------------------------------------------- static cameras
+
+
+@dataclass(frozen=True)
+class StaticTest:
+    """Result of :func:`static_camera_test`.
+
+    Attributes
+    ----------
+    static : bool
+        True when the frames are explained by a still camera.
+    changed : float
+        The 90th percentile over the sampled frames of the fraction of
+        pixels that differ from the per-pixel median of the samples by more
+        than the threshold (the walker alone covers a few per cent).
+    samples : int
+        Frames compared.
+    """
+
+    static: bool
+    changed: float
+    samples: int
+
+
+def static_camera_test(
+    frames: Sequence[np.ndarray] | np.ndarray,
+    *,
+    samples: int = 24,
+    work_width: int = 160,
+    threshold: float = 12.0,
+    max_changed: float = 0.15,
+) -> StaticTest:
+    """Whether a camera is still, from the frames alone (no registration).
+
+    With a still camera every background pixel keeps its value, so the
+    per-pixel median of a few frames spread over the clip is the background
+    and each frame differs from it only where the walker (or another mover)
+    is. ``samples`` frames, grey, downscaled to ``work_width`` columns and
+    blurred (sigma 1 px, against noise), are compared with their median; the
+    camera is still when, in 90 % of them, at most ``max_changed`` of the
+    pixels differ by more than ``threshold`` grey levels. A camera that pans
+    or zooms over any texture changes most pixels; a shake of a pixel over a
+    textured scene changes the edges, which are more than 15 % of the pixels
+    of a textured scene (the moving cameras of the standard scenes: 0.37–0.56;
+    their static camera 0.017, the room scenes of :mod:`walker.synth`
+    0.012–0.037; the street with a 0.8 px shake 0.07, still counted as still:
+    the background's spread absorbs the shake).
+
+    Why: on a plain wall the stabiliser's features sit on the walker, and the
+    homographies follow her: a still camera seems to move, and detection
+    against the misregistered background fails.
+    """
+    n = len(frames)
+    if n == 0:
+        raise ValueError("no frames")
+    idx = np.unique(np.linspace(0, n - 1, min(samples, n)).round().astype(int))
+    g0 = to_gray(np.asarray(frames[0]))
+    f = min(1.0, work_width / g0.shape[1])
+    size = (max(1, round(g0.shape[1] * f)), max(1, round(g0.shape[0] * f)))
+    stack = []
+    for i in idx:
+        g = to_gray(np.asarray(frames[int(i)]))
+        g = cv2.resize(g, size, interpolation=cv2.INTER_AREA) if f < 1.0 else g
+        stack.append(cv2.GaussianBlur(g, (0, 0), 1.0))
+    arr = np.stack(stack).astype(np.int16)
+    med = np.median(arr, axis=0)
+    changed = (np.abs(arr - med[None]) > threshold).mean(axis=(1, 2))
+    c90 = float(np.percentile(changed, 90)) if changed.size > 1 else 1.0
+    return StaticTest(
+        static=bool(idx.size >= 3 and c90 <= max_changed), changed=c90, samples=int(idx.size)
+    )
+
+
+def identity_stabilization(n: int, frame_shape: tuple[int, int]) -> Stabilization:
+    """The :class:`Stabilization` of a still camera: every homography the identity."""
+    hs = np.repeat(np.eye(3)[None], n, axis=0)
+    info = HomographyInfo(0, 0, 0, 0.0, None, True)
+    return Stabilization(
+        homographies=hs,
+        canvas=Canvas.covering(hs, frame_shape),
+        infos=[info] * n,
+        keyframes=[0],
     )

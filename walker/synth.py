@@ -61,6 +61,12 @@ __all__ = [
     "WalkerSceneSpec",
     "SceneTruth",
     "STANDARD_WALKER_SCENES",
+    "GENERALITY_SCENES",
+    "HELD_OUT_SOURCES",
+    "held_out_scenes",
+    "measured_cycle",
+    "measured_angles",
+    "make_room",
     "generate_truth",
     "make_panorama",
     "render_panorama",
@@ -72,6 +78,10 @@ __all__ = [
 ]
 
 FAR_SHADE = 0.72
+#: Backgrounds of :class:`WalkerSceneSpec` (``backdrop``).
+BACKDROPS: tuple[str, ...] = ("street", "plain", "textured")
+#: Where ``motion="measured:SRC"`` reads ``SRC_cycle_rightHS.csv`` (the development data).
+GAIT_DERIVED = Path(__file__).resolve().parents[2] / "shared" / "data" / "gait" / "derived"
 
 
 @dataclass(frozen=True)
@@ -121,6 +131,18 @@ class WalkerSceneSpec:
         Amplitude of a slow sinusoidal camera roll (one period per clip).
     noise_sigma : float
         SD of the additive Gaussian pixel noise (grey levels).
+    backdrop : {"street", "plain", "textured"}
+        Background: the procedural street (:func:`make_panorama`), a plain
+        painted wall over a plain floor (:func:`make_room`, little texture),
+        or the same room with wallpaper, posters and furniture in front of
+        the wall (``"textured"``).
+    motion : str
+        ``"model"``: the walking model drives the angles; ``"measured:SRC"``:
+        the mean right-heel-strike cycle of a measured walk in
+        ``../shared/data/gait/derived/SRC_cycle_rightHS.csv`` (both legs on
+        one time base, :func:`measured_cycle`) drives them at the scene's
+        pose track (AR(1) cycle durations as for the model); ``model`` then
+        only supplies the angles the source lacks (head, arms where absent).
     """
 
     name: str
@@ -146,10 +168,16 @@ class WalkerSceneSpec:
     zoom_end: float = 1.0
     roll_deg: float = 0.0
     noise_sigma: float = 2.0
+    backdrop: str = "street"
+    motion: str = "model"
 
     def __post_init__(self) -> None:
         if self.direction not in (1, -1):
             raise ValueError("direction must be +1 or -1")
+        if self.backdrop not in BACKDROPS:
+            raise ValueError(f"backdrop must be one of {BACKDROPS}")
+        if self.motion != "model" and not self.motion.startswith("measured:"):
+            raise ValueError('motion must be "model" or "measured:SOURCE"')
         if self.n_frames < 1 or self.width < 16 or self.height < 16:
             raise ValueError("need n_frames >= 1 and a frame of at least 16x16")
         if not 0 <= self.phase < 1:
@@ -236,6 +264,78 @@ STANDARD_WALKER_SCENES: dict[str, WalkerSceneSpec] = {
 }
 
 
+#: Scenes of other looks than the standard ones (issue 17): static cameras in a room with a
+#: plain or textured wall, walkers of other sizes and speeds, either direction, driven
+#: by measured gait cycles (``motion="measured:SRC"``). These seeds and sources
+#: (``ktk_walk``, ``cmu_02_01``) were used while developing; :func:`held_out_scenes`
+#: gives the same families with other seeds and other measured walks.
+GENERALITY_SCENES: dict[str, WalkerSceneSpec] = {
+    s.name: s
+    for s in (
+        WalkerSceneSpec(
+            "room_static",
+            n_frames=150,
+            seed=31,
+            direction=-1,
+            model="schwartz2008_Free",
+            body_height=110.0,
+            period_frames=34.0,
+            phase=0.3,
+            start_x_frac=0.08,
+            ground_y_frac=0.92,
+            noise_sigma=3.0,
+            backdrop="plain",
+            motion="measured:ktk_walk",
+        ),
+        WalkerSceneSpec(
+            "room_static_far",
+            n_frames=180,
+            seed=32,
+            direction=1,
+            model="schwartz2008_Slow",
+            body_height=60.0,
+            period_frames=40.0,
+            phase=0.7,
+            start_x_frac=0.1,
+            ground_y_frac=0.8,
+            noise_sigma=2.0,
+            backdrop="plain",
+            motion="measured:cmu_02_01",
+        ),
+        WalkerSceneSpec(
+            "room_textured",
+            n_frames=150,
+            seed=33,
+            direction=1,
+            model="schwartz2008_Fast",
+            body_height=90.0,
+            period_frames=28.0,
+            phase=0.0,
+            start_x_frac=0.05,
+            noise_sigma=4.0,
+            backdrop="textured",
+            motion="measured:ktk_walk",
+        ),
+    )
+}
+
+#: Measured walks kept out of development; :func:`held_out_scenes` drives its walkers with them.
+HELD_OUT_SOURCES: tuple[str, ...] = ("qualisys", "rajagopal_walk", "opensim_subject01_markers")
+
+
+def held_out_scenes(seed: int = 100) -> dict[str, WalkerSceneSpec]:
+    """The :data:`GENERALITY_SCENES` families with seeds and measured walks not tuned on.
+
+    Scene ``k`` gets seed ``seed + k`` and source ``HELD_OUT_SOURCES[k % 3]``.
+    """
+    out = {}
+    for k, spec in enumerate(GENERALITY_SCENES.values()):
+        name = f"{spec.name}_h{seed + k}"
+        src = HELD_OUT_SOURCES[k % len(HELD_OUT_SOURCES)]
+        out[name] = replace(spec, name=name, seed=seed + k, motion=f"measured:{src}")
+    return out
+
+
 @dataclass
 class SceneTruth:
     """Ground truth of a scene.
@@ -312,6 +412,9 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
         posture_sigma_deg=spec.posture_sigma_deg,
         posture_rho=spec.posture_rho,
     )
+    if spec.motion.startswith("measured:"):
+        table = measured_cycle(spec.motion.split(":", 1)[1], model)
+        sim.angles[:] = measured_angles(table, sim.track.pose) + sim.departures
     shape = BodyShape(spec.body_height)
     world = planted_trajectory(shape, sim.angles, s)  # (N, 2), starts at u = 0
     speed = (world[-1, 0] - world[0, 0]) / max(n - 1, 1)  # signed px / frame
@@ -376,6 +479,7 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
             "ar1": {"mean": spec.period_frames, "a": spec.ar_a, "sigma": spec.ar_sigma_frames},
             "posture_departures": {"sigma_deg": spec.posture_sigma_deg, "rho": spec.posture_rho},
             "mean_speed_px_per_frame": float(abs(speed)),
+            "motion": spec.motion,
             "clothing": "shirt (torso, upper arms), skin (forearms+hands, head), trousers "
             f"(thighs, shanks), shoes (feet); far limbs shaded x{FAR_SHADE:.2f}",
         },
@@ -393,6 +497,7 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
             "roll_deg_amplitude": spec.roll_deg,
         },
         "noise_sigma": spec.noise_sigma,
+        "backdrop": spec.backdrop,
         "spec": asdict(spec),
         "conventions": "pose in [0,1), 0 = near heel strike; angles in degrees in the image "
         "plane (walker.body); torso = torso centre [u, v] in frame pixels; see walker.synth",
@@ -425,6 +530,136 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
         "roll_deg": roll,
     }
     return SceneTruth(scene=scene, frames=frames, arrays=arrays)
+
+
+# --------------------------------------------------------------------------- measured motion
+
+
+def measured_cycle(
+    source: str, model: WalkingModel, derived: str | Path | None = None
+) -> NDArray[np.float64]:
+    """One measured gait cycle as walker angles: ``(101, 12)``, 0..100 % of the cycle.
+
+    Read from ``SRC_cycle_rightHS.csv`` (:data:`GAIT_DERIVED` unless
+    ``derived`` is given): near = right leg, far = left leg, both on the
+    right heel strike's time base. Walker conventions as in
+    :mod:`walker.gait_bench`: ``hip`` = thigh angle from the vertical
+    (``thigh_abs``, else hip flexion - pelvic tilt) + trunk lean; knee,
+    ankle, shoulder, elbow as measured. Angles the source lacks (the head,
+    the trunk or the arms of a lower-body trial) are ``model``'s at the same
+    pose.
+    """
+    path = Path(derived or GAIT_DERIVED) / f"{source}_cycle_rightHS.csv"
+    if not path.exists():
+        raise FileNotFoundError(f"measured walk {source!r}: {path} not found")
+    lines = path.read_text(encoding="utf-8").splitlines()
+    skip = sum(line.startswith("#") for line in lines)
+    ts = np.genfromtxt(path, delimiter=",", names=True, skip_header=skip, encoding="utf-8")
+    names = ts.dtype.names or ()
+    pct = np.asarray(ts["gait_cycle_percent"], float)
+    grid = np.linspace(0.0, 100.0, 101)
+
+    def col(name: str) -> NDArray[np.float64]:
+        return np.interp(grid, pct, np.asarray(ts[name], float))
+
+    out = model.angles(grid / 100.0)
+    trunk = col("trunk_tilt") if "trunk_tilt" in names else out[:, ANGLE_NAMES.index("torso")]
+    out[:, ANGLE_NAMES.index("torso")] = trunk
+    for side, s in (("near", "r"), ("far", "l")):
+        if f"thigh_abs_{s}" in names:
+            thigh = col(f"thigh_abs_{s}")
+        else:
+            thigh = col(f"hip_{s}") - col("pelvis_tilt")
+        out[:, ANGLE_NAMES.index(f"hip_{side}")] = thigh + trunk
+        for j in ("knee", "ankle", "shoulder", "elbow"):
+            if f"{j}_{s}" in names:
+                out[:, ANGLE_NAMES.index(f"{j}_{side}")] = col(f"{j}_{s}")
+    return out
+
+
+def measured_angles(table: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A :func:`measured_cycle` table at poses (periodic linear interpolation), ``(N, 12)``."""
+    grid = np.linspace(0.0, 1.0, table.shape[0])
+    p = np.mod(np.asarray(pose, float), 1.0)
+    return np.stack([np.interp(p, grid, table[:, j]) for j in range(table.shape[1])], axis=1)
+
+
+# --------------------------------------------------------------------------- room backdrop
+
+
+def make_room(
+    size: tuple[int, int],
+    origin: tuple[float, float],
+    body_height: float,
+    rng: np.random.Generator,
+    textured: bool = False,
+) -> NDArray[np.uint8]:
+    """A room: a painted wall over a floor, lit from one side (another look than
+    :func:`make_panorama`).
+
+    Plain (``textured=False``): one wall colour with a soft light gradient and
+    faint sensor-like grain, a skirting board, a plain floor a little darker;
+    there is little for a stabiliser to lock on to. ``textured=True`` adds
+    wallpaper stripes, framed posters, a radiator and chairs standing in front
+    of the wall, and floor boards.
+    """
+    pw, ph = int(size[0]), int(size[1])
+    ox, oy = float(origin[0]), float(origin[1])
+    bh = float(body_height)
+    img = np.zeros((ph, pw, 3), dtype=np.float32)
+    wall = rng.uniform(150, 225, 3).astype(np.float32)
+    floor = (rng.uniform(70, 140, 3)).astype(np.float32)
+    base_row = int(round(-0.25 * bh - oy))
+    img[:] = wall
+    cols = np.arange(pw, dtype=np.float32)[None, :, None]
+    light = 1.0 + 0.12 * np.cos(2 * np.pi * (cols + ox) / (6.0 * bh) + rng.uniform(0, 6.3))
+    img *= light
+    if textured:
+        period = max(4, int(rng.uniform(0.08, 0.14) * bh))
+        stripes = ((np.arange(pw) + int(ox)) // period) % 2 == 0
+        img[:, stripes] *= 0.9
+        x = ox + rng.uniform(0, bh)
+        while x < ox + pw:
+            x0 = int(round(x - ox))
+            kind = rng.uniform()
+            if kind < 0.4:  # poster
+                w_, h_ = rng.uniform(0.3, 0.6) * bh, rng.uniform(0.3, 0.6) * bh
+                y0 = int(round(-rng.uniform(0.9, 1.5) * bh - oy))
+                col = rng.uniform(30, 230, 3).tolist()
+                cv2.rectangle(img, (x0, y0), (int(x0 + w_), int(y0 + h_)), col, -1)
+                cv2.rectangle(img, (x0, y0), (int(x0 + w_), int(y0 + h_)), (40, 40, 40), 2)
+                for _ in range(3):
+                    c = (int(x0 + rng.uniform(0, w_)), int(y0 + rng.uniform(0, h_)))
+                    cv2.circle(
+                        img,
+                        c,
+                        int(rng.uniform(0.03, 0.1) * bh),
+                        rng.uniform(0, 255, 3).tolist(),
+                        -1,
+                    )
+            elif kind < 0.6:  # radiator
+                w_ = rng.uniform(0.4, 0.8) * bh
+                y0 = int(round(-0.6 * bh - oy))
+                cv2.rectangle(img, (x0, y0), (int(x0 + w_), base_row - 4), (235, 235, 235), -1)
+                for xx in range(x0, int(x0 + w_), max(3, int(0.04 * bh))):
+                    cv2.line(img, (xx, y0), (xx, base_row - 4), (180, 180, 180), 1)
+            else:  # a chair in front of the wall
+                w_ = 0.3 * bh
+                seat = int(round(-0.3 * bh - oy))
+                col = rng.uniform(20, 120, 3).tolist()
+                cv2.rectangle(img, (x0, seat - int(0.35 * bh)), (x0 + 4, base_row + 6), col, -1)
+                cv2.rectangle(img, (x0, seat), (int(x0 + w_), seat + 4), col, -1)
+                cv2.rectangle(img, (int(x0 + w_) - 4, seat), (int(x0 + w_), base_row + 6), col, -1)
+            x += rng.uniform(0.7, 1.8) * bh
+    img[max(base_row, 0) :] = floor
+    if textured:
+        for r in range(max(base_row, 0), ph, max(3, int(0.05 * bh))):
+            img[r] *= 0.85
+    skirting = (wall * 0.8).tolist()
+    cv2.rectangle(img, (0, base_row - max(2, int(0.04 * bh))), (pw, base_row), skirting, -1)
+    grain = cv2.GaussianBlur(rng.normal(0.0, 3.0, (ph, pw, 3)).astype(np.float32), (0, 0), 1.0)
+    img += grain
+    return np.clip(img, 0, 255).astype(np.uint8)
 
 
 # --------------------------------------------------------------------------- panorama
@@ -591,7 +826,11 @@ def render_panorama(spec: WalkerSceneSpec, truth: SceneTruth) -> NDArray[np.uint
     cam = truth.scene["camera"]
     w, h = (int(x) for x in cam["panorama_size"])
     ox, oy = (float(x) for x in cam["panorama_origin"])
-    return make_panorama((w, h), (ox, oy), spec.body_height, _rngs(spec.seed)["panorama"])
+    rng = _rngs(spec.seed)["panorama"]
+    if spec.backdrop != "street":
+        textured = spec.backdrop == "textured"
+        return make_room((w, h), (ox, oy), spec.body_height, rng, textured=textured)
+    return make_panorama((w, h), (ox, oy), spec.body_height, rng)
 
 
 def render_frames(spec: WalkerSceneSpec, truth: SceneTruth | None = None) -> Iterator[NDArray]:

@@ -41,7 +41,12 @@ from walker.gait import WalkingModel
 from walker.hwta import TrackingResult, placement_correction, pose_from_events, track_walk
 from walker.pursuit import Pursuit, track_head_torso
 from walker.recognize import WalkRecognition, recognize_walk
-from walker.stabilize import Stabilization, stabilize_sequence
+from walker.stabilize import (
+    Stabilization,
+    identity_stabilization,
+    stabilize_sequence,
+    static_camera_test,
+)
 from walker.texture import PartTextures, recover_textures
 
 __all__ = ["WalkCapture", "analyze_walk"]
@@ -161,10 +166,17 @@ def _preprocess(frames: list[NDArray[np.uint8]], stages: _Stages) -> _Preprocess
     """Stabilisation and detection on a lightly smoothed copy (sensor noise, compression)."""
     stages.begin("stabilisation")
     prep = [cv2.GaussianBlur(f, (0, 0), PREPROCESS_BLUR) for f in frames]
-    stab = stabilize_sequence(prep, progress=stages.within)
+    still = static_camera_test(prep)
+    if still.static:
+        # a still camera: no registration (on a plain wall the features would sit
+        # on the walker and the homographies follow her)
+        stab = identity_stabilization(len(prep), prep[0].shape[:2])
+    else:
+        stab = stabilize_sequence(prep, progress=stages.within)
     hs = stab.homographies
     stages.begin("detection")
     dets, background, det_info = _detect(frames, prep, stab, stages.within)
+    det_info["static_test"] = {"static": still.static, "changed": round(still.changed, 4)}
     detected = np.array([d is not None for d in dets])
     if not detected.any():
         raise CaptureError("no walker detected in the video")

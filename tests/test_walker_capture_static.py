@@ -1,0 +1,70 @@
+"""Static cameras (issue 17): the still-camera test and the capture on a plain room."""
+
+from dataclasses import replace
+
+import helpers
+import numpy as np
+import pytest
+
+from walker.body import ANGLE_NAMES
+from walker.capture import analyze_walk
+from walker.gait import WalkingModel
+from walker.stabilize import identity_stabilization, static_camera_test
+from walker.synth import GENERALITY_SCENES, generate_truth, measured_cycle, render_frames
+
+GAIT = helpers.SHARED_DATA / "gait" / "derived"
+
+
+def _texture(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
+    import cv2
+
+    noise = rng.normal(128, 80, (shape[0], shape[1] + 120)).astype(np.float32)
+    return np.clip(cv2.GaussianBlur(noise, (0, 0), 1.5), 0, 255).astype(np.uint8)
+
+
+def test_static_camera_test_still_and_panning():
+    rng = np.random.default_rng(0)
+    tex = _texture(rng, (120, 160))
+    still, pan = [], []
+    for k in range(30):
+        f = tex[:, 40:200].copy()
+        f[40:100, 10 + 4 * k : 25 + 4 * k] = 20  # a mover, ~5 % of the pixels
+        still.append(f)
+        pan.append(tex[:, 40 + 2 * k : 200 + 2 * k].copy())
+    assert static_camera_test(still).static
+    assert static_camera_test(still).changed < 0.1
+    res = static_camera_test(pan)
+    assert not res.static and res.changed > 0.3
+
+
+def test_identity_stabilization():
+    st = identity_stabilization(5, (40, 60))
+    assert st.homographies.shape == (5, 3, 3)
+    assert np.allclose(st.homographies, np.eye(3))
+    assert st.canvas.shape == (40, 60) and all(i.ok for i in st.infos)
+
+
+def test_capture_plain_room_static_camera():
+    """A plain wall: the stabiliser used to follow the walker (period -7 %, RMSE 11.7 deg
+    on room_static); with the still-camera test the capture works."""
+    spec = replace(GENERALITY_SCENES["room_static"], motion="model", n_frames=120)
+    truth = generate_truth(spec)
+    frames = list(render_frames(spec, truth))
+    cap = analyze_walk(frames, fps=spec.fps)
+    assert cap.detection_info["static_test"]["static"]
+    assert not cap.detection_info["camera_moves"]
+    assert cap.detected.mean() > 0.9
+    period = truth.scene["period_frames"]
+    assert abs(cap.period_frames / period - 1) < 0.02
+    want = truth.arrays["angles"]
+    rmse = float(np.sqrt(np.mean((cap.angles - want) ** 2)))
+    assert rmse < 4.0
+
+
+@pytest.mark.skipif(not GAIT.exists(), reason="needs ../shared/data/gait (development data)")
+def test_measured_cycle_shapes():
+    wm = WalkingModel.load("cgm23")
+    table = measured_cycle("ktk_walk", wm, GAIT)
+    assert table.shape == (101, len(ANGLE_NAMES))
+    knee = table[:, ANGLE_NAMES.index("knee_near")]
+    assert 50 < knee.max() < 80 and knee.min() < 15
