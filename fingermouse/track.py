@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -124,22 +125,48 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
 
 
+def _temp_for(path: str) -> Path:
+    """A temporary name beside ``path`` with its extension (the overlay's
+    container is chosen by it), renamed into place at the end."""
+    p = Path(path)
+    return p.with_name(f".{p.stem}.partial-{os.getpid()}{p.suffix}")
+
+
 def run_cli(args: argparse.Namespace) -> int:
     if args.samples < 2:
         print("fingermouse track: --samples must be at least 2", file=sys.stderr)
         return 2
     params = TrackerParams(method=args.method, n_samples=args.samples, seed=args.seed)
-    out: TextIO = open(args.out, "w") if args.out else sys.stdout  # noqa: SIM115
-    events: TextIO | None = open(args.events, "w") if args.events else None  # noqa: SIM115
-    mouse = make_finger_mouse() if events is not None else None
+    # the inputs first, and never an output onto an input: results go to
+    # temporary files renamed into place at the end (issue 15), so a failed run
+    # leaves the previous results as they were
+    named = {"--out": args.out, "--events": args.events, "--overlay": args.overlay}
+    for flag, path in named.items():
+        if path is not None and Path(path).resolve() == Path(args.video).resolve():
+            print(f"fingermouse track: {flag} {path} is the input video", file=sys.stderr)
+            return 2
     try:
         init = None if args.init == "auto" else load_init(args.init)
-        for state in track_video(args.video, init, params, args.overlay):
+        declared = video_info(args.video)[1]
+    except (VideoError, InitError) as exc:
+        print(f"fingermouse track: {exc}", file=sys.stderr)
+        return 1
+    temps = {flag: _temp_for(path) for flag, path in named.items() if path is not None}
+    out: TextIO = open(temps["--out"], "w") if args.out else sys.stdout  # noqa: SIM115
+    events: TextIO | None = open(temps["--events"], "w") if args.events else None  # noqa: SIM115
+    mouse = make_finger_mouse() if events is not None else None
+    done = False
+    n = 0
+    try:
+        overlay = str(temps["--overlay"]) if args.overlay else None
+        for state in track_video(args.video, init, params, overlay):
             out.write(json.dumps(state.to_json()) + "\n")
+            n += 1
             # no events before the finger has been found at all
             if mouse is not None and events is not None and np.isfinite(state.theta1_deg):
                 for event in mouse.update(state):
                     events.write(json.dumps(event.to_json()) + "\n")
+        done = True
     except (VideoError, InitError) as exc:
         print(f"fingermouse track: {exc}", file=sys.stderr)
         return 1
@@ -148,4 +175,16 @@ def run_cli(args: argparse.Namespace) -> int:
             out.close()
         if events is not None:
             events.close()
+        for flag, tmp in temps.items():
+            if done:
+                os.replace(tmp, named[flag])
+            else:
+                tmp.unlink(missing_ok=True)
+    if declared > 0 and n < declared - 1:
+        print(
+            f"fingermouse track: {args.video}: read {n} of the {declared} frames the file "
+            "declares; it is probably truncated (the results cover those frames)",
+            file=sys.stderr,
+        )
+        return 1
     return 0

@@ -74,12 +74,22 @@ from fingermouse.geometry import JOINT_NAMES
 #: events the demo subscribes to (all of them) and prints as they arrive
 SUBSCRIBED = ("finger", "cursor", "gesture", "tracking", "status", "error")
 PRINTED = ("gesture", "tracking", "error")
+# The demo's waits are handshakes, not guesses of how fast the machine is: the
+# worker takes frame 0 once the subscriber's subscription has arrived, and the
+# demo watches every child process (one that dies ends the run at once), so the
+# limits below only bound a hang; a slow or busy machine (a fresh venv compiling
+# everything, another job on the cores) just takes longer (issue 15).
 #: how long the worker waits for the subscriber before tracking anyway, s
-WAIT_SUBSCRIBER_S = 30.0
+WAIT_SUBSCRIBER_S = 600.0
 #: the subscriber gives up after this long without any event (heartbeats are 1 s), s
-SUBSCRIBER_TIMEOUT_S = 30.0
+SUBSCRIBER_TIMEOUT_S = 600.0
+#: the subscriber re-opens its connection after this long without a message, s
+#: (a re-opened connection loses what is published meanwhile: not for a busy machine)
+SUBSCRIBER_HEARTBEAT_TIMEOUT_S = 120.0
 #: how long the lossless source waits for the worker to take a frame, s
-SOURCE_SEND_TIMEOUT_S = 60.0
+SOURCE_SEND_TIMEOUT_S = 600.0
+#: how long the processes may take to exit after the end of the stream, s
+END_TIMEOUT_S = 60.0
 #: click / double-click times match the truth within this, s (as ``fingermouse eval``)
 CLICK_TOLERANCE_S = 0.1
 
@@ -171,6 +181,7 @@ def _subscriber_command(events: str) -> list[str]:
     return [
         sys.executable, "-m", "fingermouse.cli", "subscribe", events, *topics,
         "--until-end", "--timeout", str(SUBSCRIBER_TIMEOUT_S),
+        "--heartbeat-timeout", str(SUBSCRIBER_HEARTBEAT_TIMEOUT_S),
     ]  # fmt: skip
 
 
@@ -338,12 +349,12 @@ def _run_service(video: Path, init: str, realtime: bool, n_frames: int, events_p
                     break
                 if worker.poll() == 0 and worker_done is None:
                     worker_done = time.monotonic()
-                if worker_done is not None and time.monotonic() - worker_done > 5.0:
+                if worker_done is not None and time.monotonic() - worker_done > END_TIMEOUT_S:
                     raise DemoError("the subscriber did not see the end of the stream")
             # the subscriber saw the worker's last status: the others are ending too
             for p in (worker, source):
                 try:
-                    rc = p.wait(cfg.shutdown_timeout)
+                    rc = p.wait(END_TIMEOUT_S)
                 except subprocess.TimeoutExpired:
                     raise DemoError(f"the {names[p.pid]} did not stop at the end") from None
                 if rc:

@@ -327,7 +327,12 @@ class FrameSource:
             message=message,
             capture_time=time.time(),
         )
-        timeout_ms = int(self.config.eos_timeout_s * 1000)
+        timeout_s = self.config.eos_timeout_s
+        if self.config.mode == "lossless" and reason == "end":
+            # the worker takes the marker after the last frames, as it took
+            # every frame: give it as long as a frame (a slow machine)
+            timeout_s = max(timeout_s, self.config.send_timeout_s)
+        timeout_ms = int(timeout_s * 1000)
         try:
             if self.config.mode == "newest":
                 # A PUB may drop the marker while the worker's pipe is full

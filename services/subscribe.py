@@ -32,6 +32,13 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         "--timeout", type=float, default=None, metavar="S", help="stop after S s without an event"
     )
     parser.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="re-open the connection after S s without any message (default %(default)s)",
+    )
+    parser.add_argument(
         "--server-key", metavar="CERT", help="the server's CURVE public certificate (zmq.auth)"
     )
     parser.add_argument(
@@ -55,6 +62,7 @@ def run_cli(args: argparse.Namespace) -> int:
             topics=topics,
             idle_timeout=args.timeout,
             until_end=args.until_end,
+            heartbeat_timeout=getattr(args, "heartbeat_timeout", 3.0),
             server_key=args.server_key,
             client_secret=args.client_secret,
         ) as sub:
