@@ -158,7 +158,9 @@ class Subscriber:
             if self.strict:
                 raise
             self.invalid += 1
-            log.warning("skipping a malformed event: %s", exc)
+            # a flood of bad messages must not become a flood of log lines
+            if self.invalid <= 10 or self.invalid % 1000 == 0:
+                log.warning("skipping a malformed event (%d so far): %s", self.invalid, exc)
             return None
         if event.type == "status" and event.state == "ended":
             self.ended = True
@@ -236,6 +238,7 @@ class Subscriber:
             sock = self._actx.socket(zmq.SUB)
             sock.linger = 0
             sock.rcvhwm = self.rcvhwm
+            bus.limit_inbound(sock, bus.MAX_EVENT_BYTES)  # as bus.make_event_subscriber
             sock.reconnect_ivl = bus.RECONNECT_IVL_MS
             sock.reconnect_ivl_max = bus.RECONNECT_IVL_MAX_MS
             if self.server_key is not None:

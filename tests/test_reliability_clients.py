@@ -193,3 +193,11 @@ def test_bounded_history_gives_the_same_events():
     fm._remember = lambda t, c, pos: fm._history.append((t, c, pos, fm.cursor.snapshot()))
     reference = [e.to_json() for r in rows for e in fm.update(r)]
     assert events == reference
+
+
+def test_async_subscriber_socket_has_the_size_limit(events_pub):
+    endpoint, _ = events_pub
+    Subscriber = _subscriber_cls()
+    with Subscriber(endpoint, topics=["status"]) as sub:
+        sock = sub._async_socket()
+        assert sock.getsockopt(zmq.MAXMSGSIZE) == bus.MAX_EVENT_BYTES
