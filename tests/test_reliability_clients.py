@@ -103,7 +103,9 @@ def test_async_subscriber_skips_poison_too(events_pub):
     endpoint, pub = events_pub
     Subscriber = _subscriber_cls()
     stop = threading.Event()
-    thread = _publish_until(pub, stop, POISON_EVENTS[:5])
+    small = [p for p in POISON_EVENTS if max(map(len, p)) <= bus.MAX_EVENT_BYTES]
+    large = [p for p in POISON_EVENTS if max(map(len, p)) > bus.MAX_EVENT_BYTES]
+    thread = _publish_until(pub, stop, small, large)
 
     async def collect():
         out = []
