@@ -5,7 +5,8 @@ A frame is *tracked* when every visible part's two joint points lie within
 least half of its area shows in the label image. The joint-angle error is the
 mean absolute difference over the angles whose parts are all visible. Prints
 one row per scene, seed and method: frames held, first failure, mean angle
-error, frames per second (tracking only, rendering excluded).
+error, frames per second (CPU time of the tracking only, rendering excluded:
+the machine may be shared).
 """
 
 from __future__ import annotations
@@ -135,9 +136,9 @@ def track_clip(
     tracked[0], ang[0], perr[0] = score_frame(tracker, state, truth, 0)
     elapsed = 0.0
     for i in range(1, n):
-        t1 = time.perf_counter()
+        t1 = time.process_time()
         state = tracker.update(frames[i])
-        elapsed += time.perf_counter() - t1
+        elapsed += time.process_time() - t1
         tracked[i], ang[i], perr[i] = score_frame(tracker, state, truth, i)
     return ClipScore(spec.name, params.method, spec.seed, tracked, ang, perr, elapsed, t_init)
 

@@ -3,7 +3,8 @@
 * :func:`auto_init` runs the walker capture's analysis
   (:func:`walker.capture.analyze_walk`: stabilisation, detection, pursuit,
   posture recognition) on the first frames and takes, at the first frame
-  where the walker is detected, the recognition stage's best-matching pose
+  where the walker is detected with its whole body inside the frame (by
+  ``margin`` body heights), the recognition stage's best-matching pose
   (the walking prior at the recognised pose), its torso centre, standing
   height and walking direction; the joint points are the walker model's
   forward kinematics there. No pose is written by hand.
@@ -56,7 +57,7 @@ def joints_from_pose(
 
 
 def auto_init(
-    frames: list[NDArray[np.uint8]], fps: float = 30.0, max_frames: int = 150
+    frames: list[NDArray[np.uint8]], fps: float = 30.0, max_frames: int = 150, margin: float = 0.15
 ) -> BodyInit:
     """Start from the walker pipeline's detection and posture recognition.
 
@@ -66,6 +67,9 @@ def auto_init(
         The clip (only the first ``max_frames`` are analysed).
     fps : float
     max_frames : int
+    margin : float
+        Start at the first detected frame whose model body is inside the
+        frame by this many body heights left and right.
 
     Raises
     ------
@@ -76,10 +80,22 @@ def auto_init(
 
     head = frames[: max(int(max_frames), 2)]
     cap = analyze_walk(head, fps)
+    h, w = frames[0].shape[:2]
     k = int(cap.span[0])
-    joints = joints_from_pose(
-        cap.torso[k], cap.recognition_angles[k], float(cap.body_height[k]), int(cap.direction)
-    )
+    joints = {}
+    # the first detected frame where the whole model body lies inside the
+    # frame by a margin (a walker entering at the border is half outside)
+    for k in range(int(cap.span[0]), int(cap.span[1]) + 1):
+        if not cap.detected[k]:
+            continue
+        joints = joints_from_pose(
+            cap.torso[k], cap.recognition_angles[k], float(cap.body_height[k]), int(cap.direction)
+        )
+        pts = np.array(list(joints.values()))
+        m = margin * float(cap.body_height[k])
+        if pts[:, 0].min() >= m and pts[:, 0].max() <= w - 1 - m and pts[:, 1].min() >= 0:
+            break
+
     return BodyInit(
         k,
         joints,

@@ -26,6 +26,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -40,22 +41,33 @@ from walker.body_tracking.tracker import METHODS, BodyState, BodyTracker, Tracke
 __all__ = ["read_video", "track_frames", "add_cli_arguments", "run_cli"]
 
 
-def read_video(path: str | Path) -> tuple[list[NDArray[np.uint8]], float]:
-    """All frames (BGR uint8) and the frame rate of a video file."""
+def read_video(
+    path: str | Path, max_height: int | None = None
+) -> tuple[list[NDArray[np.uint8]], float, float]:
+    """All frames (BGR uint8), the frame rate and the scale from the returned
+    frames to the original (frames taller than ``max_height`` rows are
+    downscaled to it)."""
     cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
         raise OSError(f"{path}: cannot open the video")
     fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
+    h0 = float(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     frames = []
     while True:
         ok, f = cap.read()
         if not ok:
             break
-        frames.append(f if f.ndim == 3 else cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+        f = f if f.ndim == 3 else cv2.cvtColor(f, cv2.COLOR_GRAY2BGR)
+        if max_height and f.shape[0] > max_height:
+            s = max_height / f.shape[0]
+            f = cv2.resize(f, (round(f.shape[1] * s), max_height), interpolation=cv2.INTER_AREA)
+        frames.append(f)
     cap.release()
     if not frames:
         raise OSError(f"{path}: no frames")
-    return frames, fps
+    if not h0 > 0:
+        h0 = float(frames[0].shape[0])
+    return frames, fps, h0 / frames[0].shape[0]
 
 
 def _null_record(i: int, t: float) -> dict[str, Any]:
@@ -76,8 +88,10 @@ def track_frames(
     params: TrackerParams,
     rng: np.random.Generator,
     fps: float = 30.0,
+    scale: float = 1.0,
 ) -> tuple[list[dict[str, Any]], list[BodyState | None], BodyTracker]:
-    """Track from ``init.frame`` to the end; one record per frame (null before)."""
+    """Track from ``init.frame`` to the end; one record per frame (null before),
+    points times ``scale``."""
     tracker = BodyTracker(params, rng)
     records: list[dict[str, Any]] = []
     states: list[BodyState | None] = []
@@ -90,7 +104,7 @@ def track_frames(
         else:
             st = tracker.update(frames[i])
         st.frame = i
-        records.append(st.to_json(tracker.names, i / fps))
+        records.append(st.to_json(tracker.names, i / fps, scale))
         states.append(st)
     return records, states, tracker
 
@@ -108,16 +122,28 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, help="TRACK.jsonl (default: standard output)")
     parser.add_argument("--overlay", default=None, help="write the quadrangles over the video")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the inference")
+    parser.add_argument(
+        "--max-height",
+        type=int,
+        default=540,
+        help="track on frames downscaled to this height (output in original pixels; default 540)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
     try:
-        frames, fps = read_video(args.video)
+        frames, fps, scale = read_video(args.video, args.max_height)
     except OSError as exc:
         print(f"walker track-body: {exc}", file=sys.stderr)
         return 2
     try:
         init = auto_init(frames, fps) if args.init == "auto" else load_init(args.init)
+        if args.init != "auto" and scale != 1.0:  # INIT.json is in original pixels
+            init = replace(
+                init,
+                joints={k: v / scale for k, v in init.joints.items()},
+                body_height=None if init.body_height is None else init.body_height / scale,
+            )
     except (OSError, ValueError, RuntimeError) as exc:
         print(f"walker track-body: no start pose: {exc}", file=sys.stderr)
         return 2
@@ -125,7 +151,7 @@ def run_cli(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         records, states, tracker = track_frames(
-            frames, init, params, np.random.default_rng(args.seed), fps
+            frames, init, params, np.random.default_rng(args.seed), fps, scale
         )
     except ValueError as exc:
         print(f"walker track-body: {exc}", file=sys.stderr)

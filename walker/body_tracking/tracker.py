@@ -87,6 +87,7 @@ class TrackerParams:
     width_scale: float = 1.0
     likelihood: LikelihoodParams = field(default_factory=LikelihoodParams)
     occlusion: bool = True
+    occlusion_border: float = 0.0  # px (at 200 px) around a part also hides what is behind
     roi_margin: float | None = 0.3  # feature maps only around the body (None: whole frame)
     hidden_boost: float = 0.0  # rotation noise x (1 + this x hidden fraction)
     direction_smoothing: float = 0.15  # EMA weight of the mean knee/elbow flexion
@@ -129,11 +130,12 @@ class BodyState:
     part_confidence: NDArray[np.float64]
     seconds: float = 0.0
 
-    def to_json(self, names: tuple[str, ...], t: float) -> dict[str, Any]:
-        """The ``TRACK.jsonl`` record of this frame (see docs/body_tracking.md)."""
+    def to_json(self, names: tuple[str, ...], t: float, scale: float = 1.0) -> dict[str, Any]:
+        """The ``TRACK.jsonl`` record of this frame (see docs/body_tracking.md);
+        points multiplied by ``scale`` (tracking on downscaled frames)."""
 
         def pt(p: ArrayLike2) -> list[float]:
-            return [round(float(p[0]), 2), round(float(p[1]), 2)]
+            return [round(float(p[0]) * scale, 2), round(float(p[1]) * scale, 2)]
 
         return {
             "frame": self.frame,
@@ -203,6 +205,7 @@ class BodyTracker:
         self.model = model
         self.ranks = depth_ranks(model.names)
         scale = model.body_height / prm.reference_height
+        self._scale = scale
         feats = compute_features(frame, prm.likelihood)
         self.cues = [
             PartCue.from_template(t, prm.likelihood, int(r), dict(prm.cue_weights).get(t.name, 1.0))
@@ -356,14 +359,16 @@ class BodyTracker:
         to front, into ``feats.depth``."""
         assert self.model is not None
         depth = np.zeros(feats.shape, np.uint8)
+        border = 2 * int(round(self.params.occlusion_border * self._scale)) + 1
         if self.params.occlusion:
             quads = self.model.quads(states) - np.asarray(feats.origin, float)
             for i in np.argsort(self.ranks, kind="stable"):
                 q = quads[i]
                 if np.all(np.isfinite(q)):
-                    cv2.fillConvexPoly(
-                        depth, np.round(q * 16).astype(np.int32), int(self.ranks[i]), cv2.LINE_8, 4
-                    )
+                    pts = np.round(q * 16).astype(np.int32)
+                    cv2.fillConvexPoly(depth, pts, int(self.ranks[i]), cv2.LINE_8, 4)
+                    if border > 0:  # the part's outline (its edges) is its own too
+                        cv2.polylines(depth, [pts], True, int(self.ranks[i]), border, cv2.LINE_8, 4)
         feats.depth = depth
 
     def _visible(
