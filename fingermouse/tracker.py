@@ -29,7 +29,7 @@ from fingermouse.model import (
     part_ends,
     points_array,
 )
-from fingermouse.params import TrackerParams
+from fingermouse.params import TrackerParams as TrackerParams  # (re-exported)
 from svmap.inference import MFMC, SVMAP, MiCT
 from svmap.model import (
     ConstantVelocity,
