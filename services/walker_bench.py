@@ -9,6 +9,14 @@ state directory, so nothing is a stored result), waits until its workers are
 up, submits every clip at once through the jobs socket and times from the
 submission to the last ``walker.result`` on the events socket. Prints one
 line per worker count and the speed-up of the last over the first.
+
+``--cluster sessions`` runs the same service with ``--scheduler`` on a
+``dask scheduler`` and one ``dask worker`` process per worker, each started
+in its own session. On a Linux machine with ``sched_autogroup`` (this one)
+the kernel shares the CPU between sessions, not processes: while other
+sessions keep the cores busy, a LocalCluster's workers, all in the
+service's session, share one session's slice however many they are, as
+they would not across machines.
 """
 
 from __future__ import annotations
@@ -55,19 +63,65 @@ def make_clips(outdir: Path, n: int, frames: int, size: str) -> list[Path]:
     return clips
 
 
+def _start_cluster(run: Path, workers: int) -> tuple[str, list[subprocess.Popen[bytes]]]:
+    """A ``dask scheduler`` and ``workers`` ``dask worker`` processes, each in
+    its own session; returns the scheduler's address and the processes."""
+    sched_file = run / "scheduler.json"
+    dask = [sys.executable, "-m"]
+    quiet: dict[str, Any] = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    procs = [
+        subprocess.Popen(
+            [*dask, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0"]
+            + ["--no-dashboard", "--scheduler-file", str(sched_file)],
+            start_new_session=True,
+            **quiet,
+        )
+    ]
+    deadline = time.monotonic() + 60
+    while not sched_file.exists():
+        if time.monotonic() > deadline:
+            raise RuntimeError("the dask scheduler did not start")
+        time.sleep(0.1)
+    time.sleep(0.2)
+    address = str(json.loads(sched_file.read_text())["address"])
+    for _ in range(workers):
+        procs.append(
+            subprocess.Popen(
+                [*dask, "distributed.cli.dask_worker", address, "--nthreads", "1"]
+                + ["--nworkers", "1", "--no-dashboard"],
+                start_new_session=True,
+                **quiet,
+            )
+        )
+    return address, procs
+
+
 def run_once(
-    clips: list[Path], workers: int, tmp: Path, timeout_s: float, name: str = ""
+    clips: list[Path],
+    workers: int,
+    tmp: Path,
+    timeout_s: float,
+    name: str = "",
+    sessions: bool = False,
 ) -> dict[str, Any]:
-    """Start a service with ``workers`` workers and time all ``clips`` through it."""
+    """Start a service with ``workers`` workers and time all ``clips`` through
+    it. ``sessions``: the workers are ``dask worker`` processes, each in its
+    own session, and the service is given their scheduler (``--scheduler``)."""
     run = tmp / (name or f"w{workers}")
     runtime = run / "rt"
     runtime.mkdir(parents=True, mode=0o700)
     jobs_ep, events_ep = f"ipc://{runtime}/jobs", f"ipc://{runtime}/events"
+    cluster: list[subprocess.Popen[bytes]] = []
     cmd = [sys.executable, "-m", "services.walker_service", "--workers", str(workers)]
+    if sessions:
+        address, cluster = _start_cluster(run, workers)
+        cmd += ["--scheduler", address]
     cmd += ["--state-dir", str(run / "state"), "--jobs", jobs_ep, "--events", events_ep]
     cmd += ["--heartbeat", "0.25"]
     with open(run / "service.log", "w") as log:
-        service = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        service = subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=sessions
+        )
     ctx: zmq.Context[Any] = zmq.Context()
     sub = bus.make_event_subscriber(ctx, events_ep, ["walker."], rcvhwm=100_000)
     try:
@@ -102,6 +156,8 @@ def run_once(
         seconds = time.monotonic() - t0
         rss_end = _rss(service.pid)
         workers_rss = _children_rss(service.pid)
+        for proc in cluster[1:]:
+            workers_rss += [_rss(proc.pid), *_children_rss(proc.pid)]
     finally:
         sub.close()
         ctx.destroy(linger=0)
@@ -111,6 +167,17 @@ def run_once(
         except subprocess.TimeoutExpired:
             service.kill()
             service.wait()
+        for proc in reversed(cluster):
+            try:
+                os.killpg(proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+
     failed = [e for e in ended.values() if isinstance(e, schemas.WalkerFailed)]
     cpu = 0.0
     busy = sum(float(getattr(e, "seconds", None) or 0.0) for e in ended.values())
@@ -120,6 +187,7 @@ def run_once(
             cpu += float(meta.get("timings_s", {}).get("cpu", 0.0))
     return {
         "workers": workers,
+        "cluster": "sessions" if sessions else "local",
         "jobs": len(ids),
         "failed": len(failed),
         "seconds": seconds,
@@ -164,6 +232,13 @@ def main(argv: list[str] | None = None) -> int:
         default=1,
         help="rounds, the worker counts alternating in each; the medians are compared",
     )
+    parser.add_argument(
+        "--cluster",
+        choices=("local", "sessions"),
+        default="local",
+        help="local: the service's own LocalCluster (default); sessions: a dask scheduler "
+        "and one dask worker process per worker, each in its own session (--scheduler)",
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="wkb-"))
@@ -171,13 +246,15 @@ def main(argv: list[str] | None = None) -> int:
         clips = make_clips(tmp / "clips", args.jobs, args.frames, args.size)
         print(
             f"walker service throughput: {args.jobs} jobs of {args.frames} frames "
-            f"{args.size}, {os.cpu_count()} cores, load average "
+            f"{args.size}, {args.cluster} cluster, {os.cpu_count()} cores, load average "
             f"{os.getloadavg()[0]:.1f} at the start"
         )
         results = []
         for round_ in range(max(1, args.repeat)):
             for w in args.workers:
-                r = run_once(clips, w, tmp, args.timeout, f"w{w}-r{round_}")
+                r = run_once(
+                    clips, w, tmp, args.timeout, f"w{w}-r{round_}", args.cluster == "sessions"
+                )
                 results.append(r)
                 _print_run(r)
         medians = {
