@@ -217,3 +217,22 @@ def test_track_body_command_writes_one_record_per_frame(short_clip, tmp_path):
     assert [r["frame"] for r in rows] == list(range(6))
     assert set(rows[0]["joints"]) >= {"hip", "neck", "knee_near", "elbow_far"}
     assert overlay.stat().st_size > 0
+
+
+def test_svmap_span_angles_for_the_capture(short_clip):
+    from walker.body_tracking.capture_hook import svmap_span_angles
+
+    truth, frames = short_clip
+    m = 6
+    out = svmap_span_angles(
+        frames[:m],
+        truth.torso[:m],
+        np.full(m, float(truth.shape(0).height)),
+        1,
+        truth.angles[0],
+        params=TrackerParams(n_parts=12, n_samples=20),
+    )
+    assert out.shape == (m, 12) and np.all(np.isfinite(out))
+    np.testing.assert_allclose(out[0], truth.angles[0], atol=1e-6)  # the start is the pose given
+    err = np.abs((out[1:] - truth.angles[1:m] + 180) % 360 - 180)
+    assert np.median(err) < 8.0

@@ -1,0 +1,74 @@
+"""SV-MAP as the capture's articulated tracking stage (``walker capture --tracker svmap``).
+
+The capture (:mod:`walker.capture`) recognises the walk (period, phase, the
+walking prior's pose per frame) and then tracks the limbs; with
+``--tracker svmap`` the limbs' angles over the walker span come from
+:class:`~walker.body_tracking.tracker.BodyTracker` (12 parts, so that the
+ankles are tracked too) started at the span's first frame from the
+recognition's pose, torso centre and height, instead of from the
+Cheng-Moura manipulator tracker (``hwta``). Anchors, period and phase stay
+the recognition's and hwta's; only ``angles`` over the span change.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from walker.body import ANGLE_NAMES
+from walker.body_tracking.init import joints_from_pose
+from walker.body_tracking.tracker import BodyTracker, TrackerParams
+
+__all__ = ["TRACKERS", "svmap_span_angles"]
+
+TRACKERS = ("hwta", "svmap")
+
+
+def svmap_span_angles(
+    frames: Sequence[NDArray[np.uint8]],
+    torso: NDArray[np.float64],
+    heights: NDArray[np.float64],
+    direction: int,
+    start_angles: NDArray[np.float64],
+    fallback: NDArray[np.float64] | None = None,
+    seed: int = 0,
+    params: TrackerParams | None = None,
+) -> NDArray[np.float64]:
+    """The 12 angles (m, 12) over the span's m frames by SV-MAP.
+
+    Parameters
+    ----------
+    frames : sequence of (H, W, 3) uint8
+        The span's frames.
+    torso : (m, 2) ndarray
+        Torso centres (only the first is used: the start).
+    heights : (m,) ndarray
+        Standing heights (the first is used).
+    direction : {+1, -1}
+    start_angles : (12,) ndarray
+        The recognised pose at the first frame (degrees, ANGLE_NAMES order).
+    fallback : (m, 12) ndarray, optional
+        Angles for what the tracker does not give (None entries).
+    seed : int
+    params : TrackerParams, optional
+        Default: 12 parts, the tracker's defaults.
+    """
+    m = len(frames)
+    prm = params or TrackerParams(n_parts=12)
+    tracker = BodyTracker(prm, np.random.default_rng(seed))
+    joints = joints_from_pose(
+        np.asarray(torso[0], float), np.asarray(start_angles, float), float(heights[0]), direction
+    )
+    out = np.full((m, len(ANGLE_NAMES)), np.nan)
+    for i, f in enumerate(frames):
+        st = (
+            tracker.initialize(f, joints, direction, float(heights[0]))
+            if i == 0
+            else tracker.update(f)
+        )
+        out[i] = [np.nan if st.angles_deg[n] is None else st.angles_deg[n] for n in ANGLE_NAMES]
+    if fallback is not None:
+        out = np.where(np.isfinite(out), out, np.asarray(fallback, float))
+    return out
