@@ -38,7 +38,13 @@ import numpy as np
 from walker._args import frame_size
 from walker.body import ANGLE_NAMES
 from walker.capture import CaptureResult, capture
-from walker.synth import STANDARD_WALKER_SCENES, WalkerSceneSpec, write_scene
+from walker.synth import (
+    GENERALITY_SCENES,
+    STANDARD_WALKER_SCENES,
+    WalkerSceneSpec,
+    held_out_scenes,
+    write_scene,
+)
 
 __all__ = [
     "SceneScore",
@@ -208,9 +214,9 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scene",
         action="append",
-        choices=sorted(STANDARD_WALKER_SCENES),
+        choices=sorted({**STANDARD_WALKER_SCENES, **GENERALITY_SCENES, **held_out_scenes()}),
         default=None,
-        help="scene to evaluate (repeatable; default: all standard scenes)",
+        help="scene to evaluate (repeatable; default: all scenes of --family)",
     )
     parser.add_argument("--size", type=_parse_size, default=None, help="frame size WxH")
     parser.add_argument(
@@ -228,6 +234,26 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--keep", type=Path, default=None, help="keep videos and outputs here")
     parser.add_argument("--json", type=Path, default=None, help="also write the scores as JSON")
+    parser.add_argument(
+        "--family",
+        choices=("standard", "generality", "held-out"),
+        default="standard",
+        help="scene family: the standard scenes, walker.synth.GENERALITY_SCENES (rooms, "
+        "measured gait; development seeds) or walker.synth.held_out_scenes() (other seeds "
+        "and measured walks, not tuned on); the last two need ../shared/data/gait",
+    )
+    parser.add_argument(
+        "--real",
+        action="store_true",
+        help="instead: capture the real Sports2D clip and score it against the MediaPipe "
+        "Pose reference in tools/reference (a reference with its own error, not the truth)",
+    )
+    parser.add_argument(
+        "--real-capture",
+        type=Path,
+        default=None,
+        help="with --real: score this existing capture directory (its meta.json) instead",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -236,13 +262,16 @@ def run_cli(args: argparse.Namespace) -> int:
         print("walker eval: --frames must be >= 30")
         return 2
     cv2.setNumThreads(int(args.threads))
-    names = args.scene or list(STANDARD_WALKER_SCENES)
+    if args.real:
+        return _run_real(args)
+    family = _family(args.family)
+    names = args.scene or list(family)
     model = None if args.model == "scene" else args.model
     scores: list[SceneScore] = []
     with tempfile.TemporaryDirectory(prefix="walker_eval_") as tmp:
         work = Path(args.keep) if args.keep is not None else Path(tmp)
         for name in names:
-            spec = STANDARD_WALKER_SCENES[name]
+            spec = family[name] if name in family else STANDARD_WALKER_SCENES[name]
             if args.size is not None:
                 spec = spec.resized(*args.size)
             if args.frames is not None:
@@ -260,4 +289,44 @@ def run_cli(args: argparse.Namespace) -> int:
     print(format_table(scores))
     if args.json is not None:
         args.json.write_text(json.dumps([s.as_dict() for s in scores], indent=1) + "\n", "utf-8")
+    return 0
+
+
+def _family(name: str) -> dict[str, WalkerSceneSpec]:
+    """The scenes of ``walker eval --family``."""
+    if name == "generality":
+        return dict(GENERALITY_SCENES)
+    if name == "held-out":
+        return held_out_scenes()
+    return dict(STANDARD_WALKER_SCENES)
+
+
+def _run_real(args: argparse.Namespace) -> int:
+    """``walker eval --real``: prints the comparison with MediaPipe; 0, or 0 with a skip
+    message when the clip or the reference is absent."""
+    from walker.evaluate_real import (
+        REAL_CLIP,
+        REAL_REFERENCE,
+        evaluate_real,
+        format_real,
+        load_reference,
+    )
+
+    if not REAL_REFERENCE.exists():
+        print(f"walker eval --real: skipped: no MediaPipe reference at {REAL_REFERENCE}")
+        return 0
+    if args.real_capture is not None:
+        meta = json.loads((Path(args.real_capture) / "meta.json").read_text("utf-8"))
+    else:
+        if not REAL_CLIP.exists():
+            print(f"walker eval --real: skipped: the real clip {REAL_CLIP} is absent")
+            return 0
+        with tempfile.TemporaryDirectory(prefix="walker_eval_real_") as tmp:
+            out = Path(args.keep) if args.keep is not None else Path(tmp)
+            res = capture(REAL_CLIP, out, progress=False, resynth=False, overlay=False)
+            meta = res.meta
+    result = evaluate_real(meta, load_reference(REAL_REFERENCE))
+    print(format_real(result))
+    if args.json is not None:
+        args.json.write_text(json.dumps(result, indent=1) + "\n", "utf-8")
     return 0
