@@ -296,7 +296,9 @@ def apply_curve_client(
     sock.curve_secretkey = secret
 
 
-def check_bind(endpoint: str, curve: CurveServer | None, allow_abstract: bool | None = None) -> None:
+def check_bind(
+    endpoint: str, curve: CurveServer | None, allow_abstract: bool | None = None
+) -> None:
     """Refuse a non-local bind without CURVE keys (DESIGN.md), and an abstract
     ``ipc://@name`` unless ``allow_abstract`` (default: the environment
     variable :data:`ALLOW_ABSTRACT_ENV` set to 1) or CURVE keys are given."""

@@ -167,8 +167,10 @@ def soak(
     try:
         mp4, init = _write_clip(tmp, n_frames)
         events = f"ipc://{tmp}/events"
-        serve_cmd = [*_exe("fingermouse"), "serve", "--source", str(mp4), "--loop",
-                     "--init", str(init), "--events", events, "--frames", f"ipc://{tmp}/frames"]  # fmt: skip
+        serve_cmd = [
+            *_exe("fingermouse"), "serve", "--source", str(mp4), "--loop", "--init", str(init),
+            "--events", events, "--frames", f"ipc://{tmp}/frames",
+        ]  # fmt: skip
         if fast:
             serve_cmd.append("--fast")
         if not clicks:
@@ -337,8 +339,11 @@ def _print_table(result: dict[str, Any], out: Any = sys.stdout) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m services.soak_bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="python -m services.soak_bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--minutes", type=float, default=20.0, help="per variant (default 20)")
     parser.add_argument("--variants", default=",".join(VARIANTS),
                         help="comma-separated: noclicks, clicks (default both)")  # fmt: skip

@@ -41,7 +41,6 @@ import importlib
 import importlib.util
 import json
 import logging
-import math
 import sys
 import threading
 import time
@@ -55,6 +54,8 @@ import numpy as np
 import zmq
 
 from services import bus, schemas
+from services.stream_guard import CONFIRM_FRAMES, GuardError, check_init_points, judge_frame
+from services.stream_guard import check_interval as _check_interval
 
 log = logging.getLogger("fingermouse.tracker_worker")
 
@@ -72,17 +73,9 @@ MAX_POLL_MS = 100
 #: shortest heartbeat interval accepted, s (0 published ~10,000 statuses a
 #: second; tests flood subscribers with 2 ms)
 MIN_HEARTBEAT_S = 0.001
-#: a frame whose media time jumps forward more than this past the stream's
-#: last frame is suspect (a single ``t = 1e9`` made every later frame "go
-#: back in time" for the gesture layer), s
-MAX_T_JUMP_S = 60.0
 #: exit code when the stream ended and tracking never started (an unusable
 #: initial pose): no failure a restart would mend (``serve`` does not restart it)
 EXIT_NEVER_TRACKED = 3
-#: consecutive frames that agree on a new size or time line before the
-#: stream is taken to have really changed (and restarts on it); fewer are
-#: dropped as ``bad_frame``, so one bad frame cannot poison the stream
-CONFIRM_FRAMES = 3
 
 __all__ = ["TrackerWorker", "WorkerConfig", "WorkerError", "add_cli_arguments", "main", "run_cli"]
 
@@ -205,32 +198,19 @@ def resolve_init(init: str | Mapping[str, Any]) -> dict[str, Any] | None:
     missing = [k for k in ("mcp", "pip", "dip", "tip") if k not in data]
     if missing:
         raise WorkerError(f"{init}: missing {missing}")
-    for name in ("mcp", "pip", "dip", "tip"):
-        point = data[name]
-        ok = (
-            isinstance(point, list | tuple)
-            and len(point) == 2
-            and all(
-                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                and abs(v) <= schemas.MAX_COORD
-                for v in point
-            )
-        )  # fmt: skip
-        if not ok:
-            raise WorkerError(f"{init}: {name} must be [x, y] of finite numbers, got {point!r:.80}")
+    try:
+        check_init_points(init, data)
+    except GuardError as exc:
+        raise WorkerError(str(exc)) from None
     return data
 
 
 def check_interval(name: str, value: Any, minimum: float) -> float:
-    """``value`` as seconds, or :class:`WorkerError` unless it is a finite
-    number of at least ``minimum`` (``--heartbeat nan|inf|-1|0``)."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise WorkerError(f"{name} must be a number of seconds, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or v < minimum or (minimum == 0.0 and v <= 0.0):
-        bound = f">= {minimum:g}" if minimum > 0 else "> 0"
-        raise WorkerError(f"{name} must be a finite number of seconds {bound}, got {value!r}")
-    return v
+    """:func:`services.stream_guard.check_interval`, raising :class:`WorkerError`."""
+    try:
+        return _check_interval(name, value, minimum)
+    except GuardError as exc:
+        raise WorkerError(str(exc)) from None
 
 
 class _Rates:
@@ -453,57 +433,18 @@ class TrackerWorker:
             self._skipped_since += gap
         self.last_seq = header.seq
 
-    def _restarts_source(self, h: schemas.FrameHeader) -> bool:
-        """A frame 0 whose seq went back: the source restarted the stream."""
-        return h.frame == 0 and self.last_seq is not None and h.seq <= self.last_seq
-
     def _check_frame(self, h: schemas.FrameHeader) -> str | None:
-        """Why this frame must be dropped (``bad_frame``), or None to take it.
-
-        A frame of another stream is taken (it starts that stream). Within the
-        stream, a size other than the stream's, or a media time that does not
-        increase or jumps ahead by more than :data:`MAX_T_JUMP_S`, is dropped --
-        unless :data:`CONFIRM_FRAMES` frames in a row agree on the change: then
-        the stream restarts on it (a camera that changed its mode, a clock
-        reset), so neither one bad frame nor a bad first frame poisons it."""
-        if h.dtype != "uint8" or h.channels not in (1, 3):
-            return (
-                f"frame seq {h.seq}: {h.channels} channels of {h.dtype} cannot be tracked "
-                "(need 3 channels (BGR) or 1 (gray) of uint8)"
-            )
-        if h.stream != self.stream or self._restarts_source(h):
-            return None
-        problem: str | None = None
-        change: tuple[str, Any] | None = None
-        shape = self.tracker.image_shape
-        if self.initialized and shape is not None and (h.height, h.width) != tuple(shape):
-            problem = (
-                f"frame seq {h.seq}: size {h.width}x{h.height} differs from the stream's "
-                f"{shape[1]}x{shape[0]}; dropped"
-            )
-            change = ("size", (h.width, h.height))
-        elif self._last_t is not None and not h.t > self._last_t:
-            problem = f"frame seq {h.seq}: t = {h.t:.6g} s does not increase (last {self._last_t:.6g} s); dropped"
-            change = ("time", h.t)
-        elif self._last_t is not None and h.t - self._last_t > MAX_T_JUMP_S:
-            problem = (
-                f"frame seq {h.seq}: t = {h.t:.6g} s jumps {h.t - self._last_t:.6g} s ahead of "
-                f"the stream's last frame (more than {MAX_T_JUMP_S:g} s); dropped"
-            )
-            change = ("time", h.t)
-        if change is None:
-            return None
-        kind, key = change
-        prev = self._suspect
-        agrees = prev is not None and prev[0] == kind and (
-            prev[1] == key if kind == "size" else key > prev[1]
+        """Why this frame must be dropped (``bad_frame``), or None to take it
+        (:func:`services.stream_guard.judge_frame`; a confirmed change of size
+        or time line restarts the stream on this frame)."""
+        shape = self.tracker.image_shape if self.initialized else None
+        problem, self._suspect, restart = judge_frame(
+            h, self.stream, self.last_seq, self._last_t, shape, self._suspect
         )
-        count = prev[2] + 1 if agrees and prev is not None else 1
-        if count >= CONFIRM_FRAMES:
-            log.warning("%d frames in a row with a new %s: the stream restarts", count, kind)
+        if restart:
+            log.warning("%d frames in a row with a new size or time line: the stream restarts",
+                        CONFIRM_FRAMES)  # fmt: skip
             self._restart_stream_here()
-            return None
-        self._suspect = (kind, key, count)
         return problem
 
     def _restart_stream_here(self) -> None:

@@ -264,7 +264,9 @@ def test_fallback_runtime_dir_as_a_symlink_is_refused(fallback_tmp):
         bus.runtime_dir()
 
 
-@pytest.mark.skipif(os.getuid() != 0, reason="needs root to create a directory owned by another user")
+@pytest.mark.skipif(
+    os.getuid() != 0, reason="needs root to create a directory owned by another user"
+)
 def test_fallback_runtime_dir_owned_by_another_user_is_refused(fallback_tmp):
     path = fallback_tmp / f"fingermouse-{os.getuid()}"
     path.mkdir(mode=0o700)

@@ -134,7 +134,8 @@ def test_subscribe_cli_survives_poison(events_pub):
     thread = _publish_until(pub, stop, small, large)
     try:
         out = subprocess.run(
-            [os.path.join(os.path.dirname(sys.executable), "fingermouse"), "subscribe", endpoint, "--topic", "status",
+            [os.path.join(os.path.dirname(sys.executable), "fingermouse"), "subscribe", endpoint,
+             "--topic", "status",
              "--count", "10", "--timeout", "30"],
             capture_output=True, text=True, timeout=120,
         )  # fmt: skip

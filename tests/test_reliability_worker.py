@@ -13,6 +13,7 @@ import math
 import subprocess
 import sys
 import time
+
 import numpy as np
 import pytest
 from test_fuzz_bus import _run_worker
@@ -79,7 +80,8 @@ def test_one_frame_with_a_huge_t_does_not_poison_the_stream(clip, clean_run):
     assert [e.code for e in errors] == ["bad_frame"] and "jumps" in errors[0].message
     assert fingers(events) == fingers(clean_run)  # and no 'timestamps must increase'
     mouse = [(e.type, e.kind, e.frame) for e in events if e.type in ("gesture", "cursor")]
-    assert mouse == [(e.type, e.kind, e.frame) for e in clean_run if e.type in ("gesture", "cursor")]
+    kinds = ("gesture", "cursor")
+    assert mouse == [(e.type, e.kind, e.frame) for e in clean_run if e.type in kinds]
 
 
 def test_a_bad_first_frame_size_does_not_lock_the_stream(clip):
