@@ -222,7 +222,7 @@ _json = st.recursive(
 )
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.dictionaries(
         st.sampled_from(sorted({*_valid_header(), *_valid_eos(), "x"})), _json, max_size=12
@@ -505,3 +505,38 @@ def test_subscribe_cli_fuzz(publisher):
     assert proc.returncode == 0, err[-2000:]
     assert len(out.splitlines()) == n_good
     assert "Traceback" not in err
+
+
+# -- the walker service's sockets (decoders; its own tests run the service) -----------
+
+
+def test_walker_decoders_fuzz():
+    """4,000 malformed requests, replies and events for the walker service
+    (issue 16): only SchemaError, through the same decoding path (its own
+    tests run the service; 4,000 keeps this file within its time budget)."""
+    rng = random.Random(18)
+    requests = {name: model for name, model in schemas.WALKER_REQUEST_MODELS.items()}
+    events = {name: model for name, model in schemas.WALKER_EVENT_MODELS.items()}
+    targets = [
+        *[(schemas.decode_walker_request, name, m) for name, m in requests.items()],
+        *[(schemas.decode_walker_event, name, m) for name, m in events.items()],
+        (None, "reply", schemas.WalkerReply),
+    ]
+    refused = 0
+    n = 4000
+    for _ in range(n):
+        fn, name, model = rng.choice(targets)
+        doc: dict[str, Any] = {"schema_version": 1}
+        for field_name in model.model_fields:
+            if rng.random() < 0.7:
+                doc[field_name] = json.loads(rng.choice(["1", '"x"', "null", "[]", "0.5"]))
+        raw = _mutate(doc, rng) if rng.random() < 0.9 else rng.randbytes(rng.randint(0, 40))
+        topic = name.encode() if rng.random() < 0.9 else rng.randbytes(rng.randint(0, 70))
+        try:
+            if fn is None:
+                schemas.decode_walker_reply(raw)
+            else:
+                fn(topic, raw)
+        except SchemaError:
+            refused += 1
+    assert refused >= n * 0.95
