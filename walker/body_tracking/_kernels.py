@@ -85,7 +85,9 @@ def part_log_likelihood(
     app_ref : (Na, C) float32
         Their colours learned from the first frame.
     app_w : (Na,) float64
-        Their weights (0 where the first frame saw another part in front).
+        Their weights; 0 for a point never seen (another part was in front
+        in the first frame), which then scores as an occluded point. The
+        appearance term is the weighted sum over the Na points divided by Na.
     grad : (H, W, 2) float32
         Image gradient (d/dx, d/dy) of the smoothed grey image.
     colour : (H, W, C) float32
@@ -115,10 +117,7 @@ def part_log_likelihood(
     col = np.empty(colour.shape[2])
     n_e = edge_q.shape[0]
     n_a = app_q.shape[0]
-    w_sum = 0.0
-    for a in range(n_a):
-        w_sum += app_w[a]
-    inv_w = 1.0 / w_sum if w_sum > 0 else 0.0
+    inv_w = 1.0 / n_a if n_a > 0 else 0.0
     length = params[P_LENGTH]
     for k in range(k_n):
         a11 = states[k, 0]
@@ -150,7 +149,8 @@ def part_log_likelihood(
         # appearance cue
         a_sum = 0.0
         for p in range(n_a):
-            if app_w[p] == 0.0:
+            if app_w[p] == 0.0:  # never seen: scores as a hidden point
+                a_sum += params[P_APP_OCC]
                 continue
             u = app_q[p, 0]
             v = app_q[p, 1]
@@ -231,8 +231,8 @@ def part_log_likelihood_ref(
         d2 = np.sum((c - app_ref.astype(np.float64)) ** 2, axis=1) * params[P_INV_APP2]
         rho = np.where(inside_a, np.minimum(d2, params[P_APP_CAP]), params[P_APP_CAP])
         rho = np.where(_occluded_ref(depth, rank, pa), params[P_APP_OCC], rho)
-        w_sum = np.sum(app_w)
-        a_term = np.sum(app_w * rho) / w_sum if w_sum > 0 else 0.0
+        rho = np.where(app_w == 0, params[P_APP_OCC], rho)
+        a_term = np.sum(np.where(app_w == 0, 1.0, app_w) * rho) / max(len(rho), 1)
         n1, n2 = np.hypot(m[0, 0], m[1, 0]), np.hypot(m[0, 1], m[1, 1])
         cos = (m[0, 0] * m[0, 1] + m[1, 0] * m[1, 1]) / (n1 * n2)
         scale = 0.5 * np.log(n1 * n2 / params[P_LENGTH] ** 2)

@@ -2,8 +2,9 @@
 
 * :func:`auto_init` runs the walker capture's analysis
   (:func:`walker.capture.analyze_walk`: stabilisation, detection, pursuit,
-  posture recognition) on the first frames and takes, at the first frame
-  where the walker is detected with its whole body inside the frame (by
+  posture recognition) on the first frames and takes, at the frame of the
+  span's first ``search`` where the model silhouette at the recognised pose
+  best overlaps the detected walker's mask (whole body inside the frame by
   ``margin`` body heights), the recognition stage's best-matching pose
   (the walking prior at the recognised pose), its torso centre, standing
   height and walking direction; the joint points are the walker model's
@@ -29,6 +30,7 @@ from numpy.typing import NDArray
 
 from walker.body import BodyShape, Pose, forward_kinematics
 from walker.body_tracking.model import truth_joints
+from walker.render import render_silhouette
 
 __all__ = ["BodyInit", "auto_init", "load_init", "joints_from_pose"]
 
@@ -57,7 +59,11 @@ def joints_from_pose(
 
 
 def auto_init(
-    frames: list[NDArray[np.uint8]], fps: float = 30.0, max_frames: int = 150, margin: float = 0.15
+    frames: list[NDArray[np.uint8]],
+    fps: float = 30.0,
+    max_frames: int = 150,
+    margin: float = 0.15,
+    search: int = 60,
 ) -> BodyInit:
     """Start from the walker pipeline's detection and posture recognition.
 
@@ -68,8 +74,11 @@ def auto_init(
     fps : float
     max_frames : int
     margin : float
-        Start at the first detected frame whose model body is inside the
-        frame by this many body heights left and right.
+        Only frames whose model body is inside the frame by this many body
+        heights left and right.
+    search : int
+        Frames of the walker span searched for the start: the one where the
+        model silhouette best overlaps the detection mask (IoU).
 
     Raises
     ------
@@ -82,20 +91,39 @@ def auto_init(
     cap = analyze_walk(head, fps)
     h, w = frames[0].shape[:2]
     k = int(cap.span[0])
-    joints = {}
-    # the first detected frame where the whole model body lies inside the
-    # frame by a margin (a walker entering at the border is half outside)
-    for k in range(int(cap.span[0]), int(cap.span[1]) + 1):
-        if not cap.detected[k]:
+    joints: dict[str, NDArray[np.float64]] = {}
+    # the detected frame (among the span's first ``search`` frames) where the
+    # model body, inside the frame by a margin, best overlaps the detected
+    # walker's mask (a walker entering at the border or behind a tree is
+    # partly hidden)
+    best = (-1.0, int(cap.span[0]))
+    for k in range(int(cap.span[0]), min(int(cap.span[1]) + 1, int(cap.span[0]) + search)):
+        det = cap.detections[k]
+        if det is None or not cap.detected[k]:
             continue
-        joints = joints_from_pose(
-            cap.torso[k], cap.recognition_angles[k], float(cap.body_height[k]), int(cap.direction)
+        hk = float(cap.body_height[k])
+        jk = joints_from_pose(cap.torso[k], cap.recognition_angles[k], hk, int(cap.direction))
+        pts = np.array(list(jk.values()))
+        m = margin * hk
+        if pts[:, 0].min() < m or pts[:, 0].max() > w - 1 - m:
+            continue
+        sil = (
+            render_silhouette(
+                BodyShape(hk),
+                Pose(float(cap.torso[k][0]), float(cap.torso[k][1]), cap.recognition_angles[k]),
+                int(cap.direction),
+                (w, h),
+            )
+            > 0
         )
-        pts = np.array(list(joints.values()))
-        m = margin * float(cap.body_height[k])
-        if pts[:, 0].min() >= m and pts[:, 0].max() <= w - 1 - m and pts[:, 1].min() >= 0:
-            break
-
+        mask = np.asarray(det.mask, bool)
+        iou = float(np.sum(sil & mask)) / max(float(np.sum(sil | mask)), 1.0)
+        if iou > best[0]:
+            best = (iou, k)
+    k = best[1]
+    joints = joints_from_pose(
+        cap.torso[k], cap.recognition_angles[k], float(cap.body_height[k]), int(cap.direction)
+    )
     return BodyInit(
         k,
         joints,
@@ -107,6 +135,7 @@ def auto_init(
             "pose": float(cap.line_pose[k]),
             "model": cap.model,
             "period_frames": float(cap.line_period),
+            "overlap": round(best[0], 3),
         },
     )
 

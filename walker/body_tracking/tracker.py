@@ -93,6 +93,7 @@ class TrackerParams:
     direction_smoothing: float = 0.15  # EMA weight of the mean knee/elbow flexion
     direction_flip_deg: float = 6.0  # flip when that mean is below minus this
     learn_unseen: bool = False
+    borrow_appearance: bool = True  # a hidden point's colour from the other side's part
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -215,7 +216,8 @@ class BodyTracker:
         self._set_depth(feats, states)
         for i, cue in enumerate(self.cues):
             cue.learn(states[i], feats, self._visible(i, cue, states, feats))
-        for i, name in enumerate(model.names):  # what one side hid, the other shows
+        for i, name in enumerate(model.names if prm.borrow_appearance else ()):
+            # what one side hid, the other shows
             for a, b in (("_far", "_near"), ("_near", "_far")):
                 if name.endswith(a) and name.replace(a, b) in model.index:
                     self.cues[i].borrow(self.cues[model.index[name.replace(a, b)]])
