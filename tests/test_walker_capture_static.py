@@ -68,3 +68,44 @@ def test_measured_cycle_shapes():
     assert table.shape == (101, len(ANGLE_NAMES))
     knee = table[:, ANGLE_NAMES.index("knee_near")]
     assert 50 < knee.max() < 80 and knee.min() < 15
+
+
+def _det(x: float, h: float = 60.0):
+    from walker.detect import Detection
+
+    return Detection(
+        bbox=(int(x - 10), 50, 20, int(h)), mask=None, centroid=(x, 80.0), area=1, motion=1.0
+    )
+
+
+def test_passes_there_and_back():
+    from walker.capture.steps import _passes
+
+    rng = np.random.default_rng(3)
+    t = np.arange(200)
+    x = np.where(t < 90, 20 + 2.0 * t, 200 - 2.0 * (t - 90)) + rng.normal(0, 2, t.size)
+    dets = [None] * 5 + [_det(v) for v in x[5:190]] + [None] * 10
+    hs = np.repeat(np.eye(3)[None], 200, axis=0)
+    got = _passes(dets, hs)
+    assert [p[2] for p in got] == [1, -1]
+    assert got[0][0] == 5 and got[-1][1] == 189
+    assert abs(got[1][0] - 90) <= 3
+    one = _passes([_det(v) for v in 20 + 1.5 * t], hs)
+    assert one == [(0, 199, 1)]
+
+
+@pytest.mark.skipif(not GAIT.exists(), reason="needs ../shared/data/gait (development data)")
+@pytest.mark.slow
+def test_capture_turn_two_passes():
+    """room_turn: the walker enters, turns at frame 130 and leaves; each pass captured."""
+    spec = GENERALITY_SCENES["room_turn"]
+    truth = generate_truth(spec)
+    cap = analyze_walk(list(render_frames(spec, truth)), fps=spec.fps)
+    assert [p["direction"] for p in cap.passes] == [1, -1]
+    assert abs(cap.passes[1]["start"] - 130) <= 5
+    for p in cap.passes:
+        assert abs(p["period_frames"] / truth.scene["period_frames"] - 1) < 0.02
+    want = truth.arrays["angles"]
+    s0, s1 = cap.passes[0]["start"], cap.passes[-1]["end"]
+    rmse = float(np.sqrt(np.mean((cap.angles[s0:s1] - want[s0:s1]) ** 2)))
+    assert rmse < 4.5

@@ -622,22 +622,23 @@ def _travel(
     cands: list[list[Candidate] | None],
     homographies: np.ndarray | None = None,
 ) -> float:
-    """Net horizontal displacement of a segment, in median blob heights.
+    """Horizontal extent of a segment's centroids, in median blob heights.
 
-    With ``homographies`` (frame -> reference), the first and last centroids
+    The extent (largest minus smallest x), not the first-to-last
+    displacement: a walker who turns round and walks back ends near where
+    she started. With ``homographies`` (frame -> reference), the centroids
     are mapped into the reference frame first, so that the travel is the
     walker's in the scene, not in the frame: a camera panning after a walker
     keeps her nearly still in the frame while she walks. The blob height is
     measured in frame pixels.
     """
-    first = cands[seg[0]][path[seg[0]]]  # type: ignore[index]
-    last = cands[seg[-1]][path[seg[-1]]]  # type: ignore[index]
-    h = float(np.median([cands[t][path[t]].bbox[3] for t in seg]))  # type: ignore[index]
-    x0, x1 = first.centroid[0], last.centroid[0]
+    pts = [cands[t][path[t]] for t in seg]  # type: ignore[index]
+    h = float(np.median([c.bbox[3] for c in pts]))
     if homographies is not None:
-        x0 = _to_reference(homographies[seg[0]], first.centroid)[0]
-        x1 = _to_reference(homographies[seg[-1]], last.centroid)[0]
-    return abs(x1 - x0) / max(h, 1.0)
+        xs = [_to_reference(homographies[t], c.centroid)[0] for t, c in zip(seg, pts, strict=True)]
+    else:
+        xs = [c.centroid[0] for c in pts]
+    return float(max(xs) - min(xs)) / max(h, 1.0)
 
 
 def _to_reference(h: np.ndarray, point: tuple[float, float]) -> tuple[float, float]:
@@ -789,8 +790,9 @@ def detect_walker(
     miss_cost : float
         Log-score cost of switching between 'walker' and 'no walker'.
     min_travel : float
-        A walker walks: the chosen track must move at least this many blob
-        heights horizontally, from its first to its last frame, measured in
+        A walker walks: the chosen track must span at least this many blob
+        heights horizontally (its centroids' extent, so that walking there
+        and back counts), measured in
         the reference frame (its centroids mapped by ``homographies``), so
         that a walker followed by a panning camera still walks; a person
         jumping on the spot does not. 0 accepts any track.

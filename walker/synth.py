@@ -143,6 +143,12 @@ class WalkerSceneSpec:
         one time base, :func:`measured_cycle`) drives them at the scene's
         pose track (AR(1) cycle durations as for the model); ``model`` then
         only supplies the angles the source lacks (head, arms where absent).
+    turn_frames : tuple of int
+        Frames at which the walker turns round and walks back (the walking
+        direction flips from that frame on; the turn itself is instant and
+        the gait cycle runs on through it). Each stretch between turns is a
+        *pass*, listed in ``scene.json`` (``passes``). Meant for still
+        cameras (``pan_follow`` follows the mean speed of the whole clip).
     """
 
     name: str
@@ -170,6 +176,7 @@ class WalkerSceneSpec:
     noise_sigma: float = 2.0
     backdrop: str = "street"
     motion: str = "model"
+    turn_frames: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.direction not in (1, -1):
@@ -316,6 +323,21 @@ GENERALITY_SCENES: dict[str, WalkerSceneSpec] = {
             backdrop="textured",
             motion="measured:ktk_walk",
         ),
+        WalkerSceneSpec(
+            "room_turn",
+            n_frames=260,
+            seed=34,
+            direction=1,
+            model="schwartz2008_Free",
+            body_height=80.0,
+            period_frames=32.0,
+            phase=0.2,
+            start_x_frac=-0.05,
+            noise_sigma=3.0,
+            backdrop="plain",
+            motion="measured:ktk_walk",
+            turn_frames=(130,),
+        ),
     )
 }
 
@@ -387,6 +409,21 @@ def _similarity(cx: float, cy: float, zoom: float, roll_deg: float, w: int, h: i
     return t2 @ sr @ t1
 
 
+def _pass_bounds(spec: WalkerSceneSpec) -> list[tuple[int, int]]:
+    """``[start, stop)`` frames of each pass (stretches between turns)."""
+    cuts = sorted({int(t) for t in spec.turn_frames if 0 < int(t) < spec.n_frames})
+    edges = [0, *cuts, spec.n_frames]
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def _pass_directions(spec: WalkerSceneSpec) -> NDArray[np.float64]:
+    """Walking direction per frame: ``spec.direction``, flipped at each turn."""
+    dirs = np.full(spec.n_frames, float(spec.direction))
+    for k, (a, b) in enumerate(_pass_bounds(spec)):
+        dirs[a:b] = spec.direction * (-1) ** k
+    return dirs
+
+
 def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
     """Simulate the walk and the camera of a scene (no rendering).
 
@@ -416,7 +453,14 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
         table = measured_cycle(spec.motion.split(":", 1)[1], model)
         sim.angles[:] = measured_angles(table, sim.track.pose) + sim.departures
     shape = BodyShape(spec.body_height)
-    world = planted_trajectory(shape, sim.angles, s)  # (N, 2), starts at u = 0
+    dirs = _pass_directions(spec)
+    world = np.zeros((n, 2))
+    bounds = _pass_bounds(spec)
+    for a, b in bounds:
+        seg = planted_trajectory(shape, sim.angles[a:b], int(dirs[a]))  # starts at u = 0
+        if a > 0:  # the turn: on the spot, the new pass starts where the last ended
+            seg = seg + np.array([world[a - 1, 0], 0.0])
+        world[a:b] = seg
     speed = (world[-1, 0] - world[0, 0]) / max(n - 1, 1)  # signed px / frame
 
     # camera path (world coordinates of the frame centre), zoom and roll
@@ -450,7 +494,7 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
     torso_h = np.einsum("nij,nj->ni", h_world, np.c_[world, np.ones(n)])
     torso = torso_h[:, :2] / torso_h[:, 2:3]
     angles = sim.angles.copy()
-    angles[:, ANGLE_NAMES.index("torso")] += s * roll
+    angles[:, ANGLE_NAMES.index("torso")] += dirs * roll
 
     track = sim.track
     starts = track.cycle_starts
@@ -465,6 +509,9 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
         "width": w,
         "height": h,
         "direction": s,
+        "passes": [
+            {"start": int(a), "end": int(b - 1), "direction": int(dirs[a])} for a, b in bounds
+        ],
         "seed": spec.seed,
         "period_frames": float(np.mean(durs)),
         "period_frames_nominal": spec.period_frames,
@@ -518,6 +565,7 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
                 "homography_to_ref": [[float(x) for x in row] for row in h_ref[i]],
                 "zoom": round(float(zoom[i]), 6),
                 "roll_deg": round(float(roll[i]), 6),
+                "direction": int(dirs[i]),
                 "body_height_px": round(float(spec.body_height * zoom[i]), 4),
             }
         )
@@ -528,6 +576,7 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
         "H": h_pano,
         "zoom": zoom,
         "roll_deg": roll,
+        "direction": dirs.astype(float),
     }
     return SceneTruth(scene=scene, frames=frames, arrays=arrays)
 
@@ -861,7 +910,12 @@ def render_frames(spec: WalkerSceneSpec, truth: SceneTruth | None = None) -> Ite
         bg = cv2.warpAffine(pano, a, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
         pose = Pose(float(arr["torso"][i, 0]), float(arr["torso"][i, 1]), arr["angles"][i])
         img = render_textured(
-            base.scaled(float(arr["zoom"][i])), pose, spec.direction, bg, textures, shade=shade
+            base.scaled(float(arr["zoom"][i])),
+            pose,
+            int(arr["direction"][i]) if "direction" in arr else spec.direction,
+            bg,
+            textures,
+            shade=shade,
         )
         if spec.noise_sigma > 0:
             noisy = img.astype(np.float32) + rng["noise"].normal(

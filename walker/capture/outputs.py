@@ -316,6 +316,8 @@ def build_meta(
         "camera_moves": bool(cap.detection_info["camera_moves"]),
         "walker_travel_heights": float(cap.detection_info["travel_heights"]),
         "walking_test": cap.detection_info["walking_test"],
+        "camera_static_test": cap.detection_info.get("static_test"),
+        "passes": cap.passes,
         "walker_speed_px_per_frame": float(cap.speed * sx),
         "timings_s": {k: round(v, 4) for k, v in seconds.items()},
         "files": {k: str(p.relative_to(out)) for k, p in files.items()},

@@ -32,6 +32,7 @@ from walker.capture.steps import (
     _direction,
     _event_period,
     _extrapolate_torso,
+    _passes,
     _placement,
     scale_correction,
 )
@@ -106,6 +107,12 @@ class WalkCapture:
     anchor_frames, complement_anchor_frames : list of int
         Refined events, clip frames.
     textures : PartTextures
+    passes : list of dict
+        The walker's passes (she may turn round and walk back), clip frames:
+        ``start``, ``end``, ``direction``, ``main`` (the longest, whose
+        results the other fields give), ``model``, ``period_frames``,
+        ``line_period_frames``, the refined events (frames and times). One
+        entry when she never turns.
     """
 
     fps: float
@@ -140,6 +147,7 @@ class WalkCapture:
     anchor_frames: list[int]
     complement_anchor_frames: list[int]
     textures: PartTextures = field(repr=False)
+    passes: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def span_slice(self) -> slice:
@@ -165,8 +173,12 @@ class _Preprocessed:
 def _preprocess(frames: list[NDArray[np.uint8]], stages: _Stages) -> _Preprocessed:
     """Stabilisation and detection on a lightly smoothed copy (sensor noise, compression)."""
     stages.begin("stabilisation")
-    prep = [cv2.GaussianBlur(f, (0, 0), PREPROCESS_BLUR) for f in frames]
-    still = static_camera_test(prep)
+    still = static_camera_test(frames)
+    prep = []
+    for i, f in enumerate(frames):
+        if still.static:
+            stages.within(i, len(frames))
+        prep.append(cv2.GaussianBlur(f, (0, 0), PREPROCESS_BLUR))
     if still.static:
         # a still camera: no registration (on a plain wall the features would sit
         # on the walker and the homographies follow her)
@@ -220,22 +232,38 @@ def _prior(
     return model, wm, choice
 
 
-def _analyze(
+@dataclass
+class _Pass:
+    """Pursuit, recognition and tracking of one pass (span coordinates of the clip)."""
+
+    s0: int
+    s1: int
+    direction: int
+    model: str
+    wm: WalkingModel
+    choice: dict[str, Any]
+    pursuit: Pursuit
+    walk: WalkRecognition
+    track: TrackingResult
+    height_factor: NDArray[np.float64]
+    heights: NDArray[np.float64]
+    torso: NDArray[np.float64]
+    line_period: float
+    period: float
+
+
+def _run_pass(
     frames: list[NDArray[np.uint8]],
-    rate: float,
+    pre: _Preprocessed,
+    s0: int,
+    s1: int,
+    walk_dir: int,
     model: str,
     wm: WalkingModel | None,
-    direction: int | None,
     stages: _Stages,
-) -> WalkCapture:
-    """:func:`analyze_walk` on checked frames (``wm``: the prior loaded, None for
-    ``"auto"``), reporting to ``stages``."""
-    n = len(frames)
+) -> _Pass:
+    """Pursuit, choice of the prior, recognition and tracking over frames ``s0..s1``."""
     rows, cols = frames[0].shape[:2]
-    pre = _preprocess(frames, stages)
-    s0, s1 = pre.span
-    walk_dir = pre.direction_estimated if direction is None else int(direction)
-
     stages.begin("pursuit")
     span = slice(s0, s1 + 1)
     sdets = pre.dets[span]
@@ -243,7 +271,6 @@ def _analyze(
     pursuit = track_head_torso(pre.prep[span], detections=sdets, homographies=hs[span])
     torso, heights = _placement(sdets, pursuit, (rows, cols))
 
-    # ---- choice of the walking prior, posture recognition and tracking over the span
     stages.begin("model choice")
     sframes = frames[span]
     masks = [None if d is None else d.mask for d in sdets]
@@ -259,14 +286,70 @@ def _analyze(
     height_factor = scale_correction(walk)
     heights = heights * height_factor
     track = track_walk(sframes, walk, torso, heights, walk_dir, wm, progress=stages.within)
+    line_period = float(walk.fit.period_frames)
+    refined = _event_period(track.anchor_times, track.complement_times)
+    period = line_period if refined is None else refined
+    torso_span = torso + placement_correction(walk) + track.offset
+    return _Pass(
+        s0, s1, walk_dir, model, wm, choice, pursuit, walk, track, height_factor, heights,
+        torso_span, line_period, period,
+    )  # fmt: skip
+
+
+def _pass_summary(p: _Pass, main: bool) -> dict[str, Any]:
+    """One entry of ``WalkCapture.passes`` (clip frames)."""
+    return {
+        "start": p.s0,
+        "end": p.s1,
+        "direction": p.direction,
+        "main": main,
+        "model": p.model,
+        "period_frames": p.period,
+        "line_period_frames": p.line_period,
+        "anchor_frames": [a + p.s0 for a in p.track.anchors],
+        "complement_anchor_frames": [a + p.s0 for a in p.track.complement_anchors],
+        "anchor_times": [float(t) + p.s0 for t in p.track.anchor_times],
+        "complement_anchor_times": [float(t) + p.s0 for t in p.track.complement_times],
+    }
+
+
+def _analyze(
+    frames: list[NDArray[np.uint8]],
+    rate: float,
+    model: str,
+    wm: WalkingModel | None,
+    direction: int | None,
+    stages: _Stages,
+) -> WalkCapture:
+    """:func:`analyze_walk` on checked frames (``wm``: the prior loaded, None for
+    ``"auto"``), reporting to ``stages``.
+
+    Each pass of the walker (:func:`walker.capture.steps._passes`: she may turn
+    round and walk back) gets its own pursuit, prior, recognition and
+    tracking in its own walking direction; the longest pass is the capture's
+    main result (``span``, ``direction``, the period, the events, the
+    textures), and the per-frame angles, torso and heights of the others
+    fill their frames.
+    """
+    n = len(frames)
+    pre = _preprocess(frames, stages)
+    runs_at = _passes(pre.dets, pre.stab.homographies)
+    if len(runs_at) == 1:
+        s0, s1 = pre.span
+        runs_at = [(s0, s1, pre.direction_estimated if direction is None else int(direction))]
+    runs = [_run_pass(frames, pre, a, b, d, model, wm, stages) for a, b, d in runs_at]
+    main = max(range(len(runs)), key=lambda k: runs[k].s1 - runs[k].s0)
+    mp = runs[main]
+    s0, s1, walk_dir = mp.s0, mp.s1, mp.direction
+    span = slice(s0, s1 + 1)
+    track, walk, wm_main = mp.track, mp.walk, mp.wm
+    heights = mp.heights
+    torso_span = mp.torso
 
     stages.begin("textures")
     fit = walk.fit
-    line_period = float(fit.period_frames)
-    refined = _event_period(track.anchor_times, track.complement_times)
-    period = line_period if refined is None else refined
+    line_period = mp.line_period
     m = s1 - s0 + 1
-    torso_span = torso + placement_correction(walk) + track.offset
     line_pose = fit.pose_at(np.arange(n) - s0)
     if track.anchor_times.size + track.complement_times.size > 0:
         # the pose through the refined events, continued at the line's slope outside them
@@ -275,27 +358,38 @@ def _analyze(
         )
     else:
         pose = line_pose.copy()
-    rec_angles = wm.angles(line_pose)
-    angles = wm.angles(pose)
+    rec_angles = wm_main.angles(line_pose)
+    angles = wm_main.angles(pose)
     angles[span] = track.angles
     torso_all = _extrapolate_torso(torso_span, s0, s1, n, line_period)
     heights_all = np.empty(n)
     heights_all[span] = heights
     heights_all[:s0] = heights[0]
     heights_all[s1 + 1 :] = heights[-1]
+    for k, r in enumerate(runs):
+        if k == main:
+            continue
+        sl = slice(r.s0, r.s1 + 1)
+        angles[sl] = r.track.angles
+        rec_angles[sl] = r.wm.angles(r.walk.fit.pose_at(np.arange(r.s1 - r.s0 + 1)))
+        pose[sl] = r.track.pose
+        torso_all[sl] = r.torso
+        heights_all[sl] = r.heights
 
     # ---- textures from the frames around the refined events
     use = sorted({j for a in track.anchors + track.complement_anchors for j in (a - 1, a, a + 1)})
     use = [j for j in use if 0 <= j < m]
     shapes = [BodyShape(float(h)) for h in heights]
-    textures = recover_textures(sframes, (torso_span, track.angles), shapes, walk_dir, use or None)
+    textures = recover_textures(
+        frames[span], (torso_span, track.angles), shapes, walk_dir, use or None
+    )
     return WalkCapture(
         fps=rate,
         n_frames=n,
-        frame_size=(cols, rows),
-        model=model,
-        model_choice=choice,
-        walking_model=wm,
+        frame_size=(frames[0].shape[1], frames[0].shape[0]),
+        model=mp.model,
+        model_choice=mp.choice,
+        walking_model=wm_main,
         direction=walk_dir,
         direction_estimated=pre.direction_estimated,
         speed=pre.speed,
@@ -305,14 +399,14 @@ def _analyze(
         detection_info=pre.info,
         detected=pre.detected,
         span=(s0, s1),
-        pursuit=pursuit,
+        pursuit=mp.pursuit,
         recognition=walk,
         tracking=track,
-        height_factor=height_factor,
+        height_factor=mp.height_factor,
         span_heights=heights,
         span_torso=torso_span,
         line_period=line_period,
-        period_frames=period,
+        period_frames=mp.period,
         line_pose=line_pose,
         pose=pose,
         recognition_angles=rec_angles,
@@ -322,6 +416,7 @@ def _analyze(
         anchor_frames=[a + s0 for a in track.anchors],
         complement_anchor_frames=[a + s0 for a in track.complement_anchors],
         textures=textures,
+        passes=[_pass_summary(r, k == main) for k, r in enumerate(runs)],
     )
 
 

@@ -110,7 +110,8 @@ def _detect(
     if relaxed:
         dets = detect_walker(prep, hs, bg, min_travel=0.0, progress=progress)
     idx, ref, height = _reference_track(dets, hs)
-    travel = float(abs(ref[-1, 0] - ref[0, 0]) / max(height, 1.0)) if idx.size else 0.0
+    # the extent, not first-to-last: a walker may walk there and back
+    travel = float(np.ptp(ref[:, 0]) / max(height, 1.0)) if idx.size else 0.0
     info = {
         "camera_moves": moving,
         "walking_test": "reference" if relaxed else "detector",
@@ -292,3 +293,69 @@ def _event_period(
     steps = np.where(steps == 0.0, 1.0, steps)
     cycles = float(steps.sum())
     return (ev[-1][0] - ev[0][0]) / cycles if cycles > 0 else None
+
+
+#: A turn is where the walker's reference-frame x, smoothed, retreats from its last
+#: extreme by at least this many blob heights (walking back).
+TURN_HEIGHTS = 1.0
+#: Running-mean window (frames) of the x used to find the turns (averages the sway
+#: of the blob's centroid within a step).
+TURN_SMOOTH_FRAMES = 15
+
+
+def _passes(
+    dets: Sequence[Detection | None], hs: NDArray[np.float64], min_frames: int = MIN_SPAN_FRAMES
+) -> list[tuple[int, int, int]]:
+    """The walker's passes: ``(first, last, direction)`` frames, in order.
+
+    The detections' centroids are mapped into the reference frame, filled in
+    over gaps, smoothed by a running mean of :data:`TURN_SMOOTH_FRAMES`, and
+    followed by a zigzag: a turn is the extreme (a running maximum while
+    walking right, minimum while walking left) from which the walker then
+    retreats by :data:`TURN_HEIGHTS` median blob heights. The turn frame
+    starts the next pass. Passes shorter than ``min_frames`` are merged into
+    the neighbouring one. One pass (the detected span, the direction of the
+    overall slope) when the walker never turns.
+    """
+    idx, ref, height = _reference_track(dets, hs)
+    if idx.size < 2:
+        raise CaptureError("the walker was detected in fewer than 2 frames")
+    s0, s1 = int(idx[0]), int(idx[-1])
+    t = np.arange(s0, s1 + 1)
+    x = np.interp(t, idx, ref[:, 0])
+    w = min(TURN_SMOOTH_FRAMES, x.size)
+    pad = np.pad(x, (w // 2, w - 1 - w // 2), mode="edge")
+    xs = np.convolve(pad, np.ones(w) / w, mode="valid")
+    thr = TURN_HEIGHTS * max(height, 1.0)
+    turns: list[int] = []
+    hi_k = lo_k = ext = 0
+    state = 0  # +1 walking right, -1 left, 0 not yet known
+    for k in range(1, xs.size):
+        if state == 0:
+            hi_k = k if xs[k] > xs[hi_k] else hi_k
+            lo_k = k if xs[k] < xs[lo_k] else lo_k
+            if xs[hi_k] - xs[lo_k] >= thr:
+                state = 1 if hi_k > lo_k else -1
+                ext = hi_k if state == 1 else lo_k
+        elif state * (xs[k] - xs[ext]) > 0:
+            ext = k  # further in the walking direction
+        elif state * (xs[ext] - xs[k]) >= thr:
+            turns.append(ext)  # walking back
+            seg = xs[ext : k + 1]
+            ext = ext + int(np.argmin(seg) if state == 1 else np.argmax(seg))
+            state = -state
+    edges = [0, *sorted(set(turns)), xs.size]
+    spans = [(a, b - 1) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+    merged: list[list[int]] = []
+    for a, b in spans:
+        if merged and (b - a + 1 < min_frames or merged[-1][1] - merged[-1][0] + 1 < min_frames):
+            merged[-1][1] = b
+        else:
+            merged.append([a, b])
+    out = []
+    for a, b in merged:
+        d = 1 if xs[b] >= xs[a] else -1
+        out.append((s0 + a, s0 + b, d))
+    if len(out) == 1:
+        out = [(s0, s1, _direction(dets, hs)[0])]
+    return out
