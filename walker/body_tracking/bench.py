@@ -20,10 +20,11 @@ import numpy as np
 __all__ = ["time_tracker", "main"]
 
 
-def time_tracker(frames, truth, params, warmup: int = 5, seed: int = 0) -> tuple[float, int]:
+def time_tracker(frames, truth, params, warmup: int = 5, seed: int = 0) -> tuple[float, int, float]:
     """(CPU seconds of this process per frame over the timed frames, number
-    timed). CPU time, not wall time: the machine may be shared, and with one
-    thread the process's CPU time is the time the tracker needs."""
+    timed, CPU seconds per frame of the inference step alone). CPU time, not
+    wall time: the machine may be shared, and with one thread the process's
+    CPU time is the time the tracker needs."""
     from walker.body_tracking.tracker import BodyTracker
 
     tracker = BodyTracker(params, np.random.default_rng(seed))
@@ -34,9 +35,12 @@ def time_tracker(frames, truth, params, warmup: int = 5, seed: int = 0) -> tuple
         tracker.update(f)
     timed = frames[1 + warmup :]
     t0 = time.process_time()
+    step = 0.0
     for f in timed:
         tracker.update(f)
-    return (time.process_time() - t0) / max(len(timed), 1), len(timed)
+        step += tracker.step_cpu_seconds
+    k = max(len(timed), 1)
+    return (time.process_time() - t0) / k, len(timed), step / k
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,18 +72,32 @@ def main(argv: list[str] | None = None) -> int:
         f"640x480, {args.samples} samples per part, 6 annealing steps (6 + 5 x 3 sweeps), "
         "one thread, CPU time of the process"
     )
-    print(f"{'method':8s} {'parts':>5s} {'ms/frame':>9s} {'fps':>7s} {'ms/part':>8s}")
+    head = f"{'method':8s} {'parts':>5s} {'ms/frame':>9s} {'fps':>7s} {'ms/part':>8s}"
+    print(head + f" {'step ms/part':>13s}")
     for method in args.methods:
         prm = TrackerParams(method=method, n_samples=args.samples, n_parts=10)
-        s, _ = time_tracker(frames, truth, prm, args.warmup)
-        print(f"{method:8s} {10:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / 10:8.2f}", flush=True)
-    per_part = []
+        s, _, st = time_tracker(frames, truth, prm, args.warmup)
+        print(
+            f"{method:8s} {10:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / 10:8.2f} "
+            f"{1e3 * st / 10:13.2f}",
+            flush=True,
+        )
+    per_part, per_part_step = [], []
     for k in args.parts:
         prm = TrackerParams(method="svmap", n_samples=args.samples, n_parts=k)
-        s, _ = time_tracker(frames, truth, prm, args.warmup)
+        s, _, st = time_tracker(frames, truth, prm, args.warmup)
         per_part.append(s / k)
-        print(f"{'svmap':8s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f}", flush=True)
-    print(f"cost per part, spread over {args.parts} parts: {max(per_part) / min(per_part):.3f}")
+        per_part_step.append(st / k)
+        print(
+            f"{'svmap':8s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f} "
+            f"{1e3 * st / k:13.2f}",
+            flush=True,
+        )
+    print(
+        f"cost per part over {args.parts} parts, spread (max/min): whole frame "
+        f"{max(per_part) / min(per_part):.3f}, inference step "
+        f"{max(per_part_step) / min(per_part_step):.3f}"
+    )
     return 0
 
 

@@ -182,6 +182,7 @@ class BodyTracker:
         self.network: MarkovNetwork | None = None
         self.engine: SVMAP | MFMC | MiCT | None = None
         self.frame_index = -1
+        self.step_cpu_seconds = 0.0
         self.ranks = np.zeros(0, np.int64)
         self._ll0 = np.zeros(0)
 
@@ -419,7 +420,10 @@ class BodyTracker:
             self.engine.set_t_max_all(
                 np.stack([self._t_max(i, predicted[i], predicted) for i in range(len(predicted))])
             )
+        c0 = time.process_time()
         result = self.engine.step(feats)
+        #: CPU seconds of the last inference step alone (no feature maps)
+        self.step_cpu_seconds = time.process_time() - c0
         states = np.array(result.estimates)
         self.frame_index += 1
         if self.params.learn_unseen:  # colours of inside points first seen now
