@@ -201,3 +201,19 @@ def test_an_unusable_init_without_autoinit_ends_with_a_fatal_error(clip, monkeyp
     errors = of(ctx_events, "error")
     assert errors[-1].code == "init" and errors[-1].fatal
     assert not fingers(ctx_events)
+
+
+def test_a_crash_publishes_a_fatal_error_before_ended(clip, monkeypatch):
+    """Was: only ``status: ended``, so a subscriber could not tell a crash
+    from the end of a clip."""
+    frames, init, _ = clip
+
+    def boom(self, batch):
+        raise RuntimeError("simulated bug")
+
+    monkeypatch.setattr(TrackerWorker, "_handle_batch", boom)
+    events = _run_worker(clean(frames[:2]), init, expect=1)
+    assert events[-1].type == "status" and events[-1].state == "ended"
+    fatal = events[-2]
+    assert fatal.type == "error" and fatal.fatal and fatal.code == "internal"
+    assert "simulated bug" in fatal.message
