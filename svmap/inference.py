@@ -596,17 +596,11 @@ class SVMAP(_SequentialInference):
             return self.rng.standard_normal((n_sweeps, len(dims), h, dims[0]))
         return [[self.rng.standard_normal((h, d)) for d in dims] for _ in range(n_sweeps)]
 
-    def _samples(self, i: int, e: np.ndarray, mu: np.ndarray, m: int) -> np.ndarray:
-        """Node i's annealing samples (K, d) around mu at step m from standard
-        normal draws e (H, d) (:func:`svmap._kernels.annealing_samples`)."""
-        h, d = e.shape
-        x = np.empty((2 * h if self.antithetic else h, d))
-        _kernels.annealing_samples(
-            np.ascontiguousarray(mu, dtype=float), self._t_factor[i], m,
-            np.ascontiguousarray(e, dtype=float), self.antithetic, x, np.empty((h, d)),
-            np.empty((d, d)),
-        )  # fmt: skip
-        return x
+    def _samples(self, e: np.ndarray, mu: np.ndarray, factor: np.ndarray) -> np.ndarray:
+        """Annealing samples around mu from standard normal draws e (H, d)."""
+        if self.antithetic:
+            e = np.concatenate([e, -e])
+        return mu + e @ factor.T
 
     def step(self, observation: Any, dynamics: Sequence[Dynamics] | None = None) -> FrameResult:
         self._begin_step(dynamics)
@@ -697,12 +691,12 @@ class SVMAP(_SequentialInference):
         return particles, log_w
 
     def _anneal(self, mu, log_prior, draws, particles, log_w, observation):
-        """The annealing loop: means per node and last weighted samples per node.
-        The sweep's steps are svmap's kernels (those a fused annealer inlines,
-        e.g. ``fingermouse._kernels.anneal_parts``): the samples
-        (:func:`svmap._kernels.annealing_samples`) and the move to their
-        weighted mean (:func:`svmap._kernels.annealed_mean`); the potentials'
-        expectations take the temperatures of ``schedules.hyperbolic_temperatures``."""
+        """The annealing loop: means per node and last weighted samples per node;
+        the temperatures are ``schedules.hyperbolic_temperatures``. (The same
+        sweep as svmap's numba sweep kernels, which a fused annealer inlines,
+        e.g. ``fingermouse._kernels.anneal_parts``; this loop stays in NumPy:
+        called from here, the kernels' fast-math code rounded differently from
+        call to call by an ulp, depending on where the arrays lay in memory.)"""
         n = len(self.network)
         last = [(particles[i], log_w[i]) for i in range(n)]  # last weighted samples per node
         trace = self.trace
@@ -713,18 +707,18 @@ class SVMAP(_SequentialInference):
         s = 0
         for m, sweeps in enumerate(self.iterations, start=1):
             sigma2 = [t[m - 1] for t in temperatures]  # diagonals, for the potentials
+            factors = [f / np.sqrt(m) for f in self._t_factor]
             for _ in range(sweeps):
                 for i in range(n):
-                    x = self._samples(i, draws[s][i], mu[i], m)
+                    x = self._samples(draws[s][i], mu[i], factors[i])
                     lw = self._log_likelihood(i, x, observation) + log_prior(i, x)
                     for j, side, pot in self.network.neighbours(i):
                         lw = lw + pot.expected_log_gaussian(side, x, mu[j], sigma2[j])
-                    lw = np.ascontiguousarray(lw, dtype=float)
-                    moved = np.empty(x.shape[1])
-                    # in place: lw normalised, the samples kept (no support: mu_i stays)
-                    if _kernels.annealed_mean(lw, x, x.shape[0], moved, x, lw, np.empty(len(lw))):
-                        mu[i] = moved
-                        last[i] = (x, lw)
+                    if np.all(np.isneginf(lw)):
+                        continue  # no support around mu_i: keep it
+                    lw = _kernels.normalize_log_weights(lw)
+                    mu[i] = _kernels.weighted_mean(x, lw)
+                    last[i] = (x, lw)
                 trace.append([v.copy() for v in mu])
                 s += 1
         return mu, last

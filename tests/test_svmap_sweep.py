@@ -164,10 +164,11 @@ def test_max_product_start_matches_twin(rng):
     assert_array_equal(got_mu, [particles[i, b] for i, b in enumerate(best)])
 
 
-def test_svmap_and_the_fused_finger_step_use_the_same_sweep_kernels(monkeypatch):
-    """SVMAP's loop calls the sweep kernels (spied on here); the finger's fused
-    kernel is composed of the very same kernel objects (inlined), and its
-    NumPy twin of their twins."""
+def test_svmap_and_the_fused_finger_step_use_the_same_sweep_and_schedule(monkeypatch):
+    """The finger's fused kernel is composed of svmap's sweep kernels (the very
+    same objects, inlined) and its NumPy twin of their twins; SVMAP's own loop
+    takes its temperatures from the one schedule (spied on here). That the
+    loop and the fused kernel give the same frame is tests/test_finger_fused.py."""
     import fingermouse._kernels as fk
     from svmap.inference import SVMAP
 
@@ -178,15 +179,16 @@ def test_svmap_and_the_fused_finger_step_use_the_same_sweep_kernels(monkeypatch)
     for name in shared:
         assert getattr(fk, name) is getattr(k, name)
         assert f"{name}(" in source and f"sk.{name}_ref(" in twin
-    calls = {"annealing_samples": 0, "annealed_mean": 0}
-    for name in calls:
-        real = getattr(k, name)
+    assert "hyperbolic_temperature(" in inspect.getsource(k.gaussian_edges_expected_log.py_func)
+    assert "hyperbolic_factor_scale(" in inspect.getsource(k.annealing_samples.py_func)
+    calls = []
+    real = schedules.hyperbolic_temperatures
 
-        def spy(*args, _real=real, _name=name):
-            calls[_name] += 1
-            return _real(*args)
+    def spy(t_max, steps):
+        calls.append(steps)
+        return real(t_max, steps)
 
-        monkeypatch.setattr(k, name, spy)
+    monkeypatch.setattr(schedules, "hyperbolic_temperatures", spy)
 
     def bowl(i):
         return lambda x, z: -0.5 * np.sum((x - z[i]) ** 2, axis=1)
@@ -197,5 +199,4 @@ def test_svmap_and_the_fused_finger_step_use_the_same_sweep_kernels(monkeypatch)
     eng = SVMAP(net, np.random.default_rng(0), t_max=[[1.0, 1.0]] * 2, n_samples=10, steps=3)
     eng.initialize([np.zeros(2), np.zeros(2)])
     eng.step([np.ones(2), -np.ones(2)])
-    sweeps = 6 + 3 + 3
-    assert calls == {"annealing_samples": 2 * sweeps, "annealed_mean": 2 * sweeps}
+    assert calls == [3, 3]  # one schedule per node
