@@ -4,7 +4,7 @@ checked."""
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_array_equal
 
 from svmap.inference import MFMC, SVMAP, MiCT
 from svmap.model import ConstantVelocity, GaussianJointPotential, MarkovNetwork, Node, RandomWalk
@@ -47,13 +47,9 @@ def test_frame_dynamics_equal_rewriting_the_nodes_and_leave_them_alone(kind):
         for node, d in zip(rewritten_net.nodes, dyn, strict=True):
             node.dynamics = d  # the old way
         b = rewritten.step(z)
-        # MFMC and MiCT bitwise; SVMAP's own (unfused) annealing loop to the
-        # last bits: two identical SVMAP engines in one process were seen to
-        # differ by an ulp now and then, with or without this argument
-        tol = 1e-12 if kind == "svmap" else 0.0
         for x, y in zip(a.estimates, b.estimates, strict=True):
-            assert_allclose(x, y, rtol=tol, atol=0.0)
-        assert_allclose(a.log_likelihoods, b.log_likelihoods, rtol=tol, atol=0.0)
+            assert_array_equal(x, y)
+        assert_array_equal(a.log_likelihoods, b.log_likelihoods)
     assert all(node.dynamics is d for node, d in zip(handed_net.nodes, own, strict=True))
     # without the argument the nodes' own dynamics are used again
     handed.step(frames[0])
