@@ -17,6 +17,11 @@ back through :func:`walker.capture.capture` exactly as ``walker capture VIDEO
 * **anchors**: the largest distance, in frames, from a true anchor or
   complement anchor to the nearest reported one of the same kind, and from a
   reported one to the nearest true one;
+* a walker who turns (``meta.json`` lists several ``passes``): the period error
+  of the worst pass, the phase error at each pass's first frame (the worst),
+  the events of all passes against the true ones within the passes;
+  true events are only those within a frame of the walker span (or of the
+  passes): a walker who enters late or leaves early has none outside;
 * **fps**: frames over the wall time of :func:`~walker.capture.capture` (all
   stages and all output files), and over its CPU time (``fps (CPU)``, which
   other jobs on a shared machine do not slow down).
@@ -157,18 +162,44 @@ def evaluate_scene(
     rec = _angles(meta["recognition_angles_deg"])
     tracked = _angles(meta["angles_deg"])
     phase_err = float((meta["phase"] - scene["phase"] + 0.5) % 1.0 - 0.5)
+    ours_a, ours_c = meta["anchor_frames"], meta["complement_anchor_frames"]
+    period_ours = float(meta["period_frames"])
+    passes = meta.get("passes") or []
+    if len(passes) > 1:
+        # a walker who turns: every pass scored; the phase at each pass's first
+        # frame, the events of all passes, the period of the worst pass
+        true_pose = [rec["pose"] for rec in truth]
+        errs = [
+            float((meta["pose"][p["start"]] - true_pose[p["start"]] + 0.5) % 1.0 - 0.5)
+            for p in passes
+        ]
+        phase_err = max(errs, key=abs)
+        ours_a = sorted(a for p in passes for a in p["anchor_frames"])
+        ours_c = sorted(a for p in passes for a in p["complement_anchor_frames"])
+        period_ours = max(
+            (float(p["period_frames"]) for p in passes),
+            key=lambda v: abs(v / scene["period_frames"] - 1.0),
+        )
+    lo, hi = int(meta["walker_span"][0]), int(meta["walker_span"][1])
+    if len(passes) > 1:
+        lo, hi = int(passes[0]["start"]), int(passes[-1]["end"])
+
+    def inside(frames: Sequence[int]) -> list[int]:
+        # true events while the walker is seen (she may enter late or leave early)
+        return [f for f in frames if lo - 1 <= f <= hi + 1]
+
     anchors = max(
-        event_error(meta["anchor_frames"], scene["anchor_frames"]),
-        event_error(meta["complement_anchor_frames"], scene["complement_anchor_frames"]),
+        event_error(ours_a, inside(scene["anchor_frames"])),
+        event_error(ours_c, inside(scene["complement_anchor_frames"])),
     )
     score = SceneScore(
         name=spec.name,
         size=(spec.width, spec.height),
         frames=spec.n_frames,
         model=prior,
-        period_frames=float(meta["period_frames"]),
+        period_frames=period_ours,
         period_true=float(scene["period_frames"]),
-        period_error_pct=100.0 * (meta["period_frames"] / scene["period_frames"] - 1.0),
+        period_error_pct=100.0 * (period_ours / scene["period_frames"] - 1.0),
         phase=float(meta["phase"]),
         phase_true=float(scene["phase"]),
         phase_error=phase_err,
@@ -214,7 +245,7 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scene",
         action="append",
-        choices=sorted({**STANDARD_WALKER_SCENES, **GENERALITY_SCENES, **held_out_scenes()}),
+        choices=sorted(_every_scene()),
         default=None,
         help="scene to evaluate (repeatable; default: all scenes of --family)",
     )
@@ -271,7 +302,7 @@ def run_cli(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="walker_eval_") as tmp:
         work = Path(args.keep) if args.keep is not None else Path(tmp)
         for name in names:
-            spec = family[name] if name in family else STANDARD_WALKER_SCENES[name]
+            spec = family.get(name) or _every_scene()[name]
             if args.size is not None:
                 spec = spec.resized(*args.size)
             if args.frames is not None:
@@ -290,6 +321,11 @@ def run_cli(args: argparse.Namespace) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps([s.as_dict() for s in scores], indent=1) + "\n", "utf-8")
     return 0
+
+
+def _every_scene() -> dict[str, WalkerSceneSpec]:
+    """Every named scene ``walker eval --scene`` accepts."""
+    return {**STANDARD_WALKER_SCENES, **GENERALITY_SCENES, **held_out_scenes()}
 
 
 def _family(name: str) -> dict[str, WalkerSceneSpec]:
