@@ -62,6 +62,8 @@ class TrackerParams:
     n_parts: int = 10
     reference_height: float = 200.0
     joint_sigma: float = 1.5  # px, RBF potential on the joint points
+    #: per joint kind (elbow, knee, ...) where it differs from ``joint_sigma``
+    joint_sigmas: tuple[tuple[str, float], ...] = ()
     noise_translation: float = 2.0  # px std per frame
     #: rotation std per frame (rad) about the part's proximal joint, by part kind
     noise_rotation: tuple[tuple[str, float], ...] = (
@@ -244,7 +246,11 @@ class BodyTracker:
                 a,
                 b,
                 GaussianJointPotential(
-                    joint_map(qa), np.zeros(2), joint_map(qb), np.zeros(2), prm.joint_sigma * scale
+                    joint_map(qa),
+                    np.zeros(2),
+                    joint_map(qb),
+                    np.zeros(2),
+                    dict(prm.joint_sigmas).get(joint.split("_")[0], prm.joint_sigma) * scale,
                 ),
             )
         self.network = net
