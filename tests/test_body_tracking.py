@@ -236,3 +236,28 @@ def test_svmap_span_angles_for_the_capture(short_clip):
     np.testing.assert_allclose(out[0], truth.angles[0], atol=1e-6)  # the start is the pose given
     err = np.abs((out[1:] - truth.angles[1:m] + 180) % 360 - 180)
     assert np.median(err) < 8.0
+
+
+def test_with_svmap_angles_replaces_only_the_angles(short_clip):
+    from dataclasses import dataclass
+
+    from walker.body_tracking.capture_hook import with_svmap_angles
+
+    @dataclass(frozen=True)
+    class Track:  # the fields of walker.hwta.TrackingResult this uses
+        angles: np.ndarray
+        anchors: tuple[int, ...]
+
+    @dataclass(frozen=True)
+    class Walk:
+        angles_deg: dict
+
+    truth, frames = short_clip
+    m = 4
+    walk = Walk({n: truth.angles[:m, j] for j, n in enumerate(ANGLE_NAMES)})
+    track = Track(np.zeros((m, 12)), (1, 2))
+    out = with_svmap_angles(
+        track, frames[:m], walk, truth.torso[:m], np.full(m, float(truth.shape(0).height)), 1
+    )
+    assert out.anchors == (1, 2)
+    np.testing.assert_allclose(out.angles[0], truth.angles[0], atol=1e-6)

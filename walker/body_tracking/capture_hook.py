@@ -21,7 +21,7 @@ from walker.body import ANGLE_NAMES
 from walker.body_tracking.init import joints_from_pose
 from walker.body_tracking.tracker import BodyTracker, TrackerParams
 
-__all__ = ["TRACKERS", "svmap_span_angles"]
+__all__ = ["TRACKERS", "svmap_span_angles", "with_svmap_angles"]
 
 TRACKERS = ("hwta", "svmap")
 
@@ -72,3 +72,14 @@ def svmap_span_angles(
     if fallback is not None:
         out = np.where(np.isfinite(out), out, np.asarray(fallback, float))
     return out
+
+
+def with_svmap_angles(track, sframes, walk, torso, heights, direction: int, seed: int = 0):
+    """``track`` (a :class:`walker.hwta.TrackingResult` of one pass) with its
+    ``angles`` tracked by SV-MAP instead, started from the pass's recognised
+    pose at its first frame (``walk``: its :class:`walker.recognize.WalkRecognition`)."""
+    from dataclasses import replace
+
+    start = np.array([float(np.asarray(walk.angles_deg[n])[0]) for n in ANGLE_NAMES])
+    angles = svmap_span_angles(sframes, torso, heights, direction, start, track.angles, seed)
+    return replace(track, angles=angles)
