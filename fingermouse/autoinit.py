@@ -45,7 +45,7 @@ A full frame takes about 6-10 ms for 640x480 (one core, OpenCV and NumPy).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -811,10 +811,32 @@ def find_finger_in_video(
     return None
 
 
+def auto_finder(min_score: float = CONFIDENT_SCORE) -> Callable[[np.ndarray], Any]:
+    """The finger finder of ``--init auto``: one per video, it keeps state.
+
+    The learned hand detector comes first
+    (:class:`fingermouse.hand_detector.StableFinder`: MediaPipe's palm and
+    hand-landmark models in OpenCV's DNN; at start-up two consecutive
+    detections must agree). :func:`find_finger`, the model-based search of
+    this module, is the fallback where the learned one finds no confident
+    pointing finger or cannot run (our rendered hands, for one). Only
+    detections scoring at least ``min_score`` are returned, else None.
+    Measured in docs/hand_detector.md and docs/benchmarks.md.
+    """
+    from fingermouse.hand_detector import StableFinder
+
+    def model_based(frame: np.ndarray) -> Detection | None:
+        found = find_finger(frame)
+        return found if found is not None and found.score >= min_score else None
+
+    return StableFinder(min_score, fallback=model_based)
+
+
 __all__ = [
     "CONFIDENT_SCORE",
     "Detection",
     "MIN_SCORE",
+    "auto_finder",
     "find_finger",
     "find_finger_in_video",
     "skin_mask",

@@ -141,7 +141,9 @@ def run_scene(
     (``fingermouse.autoinit``), as ``fingermouse track`` does by default.
     """
     if init == "auto":
-        from fingermouse.track import confident_finder
+        from fingermouse.autoinit import auto_finder
+
+        confident_finder = auto_finder()  # the learned detector first, then find_finger
 
         tracker = FingerTracker(params, detector=confident_finder)
     else:
@@ -230,6 +232,12 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         help="initial pose: the true one, or found by the detector (which also re-finds "
         "the finger after loss)",
     )
+    parser.add_argument(
+        "--real",
+        action="store_true",
+        help="instead: track the real clips in ../shared/data with --init auto and score "
+        "them against MediaPipe Hands (fingermouse.real_eval); skipped where absent",
+    )
 
 
 def scene_spec(
@@ -250,6 +258,10 @@ def scene_spec(
 
 
 def run_cli(args: argparse.Namespace) -> int:
+    if getattr(args, "real", False):
+        from fingermouse.real_eval import run_from_eval
+
+        return run_from_eval(args)
     if args.fps is not None and not args.fps > 0:
         raise SystemExit("fingermouse eval: --fps must be positive")
     scenes = args.scene or list(synth.STANDARD_SCENES)

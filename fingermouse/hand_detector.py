@@ -602,11 +602,15 @@ class StableFinder:
         self.min_score = min_score
         self.agree = agree
         self.fallback = fallback
-        self.learned = available()
+        #: whether the learned detector can run (None: not yet looked at, so
+        #: that making a finder does not load the networks)
+        self.learned: bool | None = None
         self._last: HandDetection | None = None
         self.started = False
 
     def __call__(self, frame: np.ndarray) -> Any:
+        if self.learned is None:
+            self.learned = available()
         det = find_finger(frame) if self.learned else None
         if det is None or det.score < self.min_score:
             self._last = None

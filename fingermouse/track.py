@@ -24,7 +24,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from fingermouse.autoinit import Detection, find_finger
+from fingermouse.autoinit import Detection, auto_finder, find_finger
 from fingermouse.gestures import make_finger_mouse
 from fingermouse.overlay import draw_overlay
 from fingermouse.params import CONFIDENT_SCORE
@@ -74,7 +74,8 @@ def track_video(
     finger again after the tracker has lost it.
     """
     fps, _, _, _ = video_info(video)
-    tracker = FingerTracker(params, detector=confident_finder if refind else None)
+    finder = auto_finder()  # the learned detector first, find_finger as the fallback
+    tracker = FingerTracker(params, detector=finder if refind else None)
     writer = VideoWriter(overlay, fps) if overlay else None
     started = False
     try:
@@ -82,7 +83,7 @@ def track_video(
             if not started:
                 pose: dict[str, Any] | None = init
                 if init is None:
-                    found = confident_finder(frame)
+                    found = finder(frame)
                     pose = found.to_init() if found is not None else None
                 if pose is None:
                     state = FingerState.not_found(i, t)

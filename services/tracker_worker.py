@@ -165,7 +165,8 @@ Detector = Callable[[np.ndarray], Any]
 
 
 def load_auto_detector() -> Detector:
-    """``fingermouse.autoinit.find_finger``, or a clear :class:`WorkerError`."""
+    """``fingermouse.autoinit.auto_finder()`` (the learned hand detector, then
+    ``find_finger``), or a clear :class:`WorkerError`."""
     if importlib.util.find_spec("fingermouse.autoinit") is None:
         raise WorkerError(
             "--init auto needs fingermouse.autoinit.find_finger, which this installation "
@@ -173,7 +174,7 @@ def load_auto_detector() -> Detector:
         )
     try:
         module = importlib.import_module("fingermouse.autoinit")
-        finder: Detector = module.find_finger
+        finder: Detector = module.auto_finder()  # learned detector, find_finger as fallback
     except (ImportError, AttributeError) as exc:
         raise WorkerError(f"--init auto: fingermouse.autoinit is unusable ({exc})") from None
     return finder

@@ -243,3 +243,18 @@ def test_stable_finder_falls_back_where_the_learned_detector_cannot_run():
     finder = hd.StableFinder(fallback=lambda frame: found)
     finder.learned = False
     assert finder(np.zeros((8, 8, 3), np.uint8)) is found and finder.started
+
+
+def test_auto_finder_falls_back_to_the_model_based_search_on_a_rendered_hand():
+    """--init auto's finder: the learned detector does not fire on our
+    rendered hand, the model-based autoinit search finds it."""
+    from fingermouse import autoinit, synth
+
+    spec = synth.quick_scene("plain", n_frames=2)
+    truth = synth.generate_truth(spec)
+    frame = next(iter(synth.render_frames(spec, truth)))
+    assert hd.find_finger(frame) is None or hd.find_finger(frame).score < 0.6
+    found = autoinit.auto_finder()(frame)
+    assert isinstance(found, autoinit.Detection) and found.score >= 0.6
+    length = np.linalg.norm(np.subtract(truth[0]["pip"], truth[0]["mcp"]))
+    assert np.linalg.norm(found.points[3] - np.asarray(truth[0]["tip"])) < 0.35 * length
