@@ -250,3 +250,72 @@ def test_export_file_names_are_the_files_written(tmp_path, walk):
     angles, _, _ = walk
     files, _ = write_capture_outputs(tmp_path, _meta(angles))
     assert sorted(p.name for p in files.values()) == sorted(EXPORT_FILES)
+
+
+def test_passes_keep_their_events_apart(tmp_path):
+    """A walker who turns round: no event within a quarter period of the turn."""
+    from walker.exports import figures_from_meta
+
+    period, n = 32.0, 200
+    model = WalkingModel.load("schwartz2008_Free")
+    angles = model.angles(np.arange(n) / period % 1.0)
+    meta = _meta(angles, period=period)
+    meta["passes"] = [
+        {"start": 0, "end": 99, "direction": 1},
+        {"start": 100, "end": 199, "direction": -1},
+    ]
+    fig = figures_from_meta(meta)
+    for side in ("near", "far"):
+        for t in (fig.events.heel_strike[side], fig.events.toe_off[side]):
+            assert not np.any((t > 92) & (t < 107)), t
+    assert all(s.end <= 100 or s.start >= 100 for s in fig.strides)
+    assert len(fig.strides) >= 6
+
+
+@pytest.fixture(scope="module")
+def captured(tmp_path_factory):
+    """A short synthetic walk through the whole `walker capture` (no overlay, no resynthesis)."""
+    import dataclasses
+
+    from walker import synth
+    from walker.capture import capture
+
+    tmp = tmp_path_factory.mktemp("capture")
+    spec = dataclasses.replace(synth.STANDARD_WALKER_SCENES["static_cam"], n_frames=120)
+    video = synth.write_scene(spec, tmp)
+    res = capture(video, tmp / "out", resynth=False, overlay=False, progress=False)
+    return spec, tmp, res
+
+
+@pytest.mark.timeout(300)  # a whole capture of 120 frames, on a loaded machine
+def test_capture_lists_and_writes_the_exports(captured):
+    import json
+
+    spec, tmp, res = captured
+    meta = json.loads((res.out_dir / "meta.json").read_text(encoding="utf-8"))
+    assert set(meta["exports"]) == {
+        "angles_csv",
+        "angles_mot",
+        "gait_events_csv",
+        "gait_strides_csv",
+        "gait_cycles_csv",
+        "gait_cycles_plot",
+    }
+    for name, rel in meta["exports"].items():
+        assert meta["files"][name] == rel
+        assert (res.out_dir / rel).is_file()
+    angles = np.genfromtxt(res.out_dir / "angles.csv", delimiter=",", names=True)
+    assert angles.size == spec.n_frames
+    assert_allclose(angles["knee_near"], meta["angles_deg"]["knee_near"], atol=1e-3)
+    labels, rows = check_documented_header(res.out_dir / "angles.mot")
+    s0, s1 = meta["walker_span"]
+    assert len(rows) == s1 - s0 + 1
+    strides = np.genfromtxt(
+        res.out_dir / "gait_strides.csv", delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    assert strides.size == meta["gait"]["strides"] >= 3
+    # the walk's own cadence: 120 * fps / its mean cycle (about 36 frames)
+    scene = json.loads((tmp / f"{spec.name}.scene.json").read_text(encoding="utf-8"))
+    truth_cad = 120 * spec.fps / scene["period_frames"]
+    assert meta["gait"]["cadence_steps_per_min"] == pytest.approx(truth_cad, abs=2.0)
+    assert 55 < meta["gait"]["all"]["stance_pct"]["mean"] < 68

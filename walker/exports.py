@@ -395,13 +395,34 @@ def _angles_from_meta(meta: dict[str, Any]) -> NDArray[np.float64]:
     return np.stack([np.asarray(meta["angles_deg"][n], dtype=float) for n in ANGLE_NAMES], axis=1)
 
 
+#: Frames on each side of a turn between two passes left out of the events, as a
+#: fraction of the period (the walker slows down and turns; not side-on walking).
+TURN_MARGIN = 0.25
+
+
+def _passes_from_meta(meta: dict[str, Any]) -> list[tuple[int, int]]:
+    """``(first, last)`` frames of each pass (one pass: the walker span)."""
+    n = int(meta["frames"])
+    passes = meta.get("passes") or []
+    out = [(int(p["start"]), int(p["end"])) for p in passes if "start" in p and "end" in p]
+    if not out:
+        s0, s1 = meta.get("walker_span", [0, n - 1])
+        out = [(int(s0), int(s1))]
+    return sorted(out)
+
+
 def _valid_from_meta(meta: dict[str, Any]) -> NDArray[np.bool_]:
+    """Frames with the walker detected inside a pass, turns between passes left out."""
     n = int(meta["frames"])
     valid = np.asarray(meta.get("walker_detected", [True] * n), dtype=bool)
-    s0, s1 = meta.get("walker_span", [0, n - 1])
-    span = np.zeros(n, bool)
-    span[int(s0) : int(s1) + 1] = True
-    out: NDArray[np.bool_] = valid & span
+    inside = np.zeros(n, bool)
+    passes = _passes_from_meta(meta)
+    margin = int(math.ceil(TURN_MARGIN * float(meta.get("period_frames", 0.0))))
+    for k, (s0, s1) in enumerate(passes):
+        a = s0 + (margin if k > 0 else 0)
+        b = s1 - (margin if k < len(passes) - 1 else 0)
+        inside[max(a, 0) : min(b, n - 1) + 1] = True
+    out: NDArray[np.bool_] = valid & inside
     return out
 
 
@@ -477,7 +498,8 @@ def write_capture_outputs(
 
     out = Path(out_dir)
     fig = figures_from_meta(meta, subject_height_m)
-    s0, s1 = meta.get("walker_span", [0, int(meta["frames"]) - 1])
+    passes = _passes_from_meta(meta)
+    s0, s1 = passes[0][0], passes[-1][1]
     files = write_exports(
         out,
         _angles_from_meta(meta),
@@ -491,7 +513,9 @@ def write_capture_outputs(
     )
     files["gait_cycles_plot"] = out / "gait_cycles.png"
     plot_gait_cycles(fig, files["gait_cycles_plot"])
-    return files, _json_safe(fig.summary)
+    summary = dict(fig.summary)
+    summary["passes"] = [list(p) for p in passes]
+    return files, _json_safe(summary)
 
 
 def add_capture_outputs(

@@ -650,6 +650,8 @@ def step_lengths(
     body_height : (N,) array_like
         Standing height in pixels per frame.
     direction : {+1, -1}
+        Walking direction (kept for the interface; the step is the distance
+        travelled, so passes in both directions count).
     homographies : (N, 3, 3) array_like, optional
         Frame pixels -> reference-frame pixels (a moving camera); the travel is
         measured in the reference frame and the height rescaled by the local
@@ -684,7 +686,8 @@ def step_lengths(
         x0 = np.interp(t[k], frames, ref[:, 0])
         x1 = np.interp(t[k + 1], frames, ref[:, 0])
         h = np.interp(0.5 * (t[k] + t[k + 1]), frames, hgt)
-        out.append(direction * (x1 - x0) / (LEG_LENGTH_FRACTION * h))
+        # the distance: a walker who turned round walks the other way in a later pass
+        out.append(abs(x1 - x0) / (LEG_LENGTH_FRACTION * h))
     return np.asarray(out, dtype=float)
 
 

@@ -21,6 +21,7 @@ from walker.body import ANGLE_NAMES, BodyShape, Pose
 from walker.capture.pipeline import WalkCapture
 from walker.capture.progress import _Stages
 from walker.capture.video import CaptureError, _work_to_original
+from walker.exports import EXPORT_FILES, add_capture_outputs
 from walker.figures import OverlayVideoWriter, draw_model_contour, montage, plot_angles
 from walker.resynth import Metarep, synthesize
 from walker.stabilize import transform_points
@@ -45,6 +46,7 @@ OUTPUT_FILES = (
     "overlay.mp4",
     "overlay_frames.png",
     "resynth.mp4",
+    *EXPORT_FILES,
 )
 #: Overlay contour colours (BGR): detected frames, frames bridged without a detection.
 DETECTED_COLOUR = (0, 255, 0)
@@ -338,6 +340,7 @@ def write_meta(meta: dict[str, Any], out: Path, files: dict[str, Path]) -> None:
     Written last, to a temporary file renamed into place: a ``meta.json``
     present is complete and says the capture finished.
     """
+    add_capture_outputs(out, meta, files)  # gait figures and exports (walker.exports)
     files["meta"] = out / "meta.json"
     meta["files"]["meta"] = "meta.json"
     text = json.dumps(meta, allow_nan=False, separators=(",", ":"))
