@@ -9,8 +9,8 @@ so does ``importlib.import_module("...")`` with a literal name.
   only, and ``fingermouse/client.py``, the old name of ``services.client``.
 
 Also here: the gesture event kinds are declared once (``fingermouse.events``)
-and the bus schemas use that declaration; no module of ``services`` is over
-1,000 lines, no function in it over 150.
+and the bus schemas use that declaration; no module of any package is over
+1,000 lines, no function in it over 150 (numba kernels excepted).
 """
 
 from __future__ import annotations
@@ -206,9 +206,22 @@ MAX_MODULE_LINES = 1000
 MAX_FUNCTION_LINES = 150
 
 
-def test_services_modules_and_functions_stay_small():
+def _is_numba_kernel(node: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    """Decorated ``@njit``/``@jit``/``@numba.njit(...)``/``@vectorize``: exempt."""
+    for deco in node.decorator_list:
+        target = deco.func if isinstance(deco, ast.Call) else deco
+        name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+        if name in {"njit", "jit", "vectorize", "guvectorize", "generated_jit"}:
+            return True
+    return False
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_modules_and_functions_stay_small(package: str) -> None:
+    """No module over 1,000 lines and no function over 150 outside numba kernels,
+    in every package (issue 13)."""
     too_big: list[str] = []
-    for path in sorted((ROOT / "services").rglob("*.py")):
+    for path in sorted((ROOT / package).rglob("*.py")):
         rel = path.relative_to(ROOT).as_posix()
         text = path.read_text(encoding="utf-8")
         if text.count("\n") > MAX_MODULE_LINES:
@@ -216,6 +229,6 @@ def test_services_modules_and_functions_stay_small():
         for node in ast.walk(ast.parse(text)):
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 length = (node.end_lineno or node.lineno) - node.lineno + 1
-                if length > MAX_FUNCTION_LINES:
+                if length > MAX_FUNCTION_LINES and not _is_numba_kernel(node):
                     too_big.append(f"{rel}:{node.lineno}: {node.name} is {length} lines")
     assert too_big == []
