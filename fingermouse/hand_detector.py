@@ -606,6 +606,7 @@ class StableFinder:
         #: that making a finder does not load the networks)
         self.learned: bool | None = None
         self._last: HandDetection | None = None
+        self._last_fallback: Any = None
         self.started = False
 
     def __call__(self, frame: np.ndarray) -> Any:
@@ -631,9 +632,22 @@ class StableFinder:
             return None
         found = self.fallback(frame)
         if found is None or found.score < self.min_score:
+            self._last_fallback = None
             return None
+        if not self.started:
+            # at start-up the fallback's detection, too, must agree with the
+            # previous frame's (on cam1_test the model-based search scores the
+            # forearm once, at frame 9, and tracking would start there)
+            last, self._last_fallback = self._last_fallback, found
+            if last is None or not self._agree(found.points, last.points):
+                return None
         self.started = True
         return found
+
+    def _agree(self, points: np.ndarray, last: np.ndarray) -> bool:
+        p, q = np.asarray(points, float), np.asarray(last, float)
+        length = float(np.linalg.norm(p[1] - p[0]))
+        return bool(np.all(np.linalg.norm(p - q, axis=1) <= self.agree * length))
 
 
 __all__ = [

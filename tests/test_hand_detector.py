@@ -239,10 +239,17 @@ def test_stable_finder_waits_for_two_agreeing_detections_at_start_up(monkeypatch
 
 
 def test_stable_finder_falls_back_where_the_learned_detector_cannot_run():
-    found = _Found(np.zeros((4, 2)))
-    finder = hd.StableFinder(fallback=lambda frame: found)
+    """At start-up the fallback's detection too must agree with the previous
+    frame's; then it is returned."""
+    pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    seq = iter([_Found(pts), _Found(pts + [0, 10]), _Found(pts + [0, 11]), _Found(pts + [50, 0])])
+    finder = hd.StableFinder(fallback=lambda frame: next(seq))
     finder.learned = False
-    assert finder(np.zeros((8, 8, 3), np.uint8)) is found and finder.started
+    frame = np.zeros((8, 8, 3), np.uint8)
+    assert finder(frame) is None  # first: remembered
+    assert finder(frame) is None  # moved 0.5 L
+    assert np.allclose(finder(frame).points, pts + [0, 11]) and finder.started
+    assert np.allclose(finder(frame).points, pts + [50, 0])  # started: as it is
 
 
 def test_auto_finder_falls_back_to_the_model_based_search_on_a_rendered_hand():
@@ -254,7 +261,9 @@ def test_auto_finder_falls_back_to_the_model_based_search_on_a_rendered_hand():
     truth = synth.generate_truth(spec)
     frame = next(iter(synth.render_frames(spec, truth)))
     assert hd.find_finger(frame) is None or hd.find_finger(frame).score < 0.6
-    found = autoinit.auto_finder()(frame)
+    finder = autoinit.auto_finder()
+    assert finder(frame) is None  # start-up: the fallback's detection must be seen twice
+    found = finder(frame)
     assert isinstance(found, autoinit.Detection) and found.score >= 0.6
     length = np.linalg.norm(np.subtract(truth[0]["pip"], truth[0]["mcp"]))
     assert np.linalg.norm(found.points[3] - np.asarray(truth[0]["tip"])) < 0.35 * length
