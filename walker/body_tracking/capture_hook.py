@@ -3,8 +3,8 @@
 The capture (:mod:`walker.capture`) recognises the walk (period, phase, the
 walking prior's pose per frame) and then tracks the limbs; with
 ``--tracker svmap`` the limbs' angles over the walker span come from
-:class:`~walker.body_tracking.tracker.BodyTracker` (12 parts, so that the
-ankles are tracked too) started at the span's first frame from the
+:class:`~walker.body_tracking.tracker.BodyTracker` (10 parts; the ankles
+stay hwta's) started at the span's first frame from the
 recognition's pose, torso centre and height, instead of from the
 Cheng-Moura manipulator tracker (``hwta``). Anchors, period and phase stay
 the recognition's and hwta's; only ``angles`` over the span change.
@@ -53,10 +53,13 @@ def svmap_span_angles(
         Angles for what the tracker does not give (None entries).
     seed : int
     params : TrackerParams, optional
-        Default: 12 parts, the tracker's defaults.
+        Default: 10 parts, no turning round, the tracker's defaults.
     """
     m = len(frames)
-    prm = params or TrackerParams(n_parts=12)
+    # one pass walks one way: the capture knows the direction, no turning round
+    # 10 parts: the feet of the capture's walkers are a few pixels thick
+    # (static_cam: ankle_far RMSE 58.6 deg with 12 parts); hwta's ankles stay
+    prm = params or TrackerParams(n_parts=10, direction_flip_deg=float("inf"))
     tracker = BodyTracker(prm, np.random.default_rng(seed))
     joints = joints_from_pose(
         np.asarray(torso[0], float), np.asarray(start_angles, float), float(heights[0]), direction

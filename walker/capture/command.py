@@ -131,6 +131,7 @@ def capture(
     direction: int | None = None,
     resynth: bool = True,
     overlay: bool = True,
+    tracker: str = "hwta",
 ) -> CaptureResult:
     """Capture a walker from a side-view video and write its metarepresentation.
 
@@ -177,6 +178,10 @@ def capture(
         metarepresentation).
     overlay : bool
         Write ``overlay.mp4`` (model contour over the frames).
+    tracker : {"hwta", "svmap"}
+        Articulated tracking stage: the Cheng-Moura limb tracker, or SV-MAP
+        (:mod:`walker.body_tracking.capture_hook`: the angles of each pass by
+        the full-body tracker, hwta's events and period kept).
 
     Returns
     -------
@@ -215,7 +220,7 @@ def capture(
         if not rate > 0:
             raise ValueError("fps must be positive")
         out.mkdir(parents=True, exist_ok=True)
-        cap = _analyze(frames, rate, model, wm, direction, stages)
+        cap = _analyze(frames, rate, model, wm, direction, stages, tracker)
         files = write_files(cap, frames, out, stages, overlay=overlay, resynth=resynth)
         seconds = dict(stages.seconds)
         seconds["total"] = time.perf_counter() - t_start
@@ -325,6 +330,12 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-frames", type=int, default=None, help="use only the first frames")
     parser.add_argument("--no-resynth", action="store_true", help="do not write resynth.mp4")
     parser.add_argument("--no-overlay", action="store_true", help="do not write overlay.mp4")
+    parser.add_argument(
+        "--tracker",
+        choices=("hwta", "svmap"),
+        default="hwta",
+        help="articulated tracking: hwta (Cheng-Moura, default) or svmap (walker.body_tracking)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
 
@@ -351,6 +362,7 @@ def run_cli(args: argparse.Namespace) -> int:
             direction=args.direction,
             resynth=not args.no_resynth,
             overlay=not args.no_overlay,
+            tracker=args.tracker,
         )
     except (CaptureError, KeyError, OSError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc

@@ -261,6 +261,7 @@ def _run_pass(
     model: str,
     wm: WalkingModel | None,
     stages: _Stages,
+    tracker: str = "hwta",
 ) -> _Pass:
     """Pursuit, choice of the prior, recognition and tracking over frames ``s0..s1``."""
     rows, cols = frames[0].shape[:2]
@@ -290,6 +291,10 @@ def _run_pass(
     refined = _event_period(track.anchor_times, track.complement_times)
     period = line_period if refined is None else refined
     torso_span = torso + placement_correction(walk) + track.offset
+    if tracker == "svmap":  # the limbs by SV-MAP instead (issue 18, walker.body_tracking)
+        from walker.body_tracking.capture_hook import with_svmap_angles
+
+        track = with_svmap_angles(track, sframes, walk, torso_span, heights, walk_dir)
     return _Pass(
         s0, s1, walk_dir, model, wm, choice, pursuit, walk, track, height_factor, heights,
         torso_span, line_period, period,
@@ -320,6 +325,7 @@ def _analyze(
     wm: WalkingModel | None,
     direction: int | None,
     stages: _Stages,
+    tracker: str = "hwta",
 ) -> WalkCapture:
     """:func:`analyze_walk` on checked frames (``wm``: the prior loaded, None for
     ``"auto"``), reporting to ``stages``.
@@ -337,7 +343,7 @@ def _analyze(
     if len(runs_at) == 1:
         s0, s1 = pre.span
         runs_at = [(s0, s1, pre.direction_estimated if direction is None else int(direction))]
-    runs = [_run_pass(frames, pre, a, b, d, model, wm, stages) for a, b, d in runs_at]
+    runs = [_run_pass(frames, pre, a, b, d, model, wm, stages, tracker) for a, b, d in runs_at]
     main = max(range(len(runs)), key=lambda k: runs[k].s1 - runs[k].s0)
     mp = runs[main]
     s0, s1, walk_dir = mp.s0, mp.s1, mp.direction
@@ -427,6 +433,7 @@ def analyze_walk(
     model: str = AUTO_MODEL,
     direction: int | None = None,
     progress: bool | ProgressCallback = False,
+    tracker: str = "hwta",
 ) -> WalkCapture:
     """Capture a walker from frames already in memory, writing nothing.
 
@@ -448,6 +455,8 @@ def analyze_walk(
     progress : bool or callable
         As :func:`walker.capture.capture` (without the ``read`` stage and
         the output stages).
+    tracker : {"hwta", "svmap"}
+        As :func:`walker.capture.capture`.
 
     Returns
     -------
@@ -473,6 +482,6 @@ def analyze_walk(
     wm = None if model == AUTO_MODEL else WalkingModel.load(model)
     stages = _Stages(len(seq), progress)
     try:
-        return _analyze(seq, float(fps), model, wm, direction, stages)
+        return _analyze(seq, float(fps), model, wm, direction, stages, tracker)
     finally:
         stages.close()
