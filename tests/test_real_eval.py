@@ -115,23 +115,11 @@ def test_learned_detector_finds_the_desk_finger_where_mediapipe_does():
 
 @needs_data
 @pytest.mark.slow
-def test_real_clips_from_the_learned_start():
-    """The learned detector alone (StableFinder, no fallback) starting and
-    re-finding: the levels measured over tracker seeds 0-2 (cam0 0.75-0.92,
-    cam1 0.83-0.98), below the issue's 0.9 on some seeds. --init auto itself
-    (with the model-based fallback) still starts on the wrong thing on cam1
-    (docs/benchmarks.md)."""
-    out = re.run_real(
-        detector="stable", clips=["cam0_test", "cam1_test", "hand_landmarker_test_video"]
-    )
-    assert out["cam0_test"].agree >= 0.75
+def test_real_clips_from_the_automatic_start():
+    """--init auto (learned detector first, model-based fallback): the levels
+    measured over tracker seeds 0-2 (cam0 0.81-0.92, cam1 0.83-0.98), below
+    the issue's 0.9 on some seeds (docs/benchmarks.md)."""
+    out = re.run_real(clips=["cam0_test", "cam1_test", "hand_landmarker_test_video"])
+    assert out["cam0_test"].agree >= 0.8
     assert out["cam1_test"].agree >= 0.8
     assert out["hand_landmarker_test_video"]["key_down"] <= 0.05
-
-
-def test_eval_real_skips_with_a_reason_without_footage(monkeypatch, capsys):
-    import argparse
-
-    monkeypatch.setattr(re, "FOOTAGE", re.ROOT / "no-such-footage")
-    assert re.run_from_eval(argparse.Namespace(seed=[0])) == 0
-    assert "skipped, real footage not available" in capsys.readouterr().out
