@@ -109,7 +109,8 @@ def test_with_the_real_detector_the_finger_is_found_within_10_frames_of_its_retu
     assert np.mean([ok(i) for i in range(away[0] - 20)]) > 0.95  # before it leaves
     assert any(ok(i) for i in range(back, back + 10)), "not found again within 10 frames"
     assert np.mean([ok(i) for i in range(back + 10, len(rows))]) > 0.95
-    events = events_from_track(rows)
+    # frames before the finger is first found have no state (as fingermouse track skips them)
+    events = events_from_track([r for r in rows if r["theta1_deg"] is not None])
     t_away, t_back = truth[away[0]]["t"], truth[back]["t"]
     during = [e for e in events if t_away <= e["t"] < t_back]
     assert not [e for e in during if e.get("kind") in ("down", "click", "double_click")]
