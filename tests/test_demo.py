@@ -32,11 +32,18 @@ def _demo(*args: str, **kw) -> subprocess.Popen[str]:
     )
 
 
+# The first demo of a fresh install compiles every numba kernel (the worker's
+# warm-up) before it tracks a frame: about a minute on a loaded 2-core machine.
+# These are tests of what the demo does, not of how fast it starts.
+COLD_START_S = 300
+
+
+@pytest.mark.timeout(COLD_START_S + 60)
 def test_demo_runs_the_service_to_the_end_of_the_clip(tmp_path):
     out = tmp_path / "out"
     proc = _demo("--frames", str(N_FRAMES), "--out", str(out))
     try:
-        stdout, stderr = proc.communicate(timeout=60)
+        stdout, stderr = proc.communicate(timeout=COLD_START_S)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -74,6 +81,7 @@ def test_demo_runs_the_service_to_the_end_of_the_clip(tmp_path):
     assert [json.loads(r)["frame"] for r in track] == list(range(N_FRAMES))
 
 
+@pytest.mark.timeout(COLD_START_S + 60)
 def test_demo_stops_every_child_on_ctrl_c(tmp_path):
     proc = _demo("--frames", "90", "--realtime", "--out", str(tmp_path))
     lines: list[str] = []
@@ -89,7 +97,7 @@ def test_demo_stops_every_child_on_ctrl_c(tmp_path):
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     try:
-        assert started.wait(60), "".join(lines)
+        assert started.wait(COLD_START_S), "".join(lines)
         pids = [int(p) for p in PIDS.search("".join(lines)).groups()]
         proc.send_signal(signal.SIGINT)
         assert proc.wait(20) == 130
