@@ -723,8 +723,11 @@ class PointerProcess:
 
 @pytest.fixture(scope="module")
 def running(xserver, tmp_path_factory):
-    """One pointer process for the button tests (they leave no button held)."""
-    proc = PointerProcess(xserver, tmp_path_factory.mktemp("pointer"))
+    """One pointer process for the button tests (they leave no button held).
+    Their presses come faster than the default press-rate limit allows when
+    the tests run back to back, so the limit is off here; it has tests of its
+    own (tests/test_reliability_pointer.py)."""
+    proc = PointerProcess(xserver, tmp_path_factory.mktemp("pointer"), "--max-press-rate", "0")
     proc.settle(3, 4)
     xserver.button_events()
     try:

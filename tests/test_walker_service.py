@@ -592,12 +592,16 @@ def test_the_service_keeps_nothing_per_finished_job(service, tmp_path):
     for i in range(100):  # warm up (caches of pydantic, sqlite statements)
         one_job(i)
     gc.collect()
-    tracemalloc.start()
-    before = tracemalloc.get_traced_memory()[0]
+    # only what was allocated through the service's own code counts: in the
+    # whole suite, threads left by earlier tests allocate in this process too
+    tracemalloc.start(30)
+    service_code = [tracemalloc.Filter(True, "*/services/*", all_frames=True)]
+    before = tracemalloc.take_snapshot().filter_traces(service_code)
     for i in range(100, 500):
         one_job(i)
     gc.collect()
-    grown = tracemalloc.get_traced_memory()[0] - before
+    after = tracemalloc.take_snapshot().filter_traces(service_code)
     tracemalloc.stop()
+    grown = sum(d.size_diff for d in after.compare_to(before, "filename"))
     assert svc._active == {} and svc.journal.counts()["done"] == 500
     assert grown < 400 * 50, f"{grown} bytes for 400 jobs"  # < 50 B a job
