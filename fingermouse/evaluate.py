@@ -16,6 +16,10 @@ scene and method:
   within 0.1 s;
 * ``fps``: frames per second of the tracker (process CPU time, no rendering).
 
+With ``--family NAME`` it runs the randomised scene families instead
+(:mod:`fingermouse.family_eval`), with ``--real`` the real clips
+(:mod:`fingermouse.real_eval`).
+
 Then one line of cursor steadiness (``fingermouse.steadiness``): jitter of the
 filtered cursor (the default point filter, ``fingermouse.cursor.HoldFilter``)
 against the raw PIP on a still finger, and its lag on a moving one.
@@ -136,7 +140,7 @@ def run_scene(
 ) -> tuple[list[dict[str, Any]], float]:
     """Track pre-rendered frames; returns rows and fps.
 
-    ``init="true"`` starts from the true pose of frame 0 (no re-detection);
+    ``init="true"`` (or ``"truth"``) starts from the true pose of frame 0 (no re-detection);
     ``init="auto"`` finds the finger by itself and again after losing it
     (``fingermouse.autoinit``), as ``fingermouse track`` does by default.
     """
@@ -228,7 +232,7 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--init",
         default="true",
-        choices=["true", "auto"],
+        choices=["true", "truth", "auto"],
         help="initial pose: the true one, or found by the detector (which also re-finds "
         "the finger after loss)",
     )
@@ -237,6 +241,26 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="instead: track the real clips in ../shared/data with --init auto and score "
         "them against MediaPipe Hands (fingermouse.real_eval); skipped where absent",
+    )
+    parser.add_argument(
+        "--family",
+        action="append",
+        choices=[*synth.FAMILIES, "all"],
+        help="instead: the randomised scene family NAME (fingermouse.synth.families; "
+        "repeatable, 'all' for every one), one clip per seed of --seeds, scored per clip "
+        "and per family (fingermouse.family_eval); --method defaults to svmap here",
+    )
+    parser.add_argument(
+        "--seeds",
+        default="tuning",
+        help="with --family: 'tuning' (seeds 0-19, default), 'held-out' (1000-1019, never "
+        "tuned on), A-B or a comma list",
+    )
+    parser.add_argument(
+        "--overlays",
+        metavar="DIR",
+        help="with --family: save a small PNG of each clip tracked below 0.98, a few frames "
+        "after its first loss (truth green, track red)",
     )
 
 
@@ -262,6 +286,10 @@ def run_cli(args: argparse.Namespace) -> int:
         from fingermouse.real_eval import run_from_eval
 
         return run_from_eval(args)
+    if getattr(args, "family", None):
+        from fingermouse.family_eval import run_families
+
+        return run_families(args)
     if args.fps is not None and not args.fps > 0:
         raise SystemExit("fingermouse eval: --fps must be positive")
     scenes = args.scene or list(synth.STANDARD_SCENES)

@@ -11,11 +11,14 @@ coordinates.
 
 Modules: ``skin`` (tones, light, material), ``capsules`` (distance fields,
 layers, chains and blobs), ``sprite`` (the hand), ``backgrounds``,
-``imaging`` (lighting drift, sensor noise); every name is re-exported here.
+``photo_like`` (desk, paper, skin-toned wood, face, arms), ``imaging``
+(lighting drift, sensor noise, JPEG); every name is re-exported here.
 """
 
 from fingermouse._render.backgrounds import (
-    BACKGROUNDS,
+    BACKGROUNDS as _BASE_BACKGROUNDS,
+)
+from fingermouse._render.backgrounds import (
     background_cluttered,
     background_fabric,
     background_noise,
@@ -38,8 +41,10 @@ from fingermouse._render.imaging import (
     Lighting,
     SensorNoise,
     SmoothSignal,
+    jpeg_roundtrip,
     to_uint8,
 )
+from fingermouse._render.photo_like import PHOTO_LIKE_BACKGROUNDS
 from fingermouse._render.skin import (
     F32,
     SKIN_TONES_RGB,
@@ -61,6 +66,9 @@ from fingermouse._render.sprite import (
     sprite_screen_bbox,
     warp_sprite,
 )
+
+#: Every background kind by name: the original ones, then the photo-like ones.
+BACKGROUNDS = {**_BASE_BACKGROUNDS, **PHOTO_LIKE_BACKGROUNDS}
 
 __all__ = [
     "BACKGROUNDS",
@@ -89,6 +97,7 @@ __all__ = [
     "fractal_noise",
     "hand_outline_local",
     "is_skin_like",
+    "jpeg_roundtrip",
     "perp",
     "render_blob",
     "render_chain",

@@ -106,3 +106,11 @@ def to_uint8(frame: np.ndarray) -> np.ndarray:
     """Clip a float frame to [0, 255] and truncate to uint8 (noise adds the +0.5)."""
     np.clip(frame, 0.0, 255.0, out=frame)
     return frame.astype(np.uint8)
+
+
+def jpeg_roundtrip(frame: np.ndarray, quality: int) -> np.ndarray:
+    """``frame`` (uint8 BGR) encoded as JPEG at ``quality`` and decoded again."""
+    ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)

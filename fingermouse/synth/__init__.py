@@ -18,7 +18,9 @@ Typical use::
     synth.write_scene(spec, "out/")               # out/plain.mp4 + truth + scene.json
 
 Command line: ``fingermouse synth OUTDIR [--scene NAME]... [--seed N]
-[--frames N] [--fps F] [--size WxH]``.
+[--frames N] [--fps F] [--size WxH]``, or ``fingermouse synth OUTDIR
+--family NAME [--seeds tuning|held-out|A-B]`` for the randomised families
+of :mod:`fingermouse.synth.families` (every seed a different clip).
 
 Ground truth rows (``<name>.truth.jsonl``, one JSON object per frame) carry
 the tracker-output fields ``frame, t, mcp, pip, dip, tip, theta1_deg,
@@ -26,6 +28,7 @@ theta2_deg, key, confidence`` plus ``visible, flex_sign, widths, lengths,
 scale, hand_angle_deg, mcp_flex_deg``; see ``docs/synth.md``.
 
 The package's modules: ``scenes`` (SceneSpec, the standard scenes),
+``families`` (randomised scene families, tuning and held-out seeds),
 ``motion`` (the motion script), ``truth`` (ground truth), ``hand_layers``
 and ``distractors`` (what is drawn), ``frames`` (rendering), ``files``
 (files and the command line); the names above are importable from here.
@@ -33,6 +36,13 @@ and ``distractors`` (what is drawn), ``frames`` (rendering), ``files``
 
 from __future__ import annotations
 
+from fingermouse.synth.families import (
+    FAMILIES,
+    HELD_OUT_SEEDS,
+    TUNING_SEEDS,
+    family_scene,
+    parse_seeds,
+)
 from fingermouse.synth.files import (
     add_cli_arguments,
     run_cli,
@@ -61,14 +71,19 @@ from fingermouse.synth.truth import (
 __all__ = [
     "BACKGROUNDS",
     "DISTRACTORS",
+    "FAMILIES",
+    "HELD_OUT_SEEDS",
     "POINTING_DEG",
     "PRESS_KINDS",
     "STANDARD_SCENES",
     "SceneSpec",
+    "TUNING_SEEDS",
     "add_cli_arguments",
+    "family_scene",
     "finger_mask",
     "generate_truth",
     "key_down_onsets",
+    "parse_seeds",
     "press_intervals",
     "quick_scene",
     "render_frames",

@@ -10,6 +10,7 @@ from typing import Any
 
 import cv2
 
+from fingermouse.synth.families import FAMILIES, family_scene, parse_seeds
 from fingermouse.synth.frames import _appearance, _render
 from fingermouse.synth.scenes import STANDARD_SCENES, SceneSpec
 from fingermouse.synth.truth import generate_truth, scene_info
@@ -85,15 +86,34 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         "--fps", type=float, help="frame rate (default 30; keeps the duration unless --frames)"
     )
     parser.add_argument("--size", type=_parse_size, metavar="WxH", help="frame size, e.g. 640x480")
+    parser.add_argument(
+        "--family",
+        action="append",
+        choices=FAMILIES,
+        help="instead of the standard scenes: clips of this randomised family "
+        "(fingermouse.synth.families; repeatable), one per seed of --seeds",
+    )
+    parser.add_argument(
+        "--seeds",
+        default="0",
+        help="with --family: family seeds, 'tuning' (0-19), 'held-out' (1000-1019), "
+        "A-B or a comma list (default 0)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
     """Write the requested scenes; print one line per written file."""
-    names = args.scene or list(STANDARD_SCENES)
-    for name in names:
-        spec = STANDARD_SCENES[name]
+    if getattr(args, "family", None):
+        try:
+            seeds = [args.seed] if args.seed is not None else parse_seeds(args.seeds)
+        except ValueError as exc:
+            raise SystemExit(f"fingermouse synth: {exc}") from None
+        specs = [family_scene(f, s) for f in args.family for s in seeds]
+    else:
+        specs = [STANDARD_SCENES[name] for name in (args.scene or list(STANDARD_SCENES))]
+    for spec in specs:
         kw: dict[str, Any] = {}
-        if args.seed is not None:
+        if args.seed is not None and not getattr(args, "family", None):
             kw["seed"] = args.seed
         if args.fps is not None:
             kw["fps"] = args.fps

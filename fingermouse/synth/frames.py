@@ -6,6 +6,7 @@ import math
 from collections.abc import Iterator, Sequence
 from typing import Any
 
+import cv2
 import numpy as np
 
 from fingermouse import _render as R
@@ -45,6 +46,8 @@ def _appearance(spec: SceneSpec, truth: Sequence[dict[str, Any]]) -> _Appearance
     lighting = R.Lighting(rng, spec.lighting_drift, W, H, spec.duration)
     app = _Appearance(skin_name, skin, light, sprite, background, lighting)
     dist_info = _build_distractors(spec, app, ta, rngs["distractors"]) if spec.distractors else []
+    if spec.crossing_lines:
+        _draw_crossing_lines(spec, app, ta, rngs["clutter"])
     app.info = {
         "skin_tone": skin_name,
         "skin_bgr": [round(float(c), 2) for c in skin.base],
@@ -53,6 +56,46 @@ def _appearance(spec: SceneSpec, truth: Sequence[dict[str, Any]]) -> _Appearance
         "distractors": dist_info,
     }
     return app
+
+
+def _draw_crossing_lines(
+    spec: SceneSpec, app: _Appearance, ta: _TruthArrays, rng: np.random.Generator
+) -> None:
+    """Bake ``spec.crossing_lines`` thin high-contrast strokes into the background,
+    each through a point the finger covers in some frame (so the finger crosses
+    it): straight lines, long segments, rectangle and polygon outlines."""
+    img = np.clip(app.background, 0, 255).astype(np.uint8)
+    n = len(ta.phi)
+    for _ in range(spec.crossing_lines):
+        P = ta.at(float(rng.integers(n)))["points"]
+        k = int(rng.integers(3))
+        c = P[k] + rng.uniform(0, 1) * (P[k + 1] - P[k])
+        r = rng.random()
+        if r < 0.4:
+            col = (10.0, 10.0, 10.0) if rng.random() < 0.5 else (245.0, 245.0, 245.0)
+        else:  # saturated colours (red, blue, green ink and tape)
+            col = tuple(float(v) for v in rng.permutation([rng.uniform(0, 60), rng.uniform(0, 90),
+                                                           rng.uniform(180, 255)]))  # fmt: skip
+        thick = int(rng.integers(1, 4))
+        a = rng.uniform(0, np.pi)
+        kind = rng.random()
+        if kind < 0.5:
+            ln = rng.uniform(0.3, 1.5) * max(spec.width, spec.height)
+            d = np.array([np.cos(a), np.sin(a)]) * ln / 2
+            p0 = tuple(int(v) for v in np.round(c - d))
+            p1 = tuple(int(v) for v in np.round(c + d))
+            cv2.line(img, p0, p1, col, thick, cv2.LINE_AA)
+        elif kind < 0.75:
+            size = rng.uniform(0.5, 2.0) * spec.finger_length_px
+            box = cv2.boxPoints(((c[0] + size / 2, c[1]), (size, size * rng.uniform(0.4, 1.2)),
+                                 float(np.degrees(a))))  # fmt: skip
+            cv2.polylines(img, [np.round(box).astype(np.int32)], True, col, thick, cv2.LINE_AA)
+        else:
+            m = int(rng.integers(3, 7))
+            pts = c + rng.uniform(-1, 1, (m, 2)) * spec.finger_length_px
+            pts[0] = c
+            cv2.polylines(img, [np.round(pts).astype(np.int32)], False, col, thick, cv2.LINE_AA)
+    app.background = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 0.5)
 
 
 def _render(
@@ -71,9 +114,12 @@ def _render(
             layer = _hand_frame_layer(spec, app, ta, i)
             if layer is not None:
                 R.composite(frame, layer)
+        if spec.gain != 1.0:
+            frame *= np.float32(spec.gain)
         app.lighting.apply(frame, t)
         noise.apply(frame)
-        yield R.to_uint8(frame)
+        out = R.to_uint8(frame)
+        yield R.jpeg_roundtrip(out, spec.jpeg_quality) if spec.jpeg_quality else out
 
 
 def render_frames(

@@ -27,7 +27,8 @@ from fingermouse.synth.scenes import (
 
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
     """Independent generators per purpose, all derived from ``seed``."""
-    names = ("motion", "appearance", "noise", "distractors")
+    # (appending a name keeps the earlier streams: spawn children go by index)
+    names = ("motion", "appearance", "noise", "distractors", "clutter")
     kids = np.random.SeedSequence(int(seed)).spawn(len(names))
     return {n: np.random.default_rng(k) for n, k in zip(names, kids, strict=True)}
 
@@ -319,7 +320,8 @@ def _build_script(spec: SceneSpec, rng: np.random.Generator) -> _Script:
         return float(rng.uniform(lo, hi)) / ps
 
     def peaks() -> tuple[float, float]:
-        return float(rng.uniform(35.0, 60.0)), float(rng.uniform(20.0, 40.0))
+        k = spec.press_depth  # (x * 1.0 is exactly x: the standard scenes are unchanged)
+        return float(rng.uniform(35.0, 60.0)) * k, float(rng.uniform(20.0, 40.0)) * k
 
     def plan(kind: str, t0: float, group: int) -> list[_Press]:
         if kind == "single":

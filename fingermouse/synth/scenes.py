@@ -54,7 +54,11 @@ class SceneSpec:
     background : str
         One of :data:`BACKGROUNDS`: ``plain`` (uniform, slight gradient),
         ``noise`` (filtered noise), ``wood``, ``fabric`` (textures),
-        ``cluttered`` (shapes, lines, text-like blobs, long high-contrast edges).
+        ``cluttered`` (shapes, lines, text-like blobs, long high-contrast edges),
+        and the photo-like ones of :mod:`fingermouse._render.photo_like`:
+        ``desk`` (wood with paper, mug, pens, keyboard), ``paper`` (printed
+        pages), ``skin_wood`` (skin-toned wood), ``face`` (a face and
+        shoulders), ``arm`` (bare forearms on a desk).
     flex_sign : {1, -1}
         +1 when flexion turns the finger clockwise on screen, -1 mirrored.
     pointing : str or float
@@ -88,6 +92,16 @@ class SceneSpec:
         Whole-hand rotation range, +-degrees about ``pointing``.
     scale_range : float
         Relative scale range, +-.
+    crossing_lines : int
+        Thin high-contrast lines and outlines drawn into the background
+        through places the finger passes (so they cross it), 0 for none.
+    jpeg_quality : int
+        0 for none, else every frame goes through JPEG at this quality (1-100)
+        after the sensor noise, as a webcam's codec would.
+    gain : float
+        Exposure gain applied to the whole image before noise (< 1 for low light).
+    press_depth : float
+        Factor on every press's peak joint angles (< 1 shallower, > 1 deeper).
     """
 
     name: str = "plain"
@@ -113,6 +127,10 @@ class SceneSpec:
     region: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0)
     rotation_deg: float = 25.0
     scale_range: float = 0.2
+    crossing_lines: int = 0
+    jpeg_quality: int = 0
+    gain: float = 1.0
+    press_depth: float = 1.0
 
     def __post_init__(self) -> None:
         if self.flex_sign not in (1, -1):
@@ -131,6 +149,10 @@ class SceneSpec:
         for p in self.presses:
             if p not in PRESS_KINDS:
                 raise ValueError(f"unknown press kind {p!r}; use one of {PRESS_KINDS}")
+        if self.crossing_lines < 0 or not 0 <= self.jpeg_quality <= 100:
+            raise ValueError("need crossing_lines >= 0 and 0 <= jpeg_quality <= 100")
+        if not self.gain > 0 or not self.press_depth > 0:
+            raise ValueError("need gain > 0 and press_depth > 0")
         if self.n_frames < 1 or self.fps <= 0 or self.width < 64 or self.height < 64:
             raise ValueError("need n_frames >= 1, fps > 0 and a frame of at least 64x64")
 
