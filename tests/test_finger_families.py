@@ -1,0 +1,179 @@
+"""Tests of the randomised scene families (fingermouse.synth.families) and
+their evaluation (fingermouse.family_eval)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from fingermouse import synth
+from fingermouse.cli import main as cli_main
+from fingermouse.family_eval import leave_metrics, out_of_view
+from fingermouse.geometry import key_is_down
+
+SMALL = {"width": 320, "height": 240}
+
+
+def _frames(spec: synth.SceneSpec, n: int, **kw) -> list[np.ndarray]:
+    out = []
+    for i, frame in enumerate(synth.render_frames(spec, **kw)):
+        if i >= n:
+            break
+        out.append(frame)
+    return out
+
+
+def test_seed_sets_are_fixed_and_apart() -> None:
+    assert synth.TUNING_SEEDS == tuple(range(0, 20))
+    assert synth.HELD_OUT_SEEDS == tuple(range(1000, 1020))
+    assert not set(synth.TUNING_SEEDS) & set(synth.HELD_OUT_SEEDS)
+    assert synth.parse_seeds("tuning") == list(range(20))
+    assert synth.parse_seeds("held-out") == list(range(1000, 1020))
+    assert synth.parse_seeds("3-5,9") == [3, 4, 5, 9]
+    for bad in ("x", "5-3", "a-b"):
+        with pytest.raises(ValueError):
+            synth.parse_seeds(bad)
+
+
+def test_specs_are_deterministic_and_differ_by_seed_and_family() -> None:
+    for family in synth.FAMILIES:
+        specs = [synth.family_scene(family, s) for s in (0, 1, 2, 1000)]
+        assert specs[0] == synth.family_scene(family, 0)
+        drawn = [dataclasses.replace(s, name="", seed=0).to_json() for s in specs]
+        assert len({json.dumps(d, sort_keys=True) for d in drawn}) == 4, family
+        assert len({s.seed for s in specs}) == 4
+        assert specs[3].name == f"{family}_1000"
+    scene_seeds = {synth.family_scene(f, 0).seed for f in synth.FAMILIES}
+    assert len(scene_seeds) == len(synth.FAMILIES)
+    with pytest.raises(ValueError):
+        synth.family_scene("nope", 0)
+
+
+def test_families_cover_the_variety() -> None:
+    specs = [synth.family_scene(f, s) for f in synth.FAMILIES for s in synth.TUNING_SEEDS]
+    assert {s.flex_sign for s in specs} == {1, -1}
+    assert len({s.skin for s in specs}) == 7
+    assert {"desk", "paper", "skin_wood", "face", "arm", "cluttered"} <= {
+        s.background for s in specs
+    }
+    cam = [s for s in specs if s.name.startswith("camera")]
+    assert min(s.fps for s in cam) == 15.0 and max(s.fps for s in cam) == 60.0
+    assert all(s.jpeg_quality > 0 for s in cam)
+    assert any(s.leaves_view for s in specs)
+    assert any("hand" in s.distractors for s in specs)
+    assert all(s.crossing_lines >= 4 for s in specs if s.name.startswith("clutter"))
+    lengths = [s.finger_length_px for s in specs]
+    assert min(lengths) < 65 and max(lengths) > 105
+    depths = [s.press_depth for s in specs]
+    assert min(depths) < 0.9 and max(depths) > 1.1
+
+
+def test_frames_are_deterministic_and_differ_by_seed() -> None:
+    spec = synth.family_scene("clutter", 1, n_frames=3, **SMALL)
+    a, b = _frames(spec, 3), _frames(spec, 3)
+    assert all(x.shape == (240, 320, 3) and x.dtype == np.uint8 for x in a)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    other = _frames(synth.family_scene("clutter", 2, n_frames=1, **SMALL), 1)
+    assert not np.array_equal(a[0], other[0])
+
+
+@pytest.mark.parametrize("family", synth.FAMILIES)
+def test_finger_drawn_where_truth_says(family: str) -> None:
+    spec = synth.family_scene(family, 0, jpeg_quality=0)
+    truth = synth.generate_truth(spec)
+    k = next(i for i, r in enumerate(truth) if r["visible"] and i >= 2)
+    with_hand = _frames(spec, k + 1)[k]
+    without = _frames(spec, k + 1, draw_hand=False)[k]
+    diff = np.abs(with_hand.astype(int) - without.astype(int)).sum(axis=2)
+    finger = synth.finger_mask(spec, truth[k])
+    hand = synth.finger_mask(spec, truth[k], hand=True) | finger
+    near = cv2.dilate(hand.astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
+    # the same noise and lighting in both: nothing changes away from the hand ...
+    assert diff[~near].max() == 0, family
+    # ... and the finger is drawn over (most of) its true silhouette
+    assert (diff[finger] > 6).mean() > 0.8, family
+    # the truth's key state is the paper's rule on its angles
+    th1 = np.array([r["theta1_deg"] for r in truth])
+    th2 = np.array([r["theta2_deg"] for r in truth])
+    assert np.array_equal(key_is_down(th1, th2), np.array([r["key"] == "down" for r in truth]))
+    assert any(r["key"] == "down" for r in truth)
+
+
+def test_crossing_lines_cross_the_finger() -> None:
+    base = synth.family_scene("clutter", 0, n_frames=30, noise_sigma=0.0, **SMALL)
+    plain = dataclasses.replace(base, crossing_lines=0)
+    a = _frames(base, 1, draw_hand=False)[0].astype(int)
+    b = _frames(plain, 1, draw_hand=False)[0].astype(int)
+    changed = np.abs(a - b).sum(axis=2) > 30
+    truth = synth.generate_truth(base)
+    path = np.zeros(changed.shape, bool)
+    for r in truth:
+        path |= synth.finger_mask(base, r)
+    assert changed.any()
+    assert (changed & path).sum() > 20  # strokes where the finger goes
+
+
+def test_jpeg_and_gain_change_the_frames() -> None:
+    spec = synth.family_scene("desk", 0, n_frames=1, jpeg_quality=0, gain=1.0, **SMALL)
+    raw = _frames(spec, 1)[0].astype(int)
+    jpeg = _frames(dataclasses.replace(spec, jpeg_quality=30), 1)[0].astype(int)
+    dark = _frames(dataclasses.replace(spec, gain=0.5), 1)[0].astype(int)
+    assert 0.5 < np.abs(jpeg - raw).mean() < 12
+    assert dark.mean() < 0.6 * raw.mean()
+    with pytest.raises(ValueError):
+        dataclasses.replace(spec, jpeg_quality=101)
+    with pytest.raises(ValueError):
+        dataclasses.replace(spec, gain=0.0)
+
+
+def test_leave_metrics() -> None:
+    W, H = 100, 80
+    inside = {"mcp": [10, 10], "pip": [20, 10], "dip": [30, 10], "tip": [40, 10]}
+    outside = {"mcp": [-50, 10], "pip": [-40, 10], "dip": [-30, 10], "tip": [-20, 10]}
+    truth = []
+    for i in range(10):
+        pos = outside if 3 <= i <= 5 else inside
+        truth.append({"frame": i, "visible": pos is inside, **pos})
+    assert out_of_view(truth, W, H) == [3 <= i <= 5 for i in range(10)]
+    rows = []
+    for i in range(10):
+        found = i < 3 or i >= 8
+        rows.append((dict(inside) if found else {"pip": None}) | {"key": "up"})
+    rows[4]["key"] = "down"
+    m = leave_metrics(rows, truth, W, H)
+    assert m == {"lost": 6, "down_out": 1, "refind": 2, "returns": 6}
+    never = [dict(r) for r in rows[:3]] + [{"pip": None, "key": "up"}] * 7
+    assert leave_metrics(never, truth, W, H)["refind"] == -1
+
+
+def test_synth_cli_writes_a_family_clip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = cli_main(
+        ["synth", str(tmp_path), "--family", "camera", "--seeds", "1000", "--frames", "3",
+         "--size", "160x120"]
+    )  # fmt: skip
+    assert rc == 0
+    info = json.loads((tmp_path / "camera_1000.scene.json").read_text())
+    assert info["spec"] == synth.family_scene("camera", 1000, n_frames=3, width=160,
+                                              height=120).to_json()  # fmt: skip
+    assert len((tmp_path / "camera_1000.truth.jsonl").read_text().splitlines()) == 3
+    assert "camera_1000.mp4" in capsys.readouterr().out
+
+
+def test_eval_family_runs_on_a_tiny_clip(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = cli_main(
+        ["eval", "--family", "desk", "--seeds", "1000", "--frames", "6", "--init", "truth",
+         "--no-steadiness"]
+    )  # fmt: skip
+    assert rc == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:5] == ["clip", "set", "init", "tracked", "fail"]
+    row = out[1].split()
+    assert row[:3] == ["desk_1000", "held-out", "truth"]
+    assert 0.0 <= float(row[3]) <= 1.0
+    assert any(line.startswith("family desk held-out --init truth: 1 clips") for line in out)
+    assert any("targets:" in line for line in out)
