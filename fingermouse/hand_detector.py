@@ -607,6 +607,10 @@ class StableFinder:
         self.learned: bool | None = None
         self._last: HandDetection | None = None
         self._last_fallback: Any = None
+        self._last_fallback_frame: np.ndarray | None = None
+        #: (earlier frame, its detection, the confirming detection) of a
+        #: fallback start, until :meth:`take_start` takes it
+        self._start: tuple[np.ndarray, Any, Any] | None = None
         self.started = False
 
     def __call__(self, frame: np.ndarray) -> Any:
@@ -632,17 +636,42 @@ class StableFinder:
             return None
         found = self.fallback(frame)
         if found is None or found.score < self.min_score:
-            self._last_fallback = None
+            self._last_fallback = self._last_fallback_frame = None
             return None
         if not self.started:
             # at start-up the fallback's detection, too, must agree with the
             # previous frame's (on cam1_test the model-based search scores the
             # forearm once, at frame 9, and tracking would start there)
             last, self._last_fallback = self._last_fallback, found
+            last_frame, self._last_fallback_frame = self._last_fallback_frame, frame.copy()
             if last is None or not self._agree(found.points, last.points):
                 return None
+            assert last_frame is not None
+            self._start = (last_frame, last, found)
+            self._last_fallback_frame = None
         self.started = True
         return found
+
+    def take_start(self, points: Any) -> tuple[np.ndarray, Any] | None:
+        """The earlier frame and its detection of the agreeing pair that has
+        just started a track from the fallback, when ``points`` are the
+        confirming detection's (else None); given once.
+
+        A track can start there, on the frame before, and catch up on this
+        one (:meth:`fingermouse.tracker.FingerTracker.initialize` does): the
+        agreement then delays the first output by a frame but not the
+        track's start. Starting a frame later changed the tracks downstream
+        (standard scenes, seed 0: ``lighting`` double-click F1 1.0 -> 0.667
+        from a 15 px glitch before a press, ``fast_blur`` 1.0 -> 0.8).
+        """
+        start, self._start = self._start, None
+        if start is None:
+            return None
+        frame, earlier, confirming = start
+        p = np.asarray(points, float)
+        if p.shape != np.shape(confirming.points) or not np.allclose(p, confirming.points, rtol=0.0, atol=0.01):
+            return None
+        return frame, earlier
 
     def _agree(self, points: np.ndarray, last: np.ndarray) -> bool:
         p, q = np.asarray(points, float), np.asarray(last, float)

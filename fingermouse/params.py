@@ -155,6 +155,12 @@ class RecoveryParams:
     doubt_confidence: float = 0.8
     doubt_frames: int = 4
     doubt_every: int = 15
+    #: at a doubt check, a learned detection (MediaPipe's landmarks, with a
+    #: ``hand``) whose PIP or tip is ``doubt_distance`` proximal lengths or
+    #: more from the track's restarts it as it is; a model-based one only when
+    #: its tip is that far and it explains the image better than the track
+    trust_learned: bool = True
+    doubt_distance: float = 0.35
 
 
 #: the groups of :class:`TrackerParams`, by field name

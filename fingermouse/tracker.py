@@ -160,7 +160,41 @@ class FingerTracker:
         ``frame_index`` and ``t`` (s) are that frame's index in its stream and
         its time (a finger found only at frame 40 starts there); the next
         :meth:`update` is frame ``frame_index + 1``. They only label the states.
+
+        When ``points`` are a start the detector has just confirmed from an
+        agreeing detection on the frame before (``detector.take_start``,
+        :class:`fingermouse.hand_detector.StableFinder`), the model is learned
+        there, on that earlier frame and detection, and this frame is tracked:
+        the state returned is this frame's tracked one.
         """
+        take = getattr(self.detector, "take_start", None)
+        earlier = take(points_array(points)) if take is not None else None
+        if earlier is not None:
+            before, found = earlier
+            pose = (  # (rounded as every start from a detection is)
+                found.to_init()
+                if hasattr(found, "to_init")
+                else dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
+                | {"flex_sign": found.flex_sign}
+            )
+            self._learn(
+                before,
+                pose,
+                pose.get("flex_sign"),
+                frame_index - 1,
+                t - 1.0 / 30.0,  # (a label only: nothing is output for that frame)
+            )
+            return self.update(frame, t)
+        return self._learn(frame, points, flex_sign, frame_index, t)
+
+    def _learn(
+        self,
+        frame: np.ndarray,
+        points: Mapping[str, Sequence[float]],
+        flex_sign: int | None,
+        frame_index: int,
+        t: float,
+    ) -> FingerState:
         frame = _check_frame(frame)
         p = points_array(points)
         self.image_shape = frame.shape[:2]
@@ -429,7 +463,16 @@ class FingerTracker:
         if not self._usable(found):
             return state
         points = np.asarray(found.points, float)
-        if np.linalg.norm(points[3] - state.points[3]) < 0.35 * self.finger_length:
+        far = prm.recovery.doubt_distance * self.finger_length
+        off = np.linalg.norm(points[[1, 3]] - state.points[[1, 3]], axis=1)
+        if prm.recovery.trust_learned and getattr(found, "hand", None) is not None:
+            # MediaPipe's landmarks on a real hand: right on 0.96-0.97 of the
+            # real desk clips' frames, where the track drifts in fast moves
+            # and its own likelihood prefers the drifted pose
+            if off.max() < far:
+                return state  # it agrees with the track
+            return self._restart(frame, found, state.t)
+        if off[1] < far:
             return state  # it agrees with the track
         if not self._explains_better(frame, points):
             return state  # a worse pose (a blurred frame, a distractor): keep the track

@@ -228,3 +228,76 @@ def test_a_finger_found_again_comes_in_with_its_speed(leave_return):
     assert np.linalg.norm(moved) > 20
     assert np.linalg.norm(velocity[0] - moved) < 4.0, (velocity[0], moved)
     assert state.confidence > 0.6
+
+
+@dataclass(frozen=True)
+class _Learned:
+    """A learned detection (it has the ``hand`` its landmarks came from)."""
+
+    points: np.ndarray
+    flex_sign: int
+    score: float
+    hand: object = "landmarks"
+
+
+class ShiftedLearnedDetector(ShiftedDetector):
+    def __call__(self, frame):
+        found = super().__call__(frame)
+        return _Learned(found.points, found.flex_sign, found.score)
+
+
+@pytest.mark.parametrize("trust", [True, False])
+def test_a_disagreeing_learned_detection_restarts_the_track_as_it_is(trust):
+    """A learned detection (MediaPipe's landmarks on a real hand) far from the
+    track restarts it without the likelihood's say (``trust_learned``); here
+    it is 40 px off onto the background, which the likelihood would refuse."""
+    truth, frames = _plain_clip(12)
+    detector = ShiftedLearnedDetector(truth)
+    params = TrackerParams.from_flat(
+        {"doubt_confidence": 1.01, "doubt_frames": 3, "trust_learned": trust}
+    )
+    tracker = FingerTracker(params, detector=detector)
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    states = []
+    for i in range(1, 5):
+        detector.index = i
+        states.append(tracker.update(frames[i], truth[i]["t"]))
+    assert detector.calls == 1
+    shifted = np.array([truth[3][k] for k in JOINT_NAMES]) + ShiftedDetector.shift
+    restarted = np.allclose(states[2].points, shifted, atol=1.0)
+    assert restarted == trust
+
+
+class _StartingDetector:
+    """A detector that has just confirmed a start from the frame before
+    (as ``hand_detector.StableFinder`` after two agreeing fallback detections)."""
+
+    def __init__(self, before, found):
+        self.start = (before, found)
+
+    def __call__(self, frame):
+        return None
+
+    def take_start(self, points):
+        start, self.start = self.start, None
+        return start
+
+
+def test_a_confirmed_start_is_learned_on_the_frame_before_and_this_one_tracked():
+    """The start-up agreement delays the first output by a frame, not the
+    track: the tracker learns from the earlier agreeing detection on its frame
+    and tracks this one, exactly as a tracker started on the earlier frame."""
+    truth, frames = _plain_clip(4)
+    pts = [{k: truth[i][k] for k in JOINT_NAMES} for i in range(2)]
+    ref = FingerTracker(TrackerParams(seed=3))
+    ref.initialize(frames[0], pts[0], truth[0]["flex_sign"])
+    want = [ref.update(frames[i], truth[i]["t"]) for i in (1, 2)]
+
+    earlier = _Found(np.array(list(pts[0].values())), truth[0]["flex_sign"], 0.9)
+    tracker = FingerTracker(TrackerParams(seed=3), detector=_StartingDetector(frames[0], earlier))
+    got = [tracker.initialize(frames[1], pts[1], truth[1]["flex_sign"], frame_index=1,
+                              t=truth[1]["t"])]  # fmt: skip
+    got.append(tracker.update(frames[2], truth[2]["t"]))
+    for g, w in zip(got, want, strict=True):
+        assert g.frame == w.frame
+        assert np.array_equal(g.points, w.points) and g.confidence == w.confidence

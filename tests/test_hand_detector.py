@@ -252,6 +252,29 @@ def test_stable_finder_falls_back_where_the_learned_detector_cannot_run():
     assert np.allclose(finder(frame).points, pts + [50, 0])  # started: as it is
 
 
+def test_stable_finder_gives_the_earlier_frame_of_a_fallback_start_once():
+    """``take_start``: after two agreeing fallback detections, the earlier
+    frame and its detection, for the confirming detection's points only, once."""
+    pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    seq = iter([_Found(pts), _Found(pts + [1, 0]), _Found(pts + [50, 0])])
+    finder = hd.StableFinder(fallback=lambda frame: next(seq))
+    finder.learned = False
+    frames = [np.full((8, 8, 3), v, np.uint8) for v in (10, 20, 30)]
+    assert finder(frames[0]) is None and finder.take_start(pts) is None
+    found = finder(frames[1])
+    assert finder.take_start(pts + [9, 0]) is None  # not the confirming detection
+    found = finder(frames[1])  # (started: returned as it is, no start kept)
+    assert finder.take_start(found.points) is None
+    seq = iter([_Found(pts), _Found(pts + [1, 0])])
+    finder = hd.StableFinder(fallback=lambda frame: next(seq))
+    finder.learned = False
+    finder(frames[0])
+    found = finder(frames[1])
+    before, earlier = finder.take_start(found.points)
+    assert np.array_equal(before, frames[0]) and np.allclose(earlier.points, pts)
+    assert finder.take_start(found.points) is None  # given once
+
+
 def test_auto_finder_falls_back_to_the_model_based_search_on_a_rendered_hand():
     """--init auto's finder: the learned detector does not fire on our
     rendered hand, the model-based autoinit search finds it."""
