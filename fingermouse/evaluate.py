@@ -88,6 +88,13 @@ def time_f1(found: Sequence[float], truth: Sequence[float], tolerance_s: float) 
     )
 
 
+def _p95(errors: Sequence[float]) -> float:
+    """95th percentile; inf (not nan, no warning) when it falls among unfound frames."""
+    with np.errstate(invalid="ignore"):
+        v = float(np.percentile(errors, 95))
+    return float("inf") if np.isnan(v) else v
+
+
 def score_track(rows: Sequence[dict[str, Any]], truth: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Metrics of tracked rows (JSONL dicts) against ground-truth rows, frame by frame."""
     if len(rows) != len(truth):
@@ -117,7 +124,7 @@ def score_track(rows: Sequence[dict[str, Any]], truth: Sequence[dict[str, Any]])
         "tracked": float(np.mean(ok)),
         "fail": first_fail,
         "pip_med": float(np.median(pip_err)),
-        "tip_p95": float(np.percentile(tip_err, 95)),
+        "tip_p95": _p95(tip_err),
         "th1": float(np.mean(th1)),
         "th2": float(np.mean(th2)),
         "key": float(np.mean(key_ok)),
@@ -232,9 +239,9 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--init",
         default="true",
-        choices=["true", "truth", "auto"],
+        choices=["true", "truth", "auto", "both"],
         help="initial pose: the true one, or found by the detector (which also re-finds "
-        "the finger after loss)",
+        "the finger after loss); 'both' (with --family only) tracks each clip both ways",
     )
     parser.add_argument(
         "--real",
@@ -260,7 +267,7 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         "--overlays",
         metavar="DIR",
         help="with --family: save a small PNG of each clip tracked below 0.98, a few frames "
-        "after its first loss (truth green, track red)",
+        "after its first loss or mid-clip if never found (truth green, track red)",
     )
 
 
@@ -290,6 +297,8 @@ def run_cli(args: argparse.Namespace) -> int:
         from fingermouse.family_eval import run_families
 
         return run_families(args)
+    if args.init == "both":
+        raise SystemExit("fingermouse eval: --init both needs --family")
     if args.fps is not None and not args.fps > 0:
         raise SystemExit("fingermouse eval: --fps must be positive")
     scenes = args.scene or list(synth.STANDARD_SCENES)

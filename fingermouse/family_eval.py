@@ -129,18 +129,19 @@ def _leave(
 
 def evaluate_clip(
     spec: synth.SceneSpec, init: str, method: str = "svmap", tracker_seed: int = 0,
-    samples: int = 50,
+    samples: int = 50, frames: Sequence[np.ndarray] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
-    """Render, track and score one clip; the metrics of the module docstring plus ``rows``."""
+    """Track and score one clip (rendered here, frame by frame, unless ``frames``
+    are given); the metrics of the module docstring plus ``rows``."""
     from fingermouse.evaluate import run_scene, score_track
     from fingermouse.tracker import TrackerParams
 
     truth = synth.generate_truth(spec)
-    frames = _TimedFrames(synth.render_frames(spec, truth), len(truth))
+    timed = _TimedFrames(synth.render_frames(spec, truth) if frames is None else frames, len(truth))
     params = TrackerParams(method=method, n_samples=samples, seed=tracker_seed)
     t0 = time.process_time()
-    rows, _ = run_scene(frames, truth, params, "auto" if init == "auto" else "true")
-    cpu = time.process_time() - t0 - frames.seconds
+    rows, _ = run_scene(timed, truth, params, "auto" if init == "auto" else "true")
+    cpu = time.process_time() - t0 - timed.seconds
     m = score_track(rows, truth)
     m |= leave_metrics(rows, truth, spec.width, spec.height)
     m["fps"] = len(truth) / max(cpu, 1e-9)
@@ -238,28 +239,34 @@ def run_families(args: argparse.Namespace) -> int:
         seeds = synth.parse_seeds(args.seeds)
     except ValueError as exc:
         raise SystemExit(f"fingermouse eval: {exc}") from None
-    init = "auto" if args.init == "auto" else "truth"
+    inits = {"auto": ["auto"], "both": ["auto", "truth"]}.get(args.init, ["truth"])
     method = (args.method or ["svmap"])[0]
     tracker_seed = args.seed[0]
     overlays = Path(args.overlays) if getattr(args, "overlays", None) else None
     summaries: list[str] = []
     print(HEADER, flush=True)
     for family in families:
-        by_set: dict[str, list[tuple[str, dict[str, Any]]]] = {}
+        by_set: dict[tuple[str, str], list[tuple[str, dict[str, Any]]]] = {}
         for seed in seeds:
             over: dict[str, Any] = {}
             if args.frames:
                 over["n_frames"] = args.frames
             spec = synth.family_scene(family, seed, **over)
-            m = evaluate_clip(spec, init, method, tracker_seed, args.samples)
             sset = seed_set(seed)
-            print(format_clip(spec.name, sset, init, m), flush=True)
-            if overlays is not None and m["lost"] is not None and m["tracked"] < TRUTH_EVERY:
-                frame = min(m["lost"] + 5, spec.n_frames - 1)  # a little after the loss
-                save_overlay(spec, m["rows"], frame, overlays / f"{spec.name}_{init}.png")
-            m.pop("rows")
-            by_set.setdefault(sset, []).append((spec.name, m))
-        for sset, clips in by_set.items():
+            # with both starts, render once and track the same frames twice
+            frames = list(synth.render_frames(spec)) if len(inits) > 1 else None
+            for init in inits:
+                m = evaluate_clip(spec, init, method, tracker_seed, args.samples, frames)
+                print(format_clip(spec.name, sset, init, m), flush=True)
+                if overlays is not None and m["tracked"] < TRUTH_EVERY:
+                    # a little after the loss (mid-clip when it never started)
+                    lost = m["lost"] if m["lost"] is not None else spec.n_frames // 2 - 5
+                    frame = min(lost + 5, spec.n_frames - 1)
+                    save_overlay(spec, m["rows"], frame, overlays / f"{spec.name}_{init}.png")
+                m.pop("rows")
+                by_set.setdefault((sset, init), []).append((spec.name, m))
+            del frames
+        for (sset, init), clips in sorted(by_set.items()):
             summaries.append(summarise(family, sset, init, clips))
     for s in summaries:
         print(s, flush=True)

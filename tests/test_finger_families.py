@@ -166,14 +166,17 @@ def test_synth_cli_writes_a_family_clip(tmp_path: Path, capsys: pytest.CaptureFi
 
 def test_eval_family_runs_on_a_tiny_clip(capsys: pytest.CaptureFixture[str]) -> None:
     rc = cli_main(
-        ["eval", "--family", "desk", "--seeds", "1000", "--frames", "6", "--init", "truth",
+        ["eval", "--family", "desk", "--seeds", "1000", "--frames", "6", "--init", "both",
          "--no-steadiness"]
     )  # fmt: skip
     assert rc == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].split()[:5] == ["clip", "set", "init", "tracked", "fail"]
-    row = out[1].split()
-    assert row[:3] == ["desk_1000", "held-out", "truth"]
-    assert 0.0 <= float(row[3]) <= 1.0
-    assert any(line.startswith("family desk held-out --init truth: 1 clips") for line in out)
-    assert any("targets:" in line for line in out)
+    rows = [line.split() for line in out[1:3]]
+    assert [r[:3] for r in rows] == [["desk_1000", "held-out", i] for i in ("auto", "truth")]
+    assert all(0.0 <= float(r[3]) <= 1.0 for r in rows)
+    for init in ("auto", "truth"):
+        assert any(line.startswith(f"family desk held-out --init {init}: 1 clips") for line in out)
+    assert sum("targets:" in line for line in out) == 2
+    with pytest.raises(SystemExit):
+        cli_main(["eval", "--init", "both", "--scene", "plain", "--frames", "2"])
