@@ -261,3 +261,71 @@ def test_with_svmap_angles_replaces_only_the_angles(short_clip):
     )
     assert out.anchors == (1, 2)
     np.testing.assert_allclose(out.angles[0], truth.angles[0], atol=1e-6)
+
+
+def test_fused_annealer_matches_its_numpy_twin(short_clip):
+    """One SV-MAP step through ``_kernels.anneal_body`` and through its twin
+    (svmap's *_ref kernels around ``part_log_likelihood_ref``) from the same
+    draws gives the same estimates."""
+    truth, frames = short_clip
+    out = []
+    for kernel in (_kernels.anneal_body, _kernels.anneal_body_ref):
+        prm = TrackerParams(n_samples=10, n_parts=6, refind=None, steps=2, first_iterations=2)
+        tracker = BodyTracker(prm, np.random.default_rng(3))
+        tracker.kernel = kernel
+        tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+        out.append(tracker.update(frames[1]).states)
+    np.testing.assert_allclose(out[0], out[1], rtol=1e-6, atol=1e-5)
+
+
+def test_fused_and_general_svmap_paths_agree(short_clip):
+    """The fused kernel and svmap's general loop (calling the likelihoods)
+    are the same algorithm: the same first step from the same draws."""
+    truth, frames = short_clip
+    out = []
+    for fused in (True, False):
+        prm = TrackerParams(n_samples=10, refind=None, fused=fused)
+        tracker = BodyTracker(prm, np.random.default_rng(4))
+        tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+        out.append(tracker.update(frames[1]).states)
+    np.testing.assert_allclose(out[0], out[1], rtol=1e-5, atol=1e-3)
+
+
+def test_refind_puts_a_lost_forearm_back(short_clip):
+    """A far arm moved 70 degrees off its place is found again by the limb
+    search; a limb already in place is left alone."""
+    from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    feats = compute_features(frames[0])
+    chains = {model.names[c.upper]: c for c in limb_chains(model)}
+    assert set(chains) == {"upper_arm_near", "upper_arm_far", "thigh_near", "thigh_far"}
+    assert [model.names[c.upper] for c in limb_chains(model)][:2] == [
+        "upper_arm_near",
+        "thigh_near",
+    ]
+    good = model.states0.copy()
+    ch = chains["upper_arm_near"]
+
+    def score(i, x):
+        return tracker.cues[i].log_likelihood(x, feats)
+
+    tracker._set_depth(feats, good, (ch.upper, ch.lower))
+    assert refind_chain(model, ch, good, score, RefindParams())[0] is None
+    bad = good.copy()
+    c, s = np.cos(np.radians(70)), np.sin(np.radians(70))
+    rot = np.array([[c, -s], [s, c]])
+    shoulder = bad[ch.upper, 4:6].copy()
+    for i in (ch.upper, ch.lower):
+        m = rot @ bad[i, :4].reshape(2, 2)
+        bad[i, :4] = m.ravel()
+        bad[i, 4:6] = rot @ (bad[i, 4:6] - shoulder) + shoulder
+    new, gain = refind_chain(model, ch, bad, score, RefindParams())
+    assert new is not None and gain > 1.5
+    lengths = model.lengths[[ch.upper, ch.lower]]
+    ends_new, ends_true = model.part_ends(new), model.part_ends(good)
+    for i, length in zip((ch.upper, ch.lower), lengths, strict=True):
+        assert np.max(np.linalg.norm(ends_new[i] - ends_true[i], axis=1)) < 0.2 * length

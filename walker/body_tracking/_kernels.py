@@ -10,8 +10,20 @@ Images are indexed ``[row, col]``; template and image points are ``(x, y)``.
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
+
+from svmap import _kernels as sk
+from svmap._kernels import (
+    add_kde_prior,
+    annealed_mean,
+    annealing_samples,
+    gaussian_edges_expected_log,
+    kde_prior_log,
+    max_product_start,
+)
 
 #: layout of the ``params`` vector of :func:`part_log_likelihood`
 (
@@ -115,68 +127,80 @@ def part_log_likelihood(
     out = np.empty(k_n)
     g = np.empty(2)
     col = np.empty(colour.shape[2])
+    for k in range(k_n):
+        out[k] = _state_log_likelihood(
+            states[k], 0.0, 0.0, edge_q, edge_t, app_q, app_ref, app_w, grad, colour, depth,
+            rank, params, g, col,
+        )  # fmt: skip
+    return out
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST, error_model="numpy")
+def _state_log_likelihood(
+    state, ox, oy, edge_q, edge_t, app_q, app_ref, app_w, grad, colour, depth, rank, params, g, col
+):
+    """log phi of one part at one state (6,) whose translation is moved by
+    (-ox, -oy) into the maps' pixels (:func:`part_log_likelihood`); g (2,)
+    and col (C,) are scratch."""
     n_e = edge_q.shape[0]
     n_a = app_q.shape[0]
     inv_w = 1.0 / n_a if n_a > 0 else 0.0
     length = params[P_LENGTH]
-    for k in range(k_n):
-        a11 = states[k, 0]
-        a12 = states[k, 1]
-        a21 = states[k, 2]
-        a22 = states[k, 3]
-        tx = states[k, 4]
-        ty = states[k, 5]
-        det = a11 * a22 - a12 * a21
-        if not det > 0.0:
-            out[k] = -np.inf
+    a11 = state[0]
+    a12 = state[1]
+    a21 = state[2]
+    a22 = state[3]
+    tx = state[4] - ox
+    ty = state[5] - oy
+    det = a11 * a22 - a12 * a21
+    if not det > 0.0:
+        return -np.inf
+    # edge cue
+    e_sum = 0.0
+    for p in range(n_e):
+        u = edge_q[p, 0]
+        v = edge_q[p, 1]
+        x = a11 * u + a12 * v + tx
+        y = a21 * u + a22 * v + ty
+        if _occluded(depth, rank, x, y):
+            e_sum += params[P_EDGE_OCC]
+        elif _sample(grad, x, y, g):
+            dx = a11 * edge_t[p, 0] + a12 * edge_t[p, 1]
+            dy = a21 * edge_t[p, 0] + a22 * edge_t[p, 1]
+            nrm = np.sqrt(dx * dx + dy * dy)
+            if nrm > 0.0:
+                s = abs(g[0] * dy - g[1] * dx) / nrm
+                e_sum += s / (s + params[P_EDGE_C])
+    # appearance cue
+    a_sum = 0.0
+    for p in range(n_a):
+        if app_w[p] == 0.0:  # never seen: scores as a hidden point
+            a_sum += params[P_APP_OCC]
             continue
-        # edge cue
-        e_sum = 0.0
-        for p in range(n_e):
-            u = edge_q[p, 0]
-            v = edge_q[p, 1]
-            x = a11 * u + a12 * v + tx
-            y = a21 * u + a22 * v + ty
-            if _occluded(depth, rank, x, y):
-                e_sum += params[P_EDGE_OCC]
-            elif _sample(grad, x, y, g):
-                dx = a11 * edge_t[p, 0] + a12 * edge_t[p, 1]
-                dy = a21 * edge_t[p, 0] + a22 * edge_t[p, 1]
-                nrm = np.sqrt(dx * dx + dy * dy)
-                if nrm > 0.0:
-                    s = abs(g[0] * dy - g[1] * dx) / nrm
-                    e_sum += s / (s + params[P_EDGE_C])
-        # appearance cue
-        a_sum = 0.0
-        for p in range(n_a):
-            if app_w[p] == 0.0:  # never seen: scores as a hidden point
-                a_sum += params[P_APP_OCC]
-                continue
-            u = app_q[p, 0]
-            v = app_q[p, 1]
-            x = a11 * u + a12 * v + tx
-            y = a21 * u + a22 * v + ty
-            rho = params[P_APP_CAP]
-            if _occluded(depth, rank, x, y):
-                rho = params[P_APP_OCC]
-            elif _sample(colour, x, y, col):
-                d2 = 0.0
-                for c in range(col.shape[0]):
-                    diff = col[c] - app_ref[p, c]
-                    d2 += diff * diff
-                rho = min(d2 * params[P_INV_APP2], params[P_APP_CAP])
-            a_sum += app_w[p] * rho
-        # shape: columns of M of equal length, orthogonal, length near the start's
-        n1 = np.sqrt(a11 * a11 + a21 * a21)
-        n2 = np.sqrt(a12 * a12 + a22 * a22)
-        cos = (a11 * a12 + a21 * a22) / (n1 * n2)
-        aniso = np.log(n1 / n2)
-        scale = 0.5 * np.log(n1 * n2 / (length * length))
-        shape = (aniso * aniso + cos * cos) * params[P_INV_ANISO2] + scale * scale * params[
-            P_INV_SCALE2
-        ]
-        out[k] = params[P_W_EDGE] * e_sum / n_e - params[P_W_APP] * a_sum * inv_w - 0.5 * shape
-    return out
+        u = app_q[p, 0]
+        v = app_q[p, 1]
+        x = a11 * u + a12 * v + tx
+        y = a21 * u + a22 * v + ty
+        rho = params[P_APP_CAP]
+        if _occluded(depth, rank, x, y):
+            rho = params[P_APP_OCC]
+        elif _sample(colour, x, y, col):
+            d2 = 0.0
+            for c in range(col.shape[0]):
+                diff = col[c] - app_ref[p, c]
+                d2 += diff * diff
+            rho = min(d2 * params[P_INV_APP2], params[P_APP_CAP])
+        a_sum += app_w[p] * rho
+    # shape: columns of M of equal length, orthogonal, length near the start's
+    n1 = np.sqrt(a11 * a11 + a21 * a21)
+    n2 = np.sqrt(a12 * a12 + a22 * a22)
+    cos = (a11 * a12 + a21 * a22) / (n1 * n2)
+    aniso = np.log(n1 / n2)
+    scale = 0.5 * np.log(n1 * n2 / (length * length))
+    shape = (aniso * aniso + cos * cos) * params[P_INV_ANISO2] + scale * scale * params[
+        P_INV_SCALE2
+    ]
+    return params[P_W_EDGE] * e_sum / n_e - params[P_W_APP] * a_sum * inv_w - 0.5 * shape
 
 
 def _sample_ref(img: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -266,3 +290,172 @@ def sample_colours_ref(states, app_q, colour):
     m = np.array([[states[0], states[1]], [states[2], states[3]]])
     val, inside = _sample_ref(colour, app_q @ m.T + states[4:6])
     return np.where(inside[:, None], val, 0.0).astype(np.float32), inside
+
+
+# ---------------------------------------------------------------------------
+# SV-MAP's steps 2 and 3 of one frame in one call (svmap.SVMAP(annealer=))
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _score_part(i, x, k_n, parts, image, g, col, out):
+    """log phi of part i at its states ``x[:k_n]`` into ``out[:k_n]``
+    (:func:`part_log_likelihood`); ``parts`` (edge_q, edge_t, app_q,
+    app_ref, app_w, ranks, params) stacked per part, ``image`` (grad,
+    colour, depth, ox, oy) with (ox, oy) the maps' origin in the frame."""
+    edge_q, edge_t, app_q, app_ref, app_w, ranks, params = parts
+    grad, colour, depth, ox, oy = image
+    for k in range(k_n):
+        out[k] = _state_log_likelihood(
+            x[k], ox, oy, edge_q[i], edge_t[i], app_q[i], app_ref[i], app_w[i], grad, colour,
+            depth, ranks[i], params[i], g, col,
+        )  # fmt: skip
+
+
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST)
+def anneal_body(problem, edges, forest, parts, image):
+    """SV-MAP's steps 2 and 3 (``svmap.SVMAP``) for the body's n parts in one
+    call: svmap's sweep kernels (``svmap._kernels``: :func:`max_product_start`,
+    :func:`annealing_samples`, :func:`add_kde_prior`,
+    :func:`gaussian_edges_expected_log`, :func:`annealed_mean`) around the
+    parts' likelihood (:func:`_score_part`), the same loop as the finger's
+    ``fingermouse._kernels.anneal_parts``.
+
+    problem : tuple
+        The fields of ``svmap.AnnealingProblem`` in order (mu, prior_centres,
+        prior_log_w, prior_whiten, prior_log_norm, t_factor, t_diag, sweeps,
+        draws, antithetic, particles (n, K, d), unconstrained_iterations).
+        With K > 0 step 2 runs on the particles and the annealing starts at
+        their max-product joint MAP; with K = 0 it starts at mu.
+    edges, forest : tuple
+        ``MarkovNetwork.gaussian_edge_arrays()`` and ``forest_order()``.
+    parts, image : tuple
+        As :func:`_score_part`.
+
+    Returns mu (n, d), last samples (n, K, d), their log weights (n, K),
+    updated (n,), the means after every sweep (S + 1, n, d), the particles'
+    log weights (n, K) and the log-likelihood at each final mean (n,).
+    """
+    mu0, prior_centres, prior_log_w, prior_whiten, prior_log_norm = problem[:5]
+    t_factor, t_diag, sweeps, draws, antithetic, particles, unconstrained_sweeps = problem[5:]
+    n, d = mu0.shape
+    n_sweeps, _, h_n, _ = draws.shape
+    k_n = 2 * h_n if antithetic else h_n
+    k_p = particles.shape[1]
+    n_centres = prior_centres.shape[1]
+    centres_t = np.empty((n, d, n_centres))
+    for i in range(n):
+        centres_t[i] = prior_centres[i].T
+    g = np.empty(2)
+    col = np.empty(image[1].shape[2])
+    ll = np.empty(max(k_n, k_p, 1))
+    prior_scratch = (
+        np.empty(d), np.empty(d), np.ones(d), np.empty((d, n_centres)), np.empty(n_centres),
+        np.empty(n_centres), np.empty(n_centres),
+    )  # fmt: skip
+    z, ones, terms = prior_scratch[0], prior_scratch[2], prior_scratch[5]
+    mu = mu0.copy()
+    particle_lw = np.empty((n, k_p))
+    if k_p > 0:
+        ll_p = np.empty((n, k_p))
+        unary = np.empty((n, k_p))
+        for i in range(n):
+            _score_part(i, particles[i], k_p, parts, image, g, col, ll)
+            for k in range(k_p):
+                v = ll[k] if not math.isnan(ll[k]) else -np.inf
+                ll_p[i, k] = v
+                unary[i, k] = v + kde_prior_log(
+                    particles[i, k], prior_whiten[i], centres_t[i], prior_log_w[i],
+                    prior_log_norm[i], z, ones, terms,
+                )  # fmt: skip
+        max_product_start(
+            particles, ll_p, unary, edges, forest, unconstrained_sweeps, mu, particle_lw
+        )
+    edge_nodes, edge_a, edge_b, edge_c = edges
+    last_x = np.zeros((n, k_n, d))
+    last_lw = np.full((n, k_n), -math.log(k_n))
+    updated = np.zeros(n, np.bool_)
+    trace = np.empty((n_sweeps + 1, n, d))
+    trace[0] = mu
+    x, step, factor = np.empty((k_n, d)), np.empty((h_n, d)), np.empty((d, d))
+    lw, weight, other_p = np.empty(k_n), np.empty(k_n), np.empty(edge_b.shape[2])
+    s = 0
+    for m in range(1, sweeps.shape[0] + 1):
+        for _ in range(sweeps[m - 1]):
+            for i in range(n):
+                annealing_samples(mu[i], t_factor[i], m, draws[s, i], antithetic, x, step, factor)
+                _score_part(i, x, k_n, parts, image, g, col, ll)
+                for k in range(k_n):
+                    if math.isnan(ll[k]):
+                        ll[k] = -np.inf
+                add_kde_prior(
+                    i, ll, x, k_n, mu, step, antithetic, prior_whiten, centres_t,
+                    prior_log_w, prior_log_norm, lw, prior_scratch,
+                )  # fmt: skip
+                gaussian_edges_expected_log(
+                    i, x, k_n, mu, t_diag, m, edge_nodes, edge_a, edge_b, edge_c, lw, other_p
+                )
+                if annealed_mean(lw, x, k_n, mu[i], last_x[i], last_lw[i], weight):
+                    updated[i] = True
+            trace[s + 1] = mu
+            s += 1
+    final_ll = np.empty(n)
+    for i in range(n):
+        _score_part(i, mu[i : i + 1], 1, parts, image, g, col, ll)
+        final_ll[i] = ll[0]
+    return mu, last_x, last_lw, updated, trace, particle_lw, final_ll
+
+
+def anneal_body_ref(problem, edges, forest, parts, image):
+    """NumPy twin of :func:`anneal_body`, made of the twins of the same svmap kernels."""
+    mu0, prior_centres, prior_log_w, prior_whiten, prior_log_norm = problem[:5]
+    t_factor, t_diag, sweeps, draws, antithetic, particles, unconstrained_sweeps = problem[5:]
+    edge_q, edge_t, app_q, app_ref, app_w, ranks, params = parts
+    grad, colour, depth, ox, oy = image
+    n, d = mu0.shape
+
+    def score(i, x):
+        local = np.array(x, dtype=float, ndmin=2)
+        local[:, 4] -= ox
+        local[:, 5] -= oy
+        out = part_log_likelihood_ref(
+            local, edge_q[i], edge_t[i], app_q[i], app_ref[i], app_w[i], grad, colour, depth,
+            int(ranks[i]), params[i],
+        )  # fmt: skip
+        return np.where(np.isnan(out), -np.inf, out)
+
+    centres_t = np.ascontiguousarray(prior_centres.transpose(0, 2, 1))
+    mu = mu0.copy()
+    particle_lw = np.empty(particles.shape[:2])
+    if particles.shape[1] > 0:
+        ll_p = np.array([score(i, particles[i]) for i in range(n)])
+        unary = np.array([
+            ll_p[i] + sk.kde_prior_log_ref(
+                particles[i], prior_whiten[i], centres_t[i], prior_log_w[i], prior_log_norm[i]
+            )
+            for i in range(n)
+        ])  # fmt: skip
+        sk.max_product_start_ref(
+            particles, ll_p, unary, edges, forest, unconstrained_sweeps, mu, particle_lw
+        )
+    k_n = draws.shape[2] * (2 if antithetic else 1)
+    last_x = np.zeros((n, k_n, d))
+    last_lw = np.full((n, k_n), -np.log(k_n))
+    updated = np.zeros(n, bool)
+    trace = [mu.copy()]
+    s = 0
+    for m, n_sw in enumerate(sweeps, start=1):
+        for _ in range(n_sw):
+            for i in range(n):
+                x, step = sk.annealing_samples_ref(mu[i], t_factor[i], m, draws[s, i], antithetic)
+                lw = sk.add_kde_prior_ref(
+                    i, score(i, x), x, k_n, mu, step, antithetic, prior_whiten, centres_t,
+                    prior_log_w, prior_log_norm,
+                )  # fmt: skip
+                sk.gaussian_edges_expected_log_ref(i, x, k_n, mu, t_diag, m, *edges, lw)
+                if sk.annealed_mean_ref(lw, x, k_n, mu[i], last_x[i], last_lw[i]):
+                    updated[i] = True
+            trace.append(mu.copy())
+            s += 1
+    final_ll = np.array([score(i, mu[i : i + 1])[0] for i in range(n)])
+    return mu, last_x, last_lw, updated, np.array(trace), particle_lw, final_ll

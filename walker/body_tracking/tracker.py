@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from svmap.inference import MFMC, SVMAP, MiCT
 from svmap.model import ConstantVelocity, GaussianJointPotential, MarkovNetwork, Node
 from walker.body import DRAW_ORDER
+from walker.body_tracking import _kernels
 from walker.body_tracking.likelihood import (
     Features,
     LikelihoodParams,
@@ -35,6 +36,7 @@ from walker.body_tracking.likelihood import (
     compute_features,
 )
 from walker.body_tracking.model import ArrayLike2, BodyModel, joint_map
+from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain
 
 __all__ = ["TrackerParams", "BodyState", "BodyTracker", "METHODS", "depth_ranks"]
 
@@ -59,6 +61,10 @@ class TrackerParams:
     unconstrained_iterations: int = 3
     mfmc_iterations: int = 6
     carry: str = "annealed"
+    #: SV-MAP's steps 2 and 3 in one numba call (``_kernels.anneal_body``,
+    #: svmap's sweep kernels around the parts' likelihood); False: svmap's
+    #: general loop calling the likelihoods (the same arithmetic)
+    fused: bool = True
     n_parts: int = 10
     reference_height: float = 200.0
     joint_sigma: float = 1.5  # px, RBF potential on the joint points
@@ -96,6 +102,9 @@ class TrackerParams:
     direction_flip_deg: float = 6.0  # flip when that mean is below minus this
     learn_unseen: bool = False
     borrow_appearance: bool = True  # a hidden point's colour from the other side's part
+    #: after each step, search every limb's two angles widely and replace a
+    #: limb the search fits better (:mod:`walker.body_tracking.refind`); None: off
+    refind: RefindParams | None = field(default_factory=RefindParams)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -187,6 +196,8 @@ class BodyTracker:
         self.step_cpu_seconds = 0.0
         self.ranks = np.zeros(0, np.int64)
         self._ll0 = np.zeros(0)
+        #: the fused annealer's kernel (``_kernels.anneal_body_ref`` for the twin)
+        self.kernel = _kernels.anneal_body
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -266,6 +277,8 @@ class BodyTracker:
                 later_iterations=prm.later_iterations,
                 unconstrained_iterations=prm.unconstrained_iterations,
                 carry=prm.carry,
+                annealer=self._annealer(net) if prm.fused else None,
+                fused_unconstrained=prm.fused,
             )
         elif prm.method == "mfmc":
             self.engine = MFMC(
@@ -281,6 +294,9 @@ class BodyTracker:
         self._flexion = 0.0
         #: frames where the facing direction was turned round
         self.direction_flips: list[int] = []
+        self._chains = limb_chains(model)
+        #: limbs replaced by the search: (frame, upper part, log-likelihood gain)
+        self.refound: list[tuple[int, str, float]] = []
         return self._state(states, self._ll0, 0.0)
 
     def _shaped(
@@ -355,6 +371,48 @@ class BodyTracker:
             f * prm.pivot_factor * rp,
         )
 
+    def _annealer(self, net: MarkovNetwork):
+        """SV-MAP's annealing stage in one kernel call (``svmap.SVMAP(annealer=)``)."""
+        from svmap.inference import AnnealingResult
+
+        edges, forest = tuple(net.gaussian_edge_arrays()), net.forest_order()
+
+        def anneal(problem, feats: Features) -> AnnealingResult:
+            p = problem
+            particles = p.particles
+            if particles is None:
+                particles = np.zeros((p.mu.shape[0], 0, p.mu.shape[1]))
+            arrays = (
+                p.mu, p.prior_centres, p.prior_log_w, p.prior_whiten, p.prior_log_norm,
+                p.t_factor, p.t_diag, p.sweeps, p.draws, p.antithetic, particles,
+                int(p.unconstrained_iterations),
+            )  # fmt: skip
+            image = (
+                feats.grad, feats.colour, feats.depth,
+                float(feats.origin[0]), float(feats.origin[1]),
+            )  # fmt: skip
+            out = self.kernel(arrays, edges, forest, self._packed(), image)
+            mu, samples, log_w, updated, trace, particle_lw, final_ll = out
+            return AnnealingResult(
+                mu, samples, log_w, updated, trace,
+                particle_lw if p.particles is not None else None, final_ll,
+            )  # fmt: skip
+
+        return anneal
+
+    def _packed(self) -> tuple[Any, ...]:
+        """The parts' likelihood arrays stacked for ``_kernels.anneal_body``."""
+        c = self.cues
+        return (
+            np.ascontiguousarray(np.stack([x.edge_q for x in c])),
+            np.ascontiguousarray(np.stack([x.edge_t for x in c])),
+            np.ascontiguousarray(np.stack([x.app_q for x in c])),
+            np.ascontiguousarray(np.stack([x.app_ref for x in c])),
+            np.ascontiguousarray(np.stack([x.app_w for x in c])),
+            np.array([x.rank for x in c], dtype=np.int64),
+            np.ascontiguousarray(np.stack([x.params for x in c])),
+        )
+
     def _callback(self, i: int):
         def log_likelihood(x: NDArray[np.float64], feats: Features) -> NDArray[np.float64]:
             return self.cues[i].log_likelihood(x, feats)
@@ -363,15 +421,19 @@ class BodyTracker:
 
     # -- occlusion ------------------------------------------------------------
 
-    def _set_depth(self, feats: Features, states: NDArray[np.float64]) -> None:
-        """Draw every part's quadrangle at ``states`` with its depth rank, back
-        to front, into ``feats.depth``."""
+    def _set_depth(
+        self, feats: Features, states: NDArray[np.float64], exclude: tuple[int, ...] = ()
+    ) -> None:
+        """Draw every part's quadrangle at ``states`` (but those in ``exclude``)
+        with its depth rank, back to front, into ``feats.depth``."""
         assert self.model is not None
         depth = np.zeros(feats.shape, np.uint8)
         border = 2 * int(round(self.params.occlusion_border * self._scale)) + 1
         if self.params.occlusion:
             quads = self.model.quads(states) - np.asarray(feats.origin, float)
             for i in np.argsort(self.ranks, kind="stable"):
+                if i in exclude:
+                    continue
                 q = quads[i]
                 if np.all(np.isfinite(q)):
                     pts = np.round(q * 16).astype(np.int32)
@@ -392,6 +454,23 @@ class BodyTracker:
         vis = np.zeros(len(p), bool)
         vis[ok] = feats.depth[yi[ok], xi[ok]] <= self.ranks[i]
         return vis
+
+    def _visible_fraction(
+        self, i: int, states: NDArray[np.float64], feats: Features
+    ) -> NDArray[np.float64]:
+        """Per state (K, 6) of part i, the fraction of its inside points that no
+        nearer part covers in ``feats.depth`` (points outside the maps count
+        as not seen)."""
+        q = self.cues[i].app_q
+        x = np.asarray(states, float)
+        px = q[:, 0] * x[:, None, 0] + q[:, 1] * x[:, None, 1] + x[:, None, 4] - feats.origin[0]
+        py = q[:, 0] * x[:, None, 2] + q[:, 1] * x[:, None, 3] + x[:, None, 5] - feats.origin[1]
+        xi, yi = np.floor(px + 0.5).astype(int), np.floor(py + 0.5).astype(int)
+        h, w = feats.shape
+        ok = (xi >= 0) & (yi >= 0) & (xi < w) & (yi < h)
+        seen = np.zeros(xi.shape, bool)
+        seen[ok] = feats.depth[yi[ok], xi[ok]] <= self.ranks[i]
+        return seen.mean(axis=1)
 
     # -- per frame ------------------------------------------------------------
 
@@ -419,18 +498,19 @@ class BodyTracker:
             ]
         )
         # noise and annealing shaped along each part's rotation about its joint
-        assert self.network is not None
-        for i, node in enumerate(self.network.nodes):
-            node.dynamics = self._dynamics(i, predicted[i], predicted)
+        dynamics = [self._dynamics(i, predicted[i], predicted) for i in range(len(predicted))]
         if isinstance(self.engine, SVMAP):
             self.engine.set_t_max_all(
                 np.stack([self._t_max(i, predicted[i], predicted) for i in range(len(predicted))])
             )
         c0 = time.process_time()
-        result = self.engine.step(feats)
+        result = self.engine.step(feats, dynamics)
         #: CPU seconds of the last inference step alone (no feature maps)
         self.step_cpu_seconds = time.process_time() - c0
         states = np.array(result.estimates)
+        ll = np.asarray(result.log_likelihoods, dtype=float).copy()
+        if self.params.refind is not None:
+            states = self._refind(states, feats, ll)
         self.frame_index += 1
         if self.params.learn_unseen:  # colours of inside points first seen now
             self._set_depth(feats, states)
@@ -438,7 +518,39 @@ class BodyTracker:
                 if cue.learned_fraction < 1.0:
                     cue.learn(states[i], feats, self._visible(i, cue, states, feats))
         self._check_direction(states)
-        return self._state(states, np.asarray(result.log_likelihoods), time.perf_counter() - t0)
+        return self._state(states, ll, time.perf_counter() - t0)
+
+    def _refind(
+        self, states: NDArray[np.float64], feats: Features, ll: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The limb search after the step (:func:`refind.refind_chain`), near
+        limbs first; a replaced limb's beliefs are moved onto it (particles
+        shifted by the change of estimate, no velocity). ``ll`` is updated."""
+        assert self.model is not None and self.engine is not None
+        prm = self.params.refind
+        assert prm is not None
+        for chain in self._chains:
+            moved = (chain.upper, chain.lower, *chain.descendants)
+            self._set_depth(feats, states, moved)
+            new, gain = refind_chain(
+                self.model,
+                chain,
+                states,
+                lambda i, x: self.cues[i].log_likelihood(x, feats),
+                prm,
+                lambda i, x: self._visible_fraction(i, x, feats),
+            )
+            if new is None:
+                continue
+            for i in moved:
+                b = self.engine.beliefs[i]
+                b.particles = b.particles + (new[i] - b.estimate)
+                b.estimate = new[i].copy()
+                b.previous_estimate = new[i].copy()
+                ll[i] = self.cues[i].log_likelihood(new[i][None], feats)[0]
+            states = new
+            self.refound.append((self.frame_index + 1, self.model.names[chain.upper], gain))
+        return states
 
     def _roi(self, states: NDArray[np.float64]) -> tuple[int, int, int, int] | None:
         """The region the likelihoods can look at: the parts' bounding box

@@ -1,0 +1,210 @@
+"""Re-finding a lost limb by a wide search over its two joint angles.
+
+The inference (SV-MAP, MFMC or MiCT) explores a few process-noise standard
+deviations around last frame's estimate. A far arm hidden behind the torso
+is held by its potentials and dynamics only; when its forearm swings out
+from behind the body, 30 px from where the estimate drifted, no sample goes
+there and the limb is lost for good (docs/body_tracking.md, "Re-finding").
+After each inference step, :func:`refind_chains` looks at every two-part
+limb (upper arm + forearm, thigh + shank) hanging from the torso: with the
+proximal joint where the torso's estimate puts it and the parts' lengths of
+their estimates, it scores a grid of (upper angle, bend) configurations
+
+    score = log phi_upper + log phi_lower
+
+(the parts' own likelihoods, with a depth map of the other parts'
+estimates), refines the best one on a finer grid, and when the best beats
+the current estimate's score by ``margin`` the limb's estimate (and the
+rest of the chain below it, moved rigidly) is replaced. Bends are limited to
+the way an elbow or a knee bends (the tracker's facing direction). The same
+search runs after each method's step, so the three methods still share one
+network, one likelihood and one sample budget.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from walker.body_tracking.model import BodyModel, apply_state
+
+__all__ = ["RefindParams", "Chain", "limb_chains", "chain_states", "refind_chain"]
+
+
+@dataclass(frozen=True)
+class RefindParams:
+    """Grid and acceptance of the limb search (angles in degrees)."""
+
+    upper_step: float = 15.0  # grid of the upper part's hang angle (full circle)
+    bend_step: float = 10.0
+    elbow_range: tuple[float, float] = (0.0, 140.0)  # elbow flexion (forearm forward)
+    knee_range: tuple[float, float] = (0.0, 140.0)  # knee flexion (shank back)
+    refine: int = 2  # refinement grid: 2 r + 1 values per angle at half the step
+    margin: float = 1.5  # log-likelihood gain needed to replace the estimate
+    #: a candidate's lower part must show at least this fraction of its
+    #: inside points (no nearer part predicted there): the search moves a
+    #: limb to where it is seen, never into hiding
+    min_visible: float = 0.5
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A limb: ``upper`` and ``lower`` part indices, the ``parent`` part
+    holding the proximal joint ``joint``, the lower part's ``descendants``
+    (hand, foot; moved rigidly with it) and the bend's sign convention."""
+
+    parent: int
+    upper: int
+    lower: int
+    joint: str
+    descendants: tuple[int, ...]
+    kind: str  # "arm" or "leg"
+
+
+def limb_chains(model: BodyModel) -> list[Chain]:
+    """The arms and legs of ``model``, near limbs first (a far limb's search
+    then sees the near limbs where they have just been put)."""
+    out = []
+    for side in ("near", "far"):
+        for kind, up, lo in (("arm", "upper_arm", "forearm"), ("leg", "thigh", "shank")):
+            u, lo_name = f"{up}_{side}", f"{lo}_{side}"
+            if u not in model.index or lo_name not in model.index:
+                continue
+            spec = model.specs[model.index[u]]
+            assert spec.parent is not None and spec.joint is not None
+            lo_i = model.index[lo_name]
+            desc = tuple(
+                i
+                for i, s in enumerate(model.specs)
+                if s.parent is not None and _descends(model, i, lo_i)
+            )
+            out.append(
+                Chain(model.index[spec.parent], model.index[u], lo_i, spec.joint, desc, kind)
+            )
+    return out
+
+
+def _descends(model: BodyModel, i: int, ancestor: int) -> bool:
+    s = model.specs[i]
+    while s.parent is not None:
+        p = model.index[s.parent]
+        if p == ancestor:
+            return True
+        s = model.specs[p]
+    return False
+
+
+def _segment_states(
+    start: NDArray[np.float64], hang: NDArray[np.float64], length: float, sgn: int
+) -> NDArray[np.float64]:
+    """Similarity states (K, 6) of parts from ``start`` (K, 2) at hang angles
+    ``hang`` (K,) rad (0: straight down, positive forward) of ``length``."""
+    dx = sgn * np.sin(hang) * length
+    dy = np.cos(hang) * length
+    return np.stack([dx, -dy, dy, dx, start[:, 0], start[:, 1]], axis=1)
+
+
+def chain_states(
+    joint: NDArray[np.float64],
+    hang_upper: NDArray[np.float64],
+    bend: NDArray[np.float64],
+    lengths: tuple[float, float],
+    sgn: int,
+    kind: str,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """States (K, 6) of the upper and lower part for K configurations: the
+    upper part hangs from ``joint`` at ``hang_upper`` (rad), the lower one
+    from the upper's end, bent by ``bend`` (rad, the walker's flexion: an
+    elbow bends the forearm forward, a knee the shank back)."""
+    k = hang_upper.shape[0]
+    up = _segment_states(np.broadcast_to(joint, (k, 2)), hang_upper, lengths[0], sgn)
+    hang_lower = hang_upper + bend if kind == "arm" else hang_upper - bend
+    lo = _segment_states(up[:, 4:6] + up[:, [0, 2]], hang_lower, lengths[1], sgn)
+    return up, lo
+
+
+def _hang(state: NDArray[np.float64], sgn: int) -> float:
+    return float(np.arctan2(sgn * state[0], state[2]))
+
+
+def _rigid(
+    old: NDArray[np.float64], new: NDArray[np.float64], x: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``x`` moved by the similarity taking state ``old`` to state ``new``."""
+    mo = np.array([[old[0], old[1]], [old[2], old[3]]])
+    mn = np.array([[new[0], new[1]], [new[2], new[3]]])
+    r = mn @ np.linalg.inv(mo)
+    mx = r @ np.array([[x[0], x[1]], [x[2], x[3]]])
+    t = r @ (x[4:6] - old[4:6]) + new[4:6]
+    return np.array([mx[0, 0], mx[0, 1], mx[1, 0], mx[1, 1], t[0], t[1]])
+
+
+def refind_chain(
+    model: BodyModel,
+    chain: Chain,
+    states: NDArray[np.float64],
+    score: Callable[[int, NDArray[np.float64]], NDArray[np.float64]],
+    params: RefindParams,
+    visible: Callable[[int, NDArray[np.float64]], NDArray[np.float64]] | None = None,
+) -> tuple[NDArray[np.float64] | None, float]:
+    """Search ``chain``'s configurations around the parent's joint point.
+
+    ``score(i, X)`` is part i's log-likelihood at states X (K, 6) (with a
+    depth map of the other parts); ``visible(i, X)`` the fraction of part
+    i's inside points that no other part covers (default: all). Only
+    configurations whose lower part shows ``params.min_visible`` of itself
+    compete. Returns (the new states of every part,
+    the gain) when the best configuration beats the current estimate by
+    ``params.margin``, else (None, gain).
+    """
+    sgn = model.direction
+    tmpl = model.templates[chain.parent]
+    joint = apply_state(states[chain.parent], np.asarray(tmpl.joints[chain.joint]))
+    lengths = (
+        float(np.hypot(states[chain.upper, 0], states[chain.upper, 2])),
+        float(np.hypot(states[chain.lower, 0], states[chain.lower, 2])),
+    )
+    lo_rng = params.elbow_range if chain.kind == "arm" else params.knee_range
+    current = float(
+        score(chain.upper, states[chain.upper][None])[0]
+        + score(chain.lower, states[chain.lower][None])[0]
+    )
+
+    def best_of(hang: NDArray[np.float64], bend: NDArray[np.float64]) -> tuple[float, float, float]:
+        hh, bb = np.meshgrid(hang, bend, indexing="ij")
+        up, lo = chain_states(joint, hh.ravel(), bb.ravel(), lengths, sgn, chain.kind)
+        # the upper part's score depends on its angle only
+        s_up = score(chain.upper, up[:: bend.size])
+        total = np.repeat(s_up, bend.size) + score(chain.lower, lo)
+        ok = np.isfinite(total)
+        if visible is not None:
+            ok &= visible(chain.lower, lo) >= params.min_visible
+        total = np.where(ok, total, -np.inf)
+        k = int(np.argmax(total))
+        return float(total[k]), float(hh.ravel()[k]), float(bb.ravel()[k])
+
+    step_u, step_b = np.radians(params.upper_step), np.radians(params.bend_step)
+    hang = np.arange(0.0, 2 * np.pi, step_u) - np.pi
+    bend = np.radians(np.arange(lo_rng[0], lo_rng[1] + 1e-9, params.bend_step))
+    best, h0, b0 = best_of(hang, bend)
+    if params.refine > 0:
+        r = np.arange(-params.refine, params.refine + 1) / (2.0 * params.refine)
+        b_lo, b_hi = np.radians(lo_rng[0]), np.radians(lo_rng[1])
+        best, h0, b0 = best_of(h0 + r * step_u, np.clip(b0 + r * step_b, b_lo, b_hi))
+    gain = best - current
+    if not (np.isfinite(best) and gain > params.margin):
+        return None, gain
+    up, lo = chain_states(joint, np.array([h0]), np.array([b0]), lengths, sgn, chain.kind)
+    out = np.array(states, dtype=float, copy=True)
+    for i in chain.descendants:
+        out[i] = _rigid(states[chain.lower], lo[0], states[i])
+    out[chain.upper], out[chain.lower] = up[0], lo[0]
+    return out, gain
+
+
+def hang_angles(model: BodyModel, states: NDArray[np.float64], parts: Sequence[int]) -> list[float]:
+    """Hang angles (rad) of ``parts`` at ``states`` (for tests and diagnostics)."""
+    return [_hang(states[i], model.direction) for i in parts]
