@@ -44,10 +44,10 @@ class RefindParams:
     knee_range: tuple[float, float] = (0.0, 140.0)  # knee flexion (shank back)
     refine: int = 2  # refinement grid: 2 r + 1 values per angle at half the step
     margin: float = 1.5  # log-likelihood gain needed to replace the estimate
-    #: a candidate's lower part must show at least this fraction of its
-    #: inside points (no nearer part predicted there): the search moves a
-    #: limb to where it is seen, never into hiding
-    min_visible: float = 0.5
+    #: a candidate's lower part must score this much above a wholly hidden
+    #: part (log phi with every point occluded): the search moves a limb to
+    #: where the image shows it, never into hiding
+    min_evidence: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -148,17 +148,17 @@ def refind_chain(
     states: NDArray[np.float64],
     score: Callable[[int, NDArray[np.float64]], NDArray[np.float64]],
     params: RefindParams,
-    visible: Callable[[int, NDArray[np.float64]], NDArray[np.float64]] | None = None,
+    hidden: Sequence[float] | NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search ``chain``'s configurations around the parent's joint point.
 
     ``score(i, X)`` is part i's log-likelihood at states X (K, 6) (with a
-    depth map of the other parts); ``visible(i, X)`` the fraction of part
-    i's inside points that no other part covers (default: all). Only
-    configurations whose lower part shows ``params.min_visible`` of itself
-    compete. Returns (the new states of every part,
-    the gain) when the best configuration beats the current estimate by
-    ``params.margin``, else (None, gain).
+    depth map of the other parts); ``hidden[i]`` part i's log phi when
+    every point of it is occluded. Only configurations whose lower part
+    scores ``params.min_evidence`` above that compete (default: all).
+    Returns (the new states of every part, the gain) when the best
+    configuration beats the current estimate by ``params.margin``, else
+    (None, gain).
     """
     sgn = model.direction
     tmpl = model.templates[chain.parent]
@@ -178,10 +178,11 @@ def refind_chain(
         up, lo = chain_states(joint, hh.ravel(), bb.ravel(), lengths, sgn, chain.kind)
         # the upper part's score depends on its angle only
         s_up = score(chain.upper, up[:: bend.size])
-        total = np.repeat(s_up, bend.size) + score(chain.lower, lo)
+        s_lo = score(chain.lower, lo)
+        total = np.repeat(s_up, bend.size) + s_lo
         ok = np.isfinite(total)
-        if visible is not None:
-            ok &= visible(chain.lower, lo) >= params.min_visible
+        if hidden is not None:
+            ok &= s_lo >= hidden[chain.lower] + params.min_evidence
         total = np.where(ok, total, -np.inf)
         k = int(np.argmax(total))
         return float(total[k]), float(hh.ravel()[k]), float(bb.ravel()[k])

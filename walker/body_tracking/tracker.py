@@ -295,6 +295,14 @@ class BodyTracker:
         #: frames where the facing direction was turned round
         self.direction_flips: list[int] = []
         self._chains = limb_chains(model)
+        lk = prm.likelihood
+        #: each part's log phi when all of it is hidden (the search's floor)
+        self._hidden = np.array(
+            [
+                c.params[0] * lk.occluded_edge - c.params[2] * lk.occluded_appearance
+                for c in self.cues
+            ]
+        )
         #: limbs replaced by the search: (frame, upper part, log-likelihood gain)
         self.refound: list[tuple[int, str, float]] = []
         return self._state(states, self._ll0, 0.0)
@@ -455,23 +463,6 @@ class BodyTracker:
         vis[ok] = feats.depth[yi[ok], xi[ok]] <= self.ranks[i]
         return vis
 
-    def _visible_fraction(
-        self, i: int, states: NDArray[np.float64], feats: Features
-    ) -> NDArray[np.float64]:
-        """Per state (K, 6) of part i, the fraction of its inside points that no
-        nearer part covers in ``feats.depth`` (points outside the maps count
-        as not seen)."""
-        q = self.cues[i].app_q
-        x = np.asarray(states, float)
-        px = q[:, 0] * x[:, None, 0] + q[:, 1] * x[:, None, 1] + x[:, None, 4] - feats.origin[0]
-        py = q[:, 0] * x[:, None, 2] + q[:, 1] * x[:, None, 3] + x[:, None, 5] - feats.origin[1]
-        xi, yi = np.floor(px + 0.5).astype(int), np.floor(py + 0.5).astype(int)
-        h, w = feats.shape
-        ok = (xi >= 0) & (yi >= 0) & (xi < w) & (yi < h)
-        seen = np.zeros(xi.shape, bool)
-        seen[ok] = feats.depth[yi[ok], xi[ok]] <= self.ranks[i]
-        return seen.mean(axis=1)
-
     # -- per frame ------------------------------------------------------------
 
     def predicted_states(self) -> NDArray[np.float64]:
@@ -538,7 +529,7 @@ class BodyTracker:
                 states,
                 lambda i, x: self.cues[i].log_likelihood(x, feats),
                 prm,
-                lambda i, x: self._visible_fraction(i, x, feats),
+                self._hidden,
             )
             if new is None:
                 continue
