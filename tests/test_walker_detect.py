@@ -272,3 +272,39 @@ def test_input_validation():
         build_background([f.astype(float) for f in frames], homs, canvas)
     with pytest.raises(ValueError, match="no frames"):
         detect_walker([], homs[:0], build_background(frames, homs, canvas))
+
+
+# --------------------------------------------------------------------------- kernels vs NumPy twins
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_background_median_kernel_matches_numpy(channels):
+    from walker import _kernels as k
+
+    rng = np.random.default_rng(7)
+    for samples in (1, 2, 5, 24, 60):
+        base = rng.integers(0, 256, (1, 19, 23, channels))
+        stack = np.clip(base + rng.integers(-20, 21, (samples, 19, 23, channels)), 0, 255)
+        stack[:, :3] = rng.integers(0, 256, (samples, 3, 23, channels))  # wide spreads
+        stack[:, 3:5] = rng.integers(0, 3, (samples, 2, 23, channels)) * 127  # ties, extremes
+        stack = stack.astype(np.uint8)
+        observed = rng.random((samples, 19, 23)) < rng.uniform(0.3, 1.0)
+        image, spread = k.background_median(stack, observed)
+        image_ref, spread_ref = k.background_median_ref(stack, observed)
+        seen = observed.any(axis=0)
+        assert np.array_equal(image[seen], image_ref[seen])
+        assert np.array_equal(spread, spread_ref)
+
+
+def test_robust_statistics_kernels_match_numpy():
+    from walker import _kernels as k
+
+    rng = np.random.default_rng(8)
+    qs = np.array([0.0, 2.0, 37.3, 50.0, 98.0, 100.0])
+    for n in (1, 2, 3, 4, 101, 4000, 4001):
+        x = rng.normal(size=n)
+        x[: n // 3] = np.round(x[: n // 3])  # ties
+        assert k.median_mad(x) == k.median_mad_ref(x)
+        assert np.array_equal(k.percentiles(x, qs), k.percentiles_ref(x, qs))
+        grey = rng.integers(0, 256, n).astype(float)
+        assert np.array_equal(k.percentiles(grey, qs), k.percentiles_ref(grey, qs))

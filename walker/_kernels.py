@@ -646,3 +646,284 @@ def flow_residuals_ref(xy0, part, templ, o0, a0, o1, a1, pv, sgn, img, gx, gy, l
 
 
 __all__ += ["flow_residuals", "flow_residuals_ref"]
+
+
+# --------------------------------------------------------------------------- detection
+# (:mod:`walker.detect`) The background mosaic is the per-pixel temporal median of a
+# uint8 stack ``(K, R, C, ch)`` of which ``observed`` ``(K, R, C)`` says which samples
+# saw the pixel; with ``n`` observed samples sorted, the median is the mean of the
+# samples at ranks ``(n - 1) // 2`` and ``n // 2`` (float32), the spread 1.4826 times
+# the median absolute deviation from it, largest over the channels. Pixels no sample
+# saw give 255 and 0 (the caller marks them invalid). The robust gain fit of
+# ``_compensate_gain`` needs medians and percentiles of a few thousand values.
+
+
+@nb.njit(cache=True, fastmath=False)
+def background_median(stack, observed):
+    """Per-pixel median ``(R, C, ch)`` uint8 (rounded half to even) and spread ``(R, C)`` float32.
+
+    A 256-bin histogram per pixel and channel: the median from its cumulative
+    counts, the median absolute deviation by walking outwards from the median.
+    """
+    k, rows, cols, ch = stack.shape
+    image = np.empty((rows, cols, ch), np.uint8)
+    spread = np.zeros((rows, cols), np.float32)
+    hist = np.zeros(256, np.int64)
+    sigma = np.float32(1.4826)
+    for r in range(rows):
+        for c in range(cols):
+            n = 0
+            for j in range(k):
+                if observed[j, r, c]:
+                    n += 1
+            if n == 0:
+                for q in range(ch):
+                    image[r, c, q] = 255
+                continue
+            lo_rank = (n - 1) // 2
+            hi_rank = n // 2
+            worst = np.float32(0.0)
+            for q in range(ch):
+                v_min = 255
+                for j in range(k):
+                    if observed[j, r, c]:
+                        v = stack[j, r, c, q]
+                        hist[v] += 1
+                        v_min = min(v_min, v)
+                # the values at ranks lo_rank and hi_rank
+                acc = 0
+                v_lo = -1
+                v_hi = -1
+                for v in range(v_min, 256):
+                    acc += hist[v]
+                    if v_lo < 0 and acc > lo_rank:
+                        v_lo = v
+                    if acc > hi_rank:
+                        v_hi = v
+                        break
+                med = np.float32(0.5) * (np.float32(v_lo) + np.float32(v_hi))
+                image[r, c, q] = np.uint8(np.rint(med))
+                # deviations |v - med| in increasing order: from the median outwards
+                acc = 0
+                d_lo = np.float32(-1.0)
+                d_hi = np.float32(-1.0)
+                m = (v_lo + v_hi) // 2
+                half = (v_lo + v_hi) % 2  # med = m + 1/2: bins m - t, m + 1 + t at t + 1/2
+                for t in range(256):
+                    cnt = 0
+                    if m - t >= 0:
+                        cnt += hist[m - t]
+                    if (t > 0 or half == 1) and m + half + t < 256:
+                        cnt += hist[m + half + t]
+                    acc += cnt
+                    if d_lo < 0 and acc > lo_rank:
+                        d_lo = np.float32(t + 0.5 * half)
+                    if acc > hi_rank:
+                        d_hi = np.float32(t + 0.5 * half)
+                        break
+                mad = np.float32(0.5) * (d_lo + d_hi)
+                worst = max(worst, mad)
+                for j in range(k):
+                    if observed[j, r, c]:
+                        hist[stack[j, r, c, q]] = 0
+            spread[r, c] = sigma * worst
+    return image, spread
+
+
+def _sorted_median_ref(stack, count):
+    """Median along axis 0 of a stack sorted there, with ``count`` valid entries first."""
+    k = stack.shape[0]
+    lo = np.clip((count - 1) // 2, 0, k - 1)
+    hi = np.clip(count // 2, 0, k - 1)
+    a = np.take_along_axis(stack, lo[None], axis=0)[0].astype(np.float32)
+    b = np.take_along_axis(stack, hi[None], axis=0)[0].astype(np.float32)
+    return 0.5 * (a + b)
+
+
+def background_median_ref(stack, observed):
+    """NumPy twin of :func:`background_median`: sorts of the stack, in row blocks."""
+    k, rows, cols, ch = stack.shape
+    count = observed.sum(axis=0)
+    image = np.zeros((rows, cols, ch), np.uint8)
+    spread = np.zeros((rows, cols), np.float32)
+    chunk = max(1, 2_000_000 // max(1, k * cols * ch))
+    for r0 in range(0, rows, chunk):
+        r1 = min(rows, r0 + chunk)
+        obs = observed[:, r0:r1, :, None]
+        cnt = count[r0:r1, :, None]
+        # 256 marks "not observed" so that missing samples sort last
+        block = np.where(obs, stack[:, r0:r1], np.uint16(256)).astype(np.uint16)
+        block.sort(axis=0)
+        med = _sorted_median_ref(block, cnt)
+        dev = np.where(obs, np.abs(stack[:, r0:r1].astype(np.float32) - med[None]), np.inf)
+        dev.sort(axis=0)
+        mad = _sorted_median_ref(dev, cnt)
+        image[r0:r1] = np.rint(med).clip(0, 255).astype(np.uint8)
+        spread[r0:r1] = 1.4826 * np.nan_to_num(mad.max(axis=2), posinf=0.0)
+    return image, spread
+
+
+@nb.njit(cache=True, fastmath=False)
+def _select(a, k):
+    """Partially sort ``a`` in place so that ``a[k]`` is its k-th smallest (Hoare)."""
+    lo = 0
+    hi = a.shape[0] - 1
+    while hi > lo:
+        mid = (lo + hi) // 2
+        # median of three as the pivot
+        x, y, z = a[lo], a[mid], a[hi]
+        if x > y:
+            x, y = y, x
+        if y > z:
+            y = z
+            if x > y:
+                y = x
+        pivot = y
+        i = lo
+        j = hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return
+
+
+@nb.njit(cache=True, fastmath=False)
+def _median_inplace(a):
+    n = a.shape[0]
+    h = n // 2
+    _select(a, h)
+    top = a[h]
+    if n % 2 == 1:
+        return top
+    low = a[0]
+    for i in range(1, h):  # the largest of the lower half
+        if a[i] > low:
+            low = a[i]
+    return (low + top) / 2.0
+
+
+@nb.njit(cache=True, fastmath=False)
+def median_mad(res):
+    """``(median(res), median(|res - median(res)|))`` of a float64 array, as ``np.median``."""
+    a = res.copy()
+    med = _median_inplace(a)
+    for i in range(a.shape[0]):
+        a[i] = abs(res[i] - med)
+    return med, _median_inplace(a)
+
+
+def median_mad_ref(res):
+    """NumPy twin of :func:`median_mad`."""
+    med = np.median(res)
+    return med, np.median(np.abs(res - med))
+
+
+@nb.njit(cache=True, fastmath=False)
+def percentiles(x, qs):
+    """``np.percentile(x, qs)`` (method "linear") of a float64 array, ``qs`` in [0, 100]."""
+    a = x.copy()
+    n = a.shape[0]
+    out = np.empty(qs.shape[0])
+    for i in range(qs.shape[0]):
+        idx = qs[i] / 100.0 * (n - 1)
+        lo = int(math.floor(idx))
+        t = idx - lo
+        _select(a, lo)
+        v_lo = a[lo]
+        v_hi = v_lo
+        for j in range(lo + 1, n):  # the next order statistic: the least above rank lo
+            if j == lo + 1 or a[j] < v_hi:
+                v_hi = a[j]
+        d = v_hi - v_lo
+        # numpy's _lerp: from the nearer end
+        out[i] = v_hi - d * (1.0 - t) if t >= 0.5 else v_lo + d * t
+    return out
+
+
+def percentiles_ref(x, qs):
+    """NumPy twin of :func:`percentiles`."""
+    return np.percentile(x, qs)
+
+
+@nb.njit(cache=True, fastmath=False)
+def gain_fit(x, y):
+    """Robust line ``y ~ gain x + offset``: 3 rounds of least squares on the points within
+    3 robust sigmas (1.4826 MAD, at least 2) of the median residual, from the identity;
+    stops early when fewer than 50 points are kept or their x spans less than 10."""
+    n = x.shape[0]
+    gain = 1.0
+    offset = 0.0
+    res = np.empty(n)
+    keep = np.empty(n, np.bool_)
+    for _ in range(3):
+        for i in range(n):
+            res[i] = y[i] - (gain * x[i] + offset)
+        med, mad = median_mad(res)
+        scale = max(1.4826 * mad, 2.0)
+        m = 0
+        sx = 0.0
+        sy = 0.0
+        x_lo = np.inf
+        x_hi = -np.inf
+        for i in range(n):
+            keep[i] = abs(res[i] - med) < 3.0 * scale
+            if keep[i]:
+                m += 1
+                sx += x[i]
+                sy += y[i]
+                x_lo = min(x_lo, x[i])
+                x_hi = max(x_hi, x[i])
+        if m < 50 or x_hi - x_lo < 10:
+            break
+        mx = sx / m
+        my = sy / m
+        sxy = 0.0
+        sxx = 0.0
+        for i in range(n):
+            if keep[i]:
+                dx = x[i] - mx
+                sxy += dx * (y[i] - my)
+                sxx += dx * dx
+        gain = sxy / sxx
+        offset = my - gain * mx
+    return gain, offset
+
+
+def gain_fit_ref(x, y):
+    """NumPy twin of :func:`gain_fit`."""
+    gain, offset = 1.0, 0.0
+    for _ in range(3):
+        res = y - (gain * x + offset)
+        med = np.median(res)
+        scale = max(1.4826 * np.median(np.abs(res - med)), 2.0)
+        keep = np.abs(res - med) < 3.0 * scale
+        xk, yk = x[keep], y[keep]
+        if len(xk) < 50 or np.ptp(xk) < 10:
+            break
+        mx, my = xk.mean(), yk.mean()
+        gain = float(np.dot(xk - mx, yk - my) / np.dot(xk - mx, xk - mx))
+        offset = float(my - gain * mx)
+    return gain, offset
+
+
+__all__ += [
+    "gain_fit",
+    "gain_fit_ref",
+    "background_median",
+    "background_median_ref",
+    "median_mad",
+    "median_mad_ref",
+    "percentiles",
+    "percentiles_ref",
+]

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from walker._kernels import background_median, gain_fit, percentiles
 from walker.stabilize import Canvas
 
 __all__ = [
@@ -40,6 +41,7 @@ __all__ = [
 ]
 
 _MAD_TO_SIGMA = 1.4826
+_GAIN_PERCENTILES = np.array([2.0, 98.0])
 
 
 @dataclass(frozen=True)
@@ -223,21 +225,10 @@ def _compensate_gain(frame: np.ndarray, bg: np.ndarray, valid: np.ndarray) -> np
     changed = False
     levels = np.arange(256, dtype=np.float64)
     for c in range(channels):
-        x, y = b[:, c], f[:, c]
-        gain, offset = 1.0, 0.0
-        for _ in range(3):
-            res = y - (gain * x + offset)
-            med = np.median(res)
-            scale = max(1.4826 * np.median(np.abs(res - med)), 2.0)
-            keep = np.abs(res - med) < 3.0 * scale
-            xk, yk = x[keep], y[keep]
-            if len(xk) < 50 or np.ptp(xk) < 10:
-                break
-            # least-squares line y = gain x + offset
-            mx, my = xk.mean(), yk.mean()
-            gain = float(np.dot(xk - mx, yk - my) / np.dot(xk - mx, xk - mx))
-            offset = float(my - gain * mx)
-        lo, hi = np.percentile(x, [2, 98])
+        x, y = np.ascontiguousarray(b[:, c]), np.ascontiguousarray(f[:, c])
+        # trimmed least squares, 3 rounds from the identity (NumPy twin: gain_fit_ref)
+        gain, offset = gain_fit(x, y)
+        lo, hi = percentiles(x, _GAIN_PERCENTILES)  # np.percentile(x, [2, 98])
         ends = gain * np.array([lo, hi]) + offset - np.array([lo, hi])
         changed |= bool(np.abs(ends).max() >= 2.0)
         luts.append(np.clip(gain * levels + offset, 0, 255).round().astype(np.uint8))
@@ -246,16 +237,6 @@ def _compensate_gain(frame: np.ndarray, bg: np.ndarray, valid: np.ndarray) -> np
     if bg.ndim == 2:
         return cv2.LUT(bg, luts[0])
     return cv2.merge([cv2.LUT(bg[:, :, c], luts[c]) for c in range(channels)])
-
-
-def _sorted_median(stack: np.ndarray, count: np.ndarray) -> np.ndarray:
-    """Median along axis 0 of a stack sorted there, with ``count`` valid entries first."""
-    k = stack.shape[0]
-    lo = np.clip((count - 1) // 2, 0, k - 1)
-    hi = np.clip(count // 2, 0, k - 1)
-    a = np.take_along_axis(stack, lo[None], axis=0)[0].astype(np.float32)
-    b = np.take_along_axis(stack, hi[None], axis=0)[0].astype(np.float32)
-    return 0.5 * (a + b)
 
 
 # --------------------------------------------------------------------------- background
@@ -324,22 +305,8 @@ def build_background(
         stack[j] = image.reshape(rows, cols, channels)
         observed[j] = valid
     count = observed.sum(axis=0)
-    image = np.zeros((rows, cols, channels), np.uint8)
-    spread = np.zeros((rows, cols), np.float32)
-    chunk = max(1, 2_000_000 // max(1, len(idx) * cols * channels))
-    for r0 in range(0, rows, chunk):
-        r1 = min(rows, r0 + chunk)
-        obs = observed[:, r0:r1, :, None]
-        cnt = count[r0:r1, :, None]
-        # 256 marks "not observed" so that missing samples sort last
-        block = np.where(obs, stack[:, r0:r1], np.uint16(256)).astype(np.uint16)
-        block.sort(axis=0)
-        med = _sorted_median(block, cnt)
-        dev = np.where(obs, np.abs(stack[:, r0:r1].astype(np.float32) - med[None]), np.inf)
-        dev.sort(axis=0)
-        mad = _sorted_median(dev, cnt)
-        image[r0:r1] = np.rint(med).clip(0, 255).astype(np.uint8)
-        spread[r0:r1] = _MAD_TO_SIGMA * np.nan_to_num(mad.max(axis=2), posinf=0.0)
+    # per pixel: median, and 1.4826 x median absolute deviation (largest over channels)
+    image, spread = background_median(stack, observed)
     valid = count >= min_observations
     image[~valid] = 0
     spread[~valid] = 0.0

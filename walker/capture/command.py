@@ -79,6 +79,9 @@ class CaptureResult:
     seconds : dict
         Wall time per stage, ``"total"`` (wall time of the whole capture) and
         ``"cpu"`` (CPU time of the process during the capture).
+    cpu_seconds : dict
+        CPU time of the process per stage (all its threads,
+        ``time.process_time``), and ``"total"`` (= ``seconds["cpu"]``).
     files : dict
         Name -> path of every file written.
     recognition, tracking, pursuit, stabilization
@@ -112,6 +115,7 @@ class CaptureResult:
     pursuit: Pursuit = field(repr=False)
     stabilization: Stabilization = field(repr=False)
     analysis: WalkCapture | None = field(default=None, repr=False)
+    cpu_seconds: dict[str, float] = field(default_factory=dict, repr=False)
 
     @property
     def ms_per_frame(self) -> float:
@@ -225,11 +229,14 @@ def capture(
         seconds = dict(stages.seconds)
         seconds["total"] = time.perf_counter() - t_start
         seconds["cpu"] = time.process_time() - t_cpu
-        meta = build_meta(cap, size, source, files, out, seconds)
+        cpu = dict(stages.cpu_seconds)
+        cpu["total"] = seconds["cpu"]
+        meta = build_meta(cap, size, source, files, out, seconds, cpu)
         write_meta(meta, out, files)
         seconds["total"] = time.perf_counter() - t_start
         seconds["cpu"] = time.process_time() - t_cpu
-        return _result(cap, meta, out, size, seconds, files)
+        cpu["total"] = seconds["cpu"]
+        return _result(cap, meta, out, size, seconds, files, cpu)
     finally:
         stages.close()
 
@@ -271,6 +278,7 @@ def _result(
     size: tuple[int, int],
     seconds: dict[str, float],
     files: dict[str, Path],
+    cpu: dict[str, float],
 ) -> CaptureResult:
     torso_o, heights_o, _, _ = original_pixels(cap, size)
     return CaptureResult(
@@ -297,6 +305,7 @@ def _result(
         pursuit=cap.pursuit,
         stabilization=cap.stabilization,
         analysis=cap,
+        cpu_seconds=cpu,
     )
 
 

@@ -256,8 +256,12 @@ def build_meta(
     files: dict[str, Path],
     out: Path,
     seconds: dict[str, float],
+    cpu_seconds: dict[str, float] | None = None,
 ) -> dict[str, Any]:
-    """The content of ``meta.json`` (original video pixels; DESIGN.md, "Walker conventions")."""
+    """The content of ``meta.json`` (original video pixels; DESIGN.md, "Walker conventions").
+
+    ``seconds``: wall time per stage (``timings_s``); ``cpu_seconds``: CPU time
+    per stage (``timings_cpu_s``)."""
     n = cap.n_frames
     s0, s1 = cap.span
     work = cap.frame_size
@@ -322,6 +326,7 @@ def build_meta(
         "passes": cap.passes,
         "walker_speed_px_per_frame": float(cap.speed * sx),
         "timings_s": {k: round(v, 4) for k, v in seconds.items()},
+        "timings_cpu_s": {k: round(v, 4) for k, v in (cpu_seconds or {}).items()},
         "files": {k: str(p.relative_to(out)) for k, p in files.items()},
         "conventions": (
             "points (x, y) in pixels of the original video, x right, y down, origin at the "

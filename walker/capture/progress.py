@@ -1,4 +1,4 @@
-"""Progress and wall time of the walker capture's stages: a bar on a terminal, or a
+"""Progress, wall and CPU time of the walker capture's stages: a bar on a terminal, or a
 callback (:mod:`walker.capture`)."""
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ PROGRESS_REPORTS_PER_STAGE = 20
 
 
 class _Stages:
-    """Wall time per stage, and progress: a bar (drawn only on a terminal) or a callback.
+    """Wall and CPU time per stage, and progress: a bar (drawn only on a terminal) or a callback.
 
     The bar counts ``frames x stages`` steps: each stage is worth one pass over
     the frames, advanced per frame where a stage loops over frames itself. A
@@ -51,10 +51,13 @@ class _Stages:
             ProgressBar(total, label="capture") if progress and self.callback is None else None
         )
         self.seconds: dict[str, float] = {}
+        #: CPU time of the process per stage (``time.process_time``: all its threads).
+        self.cpu_seconds: dict[str, float] = {}
         self.current: str | None = None
         self._ticks = 0
         self._reported = 0
         self._t = time.perf_counter()
+        self._c = time.process_time()
 
     def set_frames(self, n_frames: int) -> None:
         """The number of frames, once known (the file's frame count is an estimate)."""
@@ -71,6 +74,7 @@ class _Stages:
         """End the current stage and start ``name``."""
         self.end()
         self.current, self._ticks, self._t = name, 0, time.perf_counter()
+        self._c = time.process_time()
         if self.bar is not None:
             self.bar.label = f"capture: {name}"
             self.bar.update(0)
@@ -98,6 +102,9 @@ class _Stages:
             return
         self.seconds[self.current] = self.seconds.get(self.current, 0.0) + (
             time.perf_counter() - self._t
+        )
+        self.cpu_seconds[self.current] = self.cpu_seconds.get(self.current, 0.0) + (
+            time.process_time() - self._c
         )
         if self.bar is not None and self._ticks < self.n:
             self.bar.update(self.n - self._ticks)

@@ -232,7 +232,7 @@ class _LocalBank:
 #: Most local banks kept (one capture uses six per walking direction: the anchor and
 #: complement poses at three scales; about 1.2 MB each).
 LOCAL_BANK_CACHE_SIZE = 24
-_LOCAL_BANKS: LRUCache[_LocalBank] = LRUCache(LOCAL_BANK_CACHE_SIZE)
+_LOCAL_BANKS: LRUCache[_LocalBank] = LRUCache(LOCAL_BANK_CACHE_SIZE, disk="anchor_banks")
 
 
 def _local_bank(

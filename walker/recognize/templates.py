@@ -187,7 +187,7 @@ class ModelBank:
 #: seven per walking direction: six priors at 24 poses, the chosen one at 48;
 #: a 48-pose bank is about 7 MB).
 BANK_CACHE_SIZE = 16
-_BANK_CACHE: LRUCache[ModelBank] = LRUCache(BANK_CACHE_SIZE)
+_BANK_CACHE: LRUCache[ModelBank] = LRUCache(BANK_CACHE_SIZE, disk="model_banks")
 
 
 def model_bank(
