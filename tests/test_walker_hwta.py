@@ -12,6 +12,7 @@ from walker import hwta
 from walker.body import ANGLE_NAMES, PART_NAMES, BodyShape, Pose, forward_kinematics
 from walker.gait import WalkingModel
 from walker.hwta.limbs import _Kinematics
+from walker.hwta.refine import RefineSettings, refine_angles
 from walker.recognize import CanonicalFrame, recognize_walk
 from walker.render import render_textured
 from walker.stabilize import stabilize_sequence, transform_points
@@ -324,9 +325,16 @@ def test_anchors_located_within_one_frame(static_cam_90, cgm23):
     assert np.max(np.abs(err)) < 0.02
 
 
-def test_tracking_beats_recognition_on_static_cam(static_cam_90, cgm23):
+@pytest.fixture(scope="module")
+def static_cam_track(static_cam_90, cgm23):
     spec, truth, frames, torso, height, walk = static_cam_90
-    res = hwta.track_walk(frames, walk, torso, height, spec.direction, cgm23)
+    return hwta.track_walk(frames, walk, torso, height, spec.direction, cgm23, refine=None)
+
+
+def test_tracking_beats_recognition_on_static_cam(static_cam_90, static_cam_track, cgm23):
+    """The limb tracker itself (no edge refinement: see the next test)."""
+    spec, truth, frames, torso, height, walk = static_cam_90
+    res = static_cam_track
     n = spec.n_frames
     assert res.angles.shape == (n, 12) and res.residual.shape == (n,)
     want = truth.arrays["angles"]
@@ -343,6 +351,20 @@ def test_tracking_beats_recognition_on_static_cam(static_cam_90, cgm23):
     assert len(meta["angles_deg"]["knee_near"]) == n
     assert meta["anchor_frames"] == res.anchors
     assert res.ms_per_frame > 0
+
+
+def test_edge_refinement_on_static_cam_with_exact_heights(static_cam_90, static_cam_track):
+    """With the true heights (the capture's run about 2 % high) the refinement's scale
+    search picks legs about 2 % too long on this street scene and costs up to a degree
+    (measured 0.95 -> 1.9 deg); the correction stays bounded. (``track_walk`` runs it by
+    default and clips to the joint limits.)"""
+    spec, truth, frames, torso, height, walk = static_cam_90
+    res = static_cam_track
+    tor = torso + hwta.placement_correction(walk)
+    ref = refine_angles(frames, tor, height, spec.direction, res.angles, res.offset, res.pose)
+    assert rmse(ref.angles, truth.arrays["angles"]) <= 2.5
+    assert 0.96 <= ref.scale <= 1.02
+    assert np.all(np.abs(ref.correction) <= RefineSettings().max_correction_deg + 1e-9)
 
 
 def test_tracking_options_and_given_anchors(static_cam_90, cgm23):

@@ -286,7 +286,9 @@ def _run_pass(
     stages.begin("tracking")
     height_factor = scale_correction(walk)
     heights = heights * height_factor
-    track = track_walk(sframes, walk, torso, heights, walk_dir, wm, progress=stages.within)
+    track = track_walk(
+        sframes, walk, torso, heights, walk_dir, wm, progress=stages.within, masks=masks
+    )
     line_period = float(walk.fit.period_frames)
     refined = _event_period(track.anchor_times, track.complement_times)
     period = line_period if refined is None else refined

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -16,7 +18,9 @@ from walker.body import (
 )
 from walker.gait import WalkingModel
 from walker.hwta.anchors import AnchorSettings, locate_anchors
+from walker.hwta.kinematics import joint_limits
 from walker.hwta.limbs import TrackingResult, TrackSettings, track_limbs
+from walker.hwta.refine import RefineSettings, refine_angles
 from walker.recognize import (
     WalkRecognition,
 )
@@ -67,8 +71,10 @@ def track_walk(
     settings: TrackSettings | None = None,
     proportions: Proportions = WINTER,
     progress: Callable[[int, int], None] | None = None,
+    masks: Sequence[NDArray[Any] | None] | None = None,
+    refine: RefineSettings | None = RefineSettings(),  # noqa: B008 (frozen)
 ) -> TrackingResult:
-    """The tracking stage: refined anchors, then limb tracking from them.
+    """The tracking stage: refined anchors, limb tracking from them, edge refinement.
 
     Parameters
     ----------
@@ -95,12 +101,21 @@ def track_walk(
     progress : callable, optional
         ``progress(done, total)`` of the limb tracking (:func:`track_limbs`);
         the anchor search before it does not report.
+    masks : sequence of (M, N) bool ndarray or None, optional
+        Walker pixels per frame (detection), for the edge refinement.
+    refine : RefineSettings or None
+        After the tracking, move the angles towards the frames' edges by a
+        correction periodic in the pose (:func:`walker.hwta.refine.refine_angles`):
+        the flow constraint measures increments from the anchors, where the
+        tracking restarts from the prior, so a departure from the prior that
+        repeats every cycle is not observable by it. None: skip.
 
     Returns
     -------
     TrackingResult
         The walking prior at the pose through the refined anchors is the
-        starting point and regulariser of the tracking.
+        starting point and regulariser of the tracking; ``prior_angles`` is
+        that prior, ``angles`` the result after the refinement.
 
     Examples
     --------
@@ -150,4 +165,13 @@ def track_walk(
         progress=progress,
     )
     res.seconds["anchors"] = t1 - t0
+    if refine is not None:
+        t2 = time.perf_counter()
+        ref = refine_angles(
+            frames, tor, body_height, direction, res.angles, res.offset, res.pose,
+            masks=masks, settings=refine, proportions=proportions,
+        )  # fmt: skip
+        lo, hi = joint_limits(wm, (settings or TrackSettings()).joint_margin_deg)
+        res = replace(res, angles=np.clip(ref.angles, lo, hi))
+        res.seconds["refine"] = time.perf_counter() - t2
     return res

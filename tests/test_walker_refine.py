@@ -1,0 +1,101 @@
+"""Edge refinement of the tracked angles (walker.hwta.refine): planted departures from the prior."""
+
+import cv2
+import numpy as np
+import pytest
+
+from walker.body import ANGLE_NAMES, BodyShape, Pose
+from walker.gait import WalkingModel
+from walker.hwta.refine import CHAINS, RefineSettings, outline_cost, refine_angles
+from walker.render import render_textured
+from walker.synth import clothing
+
+_H = 90.0
+_CENTRE = (100.0, 80.0)
+
+
+def _frames(angles, height=_H):
+    """Textured walker over a plain grey wall, rendered 4x supersampled."""
+    ss = 4
+    bg = np.full((170 * ss, 200 * ss, 3), 150, np.uint8)
+    textures = clothing(np.random.default_rng(3))
+    out = []
+    for a in angles:
+        big = render_textured(
+            BodyShape(height * ss),
+            Pose(_CENTRE[0] * ss + (ss - 1) / 2, _CENTRE[1] * ss + (ss - 1) / 2, a),
+            1,
+            bg,
+            textures,
+        )
+        out.append(cv2.resize(big, (200, 170), interpolation=cv2.INTER_AREA))
+    return out
+
+
+@pytest.fixture(scope="module")
+def planted():
+    """A cycle in 16 frames whose knees bend 8 degrees more than the prior's all along."""
+    wm = WalkingModel.load("cgm23")
+    pose = np.arange(16) / 16.0
+    prior = wm.angles(pose)
+    true = prior.copy()
+    for name in ("knee_near", "knee_far"):
+        true[:, ANGLE_NAMES.index(name)] += 8.0
+    return pose, prior, true, _frames(true)
+
+
+def test_outline_cost_on_and_off_the_edges():
+    dist = np.zeros((20, 20), np.float32)
+    dist[:, 10:] = 10.0
+    phase = np.zeros((20, 20), np.float32)
+    xy = np.array([[[5.0, 5.0], [15.0, 5.0]]])
+    c = outline_cost(xy, np.zeros((1, 2)), dist, phase, 4.0, np.deg2rad(20))
+    assert c[0] == pytest.approx(8.0)  # one point on an edge, one truncated at 4 px
+    # an edge of the wrong orientation does not count; a point off the ROI costs the most
+    c = outline_cost(
+        np.array([[[5.0, 5.0], [-3.0, 5.0]]]),
+        np.full((1, 2), 1.2),
+        dist,
+        phase,
+        4.0,
+        np.deg2rad(20),
+    )
+    assert c[0] == pytest.approx(16.0)
+
+
+def test_refine_recovers_a_planted_knee_departure(planted):
+    pose, prior, true, frames = planted
+    n = len(frames)
+    st = RefineSettings(frame_step=1, scales=(), harmonics=1)
+    res = refine_angles(frames, [_CENTRE] * n, _H, 1, prior, np.zeros((n, 2)), pose, settings=st)
+    for name in ("knee_near", "knee_far"):
+        j = ANGLE_NAMES.index(name)
+        assert np.mean(res.correction[:, j]) == pytest.approx(8.0, abs=2.5), name
+    before = np.sqrt(np.mean((prior - true) ** 2))
+    after = np.sqrt(np.mean((res.angles - true) ** 2))
+    assert after < 0.5 * before, (before, after)
+    assert res.scale == 1.0
+
+
+def test_refine_leaves_a_walker_on_the_prior_and_finds_the_height(planted):
+    """Given heights 3 % too large, the refinement finds the scale; a walker who keeps to
+    the prior gets almost no correction."""
+    pose, prior, _, _ = planted
+    frames = _frames(prior)
+    n = len(frames)
+    st = RefineSettings(frame_step=1, scale_frame_stride=1, harmonics=1)
+    res = refine_angles(
+        frames, [_CENTRE] * n, _H * 1.03, 1, prior, np.zeros((n, 2)), pose, settings=st
+    )
+    assert res.scale == pytest.approx(1 / 1.03, abs=0.012)
+    assert np.sqrt(np.mean((res.angles - prior) ** 2)) < 1.5
+
+
+def test_refine_checks_its_arguments(planted):
+    pose, prior, _, frames = planted
+    n = len(frames)
+    with pytest.raises(ValueError):
+        refine_angles(frames, [_CENTRE] * n, _H, 1, prior[:-1], np.zeros((n, 2)), pose)
+    with pytest.raises(ValueError):
+        refine_angles(frames, [_CENTRE] * n, _H, 1, prior, np.zeros((n, 2)), pose, chains=["tail"])
+    assert set(CHAINS) == {"trunk", "leg_near", "leg_far", "arm_near", "arm_far"}

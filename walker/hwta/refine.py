@@ -1,0 +1,595 @@
+"""Absolute refinement of the tracked angles against the frame's edges (:mod:`walker.hwta`).
+
+The limb tracker (:mod:`walker.hwta.limbs`) measures *increments* (optical
+flow between consecutive frames) and restarts at the anchors from the walking
+prior, so a walker whose gait departs from the prior in a way that repeats
+every cycle (a knee that never straightens, a higher swing peak, a trunk that
+leans back) keeps most of that departure out of the output: the flow cannot
+observe a constant offset. This step looks at each frame by itself:
+
+1. **Per frame, per chain** (each leg: hip, knee, ankle; the near arm:
+   shoulder, elbow; the trunk: its lean, the limbs keeping their absolute
+   angles), on every few frames, a grid search around the tracked
+   angles for the pose whose visible model outline lies on the frame's
+   edges: the mean truncated squared distance (paper Eq. 5) from the model's
+   outline points to the nearest data edge of similar orientation (the phase
+   filter of Eq. 6), from the distance and phase maps of
+   :func:`walker.recognize.data_features`. Outline points hidden behind a part
+   drawn in front of them at the tracked pose, or on a seam inside one limb,
+   do not count. The searches use the model walker at the body height that
+   fits the edges best (a few scales tried on the legs first): near a
+   straight knee the leg's length is the knee angle's most sensitive cue
+   (1 % too long a leg reads as about 10 degrees of flexion), and the
+   detected heights are a few per cent off.
+2. **Pooled over the cycles**: the per-frame departures from the tracked
+   angles are noisy (the grid step, edges of the other leg and of the
+   clothes), but the departure of a walker from the prior repeats every
+   cycle. Per angle a low-order Fourier series in the pose (the refined pose
+   of the anchors) is fitted to them by iteratively reweighted least squares
+   (Huber weights, ridge towards zero), and the tracked angles are moved by
+   it.
+
+Conventions: as :mod:`walker.hwta` (images ``[row, col]``, points ``(x, y)``,
+angles in degrees).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from walker.body import (
+    ANGLE_NAMES,
+    LIMB_CHAINS,
+    PART_NAMES,
+    WINTER,
+    BodyShape,
+    Pose,
+    Proportions,
+    forward_kinematics,
+)
+from walker.recognize import CanonicalFrame, MatchSettings, data_features
+from walker.render import _LABEL_RANK, _n_arc, capsule_polygons, render_part_masks
+
+__all__ = ["RefineSettings", "EdgeRefinement", "refine_angles", "outline_cost"]
+
+_IDX = {n: i for i, n in enumerate(ANGLE_NAMES)}
+_SEAM = np.zeros((len(PART_NAMES) + 1, len(PART_NAMES) + 1), dtype=bool)
+for _a, _b in LIMB_CHAINS:
+    _ia, _ib = PART_NAMES.index(_a) + 1, PART_NAMES.index(_b) + 1
+    _SEAM[_ia, _ib] = _SEAM[_ib, _ia] = True
+
+#: The chains searched: name -> (angles searched, parts whose outline is scored,
+#: the joints the parts turn about, the sign of each angle in the parts' absolute
+#: hanging angles: thigh = hip, shank = hip - knee, foot = hip - knee + ankle,
+#: upper arm = shoulder, forearm = shoulder + elbow, all minus the trunk lean).
+CHAINS: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[float, ...]]] = {
+    f"leg_{side}": (
+        (f"hip_{side}", f"knee_{side}", f"ankle_{side}"),
+        (f"thigh_{side}", f"shank_{side}", f"foot_{side}"),
+        ("hip", f"knee_{side}", f"ankle_{side}"),
+        (1.0, -1.0, 1.0),
+    )
+    for side in ("near", "far")
+}
+CHAINS.update(
+    {
+        f"arm_{side}": (
+            (f"shoulder_{side}", f"elbow_{side}"),
+            (f"upper_arm_{side}", f"forearm_{side}"),
+            ("shoulder", f"elbow_{side}"),
+            (1.0, 1.0),
+        )
+        for side in ("near", "far")
+    }
+)
+CHAINS["trunk"] = (("torso",), ("torso", "head"), ("centre",), (1.0,))
+#: Angles relative to the trunk axis whose chain keeps its absolute angles when
+#: the trunk lean is corrected.
+_ON_TRUNK = ("hip_near", "hip_far", "shoulder_near", "shoulder_far")
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Parameters of :func:`refine_angles`.
+
+    Attributes
+    ----------
+    canonical_height : float
+        Body height of the canonical ROI the edges are taken in, pixels.
+    margin : int
+        ROI margin, pixels.
+    leg_steps : tuple of (float, int)
+        Grid of each leg angle (hip, knee, ankle): ``(step_deg, half_count)``
+        each, i.e. ``step * (-half..half)`` around the tracked angle.
+    trunk_step : (float, int)
+        The same for the trunk lean.
+    fine_step : float
+        Second, finer grid around the best coarse point (``(-1, 0, 1) *
+        fine_step`` on every angle of the chain); 0 skips it.
+    truncate : float
+        Distance (pixels) beyond which an outline point costs the same.
+    orient_tol_deg : float
+        Phase filter: an edge whose orientation differs more than this from
+        the outline's normal does not count.
+    min_points : int
+        Fewest visible outline points for a frame's chain to be used.
+    harmonics : int
+        Harmonics of the pooled departure per angle (0: a constant).
+    ridge : float
+        Ridge weight on the Fourier coefficients, in units of frames' weights.
+    huber_deg : float
+        Huber threshold of the pooled fit, degrees.
+    max_correction_deg : float
+        Largest correction applied to any angle at any frame.
+    shrink : float
+        James-Stein shrinkage of each angle's pooled correction towards zero,
+        by ``shrink * n_coef / chi2`` (``chi2``: the coefficients' squared
+        size over their scatter); 0: none.
+    split_foot : bool
+        Search each leg's hip and knee on the thigh and shank outlines first,
+        then the ankle on the foot's (rather than all three at once).
+    frame_step : int
+        Search every this many frames (the correction is pooled over the
+        cycles, so a subsample suffices).
+    scales : tuple of float
+        Model scales (body height over the given one) tried first on the
+        legs, every ``scale_frame_stride``-th searched frame; the best (a
+        parabola through the best three) is used for the searches. Empty:
+        the given heights.
+    scale_frame_stride : int
+    """
+
+    canonical_height: float = 96.0
+    margin: int = 6
+    leg_steps: tuple[tuple[float, int], ...] = ((4.0, 3), (4.0, 3), (4.0, 2))
+    trunk_step: tuple[float, int] = (2.0, 4)
+    fine_step: float = 2.0
+    truncate: float = 4.0
+    orient_tol_deg: float = 30.0
+    min_points: int = 12
+    harmonics: int = 2
+    ridge: float = 5.0
+    huber_deg: float = 4.0
+    max_correction_deg: float = 15.0
+    split_foot: bool = False
+    frame_step: int = 4
+    shrink: float = 3.0
+    scales: tuple[float, ...] = (0.96, 0.99, 1.02)
+    scale_frame_stride: int = 3
+
+
+@dataclass(frozen=True)
+class EdgeRefinement:
+    """Result of :func:`refine_angles`.
+
+    Attributes
+    ----------
+    angles : (N, 12) ndarray
+        Refined angles, degrees.
+    frame_departure : (N, 12) ndarray
+        Per-frame best grid departure from the input angles (``nan`` where a
+        chain was not searched or had too few visible points).
+    correction : (N, 12) ndarray
+        The pooled correction added to the input angles.
+    scale : float
+        Model scale the searches used: the body height that fits the edges
+        best over the given heights (1: as given).
+    scale_costs : tuple of float
+        The summed leg cost at each of ``RefineSettings.scales``.
+    """
+
+    angles: NDArray[np.float64]
+    frame_departure: NDArray[np.float64]
+    correction: NDArray[np.float64]
+    scale: float = 1.0
+    scale_costs: tuple[float, ...] = ()
+
+
+class _Outline:
+    """Outline points of some parts for a batch of poses (capsule vertices)."""
+
+    def __init__(self, shape: BodyShape, direction: int, n_arc: int | None = None) -> None:
+        self.shape = shape
+        self.direction = int(direction)
+        self.radii = shape.radii()
+        self.n_arc = _n_arc(shape) if n_arc is None else int(n_arc)
+
+    def points_of(
+        self, pts: Any, parts: Sequence[str]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+        """Vertices ``(B, P, 2)``, their normal orientation ``(B, P)`` in [0, pi) and part
+        index (P,), from the forward kinematics ``pts`` (:class:`walker.body.BodyPoints`)."""
+        idx = [PART_NAMES.index(p) for p in parts]
+        p0 = np.stack([np.atleast_2d(pts.parts[p][0]) for p in parts], axis=1)  # (B, K, 2)
+        p1 = np.stack([np.atleast_2d(pts.parts[p][1]) for p in parts], axis=1)
+        b, k = p0.shape[:2]
+        r0 = np.broadcast_to(self.radii[idx, 0], (b, k)).ravel()
+        r1 = np.broadcast_to(self.radii[idx, 1], (b, k)).ravel()
+        poly = capsule_polygons(p0.reshape(-1, 2), p1.reshape(-1, 2), r0, r1, self.n_arc)
+        m = poly.shape[1]
+        centres = np.concatenate(
+            [
+                np.repeat(p1.reshape(-1, 1, 2), self.n_arc, axis=1),
+                np.repeat(p0.reshape(-1, 1, 2), m - self.n_arc, axis=1),
+            ],
+            axis=1,
+        )
+        nrm = poly - centres
+        orient = np.mod(np.arctan2(nrm[..., 1], nrm[..., 0]), np.pi)
+        part = np.repeat(np.asarray(idx, dtype=np.int64), m)
+        return poly.reshape(b, k * m, 2), orient.reshape(b, k * m), part
+
+
+def _visible(
+    xy: NDArray[np.float64], part: NDArray[np.int64], labels: NDArray[np.uint8]
+) -> NDArray[np.bool_]:
+    """Outline points (of the base pose) not covered by a part in front, nor on a seam."""
+    h, w = labels.shape
+    xi = np.rint(xy[:, 0]).astype(np.int64)
+    yi = np.rint(xy[:, 1]).astype(np.int64)
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    lab = np.zeros(xy.shape[0], dtype=np.int64)
+    lab[inside] = labels[yi[inside], xi[inside]]
+    own = part + 1
+    rank_own = _LABEL_RANK[own]
+    rank_lab = _LABEL_RANK[lab]
+    ok = (lab == 0) | (lab == own) | ((rank_lab < rank_own) & ~_SEAM[own, lab])
+    return np.asarray(ok & inside, dtype=bool)
+
+
+class _FrameOutline:
+    """One frame's base pose: joints, every part's outline points and which are visible."""
+
+    def __init__(self, out: _Outline, base: Pose, size: tuple[int, int]) -> None:
+        self.out = out
+        self.pts = forward_kinematics(out.shape, base, out.direction)
+        self.labels = render_part_masks(out.shape, self.pts, out.direction, size)
+        xy, orient, part = out.points_of(self.pts, PART_NAMES)
+        self.xy, self.orient, self.part = xy[0], orient[0], part
+        self.visible = _visible(self.xy, part, self.labels)
+
+    def joint(self, name: str) -> NDArray[np.float64]:
+        return np.asarray(self.pts.joints[name], dtype=float).reshape(2)
+
+
+def outline_cost(
+    xy: NDArray[np.float64],
+    orient: NDArray[np.float64],
+    dist: NDArray[np.float32],
+    phase: NDArray[np.float32],
+    truncate: float,
+    orient_tol: float,
+) -> NDArray[np.float64]:
+    """Mean truncated squared edge distance of outline points, per pose of a batch.
+
+    Parameters
+    ----------
+    xy : (B, P, 2) ndarray
+        Outline points, ROI pixels.
+    orient : (B, P) ndarray
+        Their normal orientation, radians in [0, pi).
+    dist, phase : (h, w) ndarray
+        Distance and phase maps of the data edges
+        (:func:`walker.recognize.distance_phase_maps`).
+    truncate : float
+        Pixels.
+    orient_tol : float
+        Radians.
+
+    Returns
+    -------
+    (B,) ndarray
+        In ``[0, truncate**2]``; a point off the ROI or whose nearest edge's
+        orientation differs by more than ``orient_tol`` costs ``truncate**2``.
+    """
+    h, w = dist.shape
+    xi = np.rint(xy[..., 0]).astype(np.int64)
+    yi = np.rint(xy[..., 1]).astype(np.int64)
+    inside = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
+    xi = np.clip(xi, 0, w - 1)
+    yi = np.clip(yi, 0, h - 1)
+    d = np.minimum(dist[yi, xi].astype(np.float64), truncate)
+    dphi = np.abs(phase[yi, xi] - orient)
+    dphi = np.minimum(dphi, np.pi - dphi)
+    c = np.where(inside & (dphi <= orient_tol), d * d, truncate * truncate)
+    return np.asarray(c.mean(axis=-1), dtype=np.float64)
+
+
+def _grid(steps: Sequence[tuple[float, int]]) -> NDArray[np.float64]:
+    axes = [step * np.arange(-half, half + 1, dtype=float) for step, half in steps]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=1)
+
+
+def _rotate(
+    xy: NDArray[np.float64], pivot: NDArray[np.float64], ang: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Points ``(P, 2)`` turned about ``pivot`` by each of ``ang`` (B,), radians: ``(B, P, 2)``."""
+    c, s = np.cos(ang)[:, None], np.sin(ang)[:, None]
+    dx, dy = xy[None, :, 0] - pivot[0], xy[None, :, 1] - pivot[1]
+    return np.stack([pivot[0] + c * dx - s * dy, pivot[1] + s * dx + c * dy], axis=-1)
+
+
+def _chain_departure(
+    fo: _FrameOutline,
+    chain: str,
+    feats: Any,
+    st: RefineSettings,
+    shift: NDArray[np.float64] | None = None,
+    n_segments: int | None = None,
+) -> tuple[NDArray[np.float64], float] | None:
+    """Best grid departure of one chain's angles at one frame, and its cost (None: too few points).
+
+    The outline of each part moves rigidly with the part: the candidates
+    rotate the base pose's visible outline points about the chain's joints.
+    ``shift`` translates a leg first (the hip moved by a trunk departure found
+    before, the leg keeping its absolute angles). ``n_segments`` keeps only
+    the chain's first segments (and their angles).
+    """
+    spec = CHAINS[chain]
+    names, parts, pivots = spec[0][:n_segments], spec[1][:n_segments], spec[2][:n_segments]
+    signs = spec[3][:n_segments]
+    n_ang = len(names)
+    steps = [st.trunk_step] if chain == "trunk" else list(st.leg_steps[:n_ang])
+    pidx = [PART_NAMES.index(p) for p in parts]
+    keep = fo.visible & np.isin(fo.part, pidx)
+    if int(keep.sum()) < st.min_points:
+        return None
+    d0 = np.zeros(2) if shift is None else np.asarray(shift, dtype=float)
+    xy0, or0, part = fo.xy[keep] + d0, fo.orient[keep], fo.part[keep]
+    tol = np.deg2rad(st.orient_tol_deg)
+    sgn = float(fo.out.direction)
+    piv0 = [fo.joint(j) + (0.0 if chain == "trunk" else d0) for j in pivots]
+    n_pts = xy0.shape[0]
+
+    def point_costs(xy: NDArray[np.float64], orient: NDArray[np.float64]) -> Any:
+        # summed over the points (the mean is taken at the end)
+        c = outline_cost(xy, np.mod(orient, np.pi), feats.dist, feats.phase, st.truncate, tol)
+        return c * float(xy.shape[1])
+
+    def costs(axes: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
+        """Cost on the grid ``axes[0] x axes[1] x ...`` (degrees), shape (len(a0), len(a1), ...)."""
+        if chain == "trunk":
+            rot = sgn * np.deg2rad(axes[0])  # the torso and head turn about the torso centre
+            xy = _rotate(xy0, piv0[0], rot)
+            return np.asarray(point_costs(xy, or0[None, :] + rot[:, None]) / n_pts)
+        # segment k's absolute angle changes by sum_{i <= k} sign_i * d_i; a change dphi
+        # turns it by -direction * dphi in the image. Segment k's outline depends on the
+        # first k + 1 angles only: its costs are computed on that part of the grid.
+        shape_full = [a.size for a in axes]
+        total = np.zeros(shape_full)
+        turn = np.zeros(1)  # flattened over the grid of the angles so far
+        joint = piv0[0][None, :]  # (grid so far, 2): where segment k hangs from
+        for k in range(n_ang):
+            dk = np.deg2rad(axes[k]) * signs[k]
+            turn = (turn[:, None] - sgn * dk[None, :]).ravel()
+            joint = np.repeat(joint, axes[k].size, axis=0)
+            sel = part == pidx[k]
+            if sel.any():
+                xy = _rotate(xy0[sel], piv0[k], turn) + (joint - piv0[k])[:, None, :]
+                c = point_costs(xy, or0[None, sel] + turn[:, None])
+                sub = [a.size for a in axes[: k + 1]] + [1] * (n_ang - k - 1)
+                total += c.reshape(sub)
+            if k + 1 < n_ang:  # where the next segment hangs from
+                joint = joint + _rotate(piv0[k + 1][None], piv0[k], turn)[:, 0] - piv0[k]
+        return np.asarray(total / n_pts)
+
+    if chain.startswith("leg") and n_ang == 3 and st.split_foot:
+        # hip and knee from the thigh and shank alone, then the ankle: with the foot
+        # in the same search, a leg a little longer than the model reads as a bent knee
+        # (the foot must reach the same place), while the outlines of the thigh and
+        # shank only slide along themselves
+        upper = _chain_departure(fo, chain, feats, st, shift, n_segments=2)
+        if upper is not None:
+            bh, bk = upper[0]
+            ank = st.leg_steps[2][0] * np.arange(-st.leg_steps[2][1], st.leg_steps[2][1] + 1.0)
+            ca = costs([np.array([bh]), np.array([bk]), ank]).ravel()
+            ba = float(ank[int(np.argmin(ca))])
+            if st.fine_step > 0:
+                ank = ba + st.fine_step * np.arange(-1.0, 2.0)
+                ca = costs([np.array([bh]), np.array([bk]), ank]).ravel()
+                ba = float(ank[int(np.argmin(ca))])
+            return np.array([bh, bk, ba]), float(ca.min())
+    axes = [step * np.arange(-half, half + 1, dtype=float) for step, half in steps]
+    c = costs(axes)
+    i = np.unravel_index(int(np.argmin(c)), c.shape)
+    best = np.array([a[k] for a, k in zip(axes, i, strict=True)])
+    cbest = float(c[i])
+    if st.fine_step > 0:
+        axes = [b + st.fine_step * np.arange(-1.0, 2.0) for b in best]
+        cf = costs(axes)
+        i = np.unravel_index(int(np.argmin(cf)), cf.shape)
+        best = np.array([a[k] for a, k in zip(axes, i, strict=True)])
+        cbest = float(cf[i])
+    return best, cbest
+
+
+def _parabola_min(x: NDArray[np.float64], c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Minimiser of each column of ``c`` (len(x), K) over the grid ``x``: the best grid
+    point, moved to the vertex of the parabola through it and its neighbours."""
+    k = np.argmin(c, axis=0)
+    cols = np.arange(c.shape[1])
+    best: NDArray[np.float64] = np.asarray(x[k], dtype=float)
+    inner = (k > 0) & (k < x.size - 1)
+    if x.size < 3 or not inner.any():
+        return best
+    ki, ci = k[inner], cols[inner]
+    cm, c0, cp = c[ki - 1, ci], c[ki, ci], c[ki + 1, ci]
+    den = cm - 2 * c0 + cp
+    h = np.where(den > 0, 0.5 * (cm - cp) / np.where(den > 0, den, 1.0), 0.0)
+    step = 0.5 * (x[ki + 1] - x[ki - 1])
+    best[inner] = x[ki] + np.clip(h, -0.5, 0.5) * step
+    return best
+
+
+def _fourier(pose: NDArray[np.float64], k: int) -> NDArray[np.float64]:
+    cols = [np.ones_like(pose)]
+    for h in range(1, k + 1):
+        cols += [np.cos(2 * np.pi * h * pose), np.sin(2 * np.pi * h * pose)]
+    return np.stack(cols, axis=1)
+
+
+def _pooled_fit(
+    pose: NDArray[np.float64], dep: NDArray[np.float64], st: RefineSettings
+) -> NDArray[np.float64]:
+    """Huber-IRLS ridge fit of a Fourier series in ``pose`` to ``dep`` (nan: missing), (N,)."""
+    ok = np.isfinite(dep) & np.isfinite(pose)
+    n = pose.shape[0]
+    if ok.sum() < 2 * (2 * st.harmonics + 1):
+        return np.zeros(n)
+    f_all = _fourier(np.where(np.isfinite(pose), pose, 0.0), st.harmonics)
+    f, y = f_all[ok], dep[ok]
+    w = np.ones(y.shape[0])
+    ridge = st.ridge * np.eye(f.shape[1])
+    coef: NDArray[np.float64] = np.zeros(f.shape[1])
+    for _ in range(6):
+        fw = f * w[:, None]
+        coef = np.asarray(np.linalg.solve(f.T @ fw + ridge, fw.T @ y), dtype=float)
+        r = np.abs(y - f @ coef)
+        w = np.where(r <= st.huber_deg, 1.0, st.huber_deg / np.maximum(r, 1e-9))
+    if st.shrink > 0:
+        # James-Stein shrinkage towards no correction: a correction the samples'
+        # scatter cannot tell from zero is mostly noise (the tracking already
+        # follows a walker who keeps to the prior)
+        a = f.T @ (f * w[:, None]) + ridge
+        dof = max(float(w.sum()) - f.shape[1], 1.0)
+        sigma2 = float(np.sum(w * (y - f @ coef) ** 2)) / dof
+        chi2 = float(coef @ a @ coef) / max(sigma2, 1e-9)
+        coef = coef * max(0.0, 1.0 - st.shrink * f.shape[1] / max(chi2, 1e-9))
+    out = f_all @ coef
+    return np.asarray(np.clip(out, -st.max_correction_deg, st.max_correction_deg), dtype=float)
+
+
+def refine_angles(
+    frames: Sequence[NDArray[np.uint8]] | NDArray[np.uint8],
+    torso: ArrayLike,
+    body_height: ArrayLike,
+    direction: int,
+    angles: ArrayLike,
+    offset: ArrayLike,
+    pose: ArrayLike,
+    *,
+    masks: Sequence[NDArray[Any] | None] | None = None,
+    chains: Sequence[str] = ("trunk", "leg_near", "leg_far", "arm_near"),
+    settings: RefineSettings | None = None,
+    proportions: Proportions = WINTER,
+) -> EdgeRefinement:
+    """Move the tracked angles towards the frames' edges (see the module docstring).
+
+    Parameters
+    ----------
+    frames : sequence of (M, N) or (M, N, 3) ndarray of uint8
+    torso : (N, 2) array_like
+        Torso centres the tracking worked around, frame pixels.
+    body_height : float or (N,) array_like
+        Standing height per frame, frame pixels.
+    direction : {+1, -1}
+    angles : (N, 12) array_like
+        Tracked angles, degrees.
+    offset : (N, 2) array_like
+        The tracker's torso offset from ``torso``, frame pixels.
+    pose : (N,) array_like
+        Pose per frame (cycles); the pooled correction is periodic in it.
+    masks : sequence of (M, N) bool ndarray or None, optional
+        Walker pixels per frame: data edges count only near them.
+    chains : sequence of str
+        Which of :data:`CHAINS` to refine. The trunk, when listed, is searched
+        first and the limbs hang from the hip and shoulder it moved (keeping
+        their absolute angles). The far arm is left out by default: it is
+        behind the torso for most of the cycle (as in the limb tracking).
+    settings : RefineSettings, optional
+    proportions : Proportions
+
+    Returns
+    -------
+    EdgeRefinement
+    """
+    st = settings or RefineSettings()
+    n = len(frames)
+    tor = np.asarray(torso, dtype=float).reshape(-1, 2)
+    hts = np.broadcast_to(np.asarray(body_height, dtype=float), (n,))
+    ang = np.asarray(angles, dtype=float)
+    off = np.asarray(offset, dtype=float).reshape(-1, 2)
+    ps = np.asarray(pose, dtype=float)
+    if tor.shape[0] != n or ang.shape != (n, len(ANGLE_NAMES)) or off.shape[0] != n:
+        raise ValueError("need (N, 2) torso and offset and (N, 12) angles for N frames")
+    unknown = [c for c in chains if c not in CHAINS]
+    if unknown:
+        raise ValueError(f"unknown chains {unknown}")
+    geo = CanonicalFrame.for_height(st.canonical_height, st.margin)
+    match = MatchSettings(truncate=st.truncate)
+    sampled = [
+        t
+        for t in range(0, n, max(int(st.frame_step), 1))
+        if np.isfinite(hts[t]) and hts[t] > 0 and np.all(np.isfinite(tor[t]))
+    ]
+    feats: dict[int, Any] = {}
+    for t in sampled:
+        f = data_features(
+            frames[t], tor[t], float(hts[t]), geo, match, mask=None if masks is None else masks[t]
+        )
+        if f.xs.size:
+            feats[t] = f
+    states = {t: np.r_[off[t] * geo.body_height / float(hts[t]), ang[t]] for t in feats}
+
+    def search(scale: float, ts: Sequence[int], record: bool) -> dict[tuple[int, str], float]:
+        """Per-frame chain searches with the model scaled by ``scale``; (frame, leg) -> cost."""
+        shape = BodyShape(geo.body_height * scale, proportions)
+        # the same outline points at every scale (a smooth cost over the scales)
+        out = _Outline(shape, direction, _n_arc(BodyShape(geo.body_height, proportions)))
+        total: dict[tuple[int, str], float] = {}
+        for t in ts:
+            q = states[t]
+            fo = _FrameOutline(
+                out, Pose(geo.centre[0] + q[0], geo.centre[1] + q[1], q[2:]), geo.size
+            )
+            shift = np.zeros(2)
+            shift_arm = np.zeros(2)
+            for chain in chains if record else [c for c in chains if c.startswith("leg")]:
+                moved = shift_arm if chain.startswith("arm") else shift
+                # the scales are scored by the whole legs searched at once
+                found = _chain_departure(fo, chain, feats[t], st if record else st_scale, moved)
+                if found is None:
+                    continue
+                best, cost = found
+                if chain == "trunk":  # the legs hang from the moved hip (the arms: shoulder)
+                    rot = np.deg2rad(best[:1]) * float(direction)
+                    hip = fo.joint("hip")
+                    shift = _rotate(hip[None], fo.joint("centre"), rot)[0, 0] - hip
+                    sh = fo.joint("shoulder")
+                    shift_arm = _rotate(sh[None], fo.joint("centre"), rot)[0, 0] - sh
+                elif chain.startswith("leg"):
+                    total[(t, chain)] = cost
+                if record:
+                    dep[t, [_IDX[nm] for nm in CHAINS[chain][0]]] = best
+        return total
+
+    st_scale = replace(st, split_foot=False)
+    dep = np.full((n, len(ANGLE_NAMES)), np.nan)
+    ts_all = sorted(feats)
+    scale = 1.0
+    c = np.zeros(0)
+    if st.scales and ts_all:
+        scales = np.asarray(st.scales, dtype=float)
+        ts_scale = ts_all[:: max(int(st.scale_frame_stride), 1)]
+        per = [search(float(f), ts_scale, False) for f in scales]
+        # only the legs seen well enough at every scale (a leg hidden at one scale
+        # would add a jump to that scale's sum)
+        common = sorted(set.intersection(*(set(p) for p in per)) if per else set())
+        if common:
+            c = np.array([sum(p[key] for key in common) for p in per])
+            scale = float(_parabola_min(scales, c[:, None])[0])
+    search(scale, ts_all, True)
+    corr = np.zeros_like(ang)
+    searched = sorted({_IDX[nm] for c in chains for nm in CHAINS[c][0]})
+    for j in searched:
+        corr[:, j] = _pooled_fit(ps, dep[:, j], st)
+    if "trunk" in chains:  # the limbs keep their absolute angles
+        for name in _ON_TRUNK:
+            corr[:, _IDX[name]] += corr[:, _IDX["torso"]]
+    return EdgeRefinement(ang + corr, dep, corr, scale, tuple(float(x) for x in c))
