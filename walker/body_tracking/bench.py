@@ -5,8 +5,11 @@ one thread (OpenCV and numba pinned to one) and prints frames per second per
 method for 10 parts, then the cost per part for 6, 10 and 14 parts (SV-MAP,
 50 samples, 6 annealing steps) and its spread (largest / smallest). The time
 is the whole :meth:`BodyTracker.update`: feature maps, depth map, inference,
-outputs; rendering is not timed. ``--warmup`` frames run first, untimed (numba
-compiles or loads its cache then).
+outputs, the limb re-finding; rendering is not timed. ``--warmup`` frames
+run first, untimed (numba compiles or loads its cache then). Variants of a
+method: ``svmap:general`` (svmap's general annealing loop calling the
+likelihoods instead of the fused kernel) and ``METHOD:norefind`` (no limb
+re-finding).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -50,7 +54,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=60, help="frames tracked per run (default 60)")
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--samples", type=int, default=50)
-    ap.add_argument("--methods", nargs="*", default=["svmap", "mfmc", "mict"])
+    ap.add_argument(
+        "--methods",
+        nargs="*",
+        default=["svmap", "svmap:norefind", "svmap:general", "mfmc", "mict"],
+    )
     ap.add_argument("--parts", nargs="*", type=int, default=[6, 10, 14])
     args = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -72,13 +80,20 @@ def main(argv: list[str] | None = None) -> int:
         f"640x480, {args.samples} samples per part, 6 annealing steps (6 + 5 x 3 sweeps), "
         "one thread, CPU time of the process"
     )
-    head = f"{'method':8s} {'parts':>5s} {'ms/frame':>9s} {'fps':>7s} {'ms/part':>8s}"
+    head = f"{'method':15s} {'parts':>5s} {'ms/frame':>9s} {'fps':>7s} {'ms/part':>8s}"
     print(head + f" {'step ms/part':>13s}")
-    for method in args.methods:
+    for name in args.methods:
+        method, _, variant = name.partition(":")
         prm = TrackerParams(method=method, n_samples=args.samples, n_parts=10)
+        if variant == "general":
+            prm = replace(prm, fused=False)
+        elif variant == "norefind":
+            prm = replace(prm, refind=None)
+        elif variant:
+            raise SystemExit(f"unknown variant {variant!r}")
         s, _, st = time_tracker(frames, truth, prm, args.warmup)
         print(
-            f"{method:8s} {10:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / 10:8.2f} "
+            f"{name:15s} {10:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / 10:8.2f} "
             f"{1e3 * st / 10:13.2f}",
             flush=True,
         )
@@ -89,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         per_part.append(s / k)
         per_part_step.append(st / k)
         print(
-            f"{'svmap':8s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f} "
+            f"{'svmap':15s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f} "
             f"{1e3 * st / k:13.2f}",
             flush=True,
         )

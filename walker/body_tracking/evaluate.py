@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -156,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=50)
     ap.add_argument("--parts", type=int, default=10)
     ap.add_argument("--tracker-seed", type=int, default=0)
+    ap.add_argument(
+        "--no-refind", action="store_true", help="no limb / torso search after each step"
+    )
     args = ap.parse_args(argv)
     print(
         f"{'scene':24s} {'seed':>4s} {'method':6s} {'frames':>6s} {'held':>6s} "
@@ -170,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
             frames = [f for f, _ in zip(render_clip(truth), range(n), strict=False)]
             for method in args.methods:
                 prm = TrackerParams(method=method, n_samples=args.samples, n_parts=args.parts)
+                if args.no_refind:
+                    prm = replace(prm, refind=None)
                 sc = track_clip(spec, prm, args.tracker_seed, n, frames, truth)
                 ff = "-" if sc.first_failure is None else str(sc.first_failure)
                 print(

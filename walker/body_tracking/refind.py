@@ -31,7 +31,14 @@ from numpy.typing import NDArray
 
 from walker.body_tracking.model import BodyModel, apply_state
 
-__all__ = ["RefindParams", "Chain", "limb_chains", "chain_states", "refind_chain"]
+__all__ = [
+    "RefindParams",
+    "Chain",
+    "limb_chains",
+    "chain_states",
+    "refind_chain",
+    "refind_torso",
+]
 
 
 @dataclass(frozen=True)
@@ -44,10 +51,26 @@ class RefindParams:
     knee_range: tuple[float, float] = (0.0, 140.0)  # knee flexion (shank back)
     refine: int = 2  # refinement grid: 2 r + 1 values per angle at half the step
     margin: float = 1.5  # log-likelihood gain needed to replace the estimate
+    #: a wide prior on the change of each of the two angles from the current
+    #: estimate (deg): - (d_upper^2 + d_lower^2) / 2 sigma^2 joins the score
+    angle_sigma: float = 45.0
     #: a candidate's lower part must score this much above a wholly hidden
     #: part (log phi with every point occluded): the search moves a limb to
     #: where the image shows it, never into hiding
     min_evidence: float = 2.0
+    #: search a limb only while its lower part is lost (scores under that
+    #: evidence level where it is now); False: every frame
+    only_lost: bool = True
+    #: the torso's search: rotations about the neck (deg) and shifts (px at
+    #: a body of 200 px) on a grid; the gain it needs (its cue weighs 3)
+    torso_rotation: float = 20.0
+    torso_rotation_step: float = 4.0
+    torso_shift: float = 8.0
+    torso_shift_step: float = 4.0
+    torso_margin: float = 3.0
+    #: search the torso only when its log phi fell this much below its first
+    #: frame's
+    torso_drop: float = 6.0
 
 
 @dataclass(frozen=True)
@@ -130,6 +153,10 @@ def _hang(state: NDArray[np.float64], sgn: int) -> float:
     return float(np.arctan2(sgn * state[0], state[2]))
 
 
+def _wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
 def _rigid(
     old: NDArray[np.float64], new: NDArray[np.float64], x: NDArray[np.float64]
 ) -> NDArray[np.float64]:
@@ -149,13 +176,18 @@ def refind_chain(
     score: Callable[[int, NDArray[np.float64]], NDArray[np.float64]],
     params: RefindParams,
     hidden: Sequence[float] | NDArray[np.float64] | None = None,
+    looks: Callable[[int, NDArray[np.float64]], NDArray[np.float64]] | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search ``chain``'s configurations around the parent's joint point.
 
     ``score(i, X)`` is part i's log-likelihood at states X (K, 6) (with a
     depth map of the other parts); ``hidden[i]`` part i's log phi when
     every point of it is occluded. Only configurations whose lower part
-    scores ``params.min_evidence`` above that compete (default: all).
+    scores ``params.min_evidence`` above that compete (default: all), and
+    with ``looks(i, X)`` (the appearance term alone, relative to a wholly
+    hidden part's) only those where it is >= 0: the part's colours match
+    better than a hidden part is assumed to (a strong edge of the background
+    alone does not make a limb).
     Returns (the new states of every part, the gain) when the best
     configuration beats the current estimate by ``params.margin``, else
     (None, gain).
@@ -172,6 +204,12 @@ def refind_chain(
         score(chain.upper, states[chain.upper][None])[0]
         + score(chain.lower, states[chain.lower][None])[0]
     )
+    if hidden is not None and params.only_lost:
+        lo_now = float(score(chain.lower, states[chain.lower][None])[0])
+        if lo_now >= hidden[chain.lower] + params.min_evidence:
+            return None, 0.0  # the lower part is seen where it is: not lost
+    h_up, h_lo = _hang(states[chain.upper], sgn), _hang(states[chain.lower], sgn)
+    inv2 = 0.5 / np.radians(params.angle_sigma) ** 2
 
     def best_of(hang: NDArray[np.float64], bend: NDArray[np.float64]) -> tuple[float, float, float]:
         hh, bb = np.meshgrid(hang, bend, indexing="ij")
@@ -179,10 +217,14 @@ def refind_chain(
         # the upper part's score depends on its angle only
         s_up = score(chain.upper, up[:: bend.size])
         s_lo = score(chain.lower, lo)
-        total = np.repeat(s_up, bend.size) + s_lo
+        hl = hh + bb if chain.kind == "arm" else hh - bb
+        prior = inv2 * (_wrap(hh - h_up) ** 2 + _wrap(hl - h_lo) ** 2).ravel()
+        total = np.repeat(s_up, bend.size) + s_lo - prior
         ok = np.isfinite(total)
         if hidden is not None:
             ok &= s_lo >= hidden[chain.lower] + params.min_evidence
+        if looks is not None:
+            ok &= looks(chain.lower, lo) >= 0.0
         total = np.where(ok, total, -np.inf)
         k = int(np.argmax(total))
         return float(total[k]), float(hh.ravel()[k]), float(bb.ravel()[k])
@@ -203,6 +245,62 @@ def refind_chain(
     for i in chain.descendants:
         out[i] = _rigid(states[chain.lower], lo[0], states[i])
     out[chain.upper], out[chain.lower] = up[0], lo[0]
+    return out, gain
+
+
+def refind_torso(
+    model: BodyModel,
+    states: NDArray[np.float64],
+    score: Callable[[int, NDArray[np.float64]], NDArray[np.float64]],
+    params: RefindParams,
+    scale: float = 1.0,
+    first: float | None = None,
+) -> tuple[NDArray[np.float64] | None, float]:
+    """Search the torso's rotations about its neck end and its shifts on a
+    grid (``params.torso_*``, shifts times ``scale``); when the best beats
+    the current estimate by ``params.torso_margin``, the torso is replaced
+    and every part hanging from it (head, limbs) is shifted by the move of
+    its joint point (the limb search then re-aims the limbs). With
+    ``first`` (the torso's log phi in the first frame) it searches only when
+    the torso scores ``params.torso_drop`` below that. Returns (new states,
+    gain) or (None, gain)."""
+    i = model.index["torso"]
+    x = states[i]
+    current = float(score(i, x[None])[0])
+    if first is not None and current >= first - params.torso_drop:
+        return None, 0.0
+    neck = x[4:6] + x[[0, 2]]
+    rot = np.radians(
+        np.arange(-params.torso_rotation, params.torso_rotation + 1e-9, params.torso_rotation_step)
+    )
+    sh = scale * np.arange(-params.torso_shift, params.torso_shift + 1e-9, params.torso_shift_step)
+    rr, sx, sy = (a.ravel() for a in np.meshgrid(rot, sh, sh, indexing="ij"))
+    c, s = np.cos(rr), np.sin(rr)
+    m = np.array([[x[0], x[1]], [x[2], x[3]]])
+    cand = np.empty((rr.size, 6))
+    # R m, and the hip rotated about the neck: t' = neck + R (t - neck) + shift
+    cand[:, 0] = c * m[0, 0] - s * m[1, 0]
+    cand[:, 1] = c * m[0, 1] - s * m[1, 1]
+    cand[:, 2] = s * m[0, 0] + c * m[1, 0]
+    cand[:, 3] = s * m[0, 1] + c * m[1, 1]
+    d = x[4:6] - neck
+    cand[:, 4] = neck[0] + c * d[0] - s * d[1] + sx
+    cand[:, 5] = neck[1] + s * d[0] + c * d[1] + sy
+    ll = score(i, cand)
+    k = int(np.argmax(np.where(np.isfinite(ll), ll, -np.inf)))
+    gain = float(ll[k]) - current
+    if not gain > params.torso_margin:
+        return None, gain
+    out = np.array(states, dtype=float, copy=True)
+    out[i] = cand[k]
+    tmpl = model.templates[i]
+    for j, spec in enumerate(model.specs):
+        if spec.parent != "torso" or spec.joint is None:
+            continue
+        q = np.asarray(tmpl.joints[spec.joint])
+        move = apply_state(cand[k], q) - apply_state(x, q)
+        for p in (j, *[c for c in range(len(model)) if _descends(model, c, j)]):
+            out[p, 4:6] += move
     return out, gain
 
 

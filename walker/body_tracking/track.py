@@ -123,6 +123,11 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overlay", default=None, help="write the quadrangles over the video")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the inference")
     parser.add_argument(
+        "--no-refind",
+        action="store_true",
+        help="no wide search for a lost limb after each step (docs/body_tracking.md)",
+    )
+    parser.add_argument(
         "--max-height",
         type=int,
         default=540,
@@ -148,6 +153,8 @@ def run_cli(args: argparse.Namespace) -> int:
         print(f"walker track-body: no start pose: {exc}", file=sys.stderr)
         return 2
     params = TrackerParams(method=args.method, n_samples=args.samples, n_parts=args.parts)
+    if args.no_refind:
+        params = replace(params, refind=None)
     t0 = time.perf_counter()
     try:
         records, states, tracker = track_frames(

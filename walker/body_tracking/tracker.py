@@ -36,7 +36,7 @@ from walker.body_tracking.likelihood import (
     compute_features,
 )
 from walker.body_tracking.model import ArrayLike2, BodyModel, joint_map
-from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain
+from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain, refind_torso
 
 __all__ = ["TrackerParams", "BodyState", "BodyTracker", "METHODS", "depth_ranks"]
 
@@ -511,6 +511,27 @@ class BodyTracker:
         self._check_direction(states)
         return self._state(states, ll, time.perf_counter() - t0)
 
+    def _looks(self, i: int, states: NDArray[np.float64], feats: Features) -> NDArray[np.float64]:
+        """Part i's appearance term (and shape term) at ``states``, minus that
+        of a wholly hidden part: >= 0 where its colours match better than a
+        hidden point's fixed cost."""
+        cue = self.cues[i]
+        p = cue.params.copy()
+        p[_kernels.P_W_EDGE] = 0.0
+        app = replace(cue, params=p).log_likelihood(states, feats)
+        return app + p[_kernels.P_W_APP] * self.params.likelihood.occluded_appearance
+
+    def _move_beliefs(self, new, old, parts, feats: Features, ll) -> None:
+        """Move the beliefs of ``parts`` onto their ``new`` estimates: particles
+        shifted by the change, no velocity; ``ll`` updated."""
+        assert self.engine is not None
+        for i in parts:
+            b = self.engine.beliefs[i]
+            b.particles = b.particles + (new[i] - b.estimate)
+            b.estimate = new[i].copy()
+            b.previous_estimate = new[i].copy()
+            ll[i] = self.cues[i].log_likelihood(new[i][None], feats)[0]
+
     def _refind(
         self, states: NDArray[np.float64], feats: Features, ll: NDArray[np.float64]
     ) -> NDArray[np.float64]:
@@ -520,6 +541,23 @@ class BodyTracker:
         assert self.model is not None and self.engine is not None
         prm = self.params.refind
         assert prm is not None
+        if prm.torso_margin < np.inf and "torso" in self.model.index:
+            i = self.model.index["torso"]
+            self._set_depth(feats, states, (i,))
+            new, gain = refind_torso(
+                self.model,
+                states,
+                lambda k, x: self.cues[k].log_likelihood(x, feats),
+                prm,
+                self._scale,
+                float(self._ll0[i]),
+            )
+            if new is not None:
+                self._move_beliefs(
+                    new, states, np.flatnonzero(np.any(new != states, axis=1)), feats, ll
+                )
+                states = new
+                self.refound.append((self.frame_index + 1, "torso", gain))
         for chain in self._chains:
             moved = (chain.upper, chain.lower, *chain.descendants)
             self._set_depth(feats, states, moved)
@@ -530,15 +568,11 @@ class BodyTracker:
                 lambda i, x: self.cues[i].log_likelihood(x, feats),
                 prm,
                 self._hidden,
+                lambda i, x: self._looks(i, x, feats),
             )
             if new is None:
                 continue
-            for i in moved:
-                b = self.engine.beliefs[i]
-                b.particles = b.particles + (new[i] - b.estimate)
-                b.estimate = new[i].copy()
-                b.previous_estimate = new[i].copy()
-                ll[i] = self.cues[i].log_likelihood(new[i][None], feats)[0]
+            self._move_beliefs(new, states, moved, feats, ll)
             states = new
             self.refound.append((self.frame_index + 1, self.model.names[chain.upper], gain))
         return states
