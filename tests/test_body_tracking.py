@@ -329,3 +329,33 @@ def test_refind_puts_a_lost_forearm_back(short_clip):
     ends_new, ends_true = model.part_ends(new), model.part_ends(good)
     for i, length in zip((ch.upper, ch.lower), lengths, strict=True):
         assert np.max(np.linalg.norm(ends_new[i] - ends_true[i], axis=1)) < 0.2 * length
+
+
+def test_refind_torso_puts_a_turned_torso_back(short_clip):
+    """A torso turned 12 degrees about its neck and shifted 4 px is found
+    again by the torso search (head and limbs follow its joint points)."""
+    from walker.body_tracking.refind import RefindParams, refind_torso
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    i = model.index["torso"]
+    feats = compute_features(frames[0])
+    tracker._set_depth(feats, model.states0, (i,))
+
+    def score(k, x):
+        return tracker.cues[k].log_likelihood(x, feats)
+
+    good = model.states0.copy()
+    assert refind_torso(model, good, score, RefindParams(), 110 / 200)[0] is None
+    bad = good.copy()
+    neck = bad[i, 4:6] + bad[i, [0, 2]]
+    c, s = np.cos(np.radians(12)), np.sin(np.radians(12))
+    rot = np.array([[c, -s], [s, c]])
+    bad[i, :4] = (rot @ bad[i, :4].reshape(2, 2)).ravel()
+    bad[i, 4:6] = rot @ (bad[i, 4:6] - neck) + neck + [4.0, 0.0]
+    new, gain = refind_torso(model, bad, score, RefindParams(), 110 / 200)
+    assert new is not None and gain > 3.0
+    ends = model.part_ends(new)[i]
+    np.testing.assert_allclose(ends, model.part_ends(good)[i], atol=0.1 * model.lengths[i])
