@@ -4,7 +4,18 @@ Two figures on a generated 640x480 clip (50 samples, 6 annealing steps,
 single thread): the tracker alone (feature maps + inference, frames already
 in memory) and the tracker with video decoding (reading the mp4 through
 OpenCV). Each is the median over the frames of the per-frame wall time,
-after ``--warmup`` frames tracked untimed.
+after ``--warmup`` frames tracked untimed; the tracker alone also as
+process CPU time per frame (``tracker_alone_cpu_fps``: what a loaded machine
+distorts least).
+
+``--doubt FPS`` measures instead what the doubt check's detector does to a
+frame's latency: frames replayed at FPS (the tracker waits for each frame's
+time, as a service does), ``fingermouse.autoinit.auto_finder()`` as the
+detector and the check forced at every chance (``doubt_confidence`` 1.01:
+every ``doubt_every`` = 15 frames), once asked and answered on the frame
+(``doubt_delay_s`` 0) and once on its thread (the default); per-frame wall
+time of ``update`` p50 / p99 / max, and the CPU time of the tracker's own
+thread (``time.thread_time``: the detector's thread not counted).
 """
 
 from __future__ import annotations
@@ -13,6 +24,7 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -33,6 +45,13 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         default=30,
         help="frames tracked untimed first (kernels loaded, caches warm; default 30)",
     )
+    parser.add_argument(
+        "--doubt",
+        type=float,
+        metavar="FPS",
+        help="instead: per-frame latency at FPS with the doubt check's detector running "
+        "every 15 frames, answered on the frame and on its thread",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -52,13 +71,17 @@ def run_cli(args: argparse.Namespace) -> int:
         for i, frame in enumerate(frames[1 : 1 + max(args.warmup, 0)], start=1):
             warm.update(frame, i / spec.fps)
 
+        if args.doubt:
+            return _doubt_bench(frames, init, first.get("flex_sign"), params, args.doubt)
+
         tracker = FingerTracker(params)
         tracker.initialize(frames[0], init, first.get("flex_sign"))
-        alone = []
+        alone, alone_cpu = [], []
         for i, frame in enumerate(frames[1:], start=1):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             tracker.update(frame, i / spec.fps)
             alone.append(time.perf_counter() - t0)
+            alone_cpu.append(time.process_time() - c0)
 
         tracker = FingerTracker(params)
         with_decode = []
@@ -79,5 +102,48 @@ def run_cli(args: argparse.Namespace) -> int:
         f"steps={params.engine.steps}"
     )
     print(f"tracker_alone_fps={1 / med_a:.1f} (median {1e3 * med_a:.2f} ms/frame)")
+    cpu = float(np.sum(alone_cpu)) / len(alone_cpu)
+    print(f"tracker_alone_cpu_fps={1 / cpu:.1f} (mean CPU {1e3 * cpu:.2f} ms/frame)")
     print(f"with_decoding_fps={1 / med_d:.1f} (median {1e3 * med_d:.2f} ms/frame)")
+    return 0
+
+
+def _doubt_bench(
+    frames: list[np.ndarray],
+    init: dict[str, Any],
+    flex_sign: int | None,
+    params: TrackerParams,
+    fps: float,
+) -> int:
+    """``--doubt FPS`` (see the module's docstring)."""
+    from dataclasses import replace
+
+    from fingermouse.autoinit import auto_finder
+
+    finder = auto_finder()
+    finder(frames[0])  # (loads the networks)
+    print(f"frames={len(frames) - 1} fps={fps:g} doubt check every 15 frames")
+    for delay in (0.0, params.recovery.doubt_delay_s or 0.1):
+        rec = replace(params.recovery, doubt_confidence=1.01, doubt_frames=1, doubt_delay_s=delay)
+        tracker = FingerTracker(replace(params, recovery=rec), detector=finder)
+        tracker.initialize(frames[0], init, flex_sign)
+        times = []
+        start = time.perf_counter()
+        for i, frame in enumerate(frames[1:], start=1):
+            due = start + i / fps
+            while (now := time.perf_counter()) < due:
+                time.sleep(min(due - now, 0.002))
+            t0, c0 = time.perf_counter(), time.thread_time()
+            tracker.update(frame, i / fps)
+            times.append((time.perf_counter() - t0, time.thread_time() - c0))
+            tracker.settle()  # (a service does it after publishing)
+        ms = 1e3 * np.array(times)
+        mode = "on the frame" if delay == 0 else f"on a thread, answered {delay:g} s later"
+        print(
+            f"doubt {mode}: update wall p50 {np.percentile(ms[:, 0], 50):.2f} ms, p99 "
+            f"{np.percentile(ms[:, 0], 99):.2f} ms, max {ms[:, 0].max():.2f} ms, over 10 ms "
+            f"{int((ms[:, 0] > 10).sum())}; CPU of the tracker's thread p50 "
+            f"{np.percentile(ms[:, 1], 50):.2f} ms, p99 {np.percentile(ms[:, 1], 99):.2f} ms, "
+            f"max {ms[:, 1].max():.2f} ms"
+        )
     return 0

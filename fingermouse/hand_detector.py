@@ -669,7 +669,8 @@ class StableFinder:
             return None
         frame, earlier, confirming = start
         p = np.asarray(points, float)
-        if p.shape != np.shape(confirming.points) or not np.allclose(p, confirming.points, rtol=0.0, atol=0.01):
+        same = p.shape == np.shape(confirming.points)
+        if not same or not np.allclose(p, confirming.points, rtol=0.0, atol=0.01):
             return None
         return frame, earlier
 

@@ -161,7 +161,17 @@ class RecoveryParams:
     #: its tip is that far and it explains the image better than the track
     trust_learned: bool = True
     doubt_distance: float = 0.35
+    #: 0: the doubt check's detector is asked and answered on the frame (the
+    #: offline default: ``fingermouse track``, ``eval``); more: it runs on a
+    #: thread and is answered at the first frame this many seconds after the
+    #: asked one (``fingermouse.doubt``: off the frame path, deterministic;
+    #: :meth:`TrackerParams.realtime` sets :data:`REALTIME_DOUBT_DELAY_S`)
+    doubt_delay_s: float = 0.0
 
+
+#: the doubt check's delay in a real-time service (s): the detector takes
+#: 50-100 ms of CPU, so at 60 fps it is answered 6 frames after it is asked
+REALTIME_DOUBT_DELAY_S = 0.1
 
 #: the groups of :class:`TrackerParams`, by field name
 GROUPS: dict[str, type] = {
@@ -240,6 +250,14 @@ class TrackerParams:
         return replace(
             base, **top, **{g: replace(getattr(base, g), **kw) for g, kw in groups.items() if kw}
         )
+
+    def realtime(self) -> TrackerParams:
+        """These settings for a real-time service: the doubt check's detector
+        off the frame path (``doubt_delay_s`` :data:`REALTIME_DOUBT_DELAY_S`,
+        unless set already), so that a frame never waits for it."""
+        if self.recovery.doubt_delay_s > 0:
+            return self
+        return replace(self, recovery=replace(self.recovery, doubt_delay_s=REALTIME_DOUBT_DELAY_S))
 
     def to_flat(self) -> dict[str, Any]:
         """The settings as one flat mapping that :meth:`from_flat` reads back."""

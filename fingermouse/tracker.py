@@ -18,6 +18,7 @@ import numpy as np
 
 from fingermouse import _kernels
 from fingermouse import likelihood as lk
+from fingermouse.doubt import Question
 from fingermouse.geometry import JOINT_NAMES, key_is_down
 from fingermouse.model import (
     BASE_JOINT,
@@ -128,6 +129,7 @@ class FingerTracker:
         self._doubt_frames = 0
         self._checked = -(10**9)
         self._pending: tuple | None = None
+        self._question: Question | None = None
         self._lost_gray: np.ndarray | None = None
         self._last_pose: tuple[list[np.ndarray], np.ndarray, float, float] | None = None
         if self.params.method not in METHODS:
@@ -197,6 +199,7 @@ class FingerTracker:
     ) -> FingerState:
         frame = _check_frame(frame)
         p = points_array(points)
+        self._drop_question()
         self.image_shape = frame.shape[:2]
         length = float(np.linalg.norm(p[1] - p[0]))
         widths = measure_widths(frame, p)
@@ -423,6 +426,7 @@ class FingerTracker:
         self._frame_index += 1
         t = self.frame_index / 30.0 if t is None else float(t)
         if self.lost and self.detector is not None:
+            self._drop_question()  # (the detector answers one call at a time)
             found = self.detector(frame)
             gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
             if not self._usable(found):
@@ -446,12 +450,21 @@ class FingerTracker:
     def _check_against_detector(self, frame: np.ndarray, state: FingerState) -> FingerState:
         """A finger tracked with middling confidence for a while may be partly
         wrong (a part left behind by a fast move) without counting as lost:
-        then ask the detector, and restart where it finds the finger when its
-        fingertip is far from the tracked one."""
+        then ask the detector, and restart where it finds the finger when it
+        disagrees with the track (:meth:`_judge`). The detector runs on a
+        thread (``fingermouse.doubt``) and is answered ``doubt_delay_s``
+        later, unless that is 0."""
         prm = self.params
         self._doubt_frames = (
             self._doubt_frames + 1 if state.confidence < prm.recovery.doubt_confidence else 0
         )
+        question = self._question
+        if question is not None:
+            if state.t < question.t + prm.recovery.doubt_delay_s - 1e-9:
+                question.keep(frame, state.t)
+                return state
+            self._question = None
+            return self._judge(frame, state, question.answer(), question)
         if (
             self._doubt_frames < prm.recovery.doubt_frames
             or self.frame_index - self._checked < prm.recovery.doubt_every
@@ -459,32 +472,68 @@ class FingerTracker:
             return state
         self._checked = self.frame_index
         assert self.detector is not None
-        found = self.detector(frame)
+        if prm.recovery.doubt_delay_s > 0:
+            self._question = Question(
+                self.detector, frame, self.frame_index, state.t, state.points, self.states
+            )
+            return state
+        return self._judge(frame, state, self.detector(frame), None)
+
+    def _judge(
+        self, frame: np.ndarray, state: FingerState, found: Any, question: Question | None
+    ) -> FingerState:
+        """Restart from ``found`` (the detector's answer on ``question``'s
+        frame, or on ``frame`` when None) when it disagrees with the track
+        there: a learned detection (MediaPipe's landmarks, with a ``hand``)
+        whose PIP or tip is ``doubt_distance`` proximal lengths off, as it is;
+        another one whose tip is that far off, only if it explains the image
+        better than the track. An answer from an earlier frame restarts it on
+        the frame it was made on, and the frames since are tracked again."""
         if not self._usable(found):
             return state
+        prm = self.params
         points = np.asarray(found.points, float)
+        tracked = state.points if question is None else question.tracked
         far = prm.recovery.doubt_distance * self.finger_length
-        off = np.linalg.norm(points[[1, 3]] - state.points[[1, 3]], axis=1)
+        off = np.linalg.norm(points[[1, 3]] - tracked[[1, 3]], axis=1)
         if prm.recovery.trust_learned and getattr(found, "hand", None) is not None:
             # MediaPipe's landmarks on a real hand: right on 0.96-0.97 of the
             # real desk clips' frames, where the track drifts in fast moves
             # and its own likelihood prefers the drifted pose
             if off.max() < far:
                 return state  # it agrees with the track
+        else:
+            if off[1] < far:
+                return state  # it agrees with the track
+            at, states = (frame, self.states) if question is None else (
+                question.frame, question.states
+            )  # fmt: skip
+            if not self._explains_better(at, points, states):
+                return state  # a worse pose (a blurred frame, a distractor): keep the track
+        if question is None:
             return self._restart(frame, found, state.t)
-        if off[1] < far:
-            return state  # it agrees with the track
-        if not self._explains_better(frame, points):
-            return state  # a worse pose (a blurred frame, a distractor): keep the track
-        return self._restart(frame, found, state.t)
+        # restart on the asked frame, then track the frames since up to this one
+        joints = dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
+        self._learn(question.frame, joints, found.flex_sign, question.frame_index, question.t)
+        for kept, t in question.kept:
+            self.update(kept, t)
+        return self.update(frame, state.t)
 
-    def _explains_better(self, frame: np.ndarray, points: np.ndarray) -> bool:
+    def _drop_question(self) -> None:
+        """Forget an unanswered doubt check (waiting for its detector call)."""
+        question, self._question = self._question, None
+        if question is not None:
+            question.answer()
+
+    def _explains_better(
+        self, frame: np.ndarray, points: np.ndarray, tracked: Sequence[np.ndarray]
+    ) -> bool:
         """Whether a finger at the joint points ``points`` scores higher under
         the current model (likelihood and shape prior, summed over parts) than
-        the tracked finger, on features of ``frame`` around both."""
+        the tracked finger (part states ``tracked``), on features of ``frame``
+        around both."""
         assert self.model is not None and self.image_shape is not None
         detected = self.model.states_from_points(dict(zip(JOINT_NAMES, points, strict=True)))
-        tracked = self.states
         around = np.concatenate([points, self.model.joint_points(tracked)])
         roi = lk.roi_around(around, 0.3 * self.finger_length, self.image_shape)
         feats = lk.compute_features(frame, roi, self.skin)

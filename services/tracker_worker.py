@@ -293,7 +293,7 @@ class TrackerWorker:
         self.detector: Detector | None = load_auto_detector() if self.init_points is None else None
         self.params = TrackerParams(
             method=config.method, n_samples=config.samples, seed=config.seed
-        )
+        ).realtime()  # (the doubt check's detector off the frame path)
         self.curve = (
             bus.load_curve_server(config.curve_secret, config.curve_clients)
             if config.curve_secret

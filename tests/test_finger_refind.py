@@ -10,6 +10,12 @@ from fingermouse.geometry import JOINT_NAMES
 from fingermouse.gestures import make_finger_mouse
 from fingermouse.tracker import FingerTracker, TrackerParams
 
+#: the doubt check answered at once (the default; these oracles read the
+#: frame's index from the test's loop, which a detector call on a thread
+#: would race)
+SYNC = {"doubt_delay_s": 0.0}
+SYNC_DOUBT = TrackerParams.from_flat(SYNC)
+
 
 @dataclass(frozen=True)
 class _Found:
@@ -44,7 +50,7 @@ def leave_return():
 def test_lost_while_away_and_found_again_on_return(leave_return):
     truth, frames = leave_return
     detector = OracleDetector(truth)
-    tracker = FingerTracker(detector=detector)
+    tracker = FingerTracker(SYNC_DOUBT, detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     mouse = make_finger_mouse()
     states, events = [], []
@@ -145,7 +151,8 @@ def test_a_doubtful_track_is_restarted_where_a_disagreeing_detector_finds_it():
     truth, frames = _plain_clip(12)
     detector = OracleDetector(truth)
     tracker = FingerTracker(
-        TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 3}), detector=detector
+        TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 3, **SYNC}),
+        detector=detector,
     )
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     states = []
@@ -170,7 +177,8 @@ def test_a_worse_detection_does_not_restart_a_good_track():
     truth, frames = _plain_clip(12)
     detector = ShiftedDetector(truth)
     tracker = FingerTracker(
-        TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 3}), detector=detector
+        TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 3, **SYNC}),
+        detector=detector,
     )
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     for i in range(1, 8):
@@ -183,7 +191,7 @@ def test_a_worse_detection_does_not_restart_a_good_track():
 def test_the_doubt_check_leaves_an_agreeing_track_alone():
     truth, frames = _plain_clip(20)
     detector = OracleDetector(truth)
-    always_doubt = TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 1})
+    always_doubt = TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 1, **SYNC})
     tracker = FingerTracker(always_doubt, detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     for i in range(1, 20):
@@ -215,7 +223,7 @@ def test_a_finger_found_again_comes_in_with_its_speed(leave_return):
     before, not zero, so that the next frame's prediction is where it went."""
     truth, frames = leave_return
     detector = OracleDetector(truth)
-    tracker = FingerTracker(detector=detector)
+    tracker = FingerTracker(SYNC_DOUBT, detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     for i in range(1, len(frames)):
         detector.index = i
@@ -254,7 +262,7 @@ def test_a_disagreeing_learned_detection_restarts_the_track_as_it_is(trust):
     truth, frames = _plain_clip(12)
     detector = ShiftedLearnedDetector(truth)
     params = TrackerParams.from_flat(
-        {"doubt_confidence": 1.01, "doubt_frames": 3, "trust_learned": trust}
+        {"doubt_confidence": 1.01, "doubt_frames": 3, "trust_learned": trust, **SYNC}
     )
     tracker = FingerTracker(params, detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
@@ -301,3 +309,61 @@ def test_a_confirmed_start_is_learned_on_the_frame_before_and_this_one_tracked()
     for g, w in zip(got, want, strict=True):
         assert g.frame == w.frame
         assert np.array_equal(g.points, w.points) and g.confidence == w.confidence
+
+
+class FrameOracle:
+    """The truth of the frame it is given (looked up by its pixels, so it can
+    run on the doubt check's thread), a learned detection."""
+
+    def __init__(self, truth, frames):
+        self.truth = truth
+        self.index = {f.tobytes(): i for i, f in enumerate(frames)}
+        self.asked: list[int] = []
+
+    def __call__(self, frame):
+        i = self.index[frame.tobytes()]
+        self.asked.append(i)
+        row = self.truth[i]
+        return _Learned(np.array([row[k] for k in JOINT_NAMES]), row["flex_sign"], 0.9)
+
+
+def test_the_doubt_check_runs_on_a_thread_and_is_answered_later_on_its_frame():
+    """Asked at frame 3 (t = 0.1 s), the detector runs on a thread; its answer
+    is used at the first frame ``doubt_delay_s`` (0.1 s) later, frame 6,
+    whatever the thread's speed; the track restarts from the detection on
+    frame 3, where it was made, and frames 4-6 are tracked again."""
+    truth, frames = _plain_clip(12)
+    detector = FrameOracle(truth, frames)
+    params = TrackerParams.from_flat(
+        {"doubt_confidence": 1.01, "doubt_frames": 3, "lost_confidence": 0.0}  # never lost
+    ).realtime()  # (as the tracker worker runs it)
+    assert params.recovery.doubt_delay_s == pytest.approx(0.1)
+    tracker = FingerTracker(params, detector=detector)
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    off = np.r_[0, 0, 0, 0, ShiftedDetector.shift]
+    states = {}
+    for i in range(1, 8):
+        if i == 3:  # the track slips off the finger just before the check
+            for b in tracker.engine.beliefs:
+                b.estimate, b.previous_estimate = b.estimate + off, b.estimate + off
+                b.particles = b.particles + off
+        states[i] = tracker.update(frames[i], truth[i]["t"])
+        if i == 3:
+            assert tracker._question is not None  # asked, not yet answered
+    assert detector.asked == [3]
+    truth_at = {i: np.array([truth[i][k] for k in JOINT_NAMES]) for i in states}
+    for i in (3, 4, 5):
+        assert np.linalg.norm(states[i].points[3] - truth_at[i][3]) > 20  # still off
+    # restarted on frame 3 and frames 4-6 tracked again: on the finger at frame 6
+    assert np.abs(states[6].points - truth_at[6]).max() < 5.0
+    assert states[6].frame == 6 and tracker._question is None
+
+
+def test_realtime_settings_take_the_doubt_check_off_the_frame_path():
+    from fingermouse.params import REALTIME_DOUBT_DELAY_S
+
+    p = TrackerParams()
+    assert p.recovery.doubt_delay_s == 0.0  # offline: answered on the frame
+    assert p.realtime().recovery.doubt_delay_s == REALTIME_DOUBT_DELAY_S
+    own = TrackerParams.from_flat({"doubt_delay_s": 0.25})
+    assert own.realtime() is own  # a delay already set is kept
