@@ -119,6 +119,10 @@ def test_meta_json_contract(static_capture):
     assert meta["model"] == max(choice["scores"], key=choice["scores"].get)
     assert meta["model"] == STANDARD_WALKER_SCENES["static_cam"].model == "cgm23"
     assert meta["timings_s"]["model choice"] > 0.0
+    # CPU time per stage, and in all (the stages inside the whole capture's)
+    cpu = meta["timings_cpu_s"]
+    assert set(cpu) == {*STAGES, "total"} and cpu["recognition"] > 0.0
+    assert sum(v for k, v in cpu.items() if k != "total") <= cpu["total"] + 1e-3
     # the artefacts (meta.json renamed into place, no temporary file left)
     assert not list(out.glob(".meta.json*"))
     for name in ("angles.png", "overlay.mp4", "overlay_frames.png", "resynth.mp4"):

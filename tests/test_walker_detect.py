@@ -308,3 +308,79 @@ def test_robust_statistics_kernels_match_numpy():
         assert np.array_equal(k.percentiles(x, qs), k.percentiles_ref(x, qs))
         grey = rng.integers(0, 256, n).astype(float)
         assert np.array_equal(k.percentiles(grey, qs), k.percentiles_ref(grey, qs))
+
+
+def _candidates_whole_frame(mask, motion, min_area):
+    """walker_candidates as it was: connected components of the whole frame."""
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(
+        mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
+    )
+    moving = np.bincount(labels[motion], minlength=n)
+    out = []
+    for lab in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[lab])
+        if area >= min_area and h >= w:
+            c = (float(cents[lab][0]), float(cents[lab][1]))
+            out.append((lab, (x, y, w, h), c, area, float(moving[lab]) / area))
+    out.sort(key=lambda c: -c[3])
+    return out[:6], labels
+
+
+def _foreground_whole_frame(frame, bg, thr_img, motion, valid, close_size, open_size=3):
+    """foreground_mask's cleaning as it was: hysteresis, closing, opening, filling, whole frame."""
+    from walker.detect import _ellipse
+
+    diff = cv2.absdiff(frame, bg).astype(np.float32)
+    fg = valid & (diff > thr_img)
+    weak = valid & (diff > 0.5 * thr_img)
+    n, labels = cv2.connectedComponents(weak.view(np.uint8), connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[labels[fg]] = True
+    keep[0] = False
+    fg = keep[labels] | (~valid & motion)
+    fg8 = cv2.morphologyEx(
+        fg.view(np.uint8) * np.uint8(255), cv2.MORPH_CLOSE, _ellipse(*close_size)
+    )
+    fg8 = cv2.morphologyEx(fg8, cv2.MORPH_OPEN, np.ones((open_size, open_size), np.uint8))
+    rows, cols = fg8.shape
+    padded = np.zeros((rows + 2, cols + 2), np.uint8)
+    padded[1:-1, 1:-1] = fg8
+    cv2.floodFill(padded, np.zeros((rows + 4, cols + 4), np.uint8), (0, 0), 255)
+    return (fg8 > 0) | (padded[1:-1, 1:-1] == 0)
+
+
+def test_candidates_and_foreground_on_a_box_equal_the_whole_frame():
+    """Both work on the box around the foreground only; the results are the whole frame's."""
+    rng = np.random.default_rng(11)
+    shape = (240, 120)  # a closing element of 3 x 9
+    for trial in range(12):
+        mask = np.zeros(shape, np.uint8)
+        for _ in range(rng.integers(1, 5)):  # blobs, some at the border, odd offsets
+            x, y = int(rng.integers(-5, shape[1])), int(rng.integers(-5, shape[0]))
+            cv2.ellipse(
+                mask, (x, y), (int(rng.integers(2, 9)), int(rng.integers(4, 20))), 0, 0, 360, 1, -1
+            )
+        x, y = int(rng.integers(0, 100)), int(rng.integers(0, 220))
+        mask[y : y + 12, x : x + 20] = 1  # flat sides: the closing must not be cut at the box
+        motion = rng.random(shape) < 0.5
+        got, labels = walker_candidates(mask.astype(bool), motion=motion, min_area=10)
+        want, want_labels = _candidates_whole_frame(mask.astype(bool), motion, 10)
+        assert [(c.label, c.bbox, c.centroid, c.area, c.motion) for c in got] == want
+        assert np.array_equal(labels, want_labels)
+        # foreground: a grey scene with a planted walker-like blob, speckle and a ring
+        bg = np.full(shape, 100, np.uint8)
+        frame = bg.copy()
+        frame[mask > 0] = 180
+        cv2.circle(frame, (int(rng.integers(10, 110)), int(rng.integers(10, 80))), 6, 200, 2)
+        frame[40:120, 30:90][rng.random((80, 60)) < 0.01] = 150  # speckle
+        valid = np.ones(shape, bool)
+        if trial % 3 == 0:
+            valid[:, : int(rng.integers(1, 30))] = False  # unobserved: the motion counts there
+        canvas = Canvas(shape=shape, offset=(0.0, 0.0))
+        background = Background(bg, np.zeros(shape, np.float32), valid, canvas)
+        got_fg = foreground_mask(
+            frame, np.eye(3), background, gain_compensation=False, motion=motion
+        )
+        close = (max(3, shape[0] // 80) | 1, max(5, shape[0] // 30) | 1)
+        want_fg = _foreground_whole_frame(frame, bg, np.float32(30.0), motion, valid, close)
+        assert np.array_equal(got_fg, want_fg)

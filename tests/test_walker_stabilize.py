@@ -318,3 +318,20 @@ def test_real_clip_fixed_camera_is_near_identity():
     assert max(dev) < 1.5, max(dev)
     assert np.median(dev) < 0.5
     assert result.keyframes == [0]
+
+
+def test_canvas_warp_by_the_identity_is_the_frame():
+    from walker.stabilize import Canvas
+
+    rng = np.random.default_rng(3)
+    canvas = Canvas(shape=(37, 53), offset=(0.0, 0.0))
+    for frame in (
+        rng.integers(0, 256, (37, 53, 3), dtype=np.uint8),
+        rng.integers(0, 256, (37, 53), dtype=np.uint8),
+    ):
+        image, valid = canvas.warp(frame, np.eye(3))
+        m = canvas.frame_to_canvas(np.eye(3)) + 0.0
+        warped = cv2.warpPerspective(frame, m, (53, 37), flags=cv2.INTER_LINEAR)
+        reach = cv2.warpPerspective(np.full((37, 53), 255, np.uint8), m, (53, 37))
+        assert np.array_equal(image, warped) and np.array_equal(valid, reach == 255)
+        assert image is not frame

@@ -24,10 +24,11 @@ time:
   its end), in ms per frame; ``other`` is the rest of the capture (the
   ``meta.json``, gait figures and exports written after the last stage).
 
-The process reads the numba cache and the capture's caches on disk like any
-second run of ``walker capture``; ``--cold`` gives every run an empty numba
-cache and walker bank cache (what the very first run on a machine pays,
-compilation included).
+The process reads the numba cache and the walker's bank cache on disk
+(:mod:`walker._lru`) like any second run of ``walker capture``; ``--cold``
+gives every run an empty bank cache (what the first capture after an install
+or a change of the renderer pays: the banks are built), ``--cold-numba`` an
+empty numba cache as well (the kernels are compiled too: minutes).
 
 Usage::
 
@@ -127,7 +128,9 @@ class BenchRun:
         return d
 
 
-def _env(cold_dir: Path | None, code: Path | None = None) -> dict[str, str]:
+def _env(
+    cold_dir: Path | None, code: Path | None = None, cold_numba: bool = False
+) -> dict[str, str]:
     env = dict(os.environ)
     if code is not None:  # another checkout's walker package first on the path
         env["PYTHONPATH"] = os.pathsep.join([str(code), env.get("PYTHONPATH", "")]).rstrip(
@@ -136,19 +139,25 @@ def _env(cold_dir: Path | None, code: Path | None = None) -> dict[str, str]:
     env.update({"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
     env.update({"MKL_NUM_THREADS": "1", "OPENCV_FOR_THREADS_NUM": "1"})
     if cold_dir is not None:
-        env["NUMBA_CACHE_DIR"] = str(cold_dir / "numba")
         env["WALKER_CACHE_DIR"] = str(cold_dir / "walker")
+        if cold_numba:
+            env["NUMBA_CACHE_DIR"] = str(cold_dir / "numba")
     return env
 
 
 def _child_run(
-    video: Path, out: Path, warm: bool, cold_dir: Path | None, code: Path | None = None
+    video: Path,
+    out: Path,
+    warm: bool,
+    cold_dir: Path | None,
+    code: Path | None = None,
+    cold_numba: bool = False,
 ) -> dict[str, Any]:
     """One capture in a fresh process (and a second one in it if ``warm``): its JSON
     report, with the process's CPU time up to the end of the first capture."""
     proc = subprocess.run(
         [sys.executable, "-c", _CHILD, str(video), str(out), "1" if warm else "0"],
-        env=_env(cold_dir, code),
+        env=_env(cold_dir, code, cold_numba),
         capture_output=True,
         text=True,
         check=False,
@@ -168,6 +177,7 @@ def run_scene(
     warm: bool = True,
     cold: bool = False,
     code: Path | None = None,
+    cold_numba: bool = False,
 ) -> BenchRun:
     """Render ``name`` at ``size`` (once, kept in ``work``) and time its capture
     (``code``: the root of another checkout whose ``walker`` runs the capture)."""
@@ -183,7 +193,7 @@ def run_scene(
     for k in range(max(int(repeat), 1)):
         with tempfile.TemporaryDirectory(prefix="walker_bench_") as tmp:
             cold_dir = Path(tmp) if cold else None
-            rep = _child_run(video, Path(tmp) / "out", warm and k == 0, cold_dir, code)
+            rep = _child_run(video, Path(tmp) / "out", warm and k == 0, cold_dir, code, cold_numba)
         run = BenchRun(
             scene=name,
             size=size,
@@ -239,7 +249,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", type=_size, default=(640, 480), help="frame size WxH")
     parser.add_argument("--repeat", type=int, default=1, help="runs per scene, fastest kept")
     parser.add_argument("--no-warm", action="store_true", help="skip the in-process second run")
-    parser.add_argument("--cold", action="store_true", help="empty numba and walker caches")
+    parser.add_argument("--cold", action="store_true", help="an empty walker bank cache")
+    parser.add_argument("--cold-numba", action="store_true", help="an empty numba cache too")
     parser.add_argument("--keep", type=Path, help="keep the rendered scenes here")
     parser.add_argument(
         "--code", type=Path, help="run the capture of the checkout at this root (before/after)"
@@ -257,8 +268,9 @@ def main(argv: list[str] | None = None) -> int:
                 args.size,
                 repeat=args.repeat,
                 warm=not args.no_warm,
-                cold=args.cold,
+                cold=args.cold or args.cold_numba,
                 code=args.code,
+                cold_numba=args.cold_numba,
             )
             runs.append(r)
             print(

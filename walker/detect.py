@@ -415,22 +415,39 @@ def foreground_mask(
     diff = _absdiff_max(frame, bg).astype(np.float32)
     thr = np.maximum(np.float32(threshold), np.float32(k_sigma) * spread)
     fg = valid & (diff > thr)
-    if hysteresis > 0:
-        weak = valid & (diff > np.float32(hysteresis) * thr)
-        n, labels = cv2.connectedComponents(weak.view(np.uint8), connectivity=8)
-        keep = np.zeros(n, bool)
-        keep[labels[fg]] = True
-        keep[0] = False
-        fg = keep[labels]
-    if motion is not None:
-        fg |= ~valid & motion
-    fg8 = fg.view(np.uint8) * np.uint8(255)
+    weak = valid & (diff > np.float32(hysteresis) * thr) if hysteresis > 0 else fg
+    extra = ~valid & motion if motion is not None else None
     if close_size is None:
         close_size = (max(3, rows // 80) | 1, max(5, rows // 30) | 1)
+    # the rest runs on the box around the candidate pixels, with a margin that the
+    # closing and opening cannot cross: the same result as on the whole frame
+    box = weak if extra is None else weak | extra
+    x, y, w, h = cv2.boundingRect(box.view(np.uint8))
+    out = np.zeros((rows, cols), bool)
+    if w == 0 or h == 0:
+        return out
+    pad = 2 * (max(close_size) + max(open_size, 1)) + 2
+    roi = (
+        slice(max(y - pad, 0), min(y + h + pad, rows)),
+        slice(max(x - pad, 0), min(x + w + pad, cols)),
+    )
+    fg_roi = fg[roi]
+    if hysteresis > 0:
+        n, labels = cv2.connectedComponents(
+            np.ascontiguousarray(weak[roi]).view(np.uint8), connectivity=8
+        )
+        keep = np.zeros(n, bool)
+        keep[labels[fg_roi]] = True
+        keep[0] = False
+        fg_roi = keep[labels]
+    if extra is not None:
+        fg_roi = fg_roi | extra[roi]
+    fg8 = np.ascontiguousarray(fg_roi).view(np.uint8) * np.uint8(255)
     fg8 = cv2.morphologyEx(fg8, cv2.MORPH_CLOSE, _ellipse(*close_size))
     if open_size > 1:
         fg8 = cv2.morphologyEx(fg8, cv2.MORPH_OPEN, np.ones((open_size, open_size), np.uint8))
-    return _fill_holes(fg8) > 0
+    out[roi] = _fill_holes(fg8) > 0
+    return out
 
 
 def walker_candidates(
@@ -464,22 +481,34 @@ def walker_candidates(
         Label image (``Candidate.label`` indexes it).
     """
     mask = np.asarray(mask, dtype=bool)
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(
-        mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S
+    mask8 = mask.view(np.uint8)
+    # label only the box around the foreground (its origin on even pixels: OpenCV
+    # labels 2x2 blocks, so the labels come out in the same order as on the whole frame)
+    x0, y0, bw, bh = cv2.boundingRect(mask8)
+    if bw == 0 or bh == 0:
+        return [], np.zeros(mask.shape, np.int32)
+    x1, y1 = x0 + bw, y0 + bh
+    x0, y0 = x0 - x0 % 2, y0 - y0 % 2
+    n, crop, stats, cents = cv2.connectedComponentsWithStats(
+        mask8[y0:y1, x0:x1], connectivity=8, ltype=cv2.CV_32S
     )
+    labels = np.zeros(mask.shape, np.int32)
+    labels[y0:y1, x0:x1] = crop
     if n <= 1:
         return [], labels
     moving = None
     if motion is not None:
-        moving = np.bincount(labels[motion], minlength=n)
+        moving = np.bincount(crop[np.asarray(motion, dtype=bool)[y0:y1, x0:x1]], minlength=n)
     out = []
     for lab in range(1, n):
         x, y, w, h, area = (int(v) for v in stats[lab])
         if area < min_area or h < min_aspect * w:
             continue
         frac = 1.0 if moving is None else float(moving[lab]) / area
-        cx, cy = (float(v) for v in cents[lab])
-        out.append(Candidate(lab, (x, y, w, h), (cx, cy), area, frac))
+        # the centroid as OpenCV computes it on the whole frame: integer sums / area
+        sx, sy = (round(float(v) * area) for v in cents[lab])
+        cx, cy = (sx + x0 * area) / area, (sy + y0 * area) / area
+        out.append(Candidate(lab, (x + x0, y + y0, w, h), (cx, cy), area, frac))
     out.sort(key=lambda c: -c.area)
     return out[:max_candidates], labels
 

@@ -154,6 +154,9 @@ class Canvas:
         """
         rows, cols = self.shape
         m = self.frame_to_canvas(homography)
+        if frame.shape[:2] == (rows, cols) and np.array_equal(m, np.eye(3)):
+            # the identity (a still camera): what the warp gives, without warping
+            return frame.copy(), np.ones((rows, cols), bool)
         image = cv2.warpPerspective(
             frame, m, (cols, rows), flags=interpolation, borderMode=cv2.BORDER_CONSTANT
         )
