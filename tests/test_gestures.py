@@ -340,12 +340,11 @@ def test_short_glitch_is_not_a_click(key_filter: str, fps: int) -> None:
         assert kinds(run(make_rows(sc, fps), key_filter)) == []
 
 
-def test_min_dwell_measurement() -> None:
-    """The measurement behind DEFAULT_MIN_DWELL_S (docs/gestures.md): without
-    dwell a one-frame glitch clicks and hovering chatters; with the default
-    neither happens and the press latency stays below 0.1 s."""
-    table = []
-    for dwell in (0.0, 1 / 60, 1 / 30, DEFAULT_MIN_DWELL_S, 0.1):
+def _dwell_table(dwells: tuple[float, ...]) -> dict[float, tuple[int, int, float]]:
+    """Per min_dwell_s: one-frame glitch downs, extra downs while hovering near
+    the threshold, and the mean press latency from the 0.9 crossing (s)."""
+    table = {}
+    for dwell in dwells:
         glitch_clicks = extra_downs = 0
         latency = []
         for fps in FPS:
@@ -357,13 +356,28 @@ def test_min_dwell_measurement() -> None:
                 extra_downs += max(0, got.count("down") - 1)
                 down = buttons(run(make_rows(SCENARIOS["single"], fps, seed), **opts))[0]
                 latency.append(down.t - crossing(SCENARIOS["single"].presses, 0.9, True))
-        table.append((dwell, glitch_clicks, extra_downs, float(np.mean(latency))))
-    print("\nmin_dwell_s  glitch_downs  extra_chatter_downs  latency_from_0.9_ms")
-    for dwell, g, x, lat in table:
-        print(f"{dwell:11.3f}  {g:12d}  {x:19d}  {lat * 1000:19.1f}")
-    by_dwell = {d: (g, x, lat) for d, g, x, lat in table}
+        table[dwell] = (glitch_clicks, extra_downs, float(np.mean(latency)))
+    return table
+
+
+def test_min_dwell_default_against_none() -> None:
+    """The claim behind DEFAULT_MIN_DWELL_S (docs/gestures.md): without dwell a
+    one-frame glitch clicks and hovering chatters; with the default neither
+    happens and the press latency stays below 0.1 s."""
+    by_dwell = _dwell_table((0.0, DEFAULT_MIN_DWELL_S))
     assert by_dwell[0.0][0] > 0 and by_dwell[0.0][1] > 0
     g, x, lat = by_dwell[DEFAULT_MIN_DWELL_S]
+    assert g == 0 and x == 0 and lat < 0.1
+
+
+@pytest.mark.slow
+def test_min_dwell_measurement() -> None:
+    """The whole table behind DEFAULT_MIN_DWELL_S (docs/gestures.md), printed."""
+    table = _dwell_table((0.0, 1 / 60, 1 / 30, DEFAULT_MIN_DWELL_S, 0.1))
+    print("\nmin_dwell_s  glitch_downs  extra_chatter_downs  latency_from_0.9_ms")
+    for dwell, (g, x, lat) in table.items():
+        print(f"{dwell:11.3f}  {g:12d}  {x:19d}  {lat * 1000:19.1f}")
+    g, x, lat = table[DEFAULT_MIN_DWELL_S]
     assert g == 0 and x == 0 and lat < 0.1
 
 
