@@ -359,3 +359,11 @@ def test_refind_torso_puts_a_turned_torso_back(short_clip):
     assert new is not None and gain > 3.0
     ends = model.part_ends(new)[i]
     np.testing.assert_allclose(ends, model.part_ends(good)[i], atol=0.1 * model.lengths[i])
+
+
+def test_failing_frames_are_printed_as_ranges():
+    from walker.body_tracking.reference import failing_ranges
+
+    errs = {1: 10.0, 2: 50.0, 3: 60.0, 4: 5.0, 7: 70.0, 8: float("nan")}
+    assert failing_ranges(errs, 100.0) == "2-3, 7-8"
+    assert failing_ranges({1: 1.0}, 100.0) == "none"

@@ -5,7 +5,10 @@ prints, per joint, the median distance between the tracked joint point and
 MediaPipe's landmark (pixels of the original frames and as a fraction of the
 standing height), over the frames where both exist. Left/right landmarks are
 matched to near/far per frame by the assignment with the smaller total
-distance (a side view does not say which is which).
+distance (a side view does not say which is which). The standing height
+is MediaPipe's (its landmarks' extent, median over the frames compared). A
+frame *fails* when the median of its joint errors exceeds 0.25 of that
+height; the failing frames are printed as ranges.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["compare", "main"]
+__all__ = ["compare", "failing_ranges", "main"]
 
 #: our joint -> MediaPipe Pose landmark indices (a pair: left, right)
 _SINGLE = {"hip": (23, 24), "shoulder": (11, 12)}
@@ -34,6 +37,8 @@ def compare(track: str | Path, reference: str | Path, body_height: float | None 
     errs: dict[str, list[float]] = {k: [] for k in (*_SINGLE, *_PAIRED)}
     heights: list[float] = []
     frames = []
+    #: per frame compared, the median of its joint errors
+    self_err: list[float] = []
     for f, r in sorted(rows.items()):
         m = ref.get(f)
         if m is None or not r.get("joints"):
@@ -41,9 +46,11 @@ def compare(track: str | Path, reference: str | Path, body_height: float | None 
         lm = np.array([p[:2] for p in m["image"]], float)
         j = {k: np.array(v, float) for k, v in r["joints"].items()}
         frames.append(f)
+        frame_errs = []
         for k, (a, b) in _SINGLE.items():
             if k in j:
                 errs[k].append(float(np.linalg.norm(j[k] - 0.5 * (lm[a] + lm[b]))))
+                frame_errs.append(errs[k][-1])
         for k, (a, b) in _PAIRED.items():
             n, fa = j.get(f"{k}_near"), j.get(f"{k}_far")
             if n is None or fa is None:
@@ -51,11 +58,26 @@ def compare(track: str | Path, reference: str | Path, body_height: float | None 
             d1 = np.linalg.norm(n - lm[a]) + np.linalg.norm(fa - lm[b])
             d2 = np.linalg.norm(n - lm[b]) + np.linalg.norm(fa - lm[a])
             errs[k].append(float(min(d1, d2) / 2))
-        if "head" in j and "ankle_near" in j:
-            heights.append(float(abs(j["ankle_near"][1] - j["head"][1]) * 1.25))
+            frame_errs.append(errs[k][-1])
+        self_err.append(float(np.median(frame_errs)) if frame_errs else float("nan"))
+        # MediaPipe's standing height: its landmarks' vertical extent (head top ~ eyes + a bit)
+        heights.append(float((lm[:, 1].max() - lm[:, 1].min()) * 1.08))
     h = body_height or (float(np.median(heights)) if heights else 1.0)
     out = {k: (float(np.median(v)), float(np.median(v)) / h, len(v)) for k, v in errs.items() if v}
+    compare.frame_errors = dict(zip(frames, self_err, strict=True))  # type: ignore[attr-defined]
     return out, frames, h
+
+
+def failing_ranges(frame_errors: dict[int, float], height: float, limit: float = 0.25) -> str:
+    """The frames whose median joint error exceeds ``limit`` x height, as ranges."""
+    bad = [f for f, e in sorted(frame_errors.items()) if not e <= limit * height]
+    out: list[str] = []
+    for f in bad:
+        if out and int(out[-1].split("-")[-1]) == f - 1:
+            out[-1] = f"{out[-1].split('-')[0]}-{f}"
+        else:
+            out.append(str(f))
+    return ", ".join(out) if out else "none"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -81,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"frames compared: {len(frames)} ({frames[0]}..{frames[-1]}), body height ~{h:.0f} px")
     for k, (px, frac, n) in res.items():
         print(f"  {k:9s} median {px:7.1f} px  {frac:6.3f} H  ({n} frames)")
+    fe = compare.frame_errors  # type: ignore[attr-defined]
+    print(f"frames failing (median joint error > 0.25 H): {failing_ranges(fe, h)}")
     return 0
 
 
