@@ -356,7 +356,7 @@ def test_tracking_beats_recognition_on_static_cam(static_cam_90, static_cam_trac
 def test_edge_refinement_on_static_cam_with_exact_heights(static_cam_90, static_cam_track):
     """With the true heights (the capture's run about 2 % high) the refinement's scale
     search picks legs about 2 % too long on this street scene and costs up to a degree
-    (measured 0.95 -> 1.9 deg); the correction stays bounded. (``track_walk`` runs it by
+    (measured 0.95 -> 2.14 deg); the correction stays bounded. (``track_walk`` runs it by
     default and clips to the joint limits.)"""
     spec, truth, frames, torso, height, walk = static_cam_90
     res = static_cam_track
