@@ -99,3 +99,24 @@ def test_refine_checks_its_arguments(planted):
     with pytest.raises(ValueError):
         refine_angles(frames, [_CENTRE] * n, _H, 1, prior, np.zeros((n, 2)), pose, chains=["tail"])
     assert set(CHAINS) == {"trunk", "leg_near", "leg_far", "arm_near", "arm_far"}
+
+
+@pytest.mark.parametrize("turn_sign", [1.0, -1.0])
+def test_chain_grid_cost_matches_numpy_twin(turn_sign):
+    from walker import _kernels as k
+
+    rng = np.random.default_rng(5)
+    h, w = 60, 50
+    dist = rng.uniform(0, 6, (h, w)).astype(np.float32)
+    phase = rng.uniform(0, np.pi, (h, w)).astype(np.float32)
+    xy = rng.uniform(5, 45, (40, 2))
+    orient = rng.uniform(0, np.pi, 40)
+    seg = rng.integers(0, 3, 40).astype(np.int64)
+    pivots = np.array([[25.0, 20.0], [27.0, 32.0], [26.0, 44.0]])
+    signs = np.array([1.0, -1.0, 1.0])
+    counts = np.array([5, 4, 3], dtype=np.int64)
+    axes = np.zeros((3, 5))
+    for j, c in enumerate(counts):
+        axes[j, :c] = np.deg2rad(np.linspace(-8, 8, c))
+    args = (xy, orient, seg, pivots, signs, turn_sign, axes, counts, dist, phase, 4.0, 0.5)
+    np.testing.assert_allclose(k.chain_grid_cost(*args), k.chain_grid_cost_ref(*args), atol=1e-9)

@@ -36,12 +36,13 @@ angles in degrees).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from walker import _kernels
 from walker.body import (
     ANGLE_NAMES,
     LIMB_CHAINS,
@@ -130,9 +131,6 @@ class RefineSettings:
         James-Stein shrinkage of each angle's pooled correction towards zero,
         by ``shrink * n_coef / chi2`` (``chi2``: the coefficients' squared
         size over their scatter); 0: none.
-    split_foot : bool
-        Search each leg's hip and knee on the thigh and shank outlines first,
-        then the ankle on the foot's (rather than all three at once).
     frame_step : int
         Search every this many frames (the correction is pooled over the
         cycles, so a subsample suffices).
@@ -156,7 +154,6 @@ class RefineSettings:
     ridge: float = 5.0
     huber_deg: float = 4.0
     max_correction_deg: float = 15.0
-    split_foot: bool = False
     frame_step: int = 4
     shrink: float = 3.0
     scales: tuple[float, ...] = (0.96, 0.99, 1.02)
@@ -345,56 +342,34 @@ def _chain_departure(
     tol = np.deg2rad(st.orient_tol_deg)
     sgn = float(fo.out.direction)
     piv0 = [fo.joint(j) + (0.0 if chain == "trunk" else d0) for j in pivots]
-    n_pts = xy0.shape[0]
 
-    def point_costs(xy: NDArray[np.float64], orient: NDArray[np.float64]) -> Any:
-        # summed over the points (the mean is taken at the end)
-        c = outline_cost(xy, np.mod(orient, np.pi), feats.dist, feats.phase, st.truncate, tol)
-        return c * float(xy.shape[1])
+    lut = np.full(len(PART_NAMES), -1, dtype=np.int64)
+    # each part is a segment; parts past the last angle (the trunk's head) turn with it
+    lut[pidx] = np.minimum(np.arange(len(pidx)), n_ang - 1)
+    seg = np.ascontiguousarray(lut[part])  # each point's segment in the chain
+    piv_xy = np.ascontiguousarray(np.stack(piv0), dtype=np.float64)
+    sg = np.asarray(signs, dtype=np.float64)
+    turn_sign = sgn if chain == "trunk" else -sgn  # the trunk turns the other way round
+    xy_c = np.ascontiguousarray(xy0, dtype=np.float64)
+    or_c = np.ascontiguousarray(or0, dtype=np.float64)
 
     def costs(axes: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
-        """Cost on the grid ``axes[0] x axes[1] x ...`` (degrees), shape (len(a0), len(a1), ...)."""
-        if chain == "trunk":
-            rot = sgn * np.deg2rad(axes[0])  # the torso and head turn about the torso centre
-            xy = _rotate(xy0, piv0[0], rot)
-            return np.asarray(point_costs(xy, or0[None, :] + rot[:, None]) / n_pts)
-        # segment k's absolute angle changes by sum_{i <= k} sign_i * d_i; a change dphi
-        # turns it by -direction * dphi in the image. Segment k's outline depends on the
-        # first k + 1 angles only: its costs are computed on that part of the grid.
-        shape_full = [a.size for a in axes]
-        total = np.zeros(shape_full)
-        turn = np.zeros(1)  # flattened over the grid of the angles so far
-        joint = piv0[0][None, :]  # (grid so far, 2): where segment k hangs from
-        for k in range(n_ang):
-            dk = np.deg2rad(axes[k]) * signs[k]
-            turn = (turn[:, None] - sgn * dk[None, :]).ravel()
-            joint = np.repeat(joint, axes[k].size, axis=0)
-            sel = part == pidx[k]
-            if sel.any():
-                xy = _rotate(xy0[sel], piv0[k], turn) + (joint - piv0[k])[:, None, :]
-                c = point_costs(xy, or0[None, sel] + turn[:, None])
-                sub = [a.size for a in axes[: k + 1]] + [1] * (n_ang - k - 1)
-                total += c.reshape(sub)
-            if k + 1 < n_ang:  # where the next segment hangs from
-                joint = joint + _rotate(piv0[k + 1][None], piv0[k], turn)[:, 0] - piv0[k]
-        return np.asarray(total / n_pts)
+        """Cost on the grid ``axes[0] x axes[1] x ...`` (degrees), shape (len(a0), len(a1), ...).
 
-    if chain.startswith("leg") and n_ang == 3 and st.split_foot:
-        # hip and knee from the thigh and shank alone, then the ankle: with the foot
-        # in the same search, a leg a little longer than the model reads as a bent knee
-        # (the foot must reach the same place), while the outlines of the thigh and
-        # shank only slide along themselves
-        upper = _chain_departure(fo, chain, feats, st, shift, n_segments=2)
-        if upper is not None:
-            bh, bk = upper[0]
-            ank = st.leg_steps[2][0] * np.arange(-st.leg_steps[2][1], st.leg_steps[2][1] + 1.0)
-            ca = costs([np.array([bh]), np.array([bk]), ank]).ravel()
-            ba = float(ank[int(np.argmin(ca))])
-            if st.fine_step > 0:
-                ank = ba + st.fine_step * np.arange(-1.0, 2.0)
-                ca = costs([np.array([bh]), np.array([bk]), ank]).ravel()
-                ba = float(ank[int(np.argmin(ca))])
-            return np.array([bh, bk, ba]), float(ca.min())
+        Segment k's absolute angle changes by ``sum_{i <= k} sign_i * d_i``; a change
+        ``dphi`` turns it by ``-direction * dphi`` in the image (the trunk's lean by
+        ``+direction * dphi``) (:func:`walker._kernels.chain_grid_cost`).
+        """
+        counts = np.array([a.size for a in axes], dtype=np.int64)
+        grid = np.zeros((len(axes), int(counts.max())))
+        for k, a in enumerate(axes):
+            grid[k, : a.size] = np.deg2rad(a)
+        c = _kernels.chain_grid_cost(
+            xy_c, or_c, seg, piv_xy, sg, float(turn_sign), grid, counts,
+            feats.dist, feats.phase, float(st.truncate), float(tol),
+        )  # fmt: skip
+        return np.asarray(c, dtype=float).reshape([int(x) for x in counts])
+
     axes = [step * np.arange(-half, half + 1, dtype=float) for step, half in steps]
     c = costs(axes)
     i = np.unravel_index(int(np.argmin(c)), c.shape)
@@ -553,7 +528,7 @@ def refine_angles(
             for chain in chains if record else [c for c in chains if c.startswith("leg")]:
                 moved = shift_arm if chain.startswith("arm") else shift
                 # the scales are scored by the whole legs searched at once
-                found = _chain_departure(fo, chain, feats[t], st if record else st_scale, moved)
+                found = _chain_departure(fo, chain, feats[t], st, moved)
                 if found is None:
                     continue
                 best, cost = found
@@ -569,7 +544,6 @@ def refine_angles(
                     dep[t, [_IDX[nm] for nm in CHAINS[chain][0]]] = best
         return total
 
-    st_scale = replace(st, split_foot=False)
     dep = np.full((n, len(ANGLE_NAMES)), np.nan)
     ts_all = sorted(feats)
     scale = 1.0
