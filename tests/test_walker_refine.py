@@ -103,7 +103,7 @@ def test_refine_checks_its_arguments(planted):
 
 @pytest.mark.parametrize("turn_sign", [1.0, -1.0])
 def test_chain_grid_cost_matches_numpy_twin(turn_sign):
-    from walker import _kernels as k
+    from walker.hwta import _kernels as k
 
     rng = np.random.default_rng(5)
     h, w = 60, 50

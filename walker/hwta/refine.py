@@ -42,7 +42,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from walker import _kernels
 from walker.body import (
     ANGLE_NAMES,
     LIMB_CHAINS,
@@ -53,6 +52,7 @@ from walker.body import (
     Proportions,
     forward_kinematics,
 )
+from walker.hwta import _kernels
 from walker.recognize import CanonicalFrame, MatchSettings, data_features
 from walker.render import _LABEL_RANK, _n_arc, capsule_polygons, render_part_masks
 
@@ -358,7 +358,7 @@ def _chain_departure(
 
         Segment k's absolute angle changes by ``sum_{i <= k} sign_i * d_i``; a change
         ``dphi`` turns it by ``-direction * dphi`` in the image (the trunk's lean by
-        ``+direction * dphi``) (:func:`walker._kernels.chain_grid_cost`).
+        ``+direction * dphi``) (:func:`walker.hwta._kernels.chain_grid_cost`).
         """
         counts = np.array([a.size for a in axes], dtype=np.int64)
         grid = np.zeros((len(axes), int(counts.max())))
