@@ -264,3 +264,25 @@ def test_truth_torso_and_angles_match_the_drawn_walker() -> None:
         tight = walker_mask(spec, rec, grow=0)
         assert changed.sum() > 0.6 * tight.sum()
         assert np.all(~changed | inside)  # every drawn pixel is inside the truth silhouette
+
+
+def test_occluders_and_a_second_person_change_the_frames_not_the_truth():
+    from dataclasses import replace
+
+    from walker.synth import GENERALITY_SCENES, generate_truth, render_frames
+
+    base = replace(GENERALITY_SCENES["room_occluded"], n_frames=3, occluders=(), second_walker=0.0)
+    plain = list(render_frames(base, generate_truth(base)))
+    occ = replace(base, occluders=((0.5, 0.1, 0.5),))
+    two = replace(base, second_walker=0.85)
+    for spec in (occ, two):
+        truth = generate_truth(spec)
+        np.testing.assert_array_equal(truth.arrays["angles"], generate_truth(base).arrays["angles"])
+        frames = list(render_frames(spec, truth))
+        changed = np.any(frames[0] != plain[0], axis=2)
+        assert 50 < changed.sum() < 0.2 * changed.size
+    # the object stands where it was asked for: the middle column, on the ground
+    changed = np.any(list(render_frames(occ, generate_truth(occ)))[0] != plain[0], axis=2)
+    cols = np.flatnonzero(changed.any(axis=0))
+    assert abs(cols.mean() - 0.5 * base.width) < 0.05 * base.width
+    assert GENERALITY_SCENES["room_two_people"].second_walker > 0

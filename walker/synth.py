@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -150,6 +150,19 @@ class WalkerSceneSpec:
         the gait cycle runs on through it). Each stretch between turns is a
         *pass*, listed in ``scene.json`` (``passes``). Meant for still
         cameras (``pan_follow`` follows the mean speed of the whole clip).
+    occluders : tuple of (float, float, float)
+        Scene objects in front of the walker, fixed in the world: each a box
+        standing on the frame-0 ground line, ``(x_frac, width_frac,
+        height_frac)`` (centre x and width as fractions of the frame width,
+        height as a fraction of the walker's height), drawn over the walker
+        wherever they overlap. Their truth is the walker's as usual: the
+        angles behind an occluder are still scored.
+    second_walker : float
+        0: none; otherwise a second person of this height (a fraction of the
+        walker's) walks the other way behind the walker, farther back (ground
+        line higher by a tenth of the walker's height), with the model's gait
+        at 1.1 times the period, from the opposite side of the frame. Not
+        part of the truth.
     """
 
     name: str
@@ -178,6 +191,8 @@ class WalkerSceneSpec:
     backdrop: str = "street"
     motion: str = "model"
     turn_frames: tuple[int, ...] = ()
+    occluders: tuple[tuple[float, float, float], ...] = ()
+    second_walker: float = 0.0
 
     def __post_init__(self) -> None:
         if self.direction not in (1, -1):
@@ -273,7 +288,8 @@ STANDARD_WALKER_SCENES: dict[str, WalkerSceneSpec] = {
 
 
 #: Scenes of other looks than the standard ones (issue 17): static cameras in a room with a
-#: plain or textured wall, walkers of other sizes and speeds, either direction, driven
+#: plain or textured wall, walkers of other sizes and speeds, either direction, a turn,
+#: scene objects in front of the walker, a second person behind, driven
 #: by measured gait cycles (``motion="measured:SRC"``). These seeds and sources
 #: (``ktk_walk``, ``cmu_02_01``) were used while developing; :func:`held_out_scenes`
 #: gives the same families with other seeds and other measured walks.
@@ -338,6 +354,38 @@ GENERALITY_SCENES: dict[str, WalkerSceneSpec] = {
             backdrop="plain",
             motion="measured:ktk_walk",
             turn_frames=(130,),
+        ),
+        WalkerSceneSpec(
+            "room_occluded",
+            n_frames=150,
+            seed=35,
+            direction=-1,
+            model="schwartz2008_Free",
+            body_height=100.0,
+            period_frames=33.0,
+            phase=0.5,
+            start_x_frac=0.05,
+            ground_y_frac=0.9,
+            noise_sigma=3.0,
+            backdrop="plain",
+            motion="measured:ktk_walk",
+            occluders=((0.4, 0.07, 0.5), (0.75, 0.1, 0.3)),
+        ),
+        WalkerSceneSpec(
+            "room_two_people",
+            n_frames=150,
+            seed=36,
+            direction=1,
+            model="schwartz2008_Free",
+            body_height=100.0,
+            period_frames=32.0,
+            phase=0.1,
+            start_x_frac=0.05,
+            ground_y_frac=0.9,
+            noise_sigma=3.0,
+            backdrop="plain",
+            motion="measured:ktk_walk",
+            second_walker=0.85,
         ),
     )
 }
@@ -662,6 +710,63 @@ def render_panorama(spec: WalkerSceneSpec, truth: SceneTruth) -> NDArray[np.uint
     return make_panorama((w, h), (ox, oy), spec.body_height, rng)
 
 
+def _occluder_layer(
+    spec: WalkerSceneSpec, a0: NDArray[np.float64], pano_shape: tuple[int, ...]
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The scene objects of ``spec.occluders`` in panorama coordinates: BGR and alpha."""
+    ph, pw = int(pano_shape[0]), int(pano_shape[1])
+    img = np.zeros((ph, pw, 3), np.float32)
+    alpha = np.zeros((ph, pw), np.float32)
+    inv = cv2.invertAffineTransform(a0)  # frame 0 -> panorama
+    ground = spec.ground_y_frac * spec.height
+    for k, (xf, wf, hf) in enumerate(spec.occluders):
+        x0, x1 = (xf - wf / 2) * spec.width, (xf + wf / 2) * spec.width
+        y0, y1 = ground - hf * spec.body_height, ground + 0.02 * spec.height
+        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        poly = corners @ inv[:, :2].T + inv[:, 2]
+        pts = np.round(poly * 16).astype(np.int32).reshape(-1, 1, 2)
+        colour = (40.0 + 30 * k, 70.0 + 20 * k, 110.0)  # dark wood, one shade per object
+        cv2.fillPoly(img, [pts], colour, cv2.LINE_AA, shift=4)
+        cv2.fillPoly(alpha, [pts], 1.0, cv2.LINE_AA, shift=4)
+        # a few horizontal slats: the object has edges of its own
+        for f in (0.25, 0.5, 0.75):
+            yy = y0 + f * (y1 - y0)
+            seg = np.array([[x0, yy], [x1, yy]]) @ inv[:, :2].T + inv[:, 2]
+            p0, p1 = (tuple(int(round(c)) for c in q) for q in seg)
+            cv2.line(img, p0, p1, (20.0, 35.0, 60.0), 2, cv2.LINE_AA)
+    return img, alpha
+
+
+def _second_walker(
+    spec: WalkerSceneSpec, a0: NDArray[np.float64]
+) -> Callable[[int, NDArray[np.float64], NDArray[np.uint8], Any], NDArray[np.uint8]]:
+    """A drawer of the second person of ``spec.second_walker`` onto a frame's background."""
+    wm = WalkingModel.load("cgm23")
+    height = spec.body_height * spec.second_walker
+    shape = BodyShape(height)
+    d2 = -spec.direction
+    period = 1.1 * spec.period_frames
+    speed = 0.42 * height * 2.0 / period  # about the speed of a walker of that size
+    ground = (spec.ground_y_frac * spec.height) - 0.1 * spec.body_height
+    x_start = (0.9 if d2 < 0 else 0.1) * spec.width
+    torso_y = ground - 0.67 * height  # the torso centre stands about 0.67 H above the feet
+    inv = cv2.invertAffineTransform(a0)
+    start = inv[:, :2] @ np.array([x_start, torso_y]) + inv[:, 2]  # panorama
+    step = inv[:, :2] @ np.array([d2 * speed, 0.0])
+    shade = {n: FAR_SHADE for n in PART_NAMES if n.endswith("_far")}
+    dress = clothing(np.random.default_rng(spec.seed + 1000))  # other clothes (own stream)
+
+    def draw(i: int, a: NDArray[np.float64], bg: NDArray[np.uint8], textures: Any) -> Any:
+        p = a[:, :2] @ (start + i * step) + a[:, 2]  # panorama -> frame i
+        zoom = float(np.sqrt(abs(np.linalg.det(a[:, :2] @ a0[:, :2].T))))  # relative scale
+        ang = wm.angles(np.array([(0.3 + i / period) % 1.0]))[0]
+        return render_textured(
+            shape.scaled(zoom), Pose(float(p[0]), float(p[1]), ang), d2, bg, dress, shade=shade
+        )
+
+    return draw
+
+
 def render_frames(spec: WalkerSceneSpec, truth: SceneTruth | None = None) -> Iterator[NDArray]:
     """Render the frames of a scene.
 
@@ -685,9 +790,14 @@ def render_frames(spec: WalkerSceneSpec, truth: SceneTruth | None = None) -> Ite
     arr = truth.arrays
     base = BodyShape(spec.body_height)
     w, h = spec.width, spec.height
+    a0 = arr["H"][0][:2] / arr["H"][0][2, 2]
+    layer = _occluder_layer(spec, a0, pano.shape[:2]) if spec.occluders else None
+    other = _second_walker(spec, a0) if spec.second_walker > 0 else None
     for i in range(spec.n_frames):
         a = arr["H"][i][:2] / arr["H"][i][2, 2]
         bg = cv2.warpAffine(pano, a, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        if other is not None:  # behind the walker: drawn into the background
+            bg = other(i, a, bg, textures)
         pose = Pose(float(arr["torso"][i, 0]), float(arr["torso"][i, 1]), arr["angles"][i])
         img = render_textured(
             base.scaled(float(arr["zoom"][i])),
@@ -697,6 +807,10 @@ def render_frames(spec: WalkerSceneSpec, truth: SceneTruth | None = None) -> Ite
             textures,
             shade=shade,
         )
+        if layer is not None:  # in front of the walker
+            obj = cv2.warpAffine(layer[0], a, (w, h), flags=cv2.INTER_LINEAR)
+            alpha = cv2.warpAffine(layer[1], a, (w, h), flags=cv2.INTER_LINEAR)[..., None]
+            img = (img * (1.0 - alpha) + obj * alpha + 0.5).astype(np.uint8)
         if spec.noise_sigma > 0:
             noisy = img.astype(np.float32) + rng["noise"].normal(
                 0.0, spec.noise_sigma, img.shape
