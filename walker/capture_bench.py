@@ -92,7 +92,9 @@ command_cpu = ru.ru_utime + ru.ru_stime  # the process so far: start, imports, c
 warm = None
 if sys.argv[3] == "1":
     _, warm, _ = run(sys.argv[2] + "_warm")
+import walker
 print(json.dumps({
+    "code": str(walker.__file__),
     "frames": res.n_frames, "command_cpu": command_cpu, "import_cpu": t_import,
     "capture_cpu": capture_cpu,
     "warm_cpu": warm, "stages": stages, "period_frames": res.period_frames,
@@ -116,6 +118,7 @@ class BenchRun:
     period_frames: float = float("nan")
     phase: float = float("nan")
     work_size: tuple[int, int] = (0, 0)
+    package: str = ""  # the walker package that ran
 
     @property
     def fps(self) -> float:
@@ -157,6 +160,7 @@ def _child_run(
     report, with the process's CPU time up to the end of the first capture."""
     proc = subprocess.run(
         [sys.executable, "-c", _CHILD, str(video), str(out), "1" if warm else "0"],
+        cwd=out.parent,  # not the caller's directory: "-c" puts it first on sys.path
         env=_env(cold_dir, code, cold_numba),
         capture_output=True,
         text=True,
@@ -206,6 +210,7 @@ def run_scene(
             period_frames=float(rep["period_frames"]),
             phase=float(rep["phase"]),
             work_size=tuple(rep["work_size"]),
+            package=str(Path(rep["code"]).parent),
         )
         if best is not None and best.warm_cpu is not None:
             run.warm_cpu = best.warm_cpu
@@ -276,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"{name}: {r.frames} frames, whole command {r.command_cpu:.2f} s CPU = "
                 f"{r.fps:.1f} fps (imports {r.import_cpu:.2f} s, capture {r.capture_cpu:.2f} s), "
-                f"period {r.period_frames:.3f}, phase {r.phase:.4f}",
+                f"period {r.period_frames:.3f}, phase {r.phase:.4f} [{r.package}]",
                 flush=True,
             )
     print()
