@@ -115,11 +115,13 @@ def test_learned_detector_finds_the_desk_finger_where_mediapipe_does():
 
 @needs_data
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # (three real clips, 950 frames with detector calls)
 def test_real_clips_from_the_automatic_start():
-    """--init auto (learned detector first, model-based fallback): the levels
-    measured over tracker seeds 0-2 (cam0 0.81-0.92, cam1 0.83-0.98), below
-    the issue's 0.9 on some seeds (docs/benchmarks.md)."""
+    """--init auto (learned detector first, model-based fallback; a
+    disagreeing learned detection restarts the track at the doubt check):
+    the issue's 0.9, measured over tracker seeds 0-2 as cam0 0.923-0.969,
+    cam1 0.979 (docs/benchmarks.md); seed 0 here."""
     out = re.run_real(clips=["cam0_test", "cam1_test", "hand_landmarker_test_video"])
-    assert out["cam0_test"].agree >= 0.8
-    assert out["cam1_test"].agree >= 0.8
+    assert out["cam0_test"].agree >= 0.9
+    assert out["cam1_test"].agree >= 0.9
     assert out["hand_landmarker_test_video"]["key_down"] <= 0.05
