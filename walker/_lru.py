@@ -149,9 +149,12 @@ class DiskStore:
                 if st.st_uid != os.getuid() or st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
                     return None
                 value = pickle.loads(zlib.decompress(fh.read()))
-            os.utime(path)  # recently used
         except (OSError, zlib.error, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
             return None
+        try:
+            os.utime(path)  # recently used (for the pruning)
+        except OSError:
+            pass
         return value
 
     def put(self, key: Hashable, value: Any) -> None:
