@@ -384,3 +384,13 @@ def test_candidates_and_foreground_on_a_box_equal_the_whole_frame():
         close = (max(3, shape[0] // 80) | 1, max(5, shape[0] // 30) | 1)
         want_fg = _foreground_whole_frame(frame, bg, np.float32(30.0), motion, valid, close)
         assert np.array_equal(got_fg, want_fg)
+
+
+def test_background_image_in_frame_is_in_frames_image():
+    rng = np.random.default_rng(5)
+    image = rng.integers(0, 256, (50, 70, 3), dtype=np.uint8)
+    canvas = Canvas(shape=(50, 70), offset=(-3.0, 2.0))
+    bg = Background(image, np.zeros((50, 70), np.float32), np.ones((50, 70), bool), canvas)
+    h = np.array([[1.02, 0.01, -4.0], [-0.01, 0.99, 1.5], [1e-5, 0.0, 1.0]])
+    for hom in (h, np.eye(3)):
+        assert np.array_equal(bg.image_in_frame(hom, (40, 60)), bg.in_frame(hom, (40, 60))[0])

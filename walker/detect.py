@@ -91,12 +91,22 @@ class Background:
         if _is_identity(m) and self.image.shape[:2] == (rows, cols):
             return self.image, self.spread, self.valid
         inv = cv2.WARP_INVERSE_MAP
-        image = cv2.warpPerspective(self.image, m, size, flags=cv2.INTER_LINEAR | inv)
+        image = self.image_in_frame(homography, frame_shape)
         spread = cv2.warpPerspective(self.spread, m, size, flags=cv2.INTER_LINEAR | inv)
         valid = cv2.warpPerspective(
             self.valid.view(np.uint8), m, size, flags=cv2.INTER_NEAREST | inv
         ).astype(bool)
         return image, spread, valid
+
+    def image_in_frame(self, homography: np.ndarray, frame_shape: tuple[int, int]) -> np.ndarray:
+        """The background image seen by a frame: the ``image`` of :meth:`in_frame`
+        alone (the resynthesis needs no spread or validity)."""
+        rows, cols = frame_shape
+        m = self.canvas.frame_to_canvas(homography)
+        if _is_identity(m) and self.image.shape[:2] == (rows, cols):
+            return self.image
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        return cv2.warpPerspective(self.image, m, (cols, rows), flags=flags)
 
 
 @dataclass(frozen=True)

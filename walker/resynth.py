@@ -345,8 +345,7 @@ def _background_frame(meta: Metarep, source: BackgroundSource, k: int) -> NDArra
     if source is None:
         return np.zeros((h, w, 3), np.uint8)
     if isinstance(source, Background):
-        image, _, _ = source.in_frame(meta.homography(k), (h, w))
-        out = np.asarray(image)
+        out = np.asarray(source.image_in_frame(meta.homography(k), (h, w)))
     elif callable(source):
         out = np.asarray(source(k))
     else:

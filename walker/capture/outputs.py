@@ -162,7 +162,7 @@ def _write_resynth(
             if s0 <= k <= s1:
                 img = next(synth)
             else:
-                img, _, _ = background.in_frame(hs[k], (meta.size[1], meta.size[0]))
+                img = background.image_in_frame(hs[k], (meta.size[1], meta.size[0]))
             writer.write(np.ascontiguousarray(img))
             stages.tick()
     finally:
