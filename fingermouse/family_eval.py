@@ -2,9 +2,11 @@
 
 Every clip of :func:`fingermouse.synth.family_scene` for the chosen seeds is
 rendered (frame by frame, never held whole in memory) and tracked, from the
-true first pose (``--init truth``) or finding the finger by itself and again
-after losing it (``--init auto``, as ``fingermouse track`` does). Printed per
-clip:
+true first pose (``--init truth``, as ``fingermouse eval --init true``: no
+detector, so after a loss or a leave only the tracker's own search can find
+the finger again) or finding the finger by itself and again after losing it
+(``--init auto``, as ``fingermouse track`` does); ``--init both`` renders
+each clip once and does both. Printed per clip:
 
 * ``lost``: the first visible untracked frame after the first tracked one
   (``-`` if none; with ``--init auto`` ``fail`` is the first frame, on which

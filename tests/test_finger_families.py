@@ -153,13 +153,11 @@ def test_leave_metrics() -> None:
 
 def test_synth_cli_writes_a_family_clip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = cli_main(
-        ["synth", str(tmp_path), "--family", "camera", "--seeds", "1000", "--frames", "3",
-         "--size", "160x120"]
+        ["synth", str(tmp_path), "--family", "camera", "--seeds", "1000", "--frames", "3"]
     )  # fmt: skip
     assert rc == 0
     info = json.loads((tmp_path / "camera_1000.scene.json").read_text())
-    assert info["spec"] == synth.family_scene("camera", 1000, n_frames=3, width=160,
-                                              height=120).to_json()  # fmt: skip
+    assert info["spec"] == synth.family_scene("camera", 1000, n_frames=3).to_json()
     assert len((tmp_path / "camera_1000.truth.jsonl").read_text().splitlines()) == 3
     assert "camera_1000.mp4" in capsys.readouterr().out
 
