@@ -16,7 +16,11 @@ their estimates, it scores a grid of (upper angle, bend) configurations
 estimates), refines the best one on a finer grid, and when the best beats
 the current estimate's score by ``margin`` the limb's estimate (and the
 rest of the chain below it, moved rigidly) is replaced. Bends are limited to
-the way an elbow or a knee bends (the tracker's facing direction). The same
+the way an elbow or a knee bends (the tracker's facing direction). Only a
+lost limb is searched (its lower part scores under ``min_evidence`` above a
+wholly hidden part), and a candidate must be seen there and match in colour.
+:func:`refind_torso` does the same for the torso (rotations about the neck
+and shifts) when its likelihood fell well below its first frame's. The same
 search runs after each method's step, so the three methods still share one
 network, one likelihood and one sample budget.
 """
