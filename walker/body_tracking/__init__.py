@@ -10,6 +10,7 @@ Modules: :mod:`~walker.body_tracking.model` (parts, templates, states <->
 points, joint angles), :mod:`~walker.body_tracking.likelihood` and
 ``_kernels`` (the cues, numba with NumPy twins),
 :mod:`~walker.body_tracking.tracker` (:class:`BodyTracker`),
+:mod:`~walker.body_tracking.refind` (the wide search for a lost limb or torso),
 :mod:`~walker.body_tracking.init` (start from the walker pipeline or an
 INIT.json), :mod:`~walker.body_tracking.scenes` (long rendered clips with
 exact truth), :mod:`~walker.body_tracking.track` (``walker track-body``),
