@@ -62,6 +62,19 @@ WORK_SIDE = 288
 #: Cr 133-173, Cb 77-127 (Chai & Ngan 1999), minus the darkest pixels
 SKIN_BOX_LO = (20, 133, 77)
 SKIN_BOX_HI = (255, 173, 127)
+#: the background's colour (:func:`unlike_background`): the border strip
+#: (fraction of the shorter side), refits, inliers kept per refit, a variance
+#: floor (per channel, levels^2) and the squared Mahalanobis distance above
+#: which a pixel is unlike it
+BORDER_FRACTION = 0.08
+BG_FIT_ROUNDS = 3
+BG_INLIER_FRACTION = 0.7
+BG_MIN_VAR = 4.0
+BG_MIN_DIST2 = 16.0
+#: where more of the frame than this is inside the skin box and no confident
+#: finger is found, the box is searched again without the background's colour
+#: (the standard scenes: 9-25% inside the box; wood desks: 85-96%)
+MAX_BOX_FRACTION = 0.5
 #: PIP and DIP along mcp -> tip (phalanges 1 : 0.62 : 0.52 of the proximal length)
 PIP_FRACTION = 1.0 / 2.14
 DIP_FRACTION = 1.62 / 2.14
@@ -193,6 +206,49 @@ def skin_mask(frame: np.ndarray) -> np.ndarray:
     """
     ycrcb = cv2.cvtColor(frame, cv2.COLOR_BGR2YCrCb)
     return cv2.inRange(ycrcb, SKIN_BOX_LO, SKIN_BOX_HI)
+
+
+def unlike_background(ycrcb: np.ndarray) -> np.ndarray:
+    """Pixels whose colour is unlike the frame's background.
+
+    The background's colour is learned on line from the frame's border (a
+    strip of :data:`BORDER_FRACTION` of the shorter side, where the hand
+    covers little): a Gaussian in (Y, Cr, Cb), fitted robustly (refitted
+    :data:`BG_FIT_ROUNDS` times to the :data:`BG_INLIER_FRACTION` of the
+    border pixels closest to it, so the arm crossing the border and small
+    objects do not count).
+
+    Parameters
+    ----------
+    ycrcb : (H, W, 3) ndarray of uint8
+        The frame in YCrCb.
+
+    Returns
+    -------
+    (H, W) ndarray of uint8
+        255 where the squared Mahalanobis distance to the background's
+        colour exceeds :data:`BG_MIN_DIST2`, else 0.
+    """
+    h, w = ycrcb.shape[:2]
+    b = max(2, int(BORDER_FRACTION * min(h, w)))
+    x = np.concatenate(
+        [
+            ycrcb[:b].reshape(-1, 3),
+            ycrcb[-b:].reshape(-1, 3),
+            ycrcb[b:-b, :b].reshape(-1, 3),
+            ycrcb[b:-b, -b:].reshape(-1, 3),
+        ]
+    ).astype(np.float64)
+    keep = np.ones(len(x), bool)
+    for _ in range(BG_FIT_ROUNDS):
+        mu = x[keep].mean(0)
+        icov = np.linalg.inv(np.cov(x[keep].T) + np.eye(3) * BG_MIN_VAR)
+        d = x - mu
+        d2 = np.einsum("ij,jk,ik->i", d, icov, d)
+        keep = d2 <= np.quantile(d2, BG_INLIER_FRACTION)
+    d = ycrcb.reshape(-1, 3).astype(np.float64) - mu
+    d2 = np.einsum("ij,jk,ik->i", d, icov, d).reshape(h, w)
+    return (d2 > BG_MIN_DIST2).astype(np.uint8) * 255
 
 
 #: opening radii (pixels of the coarse image); radii above MAX_LEVEL_RADIUS are
@@ -737,7 +793,16 @@ def find_finger(
         )
     else:
         f, small = 1, frame
-    best = _search(frame, _clean(skin_mask(small)), f, min_length_px)
+    ycrcb = cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb)
+    box = cv2.inRange(ycrcb, SKIN_BOX_LO, SKIN_BOX_HI)
+    best = _search(frame, _clean(box), f, min_length_px)
+    if (best is None or best.score < CONFIDENT_SCORE) and np.mean(box) > 255 * MAX_BOX_FRACTION:
+        # a skin-toned background (wood, a wall) puts much of the frame inside
+        # the box: search again with the skin that is unlike the background
+        unlike = cv2.bitwise_and(box, unlike_background(ycrcb))
+        other = _search(frame, _clean(unlike), f, min_length_px)
+        if other is not None and (best is None or other.score > best.score):
+            best = other
     if best is None or best.score < MIN_SCORE:
         return None
     if offset.any():

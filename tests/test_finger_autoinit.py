@@ -91,6 +91,44 @@ def test_a_skin_coloured_blob_is_not_a_finger(shape):
     assert det is None or det.score < autoinit.CONFIDENT_SCORE
 
 
+def _family_frame(family: str, seed: int, draw_hand: bool = True) -> tuple[np.ndarray, dict]:
+    """The first frame of a randomised scene family's clip (tuning seed) and its truth row."""
+    spec = synth.family_scene(family, seed)
+    truth = synth.generate_truth(spec)
+    frame = next(iter(synth.render_frames(spec, truth, draw_hand=draw_hand)))
+    return frame, truth[0]
+
+
+def test_finds_the_finger_over_a_skin_toned_background():
+    # desk_0004: a light wood desk, 96% of the pixels inside the generic skin
+    # box; the search again with the skin unlike the border's colour finds it
+    frame, row = _family_frame("desk", 4)
+    assert (autoinit.skin_mask(frame) > 0).mean() > 0.9
+    det = autoinit.find_finger(frame)
+    assert det is not None and det.score >= autoinit.CONFIDENT_SCORE
+    err = np.linalg.norm(det.points - _points(row), axis=1) / row["lengths"][0]
+    assert err[1] < 0.35 and err[3] < 0.35, f"PIP/tip errors {err[1]:.3f}/{err[3]:.3f}"
+
+
+def test_unlike_background_keeps_what_differs_from_the_border():
+    rng = np.random.default_rng(5)
+    img = np.full((240, 320, 3), (120, 170, 210), np.uint8)  # BGR: a light wood
+    img = cv2.add(img, rng.integers(0, 8, img.shape, dtype=np.uint8))
+    cv2.rectangle(img, (100, 80), (220, 160), (40, 60, 110), -1)  # a dark brown patch
+    cv2.rectangle(img, (0, 100), (20, 140), (40, 60, 110), -1)  # ... touching the border
+    unlike = autoinit.unlike_background(cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb)) > 0
+    assert unlike[85:155, 105:215].all()
+    assert unlike[105:135, 2:18].all()
+    assert unlike[:60].mean() < 0.01 and unlike[200:].mean() < 0.01
+
+
+@pytest.mark.parametrize("seed", [1, 3, 4])
+def test_no_finger_on_a_skin_toned_desk_without_a_hand(seed):
+    frame, _ = _family_frame("desk", seed, draw_hand=False)
+    det = autoinit.find_finger(frame)
+    assert det is None or det.score < autoinit.CONFIDENT_SCORE
+
+
 def test_to_init_starts_the_tracker():
     spec = synth.quick_scene("plain", n_frames=6)
     truth = synth.generate_truth(spec)
