@@ -244,10 +244,12 @@ def unlike_background(ycrcb: np.ndarray) -> np.ndarray:
         mu = x[keep].mean(0)
         icov = np.linalg.inv(np.cov(x[keep].T) + np.eye(3) * BG_MIN_VAR)
         d = x - mu
-        d2 = np.einsum("ij,jk,ik->i", d, icov, d)
+        d2 = ((d @ icov) * d).sum(1)
         keep = d2 <= np.quantile(d2, BG_INLIER_FRACTION)
-    d = ycrcb.reshape(-1, 3).astype(np.float64) - mu
-    d2 = np.einsum("ij,jk,ik->i", d, icov, d).reshape(h, w)
+    # the whole frame: with the Cholesky factor, |(p - mu) L|^2 per pixel
+    chol = np.linalg.cholesky(icov).astype(np.float32)
+    z = cv2.transform(ycrcb.astype(np.float32) - mu.astype(np.float32), chol.T)
+    d2 = cv2.multiply(z, z).sum(2)
     return (d2 > BG_MIN_DIST2).astype(np.uint8) * 255
 
 
