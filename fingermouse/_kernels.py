@@ -559,12 +559,10 @@ def anneal_parts(problem, edges, forest, parts, image):
 
 
 def anneal_parts_ref(problem, edges, forest, parts, image):
-    """NumPy twin of :func:`anneal_parts`, made of the twins of the same svmap kernels."""
-    mu0, prior_centres, prior_log_w, prior_whiten, prior_log_norm = problem[:5]
-    t_factor, t_diag, sweeps, draws, antithetic, particles, unconstrained_sweeps = problem[5:]
+    """NumPy twin of :func:`anneal_parts`: svmap's twin of the same sweep
+    (:func:`svmap._kernels.fused_anneal_ref`) around the finger's part likelihood."""
     offsets, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond = parts
     maps, x0, y0, g_half, weights, shape_sigma, ref_length = image
-    n, d = mu0.shape
 
     def score(i, x):
         rows = [slice(offsets[i, c], offsets[i + 1, c]) for c in range(5)]
@@ -575,41 +573,7 @@ def anneal_parts_ref(problem, edges, forest, parts, image):
         )  # fmt: skip
         return np.where(np.isnan(out), -np.inf, out)
 
-    centres_t = np.ascontiguousarray(prior_centres.transpose(0, 2, 1))
-    mu = mu0.copy()
-    particle_lw = np.empty(particles.shape[:2])
-    if particles.shape[1] > 0:
-        ll_p = np.array([score(i, particles[i]) for i in range(n)])
-        unary = np.array([
-            ll_p[i] + sk.kde_prior_log_ref(
-                particles[i], prior_whiten[i], centres_t[i], prior_log_w[i], prior_log_norm[i]
-            )
-            for i in range(n)
-        ])  # fmt: skip
-        sk.max_product_start_ref(
-            particles, ll_p, unary, edges, forest, unconstrained_sweeps, mu, particle_lw
-        )
-    k_n = draws.shape[2] * (2 if antithetic else 1)
-    last_x = np.zeros((n, k_n, d))
-    last_lw = np.full((n, k_n), -np.log(k_n))
-    updated = np.zeros(n, bool)
-    trace = [mu.copy()]
-    s = 0
-    for m, n_sw in enumerate(sweeps, start=1):
-        for _ in range(n_sw):
-            for i in range(n):
-                x, step = sk.annealing_samples_ref(mu[i], t_factor[i], m, draws[s, i], antithetic)
-                lw = sk.add_kde_prior_ref(
-                    i, score(i, x), x, k_n, mu, step, antithetic, prior_whiten, centres_t,
-                    prior_log_w, prior_log_norm,
-                )  # fmt: skip
-                sk.gaussian_edges_expected_log_ref(i, x, k_n, mu, t_diag, m, *edges, lw)
-                if sk.annealed_mean_ref(lw, x, k_n, mu[i], last_x[i], last_lw[i]):
-                    updated[i] = True
-            trace.append(mu.copy())
-            s += 1
-    final_ll = np.array([score(i, mu[i : i + 1])[0] for i in range(n)])
-    return mu, last_x, last_lw, updated, np.array(trace), particle_lw, final_ll
+    return sk.fused_anneal_ref(score, problem, edges, forest)
 
 
 # ---------------------------------------------------------------------------

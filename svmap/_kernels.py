@@ -813,6 +813,54 @@ def max_product_start_ref(particles, log_lik, unary, edges, forest, sweeps, mu, 
     mu[:] = [particles[i, best[i]] for i in range(particles.shape[0])]
 
 
+def fused_anneal_ref(score, problem, edges, forest):
+    """NumPy twin of a package's fused annealing stage (the finger's
+    ``anneal_parts``, the body's ``anneal_body``), made of the twins of the sweep
+    kernels above: the max-product start from the particles, then the sweeps of
+    annealed samples, KDE prior, expected edge potentials and weighted mean.
+    ``score(i, x)`` is part ``i``'s log-likelihood of the states ``x`` (k, d),
+    -inf where undefined. Returns (mu, last_x, last_lw, updated, trace,
+    particle_lw, final_ll) as the fused kernels do."""
+    mu0, prior_centres, prior_log_w, prior_whiten, prior_log_norm = problem[:5]
+    t_factor, t_diag, sweeps, draws, antithetic, particles, unconstrained_sweeps = problem[5:]
+    n, d = mu0.shape
+    centres_t = np.ascontiguousarray(prior_centres.transpose(0, 2, 1))
+    mu = mu0.copy()
+    particle_lw = np.empty(particles.shape[:2])
+    if particles.shape[1] > 0:
+        ll_p = np.array([score(i, particles[i]) for i in range(n)])
+        unary = np.array([
+            ll_p[i] + kde_prior_log_ref(
+                particles[i], prior_whiten[i], centres_t[i], prior_log_w[i], prior_log_norm[i]
+            )
+            for i in range(n)
+        ])  # fmt: skip
+        max_product_start_ref(
+            particles, ll_p, unary, edges, forest, unconstrained_sweeps, mu, particle_lw
+        )
+    k_n = draws.shape[2] * (2 if antithetic else 1)
+    last_x = np.zeros((n, k_n, d))
+    last_lw = np.full((n, k_n), -np.log(k_n))
+    updated = np.zeros(n, bool)
+    trace = [mu.copy()]
+    s = 0
+    for m, n_sw in enumerate(sweeps, start=1):
+        for _ in range(n_sw):
+            for i in range(n):
+                x, step = annealing_samples_ref(mu[i], t_factor[i], m, draws[s, i], antithetic)
+                lw = add_kde_prior_ref(
+                    i, score(i, x), x, k_n, mu, step, antithetic, prior_whiten, centres_t,
+                    prior_log_w, prior_log_norm,
+                )  # fmt: skip
+                gaussian_edges_expected_log_ref(i, x, k_n, mu, t_diag, m, *edges, lw)
+                if annealed_mean_ref(lw, x, k_n, mu[i], last_x[i], last_lw[i]):
+                    updated[i] = True
+            trace.append(mu.copy())
+            s += 1
+    final_ll = np.array([score(i, mu[i : i + 1])[0] for i in range(n)])
+    return mu, last_x, last_lw, updated, np.array(trace), particle_lw, final_ll
+
+
 # ---------------------------------------------------------------------------
 # Checks
 # ---------------------------------------------------------------------------

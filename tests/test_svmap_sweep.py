@@ -175,10 +175,11 @@ def test_svmap_and_the_fused_finger_step_use_the_same_sweep_and_schedule(monkeyp
     shared = ("annealing_samples", "add_kde_prior", "gaussian_edges_expected_log",
               "annealed_mean", "max_product_start", "kde_prior_log")  # fmt: skip
     source = inspect.getsource(fk.anneal_parts.py_func)
-    twin = inspect.getsource(fk.anneal_parts_ref)
+    twin = inspect.getsource(k.fused_anneal_ref)
+    assert "sk.fused_anneal_ref(" in inspect.getsource(fk.anneal_parts_ref)
     for name in shared:
         assert getattr(fk, name) is getattr(k, name)
-        assert f"{name}(" in source and f"sk.{name}_ref(" in twin
+        assert f"{name}(" in source and f"{name}_ref(" in twin
     assert "hyperbolic_temperature(" in inspect.getsource(k.gaussian_edges_expected_log.py_func)
     assert "hyperbolic_factor_scale(" in inspect.getsource(k.annealing_samples.py_func)
     calls = []
