@@ -207,6 +207,8 @@ def test_capture_outputs_from_meta(tmp_path, walk):
         "gait_strides_csv",
         "gait_cycles_csv",
         "gait_cycles_plot",
+        "gait_passes_csv",
+        "gait_cycles_by_pass_csv",
     }
     assert all(p.exists() for p in files.values())
     text = json.dumps(gait, allow_nan=False)  # meta.json is written without NaN
@@ -272,6 +274,93 @@ def test_passes_keep_their_events_apart(tmp_path):
     assert len(fig.strides) >= 6
 
 
+def _two_pass_meta():
+    """Out at 32 frames a cycle, a turn, back at 26 (faster): two passes."""
+    model = WalkingModel.load("schwartz2008_Free")
+    pose = np.concatenate([np.arange(110) / 32.0, 110 / 32.0 + np.arange(120) / 26.0]) % 1.0
+    meta = _meta(model.angles(pose), period=29.0)
+    meta["passes"] = [
+        {"start": 0, "end": 109, "direction": 1, "main": False, "period_frames": 32.0},
+        {"start": 110, "end": 229, "direction": -1, "main": True, "period_frames": 26.0},
+    ]
+    meta["torso"] = [[2.0 * i if i < 110 else 440.0 - 2.0 * i, 100.0] for i in range(230)]
+    return meta
+
+
+def test_figures_of_each_pass_on_its_own(tmp_path):
+    """Each pass gets its own cadence, strides, curves and deviation, in meta and CSV."""
+    import json
+
+    from walker.exports import figures_by_pass, write_capture_outputs
+
+    meta = _two_pass_meta()
+    by_pass = figures_by_pass(meta)
+    assert [p["direction"] for p, _ in by_pass] == [1, -1]
+    for (p, fig), period in zip(by_pass, (32.0, 26.0), strict=True):
+        assert fig.cadence_steps_per_min == pytest.approx(120 * 30.0 / period, abs=0.5)
+        assert len(fig.strides) >= 4
+        assert all(p["start"] <= s.start and s.end <= p["end"] for s in fig.strides)
+        for side in ("near", "far"):
+            for t in fig.events.heel_strike[side]:
+                assert p["start"] <= t <= p["end"]
+    files, gait = write_capture_outputs(tmp_path, meta)
+    json.dumps(gait, allow_nan=False)
+    assert [g["pass"] for g in gait["by_pass"]] == [0, 1]
+    for g, (p, fig) in zip(gait["by_pass"], by_pass, strict=True):
+        assert (g["start"], g["end"], g["main"]) == (p["start"], p["end"], p["main"])
+        assert g["cadence_steps_per_min"] == pytest.approx(fig.cadence_steps_per_min)
+        assert g["strides"] == len(fig.strides)
+        m, sd = fig.curve_stats("near", "knee")
+        assert_allclose(g["cycles"]["near"]["knee"]["mean"], m, atol=1e-3)
+        assert_allclose(g["cycles"]["near"]["knee"]["sd"], sd, atol=1e-3)
+        gvs = fig.deviation["near"]["knee"]["gvs_deg"]
+        assert g["deviation"]["near"]["knee"]["gvs_deg"] == pytest.approx(gvs)
+        assert g["speed_matching"]["class"] == fig.speed["class"]
+    # the whole capture's figures (one period for both passes): about both passes' strides
+    assert abs(gait["strides"] - sum(len(f.strides) for _, f in by_pass)) <= 1
+
+    rows = np.genfromtxt(
+        files["gait_passes_csv"], delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    assert rows.size == 6 and list(rows["pass"]) == [0, 0, 0, 1, 1, 1]
+    assert list(rows["scope"]) == ["all", "near", "far"] * 2
+    assert list(rows["direction"]) == [1, 1, 1, -1, -1, -1]
+    for k, (_, fig) in enumerate(by_pass):
+        r = rows[(rows["pass"] == k) & (rows["scope"] == "all")][0]
+        assert r["cadence_steps_per_min"] == pytest.approx(fig.cadence_steps_per_min)
+        assert r["strides"] == len(fig.strides)
+        r = rows[(rows["pass"] == k) & (rows["scope"] == "near")][0]
+        assert r["gvs_knee_deg"] == pytest.approx(fig.deviation["near"]["knee"]["gvs_deg"])
+        assert r["stance_pct_mean"] == pytest.approx(fig.summary["near"]["stance_pct"]["mean"])
+    cyc = np.genfromtxt(files["gait_cycles_by_pass_csv"], delimiter=",", names=True)
+    assert cyc.size == 2 * CYCLE_SAMPLES
+    for k, (_, fig) in enumerate(by_pass):
+        part = cyc[cyc["pass"] == k]
+        assert_allclose(part["percent"], np.linspace(0, 100, CYCLE_SAMPLES))
+        assert_allclose(part["hip_far_mean"], fig.curve_stats("far", "hip")[0], atol=1e-4)
+    strides = np.genfromtxt(
+        files["gait_strides_csv"], delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    assert set(strides["pass"]) == {0, 1}
+    assert np.all((strides["start_frame"] < 110) == (strides["pass"] == 0))
+    events = np.genfromtxt(
+        files["gait_events_csv"], delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    assert np.all((events["frame"] < 110) == (events["pass"] == 0))
+
+
+def test_one_pass_is_the_walker_span(tmp_path, walk):
+    """Without passes in meta.json: one pass, the walker span, whose figures are the whole's."""
+    from walker.exports import write_capture_outputs
+
+    angles, _, _ = walk
+    _, gait = write_capture_outputs(tmp_path, _meta(angles))
+    (only,) = gait["by_pass"]
+    assert (only["start"], only["end"], only["main"]) == (0, len(angles) - 1, True)
+    assert only["cadence_steps_per_min"] == pytest.approx(gait["cadence_steps_per_min"])
+    assert only["strides"] == gait["strides"]
+
+
 @pytest.fixture(scope="module")
 def captured(tmp_path_factory):
     """A short synthetic walk through the whole `walker capture` (no overlay, no resynthesis)."""
@@ -300,7 +389,10 @@ def test_capture_lists_and_writes_the_exports(captured):
         "gait_strides_csv",
         "gait_cycles_csv",
         "gait_cycles_plot",
+        "gait_passes_csv",
+        "gait_cycles_by_pass_csv",
     }
+    assert len(meta["gait"]["by_pass"]) == len(meta["passes"]) >= 1
     for name, rel in meta["exports"].items():
         assert meta["files"][name] == rel
         assert (res.out_dir / rel).is_file()

@@ -23,6 +23,18 @@ spreadsheets read it as is. Missing values are written as ``nan``.
 * ``gait_cycles.csv`` -- the normalised curves: ``percent`` (0..100) then for
   each leg and joint ``<joint>_<side>_mean`` and ``_sd`` (over strides) and the
   normative ``<joint>_norm_mean`` / ``_norm_sd``.
+* ``gait_passes.csv`` -- the figures of each pass of the walker (she may turn
+  round and walk back: ``meta.json["passes"]``), each pass on its own (its own
+  period, walking direction, speed class and band): one row per pass and scope
+  (``all``, ``near``, ``far``) with ``pass``, ``start_frame``, ``end_frame``,
+  ``direction``, ``main``, ``strides``, ``cadence_steps_per_min``, mean and SD
+  of stride time, stance, swing and double support, the speed class, the
+  sagittal GPS and the GVS of each joint (the leg's own; ``all``: none).
+* ``gait_cycles_by_pass.csv`` -- ``gait_cycles.csv`` of each pass, stacked, with
+  a first column ``pass``.
+
+``gait_events.csv`` and ``gait_strides.csv`` (the events and strides of the
+whole capture) carry a ``pass`` column: the pass each one falls in.
 """
 
 from __future__ import annotations
@@ -58,7 +70,10 @@ __all__ = [
     "write_strides_csv",
     "write_cycles_csv",
     "write_exports",
+    "write_passes_csv",
+    "write_cycles_by_pass_csv",
     "figures_from_meta",
+    "figures_by_pass",
     "write_capture_outputs",
     "add_capture_outputs",
     "main",
@@ -72,6 +87,8 @@ EXPORT_FILES: tuple[str, ...] = (
     "gait_strides.csv",
     "gait_cycles.csv",
     "gait_cycles.png",
+    "gait_passes.csv",
+    "gait_cycles_by_pass.csv",
 )
 
 #: OpenSim coordinate <- walker angle and sign, ``{side}`` = ``r`` or ``l``:
@@ -278,19 +295,37 @@ def read_mot(path: str | Path) -> tuple[dict[str, str], list[str], NDArray[np.fl
     return header, columns, data
 
 
-def write_events_csv(path: str | Path, fig: GaitFigures, fps: float) -> Path:
-    """One row per gait event, in time order."""
+def _pass_of(t: float, passes: Sequence[tuple[int, int]] | None) -> int:
+    """Index of the pass holding frame ``t`` (0 without passes; -1 outside every pass)."""
+    if not passes:
+        return 0
+    for k, (s0, s1) in enumerate(passes):
+        if s0 - 0.5 <= t <= s1 + 0.5:
+            return k
+    return -1
+
+
+def write_events_csv(
+    path: str | Path,
+    fig: GaitFigures,
+    fps: float,
+    passes: Sequence[tuple[int, int]] | None = None,
+) -> Path:
+    """One row per gait event, in time order (``pass``: see :func:`_pass_of`)."""
     rows: list[list[Any]] = []
     for kind in ("heel_strike", "toe_off"):
         for side in SIDES:
             for t in getattr(fig.events, kind)[side]:
-                rows.append([side, kind, float(t), float(t) / fps])
+                rows.append([side, kind, float(t), float(t) / fps, _pass_of(float(t), passes)])
     rows.sort(key=lambda r: r[2])
-    return write_csv(path, ["side", "event", "frame", "time_s"], rows)
+    return write_csv(path, ["side", "event", "frame", "time_s", "pass"], rows)
 
 
-def write_strides_csv(path: str | Path, fig: GaitFigures) -> Path:
-    """One row per stride (:meth:`walker.gait_events.Stride.as_row`)."""
+def write_strides_csv(
+    path: str | Path, fig: GaitFigures, passes: Sequence[tuple[int, int]] | None = None
+) -> Path:
+    """One row per stride (:meth:`walker.gait_events.Stride.as_row`) and the pass
+    its first heel strike falls in."""
     cols = [
         "side",
         "start_frame",
@@ -309,12 +344,11 @@ def write_strides_csv(path: str | Path, fig: GaitFigures) -> Path:
     rows = []
     for s in fig.strides:
         r = s.as_row()
-        rows.append([r[c] for c in cols])
-    return write_csv(path, cols, rows)
+        rows.append([r[c] for c in cols] + [_pass_of(s.start, passes)])
+    return write_csv(path, [*cols, "pass"], rows)
 
 
-def write_cycles_csv(path: str | Path, fig: GaitFigures) -> Path:
-    """Normalised cycle curves: mean and SD over strides per leg, and the normative band."""
+def _cycles_table(fig: GaitFigures) -> tuple[list[str], NDArray[np.float64]]:
     cols = ["percent"]
     data: list[NDArray[np.float64]] = [np.linspace(0.0, 100.0, CYCLE_SAMPLES)]
     for joint in CYCLE_JOINTS:
@@ -326,7 +360,68 @@ def write_cycles_csv(path: str | Path, fig: GaitFigures) -> Path:
         if band is not None:
             cols += [f"{joint}_norm_mean", f"{joint}_norm_sd"]
             data += [band.mean, band.sd]
-    return write_numeric_csv(path, cols, np.stack(data, axis=1))
+    return cols, np.stack(data, axis=1)
+
+
+def write_cycles_csv(path: str | Path, fig: GaitFigures) -> Path:
+    """Normalised cycle curves: mean and SD over strides per leg, and the normative band."""
+    cols, table = _cycles_table(fig)
+    return write_numeric_csv(path, cols, table)
+
+
+def write_cycles_by_pass_csv(path: str | Path, figs: Sequence[GaitFigures]) -> Path:
+    """:func:`write_cycles_csv` of each pass, stacked, with a first column ``pass``."""
+    tables = []
+    cols: list[str] = []
+    for k, fig in enumerate(figs):
+        cols, table = _cycles_table(fig)
+        tables.append(np.column_stack([np.full(table.shape[0], float(k)), table]))
+    if not tables:
+        raise ValueError("no pass")
+    return write_numeric_csv(
+        path, ["pass", *cols], np.concatenate(tables), integer_columns=("pass",)
+    )
+
+
+#: Figures of each scope in ``gait_passes.csv``: summary key -> column stem.
+_PASS_STATS = ("stride_s", "stride_frames", "stance_pct", "swing_pct", "double_support_pct")
+
+
+def write_passes_csv(
+    path: str | Path, passes: Sequence[dict[str, Any]], figs: Sequence[GaitFigures]
+) -> Path:
+    """One row per pass and scope (``all``, ``near``, ``far``): the pass's own figures.
+
+    ``passes``: the pass entries (``start``, ``end``, ``direction``, ``main``);
+    ``figs``: the figures of each pass (:func:`figures_by_pass`).
+    """
+    cols = ["pass", "start_frame", "end_frame", "direction", "main", "scope", "strides"]
+    cols += ["cadence_steps_per_min"]
+    for stem in _PASS_STATS:
+        cols += [f"{stem}_mean", f"{stem}_sd"]
+    cols += ["speed_class", "gps_sagittal_deg"]
+    cols += [f"gvs_{j}_deg" for j in CYCLE_JOINTS]
+    rows: list[list[Any]] = []
+    for k, (p, fig) in enumerate(zip(passes, figs, strict=True)):
+        summ = fig.summary
+        for scope in ("all", *SIDES):
+            part = summ[scope]
+            if scope == "all":
+                cad = fig.cadence_steps_per_min
+            else:
+                c = part["cadence_steps_per_min"]["mean"]
+                cad = math.nan if c is None else c
+            row: list[Any] = [k, int(p["start"]), int(p["end"]), int(p.get("direction", 1))]
+            row += [bool(p.get("main", len(passes) == 1)), scope, int(part["stride_s"]["n"]), cad]
+            for stem in _PASS_STATS:
+                for stat in ("mean", "sd"):
+                    v = part[stem][stat]
+                    row.append(math.nan if v is None else v)
+            row += [str(fig.speed.get("class", "")), fig.gps_deg]
+            dev = fig.deviation.get(scope, {})
+            row += [dev.get(j, {}).get("gvs_deg", math.nan) for j in CYCLE_JOINTS]
+            rows.append(row)
+    return write_csv(path, cols, rows)
 
 
 def write_exports(
@@ -340,6 +435,8 @@ def write_exports(
     span: tuple[int, int] | None = None,
     near_side: str = "r",
     source: str = "",
+    passes: Sequence[dict[str, Any]] | None = None,
+    pass_figures: Sequence[GaitFigures] | None = None,
 ) -> dict[str, Path]:
     """Write every export of a capture into ``out_dir``.
 
@@ -358,12 +455,19 @@ def write_exports(
         Body side of the near limbs in the ``.mot`` column names.
     source : str
         Named in the ``.mot`` header notes.
+    passes : sequence of dict, optional
+        The walker's passes (``start``, ``end``, ``direction``, ``main``;
+        ``meta.json["passes"]``): the ``pass`` column of the events and strides.
+    pass_figures : sequence of GaitFigures, optional
+        The figures of each pass (:func:`figures_by_pass`), with ``passes``:
+        ``gait_passes.csv`` and ``gait_cycles_by_pass.csv``.
 
     Returns
     -------
     dict name -> Path
         ``angles_csv``, ``angles_mot`` and, with ``fig``, ``gait_events_csv``,
-        ``gait_strides_csv``, ``gait_cycles_csv``.
+        ``gait_strides_csv``, ``gait_cycles_csv``; with ``pass_figures`` too,
+        ``gait_passes_csv`` and ``gait_cycles_by_pass_csv``.
     """
     out = Path(out_dir)
     a = np.asarray(angles, dtype=float).reshape(-1, len(ANGLE_NAMES))
@@ -381,10 +485,16 @@ def write_exports(
         "",
     ]
     files["angles_mot"] = write_mot(out / "angles.mot", frames / fps, names, vals, notes=notes)
+    ranges = None if passes is None else [(int(q["start"]), int(q["end"])) for q in passes]
     if fig is not None:
-        files["gait_events_csv"] = write_events_csv(out / "gait_events.csv", fig, fps)
-        files["gait_strides_csv"] = write_strides_csv(out / "gait_strides.csv", fig)
+        files["gait_events_csv"] = write_events_csv(out / "gait_events.csv", fig, fps, ranges)
+        files["gait_strides_csv"] = write_strides_csv(out / "gait_strides.csv", fig, ranges)
         files["gait_cycles_csv"] = write_cycles_csv(out / "gait_cycles.csv", fig)
+    if passes is not None and pass_figures:
+        files["gait_passes_csv"] = write_passes_csv(out / "gait_passes.csv", passes, pass_figures)
+        files["gait_cycles_by_pass_csv"] = write_cycles_by_pass_csv(
+            out / "gait_cycles_by_pass.csv", pass_figures
+        )
     return files
 
 
@@ -400,25 +510,38 @@ def _angles_from_meta(meta: dict[str, Any]) -> NDArray[np.float64]:
 TURN_MARGIN = 0.25
 
 
-def _passes_from_meta(meta: dict[str, Any]) -> list[tuple[int, int]]:
-    """``(first, last)`` frames of each pass (one pass: the walker span)."""
+def _pass_entries(meta: dict[str, Any]) -> list[dict[str, Any]]:
+    """The pass entries of ``meta.json`` in time order (one pass: the walker span,
+    with the capture's direction and period)."""
     n = int(meta["frames"])
-    passes = meta.get("passes") or []
-    out = [(int(p["start"]), int(p["end"])) for p in passes if "start" in p and "end" in p]
+    out = [dict(p) for p in (meta.get("passes") or []) if "start" in p and "end" in p]
     if not out:
         s0, s1 = meta.get("walker_span", [0, n - 1])
-        out = [(int(s0), int(s1))]
-    return sorted(out)
+        out = [{"start": int(s0), "end": int(s1), "main": True}]
+    out.sort(key=lambda p: (int(p["start"]), int(p["end"])))
+    for p in out:
+        p.setdefault("direction", int(meta.get("direction", 1)))
+        p.setdefault("period_frames", meta.get("period_frames"))
+        p.setdefault("main", len(out) == 1)
+    return out
 
 
-def _valid_from_meta(meta: dict[str, Any]) -> NDArray[np.bool_]:
-    """Frames with the walker detected inside a pass, turns between passes left out."""
+def _passes_from_meta(meta: dict[str, Any]) -> list[tuple[int, int]]:
+    """``(first, last)`` frames of each pass (one pass: the walker span)."""
+    return [(int(p["start"]), int(p["end"])) for p in _pass_entries(meta)]
+
+
+def _valid_from_meta(meta: dict[str, Any], only: int | None = None) -> NDArray[np.bool_]:
+    """Frames with the walker detected inside a pass, turns between passes left out
+    (``only``: inside that pass alone)."""
     n = int(meta["frames"])
     valid = np.asarray(meta.get("walker_detected", [True] * n), dtype=bool)
     inside = np.zeros(n, bool)
     passes = _passes_from_meta(meta)
     margin = int(math.ceil(TURN_MARGIN * float(meta.get("period_frames", 0.0))))
     for k, (s0, s1) in enumerate(passes):
+        if only is not None and k != only:
+            continue
         a = s0 + (margin if k > 0 else 0)
         b = s1 - (margin if k < len(passes) - 1 else 0)
         inside[max(a, 0) : min(b, n - 1) + 1] = True
@@ -448,6 +571,68 @@ def figures_from_meta(
         homographies=None if hs is None else np.asarray(hs, dtype=float),
         subject_height_m=subject_height_m,
     )
+
+
+def figures_by_pass(
+    meta: dict[str, Any], subject_height_m: float = DEFAULT_SUBJECT_HEIGHT_M
+) -> list[tuple[dict[str, Any], GaitFigures]]:
+    """The gait figures of each pass of the walker on its own.
+
+    A walker who turns round and walks back is captured as several passes
+    (``meta["passes"]``, in time order). Each pass gets :func:`figures_from_meta`
+    restricted to its frames (the turn margins left out as for the whole
+    capture), with its own period (the extremum windows), walking direction
+    (the step length) and so its own speed class, calibration and band.
+
+    Returns
+    -------
+    list of (pass entry, GaitFigures)
+        The pass entry has at least ``start``, ``end``, ``direction``, ``main``
+        and ``period_frames``.
+    """
+    hs = meta.get("homographies")
+    out = []
+    for k, p in enumerate(_pass_entries(meta)):
+        period = p.get("period_frames") or meta["period_frames"]
+        fig = gait_figures(
+            _angles_from_meta(meta),
+            float(meta["fps"]),
+            _valid_from_meta(meta, only=k),
+            float(period),
+            torso=np.asarray(meta["torso"], dtype=float),
+            body_height=np.asarray(meta["body_height_px"], dtype=float),
+            direction=int(p["direction"]),
+            homographies=None if hs is None else np.asarray(hs, dtype=float),
+            subject_height_m=subject_height_m,
+        )
+        out.append((p, fig))
+    return out
+
+
+def _pass_summary(k: int, p: dict[str, Any], fig: GaitFigures) -> dict[str, Any]:
+    """One entry of ``meta["gait"]["by_pass"]``: the pass and its figures."""
+    head = {
+        "pass": k,
+        "start": int(p["start"]),
+        "end": int(p["end"]),
+        "direction": int(p["direction"]),
+        "main": bool(p["main"]),
+        "period_frames": p.get("period_frames"),
+    }
+    curves = {
+        side: {
+            j: dict(
+                zip(
+                    ("mean", "sd"),
+                    (np.round(v, 3).tolist() for v in fig.curve_stats(side, j)),
+                    strict=True,
+                )
+            )
+            for j in fig.curves.get(side, {})
+        }
+        for side in SIDES
+    }
+    return {**head, **fig.summary, "cycles": curves}
 
 
 def _json_safe(x: Any) -> Any:
@@ -488,17 +673,23 @@ def write_capture_outputs(
     -------
     files : dict name -> Path
         ``angles_csv``, ``angles_mot``, ``gait_events_csv``,
-        ``gait_strides_csv``, ``gait_cycles_csv``, ``gait_cycles_plot``.
+        ``gait_strides_csv``, ``gait_cycles_csv``, ``gait_cycles_plot``,
+        ``gait_passes_csv``, ``gait_cycles_by_pass_csv``.
     gait : dict
         JSON-ready summary for ``meta.json["gait"]`` (cadence, stride time,
         stance/swing/double support per leg, events, deviation scores, speed
-        matching; NaN as null).
+        matching; NaN as null), with ``passes`` (``[first, last]`` frames) and
+        ``by_pass``: the same figures for each pass on its own
+        (:func:`figures_by_pass`) with its ``start``, ``end``, ``direction``,
+        ``main``, ``period_frames`` and ``cycles`` (side -> joint -> ``mean``
+        and ``sd`` over 0..100 % of the cycle, degrees).
     """
     from walker.gait_plot import plot_gait_cycles  # cv2 drawing, only here
 
     out = Path(out_dir)
     fig = figures_from_meta(meta, subject_height_m)
     passes = _passes_from_meta(meta)
+    by_pass = figures_by_pass(meta, subject_height_m)
     s0, s1 = passes[0][0], passes[-1][1]
     files = write_exports(
         out,
@@ -510,11 +701,14 @@ def write_capture_outputs(
         span=(int(s0), int(s1)),
         near_side=near_side,
         source=str(meta.get("source", "")),
+        passes=[p for p, _ in by_pass],
+        pass_figures=[f for _, f in by_pass],
     )
     files["gait_cycles_plot"] = out / "gait_cycles.png"
     plot_gait_cycles(fig, files["gait_cycles_plot"])
     summary = dict(fig.summary)
     summary["passes"] = [list(p) for p in passes]
+    summary["by_pass"] = [_pass_summary(k, p, f) for k, (p, f) in enumerate(by_pass)]
     return files, _json_safe(summary)
 
 
