@@ -927,3 +927,114 @@ __all__ += [
     "percentiles",
     "percentiles_ref",
 ]
+
+
+# --------------------------------------------------------------------------- area resize
+# (:mod:`walker.capture.video`) OpenCV's ``INTER_AREA`` shrink by a non-integer factor,
+# bit for bit, where every output pixel takes 2 source pixels along each axis (a 4:3
+# shrink such as 640x480 -> 480x360): each source row's horizontal sums
+# ``h = s0 * a0 + s1 * a1`` and then ``rint(b0 * h(row0) + b1 * h(row1))`` in float32,
+# the order of OpenCV's ``resizeArea_``. The tables (:func:`area_table`) are OpenCV's
+# ``computeResizeAreaTab`` in double, the weights cast to float32.
+
+
+def area_table(src_size: int, dst_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Source indices ``(dst, k)`` int64 and weights ``(dst, k)`` float32 of an area shrink
+    (``k`` the most taps of one output pixel; shorter rows padded with weight 0 on their
+    last index)."""
+    scale = src_size / dst_size
+    rows: list[list[tuple[int, float]]] = []
+    for dx in range(dst_size):
+        fsx1 = dx * scale
+        fsx2 = fsx1 + scale
+        cell = min(scale, src_size - fsx1)
+        sx1 = min(math.ceil(fsx1), min(math.floor(fsx2), src_size - 1))
+        sx2 = min(math.floor(fsx2), src_size - 1)
+        taps = []
+        if sx1 - fsx1 > 1e-3:
+            taps.append((sx1 - 1, (sx1 - fsx1) / cell))
+        for sx in range(sx1, sx2):
+            taps.append((sx, 1.0 / cell))
+        if fsx2 - sx2 > 1e-3:
+            taps.append((sx2, min(min(fsx2 - sx2, 1.0), cell) / cell))
+        rows.append(taps)
+    k = max(len(t) for t in rows)
+    idx = np.zeros((dst_size, k), np.int64)
+    w = np.zeros((dst_size, k), np.float32)
+    for i, taps in enumerate(rows):
+        for j, (s, a) in enumerate(taps):
+            idx[i, j], w[i, j] = s, a
+        idx[i, len(taps) :] = taps[-1][0]
+    return idx, w
+
+
+@nb.njit(cache=True, fastmath=False)
+def _area_row(s, i0, i1, w0, w1, h):
+    """One source row's horizontal 2-tap sums (flat ``(W * ch,)``) into ``h``."""
+    for k in range(h.shape[0]):
+        h[k] = np.float32(s[i0[k]]) * w0[k] + np.float32(s[i1[k]]) * w1[k]
+
+
+@nb.njit(cache=True, fastmath=False)
+def area_resize_2tap(src, xi, xw, yi, yw, out):
+    """Area shrink of ``src`` ``(H, W, ch)`` uint8 into ``out`` ``(h, w, ch)`` with 2-tap
+    tables (:func:`area_table`, ``k == 2`` on both axes); a source row's horizontal sums
+    are kept for the next output row that reads it."""
+    oh, ow, ch = out.shape
+    n = ow * ch
+    i0 = np.empty(n, np.int64)
+    i1 = np.empty(n, np.int64)
+    w0 = np.empty(n, np.float32)
+    w1 = np.empty(n, np.float32)
+    for dx in range(ow):
+        for q in range(ch):
+            i0[dx * ch + q] = xi[dx, 0] * ch + q
+            i1[dx * ch + q] = xi[dx, 1] * ch + q
+            w0[dx * ch + q] = xw[dx, 0]
+            w1[dx * ch + q] = xw[dx, 1]
+    flat = src.reshape(src.shape[0], src.shape[1] * ch)
+    res = out.reshape(oh, n)
+    ha = np.empty(n, np.float32)
+    hb = np.empty(n, np.float32)
+    ra = -1  # the source rows whose sums ha and hb hold
+    rb = -1
+    zero = np.float32(0.0)
+    top = np.float32(255.0)
+    for dy in range(oh):
+        r0 = yi[dy, 0]
+        r1 = yi[dy, 1]
+        if ra != r0:
+            if rb == r0:
+                ha, hb = hb, ha
+                ra, rb = rb, ra
+            else:
+                _area_row(flat[r0], i0, i1, w0, w1, ha)
+                ra = r0
+        if rb != r1:
+            _area_row(flat[r1], i0, i1, w0, w1, hb)
+            rb = r1
+        b0 = yw[dy, 0]
+        b1 = yw[dy, 1]
+        o = res[dy]
+        for k in range(n):
+            v = np.rint(b0 * ha[k] + b1 * hb[k])
+            o[k] = np.uint8(min(max(v, zero), top))
+    return out
+
+
+def area_resize_2tap_ref(src, xi, xw, yi, yw, out):
+    """NumPy twin of :func:`area_resize_2tap` (float32 throughout, the same order)."""
+    s = src.astype(np.float32)
+
+    def horizontal(rows):
+        return (
+            s[rows][:, xi[:, 0]] * xw[None, :, 0, None]
+            + s[rows][:, xi[:, 1]] * xw[None, :, 1, None]
+        )
+
+    v = yw[:, 0, None, None] * horizontal(yi[:, 0]) + yw[:, 1, None, None] * horizontal(yi[:, 1])
+    out[...] = np.clip(np.rint(v), 0, 255).astype(np.uint8)
+    return out
+
+
+__all__ += ["area_table", "area_resize_2tap", "area_resize_2tap_ref"]

@@ -246,7 +246,8 @@ def _compensate_gain(frame: np.ndarray, bg: np.ndarray, valid: np.ndarray) -> np
         return bg
     if bg.ndim == 2:
         return cv2.LUT(bg, luts[0])
-    return cv2.merge([cv2.LUT(bg[:, :, c], luts[c]) for c in range(channels)])
+    # one call with a table per channel (the same as a LUT per channel, merged)
+    return cv2.LUT(bg, np.stack(luts, axis=-1).reshape(256, 1, channels))
 
 
 # --------------------------------------------------------------------------- background

@@ -142,7 +142,38 @@ def _resize(frame: NDArray[np.uint8], work: tuple[int, int]) -> NDArray[np.uint8
     img = _to_bgr(frame)
     if (img.shape[1], img.shape[0]) == work:
         return img
-    return cv2.resize(img, work, interpolation=cv2.INTER_AREA)
+    tables = _area_tables((img.shape[1], img.shape[0]), work)
+    if tables is None:
+        return cv2.resize(img, work, interpolation=cv2.INTER_AREA)
+    from walker._kernels import area_resize_2tap
+
+    kernel: Any = area_resize_2tap
+    out: NDArray[np.uint8] = np.empty((work[1], work[0], 3), np.uint8)
+    kernel(np.ascontiguousarray(img), *tables, out)
+    return out
+
+
+_AREA_TABLES: dict[tuple[int, int, int, int], Any] = {}
+
+
+def _area_tables(size: tuple[int, int], work: tuple[int, int]) -> Any:
+    """The 2-tap tables of :func:`walker._kernels.area_resize_2tap` when it gives
+    ``cv2.resize(..., INTER_AREA)`` bit for bit: a shrink by a factor in (1, 2) on both
+    axes (e.g. 640x480 -> 480x360; OpenCV takes another path for integer factors and
+    enlargements); None otherwise."""
+    key = (*size, *work)
+    if key not in _AREA_TABLES:
+        from walker._kernels import area_table
+
+        tables = None
+        sx, sy = size[0] / work[0], size[1] / work[1]
+        if 1.0 < sx < 2.0 and 1.0 < sy < 2.0:
+            xi, xw = area_table(size[0], work[0])
+            yi, yw = area_table(size[1], work[1])
+            if xi.shape[1] == 2 and yi.shape[1] == 2:
+                tables = (xi, xw, yi, yw)
+        _AREA_TABLES[key] = tables
+    return _AREA_TABLES[key]
 
 
 def _work_to_original(size: tuple[int, int], work: tuple[int, int]) -> NDArray[np.float64]:
