@@ -207,7 +207,10 @@ def test_events_from_the_true_angles_of_synthetic_scenes(scene):
             s = score_events(getattr(fig.events, kind)[side], per_side[side], spec.n_frames, margin)
             assert s["truth"] >= 3
             assert s["found"] == s["truth"] and s["spurious"] == 0, (kind, side, s)
-            assert s["max_abs_error"] <= 1.0, (kind, side, s)
+            # toe offs are not calibrated (CALIBRATE_TOE_OFF): on a walker that walks the
+            # Schwartz mean cycle they keep its offset of up to 0.04 cycle (about 1.3 frames)
+            limit = 1.0 if kind == "heel_strike" else 2.0
+            assert s["max_abs_error"] <= limit, (kind, side, s)
     t_all, _ = fig.events.all_heel_strikes()
     cad_truth = truth_cadence(
         tev["heel_strike"], t_all[0], t_all[-1], spec.fps, sc["period_frames"]
@@ -228,8 +231,14 @@ def test_gait_figures_summary_and_plot(tmp_path):
         period,
         calibration_model="schwartz2008_Free",
         normative_model="schwartz2008_Free",
+        calibrate_toe_off=True,
     )
     s = fig.summary
+    # by default the toe offs are raw: the mean cycle's own toe-off offset (0.035 cycle)
+    raw = gait_figures(ang, 30.0, None, period, calibration_model="schwartz2008_Free")
+    d_to = calibration_offsets(model)["toe_off"]
+    assert raw.summary["all"]["stance_pct"]["mean"] == pytest.approx(59.0 + 100 * d_to, abs=0.5)
+    assert "toe offs raw" in raw.summary["event_method"]
     assert s["cadence_steps_per_min"] == pytest.approx(120 * 30 / period, rel=1e-3)
     assert s["all"]["stance_pct"]["mean"] == pytest.approx(59.0, abs=0.5)
     assert s["all"]["swing_pct"]["mean"] == pytest.approx(41.0, abs=0.5)
@@ -315,3 +324,38 @@ def test_shipped_normative_sd_is_what_the_tool_builds():
 
     shipped = json.loads((root / "walker/data/normative_sd.json").read_text(encoding="utf-8"))
     assert shipped == json.loads(json.dumps(build(GAIT.parent)))
+
+
+@pytest.mark.skipif(not GAIT.exists(), reason="needs ../shared/data/gait (development data)")
+def test_events_of_a_measured_walker_who_turns():
+    """room_turn: a walker driven by a measured cycle (ktk_walk) turns round at frame 130.
+
+    Truth from the walk's own events (measured_event_fractions); events within the
+    turn margin are left out; the rest within 2 frames, cadence within 1 step/min."""
+    from walker.gait_bench import _drop_turns, measured_event_fractions
+    from walker.synth import GENERALITY_SCENES
+
+    fr = measured_event_fractions("ktk_walk")
+    assert fr["toe_off_near"] == pytest.approx(0.648, abs=1e-3)  # its right stance, 64.8 %
+    assert 0.45 < fr["heel_strike_far"] < 0.55 and 0.05 < fr["toe_off_far"] < 0.25
+    spec = GENERALITY_SCENES["room_turn"]
+    truth = generate_truth(spec)
+    sc = dict(truth.scene)
+    period = sc["period_frames"]
+    passes = [(int(q["start"]), int(q["end"])) for q in sc["passes"]]
+    assert len(passes) == 2
+    valid = np.ones(spec.n_frames, bool)
+    valid[int(130 - 0.25 * period) : int(130 + 0.25 * period) + 1] = False
+    fig = gait_figures(truth.arrays["angles"], spec.fps, valid, period)
+    tev = _drop_turns(truth_events(sc), passes, 0.4 * period)
+    for kind, per_side in tev.items():
+        for side in ("near", "far"):
+            s = score_events(
+                getattr(fig.events, kind)[side], per_side[side], spec.n_frames, 0.15 * period
+            )
+            assert s["truth"] >= 4
+            assert s["found"] == s["truth"], (kind, side, s)
+            assert s["max_abs_error"] <= 2.0, (kind, side, s)
+    t_all, _ = fig.events.all_heel_strikes()
+    cad_truth = truth_cadence(tev["heel_strike"], t_all[0], t_all[-1], spec.fps, period)
+    assert abs(fig.cadence_steps_per_min - cad_truth) < 1.0

@@ -17,6 +17,20 @@ Usage::
     walker synth SCENES                                  # render the scenes
     python -m walker.gait_bench SCENES [--captures DIR]  # captures in DIR/<name>/meta.json
     python -m walker.gait_bench SCENES --run-capture DIR # run the captures first
+    python -m walker.gait_bench SCENES --generality --run-capture DIR
+        # the generality families (static rooms, a turn, occluders, a second
+        # person; walkers driven by measured cycles) and their held-out seeds
+
+Scenes driven by a measured cycle (``motion="measured:SRC"``,
+:data:`walker.synth.GENERALITY_SCENES`) take their truth from that walk's own
+events (``SRC_strides.csv`` in ``../shared/data/gait/derived``): the near heel
+strike at pose 0, the far heel strike, near and far toe offs at the walk's
+mean fractions of the right stride (:func:`measured_event_fractions`). Around
+a turn (a scene with several passes) truth events within the capture's turn
+margin (:data:`walker.exports.TURN_MARGIN` of a period) are not counted: the
+figures leave those frames out. With several passes, the captured events are
+also scored pass by pass (:func:`walker.exports.figures_by_pass`: each pass's
+own cadence against the truth cadence of that pass).
 """
 
 from __future__ import annotations
@@ -31,11 +45,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from walker.body import ANGLE_NAMES
-from walker.exports import figures_from_meta
+from walker.exports import TURN_MARGIN, figures_by_pass, figures_from_meta
 from walker.gait import WalkingModel
 from walker.gait_events import SIDES, GaitFigures, cadence_from_heel_strikes, gait_figures
 
-__all__ = ["truth_events", "score_events", "truth_cadence", "evaluate_scene", "main"]
+__all__ = [
+    "truth_events",
+    "measured_event_fractions",
+    "score_events",
+    "truth_cadence",
+    "evaluate_scene",
+    "main",
+]
 
 #: An estimated event further than this (frames) from every truth event is unmatched.
 MATCH_FRAMES = 4.0
@@ -59,6 +80,16 @@ def truth_events(scene: dict[str, Any]) -> dict[str, dict[str, NDArray[np.float6
         }
     starts = np.asarray(scene["cycle_start_frames"], dtype=float)[:-1]
     durs = np.asarray(scene["cycle_durations_frames"], dtype=float)
+    motion = str(scene.get("walker", {}).get("motion", "model"))
+    if motion.startswith("measured:"):
+        fr = measured_event_fractions(motion.split(":", 1)[1])
+        return {
+            "heel_strike": {"near": starts, "far": starts + fr["heel_strike_far"] * durs},
+            "toe_off": {
+                "near": starts + fr["toe_off_near"] * durs,
+                "far": starts + fr["toe_off_far"] * durs,
+            },
+        }
     model = WalkingModel.load(scene["walker"]["model"])
     out: dict[str, dict[str, NDArray[np.float64]]] = {
         "heel_strike": {"near": starts, "far": starts + 0.5 * durs}
@@ -68,6 +99,64 @@ def truth_events(scene: dict[str, Any]) -> dict[str, dict[str, NDArray[np.float6
         fo = float(foot_off)
         out["toe_off"] = {"near": starts + fo * durs, "far": starts + ((fo - 0.5) % 1.0) * durs}
     return out
+
+
+def measured_event_fractions(source: str, derived: Path | None = None) -> dict[str, float]:
+    """Events of a measured walk as mean fractions of its right stride (0 = right heel strike).
+
+    From ``SRC_strides.csv``: per right stride, the right toe off (its stance
+    fraction) and the left heel strikes inside it; per left stride, its toe
+    off (heel strike + stance x duration) on the time base of the right
+    stride that holds its heel strike (or the toe off), modulo 1. Near =
+    right, far = left, as :func:`walker.synth.measured_cycle`; means.
+    """
+    from walker.synth import GAIT_DERIVED
+
+    st = _read_derived(Path(derived or GAIT_DERIVED) / f"{source}_strides.csv")
+    st = np.atleast_1d(st)
+    right, left = st[st["side"] == "right"], st[st["side"] == "left"]
+    left_hs = np.unique(np.concatenate([left["hs_frame"], left["next_hs_frame"]]).astype(float))
+    to_near, hs_far, to_far = [], [], []
+    for r in right:
+        a, b = float(r["hs_frame"]), float(r["next_hs_frame"])
+        to_near.append(float(r["stance_pct"]) / 100.0)
+        hs_far += [(t - a) / (b - a) for t in left_hs if a <= t < b]
+    for lft in left:  # a left toe off on the time base of the right stride of its heel strike
+        lh = float(lft["hs_frame"])
+        lto = lh + float(lft["stance_pct"]) / 100.0 * float(lft["stride_frames"])
+        for r in right:
+            a, b = float(r["hs_frame"]), float(r["next_hs_frame"])
+            if a <= lh < b or a <= lto < b:
+                to_far.append(((lto - a) / (b - a)) % 1.0)
+                break
+    if not hs_far:  # no left heel strike inside a right stride: half a cycle
+        hs_far = [0.5]
+    if not to_far:
+        to_far = [(float(np.mean(to_near)) + float(np.mean(hs_far))) % 1.0]
+    return {
+        "toe_off_near": float(np.mean(to_near)),
+        "heel_strike_far": float(np.mean(hs_far)),
+        "toe_off_far": float(np.mean(to_far)),
+    }
+
+
+def _drop_turns(
+    truth: dict[str, dict[str, NDArray[np.float64]]],
+    passes: list[tuple[int, int]],
+    margin: float,
+) -> dict[str, dict[str, NDArray[np.float64]]]:
+    """Truth events outside ``margin`` frames (plus the extremum margin) of each turn."""
+    if len(passes) < 2:
+        return truth
+    turns = [0.5 * (passes[k][1] + passes[k + 1][0]) for k in range(len(passes) - 1)]
+
+    def keep(t: NDArray[np.float64]) -> NDArray[np.float64]:
+        ok = np.ones(t.shape, bool)
+        for c in turns:
+            ok &= np.abs(t - c) > margin
+        return t[ok]
+
+    return {kind: {side: keep(v) for side, v in per.items()} for kind, per in truth.items()}
 
 
 def score_events(
@@ -167,14 +256,27 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
         direction=int(scene["direction"]),
         homographies=np.array([r["homography_to_ref"] for r in recs]),
     )
-    res["true_angles"] = _score(fig_true, truth, n, fps)
+    period = float(scene["period_frames"])
+    scene_passes = [(int(q["start"]), int(q["end"])) for q in scene.get("passes", [])]
+    margin = (TURN_MARGIN + 0.15) * period
+    res["passes"] = len(scene_passes) or 1
+    res["true_angles"] = _score(fig_true, _drop_turns(truth, scene_passes, margin), n, fps)
     meta_path = None if capture_dir is None else capture_dir / scene["name"] / "meta.json"
     if meta_path is not None and meta_path.exists():
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
         fig_cap = figures_from_meta(meta)
         span = (int(meta["walker_span"][0]), int(meta["walker_span"][1]))
-        res["captured"] = _score(fig_cap, truth, n, fps, span)
+        cap_passes = [(int(q["start"]), int(q["end"])) for q in meta.get("passes", [])]
+        cap_truth = _drop_turns(truth, cap_passes or scene_passes, margin)
+        res["captured"] = _score(fig_cap, cap_truth, n, fps, span)
         res["captured"]["prior"] = meta.get("model")
+        res["captured"]["passes"] = len(cap_passes) or 1
+        if len(cap_passes) > 1:
+            res["captured_by_pass"] = [
+                {"start": q["start"], "end": q["end"], "direction": q["direction"]}
+                | _score(f, cap_truth, n, fps, (int(q["start"]), int(q["end"])))
+                for q, f in figures_by_pass(meta)
+            ]
         # the capture's events against those of the true angles (toe offs of every model)
         as_truth = {
             kind: {side: getattr(fig_true.events, kind)[side] for side in SIDES}
@@ -182,6 +284,18 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
         }
         res["captured_vs_true_angles"] = _score(fig_cap, as_truth, n, fps, span)
     return res
+
+
+def render_generality(outdir: Path, size: tuple[int, int] = (320, 240)) -> list[Path]:
+    """Render the generality families (development seeds) and their held-out seeds at
+    ``size``; held-out scenes are named ``*_h1NN`` (:func:`walker.synth.held_out_scenes`)."""
+    from walker.synth import GENERALITY_SCENES, held_out_scenes, write_scene
+
+    videos = []
+    for spec in (*GENERALITY_SCENES.values(), *held_out_scenes().values()):
+        if not (outdir / f"{spec.name}.scene.json").exists():
+            videos.append(write_scene(spec.resized(*size), outdir))
+    return videos
 
 
 def _fmt(block: dict[str, Any]) -> str:
@@ -425,6 +539,11 @@ def main(argv: list[str] | None = None) -> int:
         "(../shared/data/gait/derived), truth events from its force plates",
     )
     ap.add_argument(
+        "--generality",
+        action="store_true",
+        help="first render the generality families and their held-out seeds (320x240)",
+    )
+    ap.add_argument(
         "--measured",
         type=Path,
         default=None,
@@ -438,6 +557,9 @@ def main(argv: list[str] | None = None) -> int:
         render_scenes(args.scenes, args.render)
     if args.mocap is not None:
         render_mocap_scenes(args.scenes, args.mocap)
+    if args.generality:
+        args.scenes.mkdir(parents=True, exist_ok=True)
+        render_generality(args.scenes)
     scenes = sorted(args.scenes.glob("*.scene.json"))
     if args.run_capture is not None:
         from walker.capture import capture  # lazily: the heavy pipeline
@@ -459,6 +581,9 @@ def main(argv: list[str] | None = None) -> int:
         if "captured" in r:
             print(f"  captured:    {_fmt(r['captured'])}")
             print(f"  captured vs true-angle events: {_fmt(r['captured_vs_true_angles'])}")
+            for k, q in enumerate(r.get("captured_by_pass", [])):
+                frames = f"frames {q['start']}-{q['end']}, dir {q['direction']:+d}"
+                print(f"  pass {k} ({frames}): {_fmt(q)}")
     if args.measured is not None:
         for row in measured_walk_events(args.measured):
             print(f"{row['walk']} ({row['rate_hz']:g} Hz, events: {row['events_from']}), at 30 fps")

@@ -70,6 +70,7 @@ from walker.gait import WalkingModel
 __all__ = [
     "SIDES",
     "CYCLE_SAMPLES",
+    "CALIBRATE_TOE_OFF",
     "SCHWARTZ_SPEED_CLASSES",
     "LEG_LENGTH_FRACTION",
     "DEFAULT_SUBJECT_HEIGHT_M",
@@ -118,6 +119,15 @@ SCHWARTZ_SPEED_CLASSES: dict[str, dict[str, float]] = {
 
 #: Strides whose duration departs from the median by more than these factors are dropped.
 STRIDE_RANGE = (0.6, 1.5)
+#: Calibrate the toe offs too (:func:`gait_figures`)? No: the kinematic toe off
+#: (toe furthest behind the hip) is taken as it is. On the Schwartz mean cycles it
+#: comes 0.00-0.04 cycle after their foot-off (children; a mean over subjects blurs
+#: the toe's turn), and subtracting that put the toe offs of walkers driven by
+#: measured adult walks 1.2-1.9 frames early at 30 fps (up to 2.2: Kinetics
+#: Toolkit's Vicon events, Qualisys's stored events); raw they are within 1.1
+#: frames (``python -m walker.gait_bench --generality``, docs/benchmarks.md). Heel
+#: strikes stay calibrated: their offset helps on the same walks.
+CALIBRATE_TOE_OFF = False
 #: Half-width of the extremum window, as a fraction of the period.
 PEAK_WINDOW = 0.3
 #: An extremum must stand out from its window by this fraction of the signal's 5-95 % range.
@@ -871,6 +881,7 @@ def gait_figures(
     normative_model: str | None = None,
     subject_height_m: float = DEFAULT_SUBJECT_HEIGHT_M,
     calibrate: bool = True,
+    calibrate_toe_off: bool = CALIBRATE_TOE_OFF,
 ) -> GaitFigures:
     """Gait events, strides, normalised curves and deviation scores of one walk.
 
@@ -896,6 +907,10 @@ def gait_figures(
     subject_height_m : float
         For the dimensionless cadence/speed (see :func:`match_speed_class`).
     calibrate : bool
+    calibrate_toe_off : bool
+        Also subtract the model's toe-off offset (:data:`CALIBRATE_TOE_OFF`:
+        no by default; the heel-strike offset is always applied when
+        calibrating).
 
     Returns
     -------
@@ -919,6 +934,8 @@ def gait_figures(
         if "foot_off" not in model.meta.get("events", {}):
             ref_to = WalkingModel.load("schwartz2008_Free").meta["events"]["foot_off"]
         cal = calibration_offsets(model, ref_to)
+        if not calibrate_toe_off:
+            cal = {**cal, "toe_off": 0.0, "toe_off_calibrated": False}
         events = detect_events(ang, valid, events.period_frames, calibration=cal)
         cadence, n_steps = _cadence(events, fps)
     strides = stride_table(events, fps)
@@ -951,8 +968,14 @@ def gait_figures(
     }
     summary["event_method"] = (
         "Zeni et al. 2008: heel strike = heel furthest in front of the hip, toe off = toe "
-        "furthest behind, from the angles by forward kinematics; calibrated on the normative "
-        "cycle of " + (str(events.calibration.get("model")) if cal else "nothing (raw)")
+        "furthest behind, from the angles by forward kinematics; heel strikes calibrated on "
+        "the normative cycle of "
+        + (str(events.calibration.get("model")) if cal else "nothing (raw)")
+        + (
+            ", toe offs too"
+            if cal and events.calibration.get("toe_off_calibrated", True)
+            else ", toe offs raw"
+        )
     )
     summary["calibration_cycles"] = {
         k: events.calibration.get(k) for k in ("heel_strike", "toe_off", "model")
