@@ -368,12 +368,17 @@ def _outline_weights(labels: NDArray[np.uint8], label: int) -> NDArray[np.float3
 
 
 def _sample_part(
-    frame: NDArray[np.float32],
+    frame: NDArray[np.float32] | NDArray[np.uint8],
     weights: NDArray[np.float32],
     pos: NDArray[np.float32],
+    origin: tuple[int, int] = (0, 0),
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """Weighted colour sum and weight sum of the bilinear samples at ``pos``."""
-    fh, fw = weights.shape
+    """Weighted colour sum and weight sum of the bilinear samples at ``pos``.
+
+    ``weights`` may be a crop of the frame's weights whose first pixel is frame
+    pixel ``origin`` = ``(x, y)``; the weights are 0 outside it.
+    """
+    fh, fw = frame.shape[:2]
     x0 = max(int(np.floor(pos[..., 0].min())) - 1, 0)
     y0 = max(int(np.floor(pos[..., 1].min())) - 1, 0)
     x1 = min(int(np.ceil(pos[..., 0].max())) + 2, fw)
@@ -381,7 +386,16 @@ def _sample_part(
     th, tw = pos.shape[:2]
     if x1 <= x0 or y1 <= y0:
         return np.zeros((th, tw, 3), np.float32), np.zeros((th, tw), np.float32)
-    w = weights[y0:y1, x0:x1]
+    ox, oy = origin
+    wh, ww = weights.shape
+    if (ox, oy) == (0, 0) and (wh, ww) == (fh, fw):
+        w = weights[y0:y1, x0:x1]
+    else:  # the crop's part of the window, zeros around it
+        w = np.zeros((y1 - y0, x1 - x0), np.float32)
+        a0, a1 = max(x0, ox), min(x1, ox + ww)
+        b0, b1 = max(y0, oy), min(y1, oy + wh)
+        if a1 > a0 and b1 > b0:
+            w[b0 - y0 : b1 - y0, a0 - x0 : a1 - x0] = weights[b0 - oy : b1 - oy, a0 - ox : a1 - ox]
     src = np.empty((y1 - y0, x1 - x0, 4), np.float32)
     src[..., :3] = frame[y0:y1, x0:x1] * w[..., None]
     src[..., 3] = w
@@ -518,14 +532,23 @@ def recover_textures(
         pose = Pose(float(torso[i, 0]), float(torso[i, 1]), angles[i])
         pts: BodyPoints = forward_kinematics(sh, pose, direction)
         labels = render_part_masks(sh, pts, direction, (fw, fh))
-        ff = frame.astype(np.float32)
+        # the weights on the box around the walker with a 1-pixel margin (the erosion of
+        # the outline sees the same neighbours as on the whole frame); 0 outside it
+        rows = np.flatnonzero(labels.any(axis=1))
+        if rows.size == 0:
+            continue
+        cols = np.flatnonzero(labels.any(axis=0))
+        cy0, cy1 = max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, fh)
+        cx0, cx1 = max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, fw)
+        crop = labels[cy0:cy1, cx0:cx1]
+        present = np.bincount(crop.ravel(), minlength=len(PART_NAMES) + 1) > 0
         parts = sh.parts
         for label, p in enumerate(PART_NAMES, start=1):
-            if not np.any(labels == label):
+            if not present[label]:
                 continue
             p0, p1 = pts.parts[p]
             pos = texel_positions(p0, p1, parts[p], tex_sizes[p], direction)
-            s_num, s_den = _sample_part(ff, _outline_weights(labels, label), pos)
+            s_num, s_den = _sample_part(frame, _outline_weights(crop, label), pos, (cx0, cy0))
             num[p] += s_num
             den[p] += s_den
 
