@@ -35,3 +35,10 @@ def test_child_runs_on_one_thread_with_the_asked_caches_and_code(tmp_path):
     assert cold["PYTHONPATH"].split(":")[0] == "/other/checkout"
     assert "NUMBA_CACHE_DIR" not in cold or cold["NUMBA_CACHE_DIR"] != str(tmp_path / "numba")
     assert _env(tmp_path, cold_numba=True)["NUMBA_CACHE_DIR"] == str(tmp_path / "numba")
+
+
+def test_child_imports_from_the_bytecode_cache_unless_asked(monkeypatch):
+    """As an installed package: no PYTHONDONTWRITEBYTECODE in the child, unless --no-bytecode."""
+    monkeypatch.setenv("PYTHONDONTWRITEBYTECODE", "1")
+    assert "PYTHONDONTWRITEBYTECODE" not in _env(None)
+    assert _env(None, bytecode=False)["PYTHONDONTWRITEBYTECODE"] == "1"

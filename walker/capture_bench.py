@@ -24,6 +24,11 @@ time:
   its end), in ms per frame; ``other`` is the rest of the capture (the
   ``meta.json``, gait figures and exports written after the last stage).
 
+The process imports the package from its bytecode cache (``__pycache__``), as
+an installed package does (``PYTHONDONTWRITEBYTECODE`` is dropped from the
+child's environment; ``--no-bytecode`` keeps it set, and every module is
+compiled from source in every process: about 0.2 s CPU more).
+
 The process reads the numba cache and the walker's bank cache on disk
 (:mod:`walker._lru`) like any second run of ``walker capture``; ``--cold``
 gives every run an empty bank cache (what the first capture after an install
@@ -132,9 +137,19 @@ class BenchRun:
 
 
 def _env(
-    cold_dir: Path | None, code: Path | None = None, cold_numba: bool = False
+    cold_dir: Path | None,
+    code: Path | None = None,
+    cold_numba: bool = False,
+    bytecode: bool = True,
 ) -> dict[str, str]:
     env = dict(os.environ)
+    # an installed package imports from its bytecode cache (pip compiles it; a source
+    # tree writes it at the first import): no recompiling of every module per process,
+    # unless PYTHONDONTWRITEBYTECODE is kept (--no-bytecode; about 0.2 s CPU a process)
+    if bytecode:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+    else:
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
     if code is not None:  # another checkout's walker package first on the path
         env["PYTHONPATH"] = os.pathsep.join([str(code), env.get("PYTHONPATH", "")]).rstrip(
             os.pathsep
@@ -155,13 +170,14 @@ def _child_run(
     cold_dir: Path | None,
     code: Path | None = None,
     cold_numba: bool = False,
+    bytecode: bool = True,
 ) -> dict[str, Any]:
     """One capture in a fresh process (and a second one in it if ``warm``): its JSON
     report, with the process's CPU time up to the end of the first capture."""
     proc = subprocess.run(
         [sys.executable, "-c", _CHILD, str(video), str(out), "1" if warm else "0"],
         cwd=out.parent,  # not the caller's directory: "-c" puts it first on sys.path
-        env=_env(cold_dir, code, cold_numba),
+        env=_env(cold_dir, code, cold_numba, bytecode),
         capture_output=True,
         text=True,
         check=False,
@@ -182,6 +198,7 @@ def run_scene(
     cold: bool = False,
     code: Path | None = None,
     cold_numba: bool = False,
+    bytecode: bool = True,
 ) -> BenchRun:
     """Render ``name`` at ``size`` (once, kept in ``work``) and time its capture
     (``code``: the root of another checkout whose ``walker`` runs the capture)."""
@@ -197,7 +214,9 @@ def run_scene(
     for k in range(max(int(repeat), 1)):
         with tempfile.TemporaryDirectory(prefix="walker_bench_") as tmp:
             cold_dir = Path(tmp) if cold else None
-            rep = _child_run(video, Path(tmp) / "out", warm and k == 0, cold_dir, code, cold_numba)
+            rep = _child_run(
+                video, Path(tmp) / "out", warm and k == 0, cold_dir, code, cold_numba, bytecode
+            )
         run = BenchRun(
             scene=name,
             size=size,
@@ -258,6 +277,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cold-numba", action="store_true", help="an empty numba cache too")
     parser.add_argument("--keep", type=Path, help="keep the rendered scenes here")
     parser.add_argument(
+        "--no-bytecode",
+        action="store_true",
+        help="keep PYTHONDONTWRITEBYTECODE: every module compiled from source in each process",
+    )
+    parser.add_argument(
         "--code", type=Path, help="run the capture of the checkout at this root (before/after)"
     )
     parser.add_argument("--json", type=Path, help="also write the figures as JSON")
@@ -276,6 +300,7 @@ def main(argv: list[str] | None = None) -> int:
                 cold=args.cold or args.cold_numba,
                 code=args.code,
                 cold_numba=args.cold_numba,
+                bytecode=not args.no_bytecode,
             )
             runs.append(r)
             print(
