@@ -265,8 +265,11 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
     if meta_path is not None and meta_path.exists():
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
         fig_cap = figures_from_meta(meta)
-        span = (int(meta["walker_span"][0]), int(meta["walker_span"][1]))
         cap_passes = [(int(q["start"]), int(q["end"])) for q in meta.get("passes", [])]
+        # every pass (walker_span is the main pass's)
+        span = (int(meta["walker_span"][0]), int(meta["walker_span"][1]))
+        if cap_passes:
+            span = (min(q[0] for q in cap_passes), max(q[1] for q in cap_passes))
         cap_truth = _drop_turns(truth, cap_passes or scene_passes, margin)
         res["captured"] = _score(fig_cap, cap_truth, n, fps, span)
         res["captured"]["prior"] = meta.get("model")
