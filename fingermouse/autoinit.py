@@ -39,6 +39,18 @@ How (details and measurements in ``docs/autoinit.md``):
    hand attached at the base and going on behind the web along the axis and
    across it, the length of the free part, an even width, skin contrast
    across the finger's sides, straightness. 0.6 and more is confident.
+5. **Where the background is skin-coloured too** (a wood desk, a face):
+   when the box gives no confident finger, the search runs again on the box
+   pixels that *moved* (``moving``, from
+   :class:`fingermouse.motion_cue.MotionCue`: a hand of the background's
+   colour still moves against it), with the skin map of step 2 kept to
+   them and an ``outline`` cue (the finger's outline an edge of this frame,
+   not of the background it moved against); then, where most of the frame
+   is inside the box, on the box pixels unlike the border's colour
+   (:func:`unlike_background`). :class:`ModelFinder` keeps the motion
+   cue's frames for one video; after a track has started it leaves the
+   search unlike the border's colour out (a hand coming back into view
+   moves, and the motion cue finds it).
 
 A full frame takes about 6-10 ms for 640x480 (one core, OpenCV and NumPy).
 """
@@ -54,6 +66,7 @@ import numpy as np
 
 from fingermouse.geometry import JOINT_NAMES
 from fingermouse.likelihood import SkinModel
+from fingermouse.motion_cue import MotionCue, shrink, work_factor
 from fingermouse.params import CONFIDENT_SCORE  # a confident detection scores this or more
 
 #: the longer image side of the coarse search, about (pixels)
@@ -75,6 +88,11 @@ BG_MIN_DIST2 = 16.0
 #: finger is found, the box is searched again without the background's colour
 #: (the standard scenes: 9-25% inside the box; wood desks: 85-96%)
 MAX_BOX_FRACTION = 0.5
+#: the outline cue of a finger found on the skin that moved: 0 at this share
+#: of its outline's edge strength in the newest frame, 1 at this (measured on
+#: desk_0003 and skin_surfaces_0005: fingers where they are 0.60-0.78, where
+#: the hand had been 0.13-0.31)
+OUTLINE_LO, OUTLINE_HI = 0.4, 0.6
 #: PIP and DIP along mcp -> tip (phalanges 1 : 0.62 : 0.52 of the proximal length)
 PIP_FRACTION = 1.0 / 2.14
 DIP_FRACTION = 1.62 / 2.14
@@ -523,7 +541,14 @@ class _SkinMap:
     model (:class:`SkinModel`) learned on the candidate finger, so that no
     skin colour needs to be known in advance; lightly blurred."""
 
-    def __init__(self, frame: np.ndarray, box: BBox, samples: np.ndarray, blur: float) -> None:
+    def __init__(
+        self,
+        frame: np.ndarray,
+        box: BBox,
+        samples: np.ndarray,
+        blur: float,
+        moving: np.ndarray | None = None,
+    ) -> None:
         x0, y0, x1, y1 = box
         self.x0, self.y0 = x0, y0
         self.shape = frame.shape[:2]
@@ -535,6 +560,9 @@ class _SkinMap:
         if chroma.shape[0] < 10:
             raise ValueError("candidate finger outside the frame")
         prob = SkinModel.fit(chroma).lut[ycrcb[:, :, 1], ycrcb[:, :, 2]]
+        if moving is not None:
+            # skin that moved: where the background is skin-coloured too
+            prob = prob * (moving[y0:y1, x0:x1].astype(np.float32) / 255.0)
         self.prob = cv2.GaussianBlur(prob, (0, 0), blur)
 
     def sample(self, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
@@ -573,10 +601,13 @@ def _measure(
     hw: float,
     flex: int,
     min_len: float,
+    moving: np.ndarray | None = None,
 ) -> _Measured | None:
     """Measure a candidate finger at full resolution along its coarse axis.
 
-    ``base``, ``tip`` and the half-width ``hw`` are full-resolution pixels.
+    ``base``, ``tip`` and the half-width ``hw`` are full-resolution pixels;
+    ``moving`` (the frame's size, uint8), when given, keeps only the skin
+    that moved.
     """
     h, w = frame.shape[:2]
     length = float(np.hypot(*(tip - base)))
@@ -599,7 +630,7 @@ def _measure(
     vs = np.linspace(-0.35, 0.35, 5) * hw
     samples = (base + ss[:, None, None] * d + vs[None, :, None] * n).reshape(-1, 2)
     try:
-        skin = _SkinMap(frame, box, samples, max(0.8, hw / 10.0))
+        skin = _SkinMap(frame, box, samples, max(0.8, hw / 10.0), moving)
     except ValueError:
         return None
     grid = skin.sample(gx, gy)
@@ -753,6 +784,9 @@ def find_finger(
     *,
     min_length_px: float = 30.0,
     search_box: BBox | None = None,
+    moving: np.ndarray | None = None,
+    outline: Callable[[np.ndarray, float], float | None] | None = None,
+    unlike: bool = True,
 ) -> Detection | None:
     """Find a pointing index finger seen from the side in one frame.
 
@@ -767,6 +801,22 @@ def find_finger(
         Search only inside this box (pixels of ``frame``, clipped to it), e.g.
         around the last known position; the finger's tip must lie inside it.
         The returned points are still in ``frame``'s coordinates.
+    moving : (h, w) ndarray of uint8, optional
+        The pixels of ``frame`` that moved (255), at any resolution of the
+        whole frame (:class:`fingermouse.motion_cue.MotionCue` gives it at the
+        coarse search's). Where the skin box gives no confident finger, the
+        search runs again on the skin that moved (a hand the colour of the
+        background still moves against it).
+    outline : callable, optional
+        ``outline(points, width) -> float in [0, 1] | None`` for a finger of
+        the search on ``moving`` (full-frame pixels): how much its outline is
+        an edge of this frame rather than of the background the motion was
+        measured against (:meth:`fingermouse.motion_cue.MotionCue.edge_support`),
+        a cue of that search's score (``outline``).
+    unlike : bool
+        Where most of the frame is inside the skin box and no confident
+        finger is found, search the skin unlike the background's colour
+        (:func:`unlike_background`).
 
     Returns
     -------
@@ -777,6 +827,13 @@ def find_finger(
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
         raise ValueError(f"frame must be (H, W, 3) uint8 BGR, got {frame.shape} {frame.dtype}")
     offset = np.zeros(2)
+    moved_full: np.ndarray | None = None
+    if moving is not None:
+        moved_full = np.asarray(moving, np.uint8)
+        if moved_full.shape[:2] != frame.shape[:2]:
+            moved_full = cv2.resize(
+                moved_full, (frame.shape[1], frame.shape[0]), interpolation=cv2.INTER_LINEAR
+            )
     if search_box is not None:
         x0, y0, x1, y1 = (int(round(float(c))) for c in search_box)
         x0, y0 = max(x0, 0), max(y0, 0)
@@ -784,25 +841,41 @@ def find_finger(
         if x1 - x0 < 16 or y1 - y0 < 16:
             return None
         frame = frame[y0:y1, x0:x1]
+        if moved_full is not None:
+            moved_full = moved_full[y0:y1, x0:x1]
         offset = np.array([x0, y0], float)
     h, w = frame.shape[:2]
     # an integer factor (and a frame cropped to a multiple of it) keeps the
     # area-averaging resize on OpenCV's fast path
-    f = max(1, int(np.floor(max(h, w) / WORK_SIDE + 0.5)))
-    if f > 1 and min(h, w) // f >= 16:
-        small = cv2.resize(
-            frame[: h - h % f, : w - w % f], ((w // f), (h // f)), interpolation=cv2.INTER_AREA
-        )
-    else:
-        f, small = 1, frame
+    f = work_factor(frame.shape, WORK_SIDE)
+    small = shrink(frame, f)
     ycrcb = cv2.cvtColor(small, cv2.COLOR_BGR2YCrCb)
     box = cv2.inRange(ycrcb, SKIN_BOX_LO, SKIN_BOX_HI)
     best = _search(frame, _clean(box), f, min_length_px)
-    if (best is None or best.score < CONFIDENT_SCORE) and np.mean(box) > 255 * MAX_BOX_FRACTION:
+    if (best is None or best.score < CONFIDENT_SCORE) and moved_full is not None:
+        # the skin that moved (a hand of the background's colour moves against it)
+        moved_small = cv2.inRange(shrink(moved_full, f), 128, 255)
+        extra = None
+        if outline is not None:
+
+            def extra(points: np.ndarray, width: float) -> dict[str, float]:
+                e = outline(points + offset, width)
+                return {} if e is None else {"outline": _ramp(e, OUTLINE_LO, OUTLINE_HI)}
+
+        other = _search(
+            frame, _clean(cv2.bitwise_and(box, moved_small)), f, min_length_px, moved_full, extra
+        )
+        if other is not None and (best is None or other.score > best.score):
+            best = other
+    if (
+        unlike
+        and (best is None or best.score < CONFIDENT_SCORE)
+        and np.mean(box) > 255 * MAX_BOX_FRACTION
+    ):
         # a skin-toned background (wood, a wall) puts much of the frame inside
         # the box: search again with the skin that is unlike the background
-        unlike = cv2.bitwise_and(box, unlike_background(ycrcb))
-        other = _search(frame, _clean(unlike), f, min_length_px)
+        unlike_mask = cv2.bitwise_and(box, unlike_background(ycrcb))
+        other = _search(frame, _clean(unlike_mask), f, min_length_px)
         if other is not None and (best is None or other.score > best.score):
             best = other
     if best is None or best.score < MIN_SCORE:
@@ -818,9 +891,18 @@ def _clean(mask: np.ndarray) -> np.ndarray:
     return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, kernel)
 
 
-def _search(frame: np.ndarray, mask: np.ndarray, f: int, min_length_px: float) -> Detection | None:
+def _search(
+    frame: np.ndarray,
+    mask: np.ndarray,
+    f: int,
+    min_length_px: float,
+    moving: np.ndarray | None = None,
+    extra: Callable[[np.ndarray, float], dict[str, float]] | None = None,
+) -> Detection | None:
     """Coarse candidates in ``mask`` (the frame shrunk by ``f``), measured at
-    full resolution; the best detection (any score) or None."""
+    full resolution (on the skin that moved, when ``moving`` is given, with
+    the cues ``extra(points, width)`` added); the best detection (any score)
+    or None."""
     cands = _group_candidates(_coarse_candidates(mask, min_length_px / f))
     cands = sorted((c for c in cands if c.score > 0), key=lambda c: -c.score)[:MAX_REFINED]
     best: Detection | None = None
@@ -832,10 +914,13 @@ def _search(frame: np.ndarray, mask: np.ndarray, f: int, min_length_px: float) -
             c.half_width * f,
             c.flex_sign,
             min_length_px,
+            moving,
         )
         if m is None:
             continue
         cues = {"hand": c.cues["hand"], **m.cues}
+        if extra is not None:
+            cues |= extra(m.points, m.width)
         det = Detection(m.points, m.flex_sign, _combine(cues), m.width, cues)
         if best is None or det.score > best.score:
             best = det
@@ -892,17 +977,58 @@ def auto_finder(min_score: float = CONFIDENT_SCORE) -> Callable[[np.ndarray], An
     """
     from fingermouse.hand_detector import StableFinder
 
-    def model_based(frame: np.ndarray) -> Detection | None:
-        found = find_finger(frame)
-        return found if found is not None and found.score >= min_score else None
+    return StableFinder(min_score, fallback=ModelFinder(min_score))
 
-    return StableFinder(min_score, fallback=model_based)
+
+class ModelFinder:
+    """The model-based search for one video: :func:`find_finger` with the
+    motion cue (:class:`fingermouse.motion_cue.MotionCue`) of the frames it
+    is given, in order.
+
+    Parameters
+    ----------
+    min_score : float
+        Detections below this are not returned.
+    motion : bool
+        Use the motion cue (else each frame is searched by colour alone).
+    """
+
+    def __init__(
+        self,
+        min_score: float = CONFIDENT_SCORE,
+        motion: bool = True,
+        unlike_after_start: bool = False,
+    ) -> None:
+        self.min_score = min_score
+        self.motion = MotionCue(WORK_SIDE) if motion else None
+        self.unlike_after_start = unlike_after_start
+        #: a track has started from one of this finder's answers (:meth:`reset`)
+        self.started = False
+
+    def __call__(self, frame: np.ndarray) -> Detection | None:
+        moving = self.motion(frame) if self.motion is not None else None
+        outline = self.motion.edge_support if self.motion is not None else None
+        unlike = self.unlike_after_start or not self.started
+        found = find_finger(frame, moving=moving, outline=outline, unlike=unlike)
+        return found if found is not None and found.score >= self.min_score else None
+
+    def reset(self) -> None:
+        """A track starts from a detection: forget the frames kept for the
+        motion cue (a later re-find must not compare with the hand where it
+        was found), and from now on leave out the search unlike the
+        background's colour (unless ``unlike_after_start``): a hand that
+        comes back into view moves, and the motion cue finds it; the colour
+        search is kept for the start, where the hand may have been still."""
+        self.started = True
+        if self.motion is not None:
+            self.motion.reset()
 
 
 __all__ = [
     "CONFIDENT_SCORE",
     "Detection",
     "MIN_SCORE",
+    "ModelFinder",
     "auto_finder",
     "find_finger",
     "find_finger_in_video",

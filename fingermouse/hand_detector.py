@@ -563,6 +563,11 @@ def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | Non
     return best
 
 
+#: a detection this many proximal lengths inside the frame can start a track
+#: (``fingermouse.params.RecoveryParams.refind_margin``)
+START_MARGIN = 0.25
+
+
 class StableFinder:
     """A finger finder for one video: the learned detector first, a fallback after.
 
@@ -597,10 +602,12 @@ class StableFinder:
         self,
         min_score: float = 0.6,
         agree: float = 0.15,
+        agree_shift: float = 1.0,
         fallback: Callable[[np.ndarray], Any] | None = None,
     ) -> None:
         self.min_score = min_score
         self.agree = agree
+        self.agree_shift = agree_shift
         self.fallback = fallback
         #: whether the learned detector can run (None: not yet looked at, so
         #: that making a finder does not load the networks)
@@ -619,17 +626,38 @@ class StableFinder:
         det = find_finger(frame) if self.learned else None
         if det is None or det.score < self.min_score:
             self._last = None
-            return self._fall_back(frame)
+            return self._returned(self._fall_back(frame), frame)
         if self.started:
-            return det
+            return self._returned(det, frame)
         last, self._last = self._last, det
         if last is None:
             return None
         length = float(np.linalg.norm(det.points[1] - det.points[0]))
         if np.all(np.linalg.norm(det.points - last.points, axis=1) <= self.agree * length):
             self.started = True
-            return det
+            return self._returned(det, frame)
         return None
+
+    def _returned(self, found: Any, frame: np.ndarray) -> Any:
+        """``found``, after telling the fallback (its ``reset()``, if it has
+        one: the motion cue's frames) that a track starts from it, when it
+        lies inside the frame as a start must (``RecoveryParams.refind_margin``
+        proximal lengths from the border; the tracker does not restart from
+        a finger cut off at the border, and the cue's frames are still
+        needed then)."""
+        reset = getattr(self.fallback, "reset", None)
+        if found is None or reset is None:
+            return found
+        p = np.asarray(found.points, float)
+        margin = START_MARGIN * float(np.linalg.norm(p[1] - p[0]))
+        h, w = frame.shape[:2]
+        if (
+            np.all(p >= margin)
+            and np.all(p[:, 0] <= w - 1 - margin)
+            and np.all(p[:, 1] <= h - 1 - margin)
+        ):
+            reset()
+        return found
 
     def _fall_back(self, frame: np.ndarray) -> Any:
         if self.fallback is None:
@@ -647,7 +675,11 @@ class StableFinder:
             if last is None or not self._agree(found.points, last.points):
                 return None
             assert last_frame is not None
-            self._start = (last_frame, last, found)
+            p, q = np.asarray(found.points, float), np.asarray(last.points, float)
+            if np.all(np.linalg.norm(p - q, axis=1) <= self.agree * np.linalg.norm(p[1] - p[0])):
+                # (a finger that moved between the two starts on this frame:
+                # the track would have to catch up a move from rest)
+                self._start = (last_frame, last, found)
             self._last_fallback_frame = None
         self.started = True
         return found
@@ -675,9 +707,18 @@ class StableFinder:
         return frame, earlier
 
     def _agree(self, points: np.ndarray, last: np.ndarray) -> bool:
+        """Two consecutive fallback detections agree: the same finger shape
+        (every joint within ``agree`` proximal lengths once both are centred
+        on their joints' mean) moved by at most ``agree_shift`` proximal
+        lengths (a hand moving at start-up: desk_0003 of the scene families,
+        cut to 90 frames, is found right on frames 8 and 9, 0.3 proximal
+        lengths apart, and the track started from two agreeing wrong
+        detections at 12-13 when they had to stand still)."""
         p, q = np.asarray(points, float), np.asarray(last, float)
         length = float(np.linalg.norm(p[1] - p[0]))
-        return bool(np.all(np.linalg.norm(p - q, axis=1) <= self.agree * length))
+        shift = p.mean(0) - q.mean(0)
+        same = np.all(np.linalg.norm((p - q) - shift, axis=1) <= self.agree * length)
+        return bool(same and np.hypot(*shift) <= self.agree_shift * length)
 
 
 __all__ = [
