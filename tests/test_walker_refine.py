@@ -91,6 +91,37 @@ def test_refine_leaves_a_walker_on_the_prior_and_finds_the_height(planted):
     assert np.sqrt(np.mean((res.angles - prior) ** 2)) < 1.5
 
 
+def test_outline_samples_the_straight_sides_of_each_capsule():
+    """With ``side_spacing`` each capsule also has points on its two tangent sides, at
+    its radius from the axis (a straight part: equal radii) with normals across it."""
+    from walker.body import forward_kinematics
+    from walker.hwta.refine import _Outline
+
+    shape = BodyShape(96.0)
+    pts = forward_kinematics(shape, Pose.from_angles(50.0, 50.0), 1)
+    arcs = _Outline(shape, 1)
+    xy0, _, part0 = arcs.points_of(pts, ["shank_near"])
+    out = _Outline(shape, 1, side_spacing=1.5)
+    xy, orient, part = out.points_of(pts, ["shank_near"])
+    n_side = xy.shape[1] - xy0.shape[1]
+    length = shape.parts["shank_near"].length
+    assert n_side == 2 * int(length // 1.5)
+    assert np.all(part == part[0])
+    p0, p1 = (np.asarray(p, float).reshape(2) for p in pts.parts["shank_near"])
+    axis = (p1 - p0) / np.linalg.norm(p1 - p0)
+    side = xy[0, xy0.shape[1] :] - p0
+    along = side @ axis
+    across = np.abs(side @ np.array([-axis[1], axis[0]]))
+    r0, r1 = shape.parts["shank_near"].r_start, shape.parts["shank_near"].r_end
+    frac = along / np.linalg.norm(p1 - p0)
+    assert np.all((frac > 0) & (frac < 1))
+    # on the tangent of the two discs: about r0 + (r1 - r0) * frac from the axis
+    assert np.allclose(across, r0 + (r1 - r0) * frac, atol=0.15 * abs(r0 - r1) + 1e-6)
+    normal = np.array([-axis[1], axis[0]])
+    d = np.abs(orient[0, xy0.shape[1] :] - np.mod(np.arctan2(normal[1], normal[0]), np.pi))
+    assert np.all(np.minimum(d, np.pi - d) < 0.1)  # orientations modulo pi (the taper tilts them)
+
+
 def test_refine_checks_its_arguments(planted):
     pose, prior, _, frames = planted
     n = len(frames)

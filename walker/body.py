@@ -53,6 +53,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -235,9 +236,10 @@ class BodyShape:
     def _px(self, frac: float) -> float:
         return float(frac) * float(self.height)
 
-    @property
+    @cached_property
     def parts(self) -> dict[str, PartShape]:
-        """Part name -> :class:`PartShape` in pixels, for all 12 parts."""
+        """Part name -> :class:`PartShape` in pixels, for all 12 parts (computed once per
+        shape: the forward kinematics reads it at every call; do not modify it)."""
         q = self.proportions
         h = float(self.height)
 

@@ -36,7 +36,7 @@ angles in degrees).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -140,6 +140,18 @@ class RefineSettings:
         parabola through the best three) is used for the searches. Empty:
         the given heights.
     scale_frame_stride : int
+    side_spacing : float
+        Outline points along each capsule's two straight sides, about this many
+        canonical pixels apart (0: the end arcs only). The arcs sample a part's
+        ends, i.e. mostly its length; the sides carry its direction, which is
+        what the angles are (with the arcs alone a leg 2 % too long pulled the
+        knee about 5 degrees towards flexion).
+    iterations : int
+        Passes of search and pooling, each around the angles the passes before
+        it corrected (the grids are centred there and the shrinkage takes what
+        is left again); the edge maps and the model scale are found once.
+    later_leg_steps : tuple of (float, int)
+        The leg grid of the passes after the first (empty: ``leg_steps``).
     """
 
     canonical_height: float = 96.0
@@ -158,6 +170,9 @@ class RefineSettings:
     shrink: float = 3.0
     scales: tuple[float, ...] = (0.96, 0.99, 1.02)
     scale_frame_stride: int = 3
+    side_spacing: float = 1.5
+    iterations: int = 2
+    later_leg_steps: tuple[tuple[float, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -190,11 +205,28 @@ class EdgeRefinement:
 class _Outline:
     """Outline points of some parts for a batch of poses (capsule vertices)."""
 
-    def __init__(self, shape: BodyShape, direction: int, n_arc: int | None = None) -> None:
+    def __init__(
+        self,
+        shape: BodyShape,
+        direction: int,
+        n_arc: int | None = None,
+        side_spacing: float = 0.0,
+        side_counts: NDArray[np.int64] | None = None,
+    ) -> None:
         self.shape = shape
         self.direction = int(direction)
         self.radii = shape.radii()
         self.n_arc = _n_arc(shape) if n_arc is None else int(n_arc)
+        # points on each capsule's two straight sides (their tangents), per part;
+        # the arcs alone sample the parts' ends, i.e. mostly their lengths
+        if side_counts is not None:
+            self.side_counts = np.asarray(side_counts, dtype=np.int64)
+        elif side_spacing > 0:
+            parts = shape.parts
+            lengths = np.array([parts[p].length for p in PART_NAMES], dtype=float)
+            self.side_counts = np.maximum(np.floor(lengths / side_spacing), 0).astype(np.int64)
+        else:
+            self.side_counts = np.zeros(len(PART_NAMES), dtype=np.int64)
 
     def points_of(
         self, pts: Any, parts: Sequence[str]
@@ -219,7 +251,27 @@ class _Outline:
         nrm = poly - centres
         orient = np.mod(np.arctan2(nrm[..., 1], nrm[..., 0]), np.pi)
         part = np.repeat(np.asarray(idx, dtype=np.int64), m)
-        return poly.reshape(b, k * m, 2), orient.reshape(b, k * m), part
+        xy_all = poly.reshape(b, k, m, 2)
+        counts = self.side_counts[idx]
+        if not counts.any():
+            return poly.reshape(b, k * m, 2), orient.reshape(b, k * m), part
+        # the straight sides: from the arc around p0's end to the arc around p1's start
+        # (side A) and from p1's arc end to p0's arc start (side B), ``counts`` points each
+        j = np.repeat(np.arange(k), counts)  # each side point's part (position in ``parts``)
+        first = np.cumsum(counts) - counts
+        u = (np.arange(j.size) - first[j] + 0.5) / counts[j]
+        sides = []
+        for s0, s1 in ((m - 1, 0), (self.n_arc - 1, self.n_arc)):
+            a, z = xy_all[:, j, s0], xy_all[:, j, s1]  # (B, S, 2)
+            d = z - a
+            nrm = np.mod(np.arctan2(d[..., 1], d[..., 0]) + 0.5 * np.pi, np.pi)
+            sides.append((a + d * u[None, :, None], nrm))
+        side_part = np.asarray(idx, dtype=np.int64)[j]
+        return (
+            np.concatenate([poly.reshape(b, k * m, 2), sides[0][0], sides[1][0]], axis=1),
+            np.concatenate([orient.reshape(b, k * m), sides[0][1], sides[1][1]], axis=1),
+            np.concatenate([part, side_part, side_part]),
+        )
 
 
 def _visible(
@@ -245,10 +297,10 @@ class _FrameOutline:
     def __init__(self, out: _Outline, base: Pose, size: tuple[int, int]) -> None:
         self.out = out
         self.pts = forward_kinematics(out.shape, base, out.direction)
-        self.labels = render_part_masks(out.shape, self.pts, out.direction, size)
         xy, orient, part = out.points_of(self.pts, PART_NAMES)
         self.xy, self.orient, self.part = xy[0], orient[0], part
-        self.visible = _visible(self.xy, part, self.labels)
+        labels = render_part_masks(out.shape, self.pts, out.direction, size)
+        self.visible = _visible(self.xy, part, labels)  # not hidden by a part in front
 
     def joint(self, name: str) -> NDArray[np.float64]:
         return np.asarray(self.pts.joints[name], dtype=float).reshape(2)
@@ -512,11 +564,15 @@ def refine_angles(
             feats[t] = f
     states = {t: np.r_[off[t] * geo.body_height / float(hts[t]), ang[t]] for t in feats}
 
+    st_search = st  # the later passes' grids may differ
+
     def search(scale: float, ts: Sequence[int], record: bool) -> dict[tuple[int, str], float]:
         """Per-frame chain searches with the model scaled by ``scale``; (frame, leg) -> cost."""
         shape = BodyShape(geo.body_height * scale, proportions)
         # the same outline points at every scale (a smooth cost over the scales)
-        out = _Outline(shape, direction, _n_arc(BodyShape(geo.body_height, proportions)))
+        base_shape = BodyShape(geo.body_height, proportions)
+        base = _Outline(base_shape, direction, side_spacing=st.side_spacing)
+        out = _Outline(shape, direction, base.n_arc, side_counts=base.side_counts)
         total: dict[tuple[int, str], float] = {}
         for t in ts:
             q = states[t]
@@ -528,7 +584,7 @@ def refine_angles(
             for chain in chains if record else [c for c in chains if c.startswith("leg")]:
                 moved = shift_arm if chain.startswith("arm") else shift
                 # the scales are scored by the whole legs searched at once
-                found = _chain_departure(fo, chain, feats[t], st, moved)
+                found = _chain_departure(fo, chain, feats[t], st_search, moved)
                 if found is None:
                     continue
                 best, cost = found
@@ -558,12 +614,23 @@ def refine_angles(
         if common:
             c = np.array([sum(p[key] for key in common) for p in per])
             scale = float(_parabola_min(scales, c[:, None])[0])
-    search(scale, ts_all, True)
     corr = np.zeros_like(ang)
     searched = sorted({_IDX[nm] for c in chains for nm in CHAINS[c][0]})
-    for j in searched:
-        corr[:, j] = _pooled_fit(ps, dep[:, j], st)
-    if "trunk" in chains:  # the limbs keep their absolute angles
-        for name in _ON_TRUNK:
-            corr[:, _IDX[name]] += corr[:, _IDX["torso"]]
+    for it in range(max(int(st.iterations), 1)):
+        # each pass searches around the angles the passes before it corrected: the
+        # grids are centred on them, and the shrinkage takes what is left again
+        if it:
+            states = {t: np.r_[states[t][:2], ang[t] + corr[t]] for t in feats}
+            dep = np.full((n, len(ANGLE_NAMES)), np.nan)
+            if st.later_leg_steps:
+                st_search = replace(st, leg_steps=st.later_leg_steps)
+        search(scale, ts_all, True)
+        step = np.zeros_like(ang)
+        for j in searched:
+            step[:, j] = _pooled_fit(ps, dep[:, j], st)
+        if "trunk" in chains:  # the limbs keep their absolute angles
+            for name in _ON_TRUNK:
+                step[:, _IDX[name]] += step[:, _IDX["torso"]]
+        dep = dep + corr  # departures from the input angles
+        corr = np.clip(corr + step, -st.max_correction_deg, st.max_correction_deg)
     return EdgeRefinement(ang + corr, dep, corr, scale, tuple(float(x) for x in c))
