@@ -429,7 +429,7 @@ def _score_part(i, x, k_n, parts, image, scratch, out):
     frame's side of the likelihood (:func:`anneal_parts`); ``scratch``
     (st, ws, idx) from :func:`_score_scratch`."""
     offsets, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond = parts
-    maps, x0, y0, g_half, weights, shape_sigma, ref_length = image
+    maps, x0, y0, g_half, weights, shape_sigma, ref_length = image[:7]
     st, ws, idx = scratch
     e0, e1 = offsets[i, 0], offsets[i + 1, 0]
     s0, s1 = offsets[i, 1], offsets[i + 1, 1]
@@ -446,9 +446,72 @@ def _score_part(i, x, k_n, parts, image, scratch, out):
         app_q[a0:a1], app_ref[a0:a1], maps, g_half, weights[0], weights[1], weights[2],
         weights[3], n_beyond[i], ref_length[i], shape_sigma, ws, idx, out,
     )  # fmt: skip
+    lim_ref, lim_on, lim_prm = image[7], image[8], image[9]
+    _joint_limits(x, k_n, lim_ref[i], lim_on[i], lim_prm, out)
     for k in range(k_n):
         if math.isnan(out[k]):
             out[k] = -np.inf
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _joint_limits(x, k_n, ref, on, prm, out):
+    """Add to ``out[:k_n]`` the log prior of the finger's joint limits for a
+    part's states ``x`` (>= k_n, 6): the flexion from the parent's axis
+    ``ref[0]`` to the part's axis (when ``on[0]``) and from the part's axis to
+    the child's ``ref[1]`` (when ``on[1]``), each in [lo, hi] rad, a
+    half-Gaussian of std 1 / inv beyond (``prm``: flex_sign, lo, hi, inv).
+    A part's axis is the first column of its map, (a11, a21)."""
+    sign, lo, hi, inv = prm[0], prm[1], prm[2], prm[3]
+    if inv == 0.0:
+        return
+    # within the limits (hi - lo < pi) when sin(a - lo) >= 0 and sin(hi - a) >= 0:
+    # the angle itself only beyond them
+    clo, slo, chi, shi = math.cos(lo), math.sin(lo), math.cos(hi), math.sin(hi)
+    for side in range(2):
+        if on[side] == 0.0:
+            continue
+        rx, ry = ref[side, 0], ref[side, 1]
+        for k in range(k_n):
+            ax, ay = x[k, 0], x[k, 2]
+            if side == 0:
+                cr, dt = sign * (rx * ay - ry * ax), rx * ax + ry * ay
+            else:
+                cr, dt = sign * (ax * ry - ay * rx), ax * rx + ay * ry
+            if cr * clo - dt * slo >= 0.0 and dt * shi - cr * chi >= 0.0:
+                continue
+            a = math.atan2(cr, dt)
+            if a < lo:
+                out[k] -= 0.5 * ((lo - a) * inv) ** 2
+            elif a > hi:
+                out[k] -= 0.5 * ((a - hi) * inv) ** 2
+
+
+@nb.njit(cache=True)
+def joint_limits_log(samples, ref, on, prm):
+    """The joint-limit log prior (K,) of one part's states ``samples`` (K, 6)
+    (:func:`_joint_limits`; ``ref`` (2, 2), ``on`` (2,), ``prm`` (4,))."""
+    out = np.zeros(samples.shape[0])
+    _joint_limits(samples, samples.shape[0], ref, on, prm, out)
+    return out
+
+
+def joint_limits_log_ref(samples, ref, on, prm):
+    """NumPy twin of :func:`joint_limits_log`."""
+    sign, lo, hi, inv = prm
+    s = np.asarray(samples, float)
+    ax, ay = s[:, 0], s[:, 2]
+    out = np.zeros(len(s))
+    for side in range(2):
+        if on[side] == 0.0:
+            continue
+        rx, ry = ref[side]
+        if side == 0:
+            a = sign * np.arctan2(rx * ay - ry * ax, rx * ax + ry * ay)
+        else:
+            a = sign * np.arctan2(ax * ry - ay * rx, ax * rx + ay * ry)
+        below, above = np.maximum(lo - a, 0.0), np.maximum(a - hi, 0.0)
+        out -= 0.5 * (below * inv) ** 2 + 0.5 * (above * inv) ** 2
+    return out
 
 
 @nb.njit(cache=True, inline="always")
@@ -483,8 +546,9 @@ def anneal_parts(problem, edges, forest, parts, image):
         The packed templates (``fingermouse.likelihood.PackedParts.as_tuple()``).
     image : tuple
         (maps (H, W, 4) float32, x0, y0, g_half, (w_edge, w_colour, w_app,
-        w_tip), shape_sigma (3,), ref_length (n,)): the frame's features and
-        the likelihood's settings.
+        w_tip), shape_sigma (3,), ref_length (n,), lim_ref (n, 2, 2), lim_on
+        (n, 2), lim_prm (4,)): the frame's features, the likelihood's settings
+        and the joint limits (:func:`_joint_limits`, per part).
 
     Returns mu (n, d), last samples (n, K, d), their log weights (n, K),
     updated (n,), the means after every sweep (S + 1, n, d) (the first row is
@@ -562,7 +626,8 @@ def anneal_parts_ref(problem, edges, forest, parts, image):
     """NumPy twin of :func:`anneal_parts`: svmap's twin of the same sweep
     (:func:`svmap._kernels.fused_anneal_ref`) around the finger's part likelihood."""
     offsets, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond = parts
-    maps, x0, y0, g_half, weights, shape_sigma, ref_length = image
+    maps, x0, y0, g_half, weights, shape_sigma, ref_length = image[:7]
+    lim_ref, lim_on, lim_prm = image[7:]
 
     def score(i, x):
         rows = [slice(offsets[i, c], offsets[i + 1, c]) for c in range(5)]
@@ -571,6 +636,7 @@ def anneal_parts_ref(problem, edges, forest, parts, image):
             out_q[rows[3]], app_q[rows[4]], app_ref[rows[4]], maps, x0, y0, g_half,
             *weights, n_beyond[i], ref_length[i], shape_sigma,
         )  # fmt: skip
+        out = out + joint_limits_log_ref(x, lim_ref[i], lim_on[i], lim_prm)
         return np.where(np.isnan(out), -np.inf, out)
 
     return sk.fused_anneal_ref(score, problem, edges, forest)

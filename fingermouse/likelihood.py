@@ -215,10 +215,14 @@ def part_log_likelihood(
     g_half: float,
     ref_length: float,
     params: LikelihoodParams,
+    limits: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """Log-likelihood (K,) of part states ``samples`` (K, 6) in this frame."""
-    return _kernels.part_log_likelihood(
-        np.ascontiguousarray(samples, dtype=float),
+    """Log-likelihood (K,) of part states ``samples`` (K, 6) in this frame;
+    with ``limits`` (this part's ``ref`` (2, 2), ``on`` (2,) and ``prm`` (4,)
+    of :class:`JointLimits`), plus the joint limits' log prior."""
+    samples = np.ascontiguousarray(samples, dtype=float)
+    out = _kernels.part_log_likelihood(
+        samples,
         points.edge_q,
         points.edge_side,
         points.side_t,
@@ -238,6 +242,45 @@ def part_log_likelihood(
         float(ref_length),
         np.asarray(params.shape_sigma, dtype=float),
     )
+    if limits is not None:
+        out = out + _kernels.joint_limits_log(samples, *limits)
+    return out
+
+
+@dataclass
+class JointLimits:
+    """The finger's joint limits for one frame: each part's flexion from its
+    parent's axis and to its child's stays in ``[lo, hi]`` (degrees), with a
+    half-Gaussian prior of std ``sigma`` beyond; the neighbours' axes are
+    those predicted for the frame (``ref`` (n, 2, 2), ``on`` (n, 2): which
+    neighbour a part has). ``sigma`` 0 turns them off."""
+
+    ref: np.ndarray
+    on: np.ndarray
+    prm: np.ndarray
+
+    @classmethod
+    def off(cls, n: int) -> JointLimits:
+        return cls(np.zeros((n, 2, 2)), np.zeros((n, 2)), np.array([1.0, -np.pi, np.pi, 0.0]))
+
+    @classmethod
+    def of_states(
+        cls, states: np.ndarray, flex_sign: int, lo_hi_deg: tuple[float, float], sigma_deg: float
+    ) -> JointLimits:
+        """Limits about the parts' states ``states`` (n, 6) (their axes)."""
+        n = len(states)
+        if sigma_deg <= 0:
+            return cls.off(n)
+        axes = np.asarray(states, dtype=float)[:, [0, 2]]
+        ref = np.zeros((n, 2, 2))
+        on = np.zeros((n, 2))
+        ref[1:, 0], on[1:, 0] = axes[:-1], 1.0
+        ref[:-1, 1], on[:-1, 1] = axes[1:], 1.0
+        lo, hi = np.radians(lo_hi_deg)
+        return cls(ref, on, np.array([float(flex_sign), lo, hi, 1.0 / np.radians(sigma_deg)]))
+
+    def part(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.ref[i], self.on[i], self.prm
 
 
 @dataclass(frozen=True)
@@ -296,13 +339,15 @@ def anneal_parts(
     ref_lengths: np.ndarray,
     params: LikelihoodParams,
     kernel=_kernels.anneal_parts,
+    limits: JointLimits | None = None,
 ):
     """Run SV-MAP's annealing stage (``svmap.AnnealingProblem``) for the finger's
     parts in one kernel call, and step 2 too when the problem carries the
     particles; returns an ``svmap.AnnealingResult``. ``network_arrays`` is
     ``(edges, forest)``: ``MarkovNetwork.gaussian_edge_arrays()`` and
     ``MarkovNetwork.forest_order()``.
-    ``kernel=fingermouse._kernels.anneal_parts_ref`` runs the NumPy twin."""
+    ``kernel=fingermouse._kernels.anneal_parts_ref`` runs the NumPy twin;
+    ``limits`` (:class:`JointLimits`, default off) adds the joint limits."""
     from svmap.inference import AnnealingResult
 
     p = problem
@@ -320,6 +365,9 @@ def anneal_parts(
         (params.w_edge, params.w_colour, params.w_app, params.w_tip),
         np.asarray(params.shape_sigma, dtype=float), np.asarray(ref_lengths, dtype=float),
     )  # fmt: skip
+    if limits is None:
+        limits = JointLimits.off(p.mu.shape[0])
+    image = image + (limits.ref, limits.on, limits.prm)
     out = kernel(problem_arrays, tuple(edges), forest, parts.as_tuple(), image)
     mu, samples, log_w, updated, trace, particle_log_w, final_ll = out
     return AnnealingResult(

@@ -48,6 +48,11 @@ class LikelihoodParams:
     shape_sigma: tuple[float, float, float] = (0.06, 0.08, 0.05)
     #: the features' region: the predicted finger plus this many proximal lengths
     roi_margin: float = 0.6
+    #: joint limits (degrees of flexion at PIP and DIP, a half-Gaussian of std
+    #: ``joint_limit_sigma_deg`` beyond; 0 turns them off), about the
+    #: neighbouring parts' predicted axes: a finger does not bend backwards
+    joint_limits_deg: tuple[float, float] = (-15.0, 110.0)
+    joint_limit_sigma_deg: float = 4.0
 
 
 @dataclass(frozen=True)
@@ -79,6 +84,9 @@ class EngineParams:
     t_max_shape_fraction: float = 0.02
     #: std (px) of the Gaussian joint potential between neighbouring parts
     potential_sigma: float = 1.5
+    #: the annealing widths (stds) scale with (frame interval / 1/30 s) to
+    #: this power, as the process noise does (``DynamicsParams.noise_dt_exponent``)
+    t_max_dt_exponent: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -92,6 +100,9 @@ class DynamicsParams:
     sigma_log_scale: float = 0.03
     sigma_shape: float = 0.015
     velocity_damping: float = 0.8
+    #: the noise stds scale with (frame interval / 1/30 s) to this power (0:
+    #: not at all): at 15 fps a hand moves twice as far between frames
+    noise_dt_exponent: float = 0.0
     #: add a "bend" hypothesis to each part's prior: the finger starting (or
     #: continuing) a press from where it is, flexing the PIP and DIP joints
     #: at these speeds (deg/s, theta1 then theta2); it extends instead when
@@ -118,6 +129,10 @@ class FlowParams:
     #: the flow's patch: the finger's box plus this many proximal lengths
     #: (and 24 px) on every side
     margin: float = 0.8
+    #: when fewer than 4 points pass the check (a fast, blurred move), the
+    #: median motion of the points that track back to this fraction of their
+    #: move moves the whole finger rigidly (0: no flow then)
+    fallback_fraction: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -145,6 +160,9 @@ class RecoveryParams:
     #: detector (if any) then looks for it in every frame and re-initialises
     lost_confidence: float = 0.3
     lost_frames: int = 3
+    #: the key stays up after a (re)start and after a loss until a frame
+    #: tracked with the finger straight and this confidence or more
+    key_arm_confidence: float = 0.6
     #: a detection re-initialises the tracker only from this score, and only
     #: with every joint this many proximal lengths inside the image
     refind_score: float = CONFIDENT_SCORE

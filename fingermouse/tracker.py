@@ -42,6 +42,8 @@ from svmap.model import (
 )
 
 METHODS = ("svmap", "mfmc", "mict")
+#: the frame interval (s) the motion model's widths are set for (30 fps)
+REFERENCE_DT = 1.0 / 30.0
 
 
 class FingerDetection(Protocol):
@@ -126,6 +128,12 @@ class FingerTracker:
         self.detector = detector
         self.lost = False
         self._low_frames = 0
+        #: whether the key may go down: not until a (re)started or recovered
+        #: track has shown the finger straight with confidence (_gate_key)
+        self._key_armed = False
+        #: the last frame interval (s): the next one's process noise and
+        #: annealing widths scale with it (kept across restarts)
+        self._frame_dt = REFERENCE_DT
         self._doubt_frames = 0
         self._checked = -(10**9)
         self._pending: tuple | None = None
@@ -243,8 +251,9 @@ class FingerTracker:
         self._frame_index = int(frame_index)
         self.lost = False
         self._low_frames = 0
+        self._key_armed = False
         self._doubt_frames = 0
-        return self._state(states, float(t), 1.0)
+        return self._gate_key(self._state(states, float(t), 1.0))
 
     def _initial_spread(self, length: float) -> np.ndarray:
         return np.array([0.01 * length] * 4 + [0.5, 0.5])
@@ -302,13 +311,23 @@ class FingerTracker:
         """(n, 6, 6) annealing shapes of the parts at ``states`` (n, 6): rotation
         about each part's base, scale, translation and a little shape jitter."""
         prm = self.params
+        r = self._dt_ratio(prm.engine.t_max_dt_exponent)
         return _kernels.shaped_covs(
             states,
-            np.asarray(prm.engine.t_max_rotation),
-            prm.engine.t_max_log_scale,
+            np.asarray(prm.engine.t_max_rotation) * r,
+            prm.engine.t_max_log_scale * r,
             prm.engine.t_max_shape_fraction,
-            np.full(len(states), prm.engine.t_max_translation),
+            np.full(len(states), prm.engine.t_max_translation * r * r),
         )
+
+    def _dt_ratio(self, exponent: float | None = None) -> float:
+        """How much wider than at 30 fps the next frame's motion may be: the
+        last frame interval over :data:`REFERENCE_DT`, to the power
+        ``noise_dt_exponent`` (or ``exponent``; 1 at 30 fps or with exponent 0)."""
+        e = self.params.dynamics.noise_dt_exponent if exponent is None else exponent
+        if e == 0:
+            return 1.0
+        return float((self._frame_dt / REFERENCE_DT) ** e)
 
     def _noise_factors(self, states: np.ndarray) -> np.ndarray:
         """(n, 6, 6) Cholesky factors of the process noise at ``states`` (n, 6),
@@ -318,12 +337,13 @@ class FingerTracker:
         assert self.model is not None
         prm = self.params
         lengths = self._part_lengths
-        rotation = np.asarray(prm.dynamics.sigma_rotation)
+        r = self._dt_ratio()
+        rotation = np.asarray(prm.dynamics.sigma_rotation) * r
         # a part's base moves with every parent's rotation
         parents_var = np.concatenate([[0.0], np.cumsum((lengths * rotation) ** 2)[:-1]])
         covs = _kernels.shaped_covs(
-            states, rotation, prm.dynamics.sigma_log_scale, prm.dynamics.sigma_shape,
-            prm.dynamics.sigma_translation**2 + parents_var,
+            states, rotation, prm.dynamics.sigma_log_scale * r, prm.dynamics.sigma_shape,
+            (prm.dynamics.sigma_translation * r) ** 2 + parents_var,
         )  # fmt: skip
         return np.linalg.cholesky(covs)
 
@@ -380,8 +400,11 @@ class FingerTracker:
         return MixtureDynamics(components, shares=shares)
 
     def _likelihood_callback(self, i: int):
-        def log_likelihood(samples: np.ndarray, feats: lk.Features) -> np.ndarray:
+        def log_likelihood(
+            samples: np.ndarray, feats: lk.Features, limits: lk.JointLimits | None = None
+        ) -> np.ndarray:
             assert self.model is not None
+            limits = self._limits if limits is None else limits
             return lk.part_log_likelihood(
                 samples,
                 self.sample_points[i],
@@ -390,6 +413,7 @@ class FingerTracker:
                 self.g_half,
                 self.model.parts[i].length * self._prior_scale(),
                 self.params.likelihood,
+                limits.part(i),
             )
 
         return log_likelihood
@@ -403,13 +427,16 @@ class FingerTracker:
             assert self.model is not None
             lengths = self._part_lengths * self._prior_scale()
             return lk.anneal_parts(
-                problem, feats, parts, arrays, self.g_half, lengths, self.params.likelihood
-            )
+                problem, feats, parts, arrays, self.g_half, lengths, self.params.likelihood,
+                limits=self._limits,
+            )  # fmt: skip
 
         return anneal
 
-    def _score(self, i: int, state: np.ndarray, feats: lk.Features) -> float:
-        return float(self._likelihood_callback(i)(state[None, :], feats)[0])
+    def _score(
+        self, i: int, state: np.ndarray, feats: lk.Features, limits: lk.JointLimits | None = None
+    ) -> float:
+        return float(self._likelihood_callback(i)(state[None, :], feats, limits)[0])
 
     # -- per frame ------------------------------------------------------------
 
@@ -445,6 +472,22 @@ class FingerTracker:
         self.lost = self._low_frames >= self.params.recovery.lost_frames
         if self.detector is not None and not self.lost:
             state = self._check_against_detector(frame, state)
+        return self._gate_key(state)
+
+    def _gate_key(self, state: FingerState) -> FingerState:
+        """The key as reported: up while the finger is lost, and after a
+        (re)start or a loss until the track has shown the finger straight
+        (key up) with confidence ``key_arm_confidence`` (a start or re-find
+        can be made on a bent finger, or land on one wrongly: a key-down
+        then would be a click nobody made)."""
+        if self.lost:
+            self._key_armed = False
+        elif not self._key_armed:
+            self._key_armed = (
+                state.key == "up" and state.confidence >= self.params.recovery.key_arm_confidence
+            )
+        if state.key == "down" and not self._key_armed:
+            return replace(state, key="up")
         return state
 
     def _check_against_detector(self, frame: np.ndarray, state: FingerState) -> FingerState:
@@ -538,8 +581,15 @@ class FingerTracker:
         roi = lk.roi_around(around, 0.3 * self.finger_length, self.image_shape)
         feats = lk.compute_features(frame, roi, self.skin)
 
+        lp = self.params.likelihood
+
         def score(states: Sequence[np.ndarray]) -> float:
-            return sum(self._score(i, s, feats) for i, s in enumerate(states))
+            # (the joint limits about the pose's own parts)
+            limits = lk.JointLimits.of_states(
+                np.array(states), self.model.flex_sign, lp.joint_limits_deg,
+                lp.joint_limit_sigma_deg,
+            )  # fmt: skip
+            return sum(self._score(i, s, feats, limits) for i, s in enumerate(states))
 
         return score(detected) > score(tracked)
 
@@ -590,8 +640,16 @@ class FingerTracker:
         ROI around the predicted finger, the parts' process-noise factors and
         SV-MAP's annealing shapes (made by :meth:`settle` and
         :meth:`initialize`, so that they are off the way from frame to result)."""
-        assert self.engine is not None
+        assert self.engine is not None and self.model is not None
         estimates = np.array([b.estimate for b in self.engine.beliefs])
+        lp = self.params.likelihood
+        # the joint limits about the neighbours' predicted axes (this frame's
+        # estimate moved on by its velocity)
+        previous = np.array([b.previous_estimate for b in self.engine.beliefs])
+        self._limits = lk.JointLimits.of_states(
+            2 * estimates - previous, self.model.flex_sign, lp.joint_limits_deg,
+            lp.joint_limit_sigma_deg,
+        )  # fmt: skip
         self._next_roi = lk.roi_around(
             self._predicted_points(),
             self.params.likelihood.roi_margin * self.finger_length,
@@ -615,6 +673,8 @@ class FingerTracker:
         # this frame's prediction, handed to the engine (its network stays as built)
         dynamics = [self._dynamics(self._next_noise[i], offsets[i], bends[i]) for i in range(3)]
         result = self.engine.step(feats, dynamics=dynamics)
+        if self._last_t is not None:
+            self._frame_dt = min(max(t - self._last_t, 1e-3), 0.1)
         self._last_t = t
         states = self._keep_in_bounds(result.estimates)
         scores = result.log_likelihoods
@@ -734,7 +794,21 @@ class FingerTracker:
             # forward-backward check: keep points that come back to where they started
             back, status_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev, new, None, **lk_args)
             err = back[:, 0] - local
-            good &= (status_b[:, 0] == 1) & (err[:, 0] ** 2 + err[:, 1] ** 2 < 4.0)
+            fb2 = err[:, 0] ** 2 + err[:, 1] ** 2
+            ok = good & (status_b[:, 0] == 1)
+            good = ok & (fb2 < 4.0)
+            if good.sum() < 4 and prm.flow.fallback_fraction > 0:
+                # a fast move: the checked points are too few, but the flow
+                # may still be right to a fraction of its length; then the
+                # finger moves rigidly by their median (one more hypothesis)
+                move = new[:, 0, :].astype(float) - local
+                size2 = move[:, 0] ** 2 + move[:, 1] ** 2
+                loose = ok & (fb2 < np.maximum(4.0, prm.flow.fallback_fraction**2 * size2))
+                if loose.sum() >= 4:
+                    d = _median_rows(move[loose])
+                    step = np.zeros((len(states), 6))
+                    step[:, 4:] = d
+                    return list(step)
         if good.sum() < 4:
             return [None] * 3
         flow = new[:, 0, :].astype(float) - local

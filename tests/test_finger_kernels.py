@@ -143,3 +143,28 @@ def test_skin_lut_matches_twin():
     assert got.dtype == np.float32 and got.shape == (256, 256)
     assert_allclose(got, want, rtol=1e-6, atol=1e-7)
     assert got[150, 111] > 0.99 and got[0, 255] == 0.0
+
+
+def test_joint_limits_match_twin_and_penalise_only_beyond_the_limits():
+    """The joint-limit prior against its twin: zero within [lo, hi], a
+    half-Gaussian beyond, on either side of a part (parent, child) and for
+    either flexion side."""
+    rng = np.random.default_rng(1)
+    phi = rng.uniform(-np.pi, np.pi, 64)
+    s = np.zeros((64, 6))
+    s[:, 0], s[:, 2] = 50 * np.cos(phi), 50 * np.sin(phi)  # the part's axis (a11, a21)
+    s[:, 1], s[:, 3] = -s[:, 2], s[:, 0]
+    ref = np.array([[1.0, 0.0], [1.0, 0.0]])
+    lo, hi = np.radians(-15.0), np.radians(110.0)
+    for sign in (1.0, -1.0):
+        for on in ([1.0, 0.0], [0.0, 1.0], [1.0, 1.0]):
+            prm = np.array([sign, lo, hi, 1.0 / np.radians(4.0)])
+            got = k.joint_limits_log(s, ref, np.array(on), prm)
+            assert_allclose(got, k.joint_limits_log_ref(s, ref, np.array(on), prm), atol=1e-9)
+    # from the parent's axis (x) to the part's: flexion sign * phi
+    prm = np.array([1.0, lo, hi, 1.0 / np.radians(4.0)])
+    got = k.joint_limits_log(s, ref, np.array([1.0, 0.0]), prm)
+    inside = (phi >= lo) & (phi <= hi)
+    assert np.all(got[inside] == 0.0)
+    beyond = np.where(phi < lo, lo - phi, phi - hi)[~inside]
+    assert_allclose(got[~inside], -0.5 * (beyond / np.radians(4.0)) ** 2, rtol=1e-9)

@@ -9,7 +9,7 @@ from fingermouse import synth
 from fingermouse.cli import main
 from fingermouse.evaluate import key_onsets, onset_f1, run_scene, score_track
 from fingermouse.geometry import JOINT_NAMES
-from fingermouse.tracker import FingerTracker, TrackerParams
+from fingermouse.tracker import FingerState, FingerTracker, TrackerParams
 
 
 @pytest.fixture(scope="module")
@@ -306,3 +306,27 @@ def test_the_tracker_hands_each_frame_its_prediction_and_counts_frames(clip):
     assert all(d not in built for d in tr.engine._frame_dynamics)  # this frame's own
     with pytest.raises(AttributeError):
         tr.frame_index = 3  # type: ignore[misc]
+
+
+def test_key_stays_up_while_lost_and_until_a_straight_confident_frame():
+    """The key as reported (``FingerTracker._gate_key``): after a (re)start or
+    a loss it may only go down once a frame has shown the finger straight
+    with confidence; while lost it is up."""
+    tr = FingerTracker(TrackerParams())
+    pts = np.zeros((4, 2))
+
+    def state(key: str, confidence: float) -> FingerState:
+        return FingerState(0, 0.0, pts, 0.0, 0.0, key, confidence)
+
+    tr._key_armed, tr.lost = False, False
+    assert tr._gate_key(state("down", 0.9)).key == "up"  # started on a bent finger
+    assert tr._gate_key(state("up", 0.4)).key == "up"  # straight but not confident
+    assert tr._gate_key(state("down", 0.9)).key == "up"
+    assert tr._gate_key(state("up", 0.7)).key == "up"  # armed now
+    assert tr._gate_key(state("down", 0.5)).key == "down"
+    tr.lost = True
+    assert tr._gate_key(state("down", 0.1)).key == "up"
+    tr.lost = False
+    assert tr._gate_key(state("down", 0.9)).key == "up"  # not again until straight
+    assert tr._gate_key(state("up", 0.9)).key == "up"
+    assert tr._gate_key(state("down", 0.9)).key == "down"
