@@ -1,4 +1,4 @@
-"""The capture's working-size shrink: the 2-tap area kernel is cv2.resize(INTER_AREA) bit for bit."""
+"""The working-size shrink: the 2-tap area kernel is cv2.resize(INTER_AREA) bit for bit."""
 
 import cv2
 import numpy as np
