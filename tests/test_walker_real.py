@@ -11,7 +11,9 @@ from walker.cli import main
 from walker.evaluate_real import (
     REAL_REFERENCE,
     REFERENCE_FRAMES,
+    continuous_labels,
     evaluate_real,
+    in_view_frames,
     load_reference,
     reference_angles,
     reference_period,
@@ -67,10 +69,40 @@ def test_evaluate_real_on_a_perfect_capture():
     }
     res = evaluate_real(meta, lm)
     assert res["near_leg_is_mediapipe"] == "left"
+    # (these landmarks' two legs coincide where they cross: the relabelling cannot tell there)
+    assert set(res["checks"]["tracking_clean"]) == {
+        f"{j}_{s}" for j in ("knee", "thigh", "hip") for s in ("near", "far")
+    }
     assert res["joints"]["tracking"]["thigh_near"]["rmse_deg"] < 1.0
     assert "not the truth" in res["reference"]
     lo, hi = res["period_error_pct_range"]
     assert -2 < lo <= hi < 2
+
+
+def test_continuous_labels_undo_a_left_right_swap():
+    """Two frames whose leg labels are swapped (as MediaPipe does where the legs cross)
+    are relabelled; the others are left alone."""
+    lm = _landmarks(230, 36.0, np.random.default_rng(2))
+    lm[:, [24, 26, 28, 30, 32], 0] += 40.0  # the far leg's landmarks beside the near one's
+    bad = lm.copy()
+    left, right = [23, 25, 27, 29, 31], [24, 26, 28, 30, 32]
+    for t in (80, 81):
+        bad[t, left], bad[t, right] = lm[t, right], lm[t, left]
+    fixed, swapped = continuous_labels(bad)
+    assert swapped == [80, 81]
+    assert np.allclose(fixed, lm)
+    assert continuous_labels(lm)[1] == []
+
+
+def test_in_view_frames_leave_out_a_walker_leaving_the_frame():
+    n = 230
+    x = np.linspace(1500.0, -300.0, n)  # walking left out of a 1600 px wide frame
+    meta = {"torso": np.stack([x, np.full(n, 500.0)], 1).tolist(), "body_height_px": [400.0] * n}
+    meta["width"] = 1600
+    t = in_view_frames(meta, (46, 200))
+    assert t[0] == 46 and np.all(x[t] >= 160.0) and np.all(x[t] + 160.0 <= 1600.0)
+    assert t[-1] == int(np.flatnonzero(x >= 160.0)[-1])
+    assert in_view_frames({}, (46, 200)).size == 155  # no placement: every frame
 
 
 @pytest.mark.skipif(not REAL_REFERENCE.exists(), reason="no MediaPipe reference file")

@@ -26,6 +26,28 @@ conventions of :mod:`walker.body`):
 * RMSE, RMSE after removing each curve's mean difference (the offset of
   differently placed joint centres), and Pearson r. Which MediaPipe leg is
   our near leg is decided once for the clip by the smaller knee RMSE.
+
+**What the reference can and cannot tell** (``checks`` in the result, the
+second table of ``walker eval --real``). The figures above are kept as they
+are; beside them the same comparison is made on a reference cleaned of two
+faults that are MediaPipe's or the clip's, not ours:
+
+* **left/right label swaps**: MediaPipe labels each frame by itself, and in a
+  side view it sometimes gives the left leg's landmarks the right leg's label
+  for a frame or two where the legs cross (the leg landmarks jump across
+  the body and back). :func:`continuous_labels` relabels each frame the way
+  that moves the leg landmarks less from the frame before. This uses
+  MediaPipe's own landmarks only, never our capture.
+* **the walker partly out of view**: at the end of the clip she walks out
+  of the frame's left edge (her front foot leaves it first); neither
+  MediaPipe nor we see her legs whole there. :func:`in_view_frames` keeps the
+  frames where our torso centre is at least 0.4 body heights (about half a
+  stride) from both image borders.
+
+Which of the two legs is the near one is the same by MediaPipe's visibility
+scores (the near leg's landmarks are the more visible) and by ours; per
+frame, where the legs cross, the reference cannot tell them apart any better
+than we can (the two knees are within a few degrees there).
 """
 
 from __future__ import annotations
@@ -43,8 +65,10 @@ __all__ = [
     "REAL_CLIP",
     "REAL_REFERENCE",
     "REFERENCE_FRAMES",
+    "continuous_labels",
     "evaluate_real",
     "format_real",
+    "in_view_frames",
     "load_reference",
     "reference_angles",
     "reference_period",
@@ -80,7 +104,9 @@ def _smooth(x: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
     return np.convolve(np.pad(x, k.size // 2, mode="edge"), w / w.sum(), mode="valid")
 
 
-def _from_vertical(p: NDArray[np.float64], q: NDArray[np.float64], direction: int) -> NDArray:
+def _from_vertical(
+    p: NDArray[np.float64], q: NDArray[np.float64], direction: int
+) -> NDArray[np.float64]:
     """Angle of p->q from the downward vertical, positive toward the walking direction."""
     d = q - p
     return np.degrees(np.arctan2(direction * d[:, 0], d[:, 1]))
@@ -152,6 +178,63 @@ def reference_period(
     return {key: float(v) for key, v in out.items()}
 
 
+#: MediaPipe's leg landmarks: hip, knee, ankle, heel, foot index (left, right)
+_LEG_LEFT = (23, 25, 27, 29, 31)
+_LEG_RIGHT = (24, 26, 28, 30, 32)
+
+
+def continuous_labels(
+    lm: NDArray[np.float64], frames: tuple[int, int] = REFERENCE_FRAMES
+) -> tuple[NDArray[np.float64], list[int]]:
+    """MediaPipe's landmarks with the left/right leg labels made continuous over ``frames``.
+
+    Going forward from the first frame, a frame's two legs are swapped when the
+    swapped labels move the leg landmarks (hip, knee, ankle, heel, toe) less
+    from the (relabelled) frame before than the given ones do. Where the two
+    legs' landmarks coincide this cannot tell a swap (either labelling moves
+    them as much); a side view's hips, knees and feet do not all coincide at
+    once. (Predicting each landmark at constant velocity instead was tried:
+    on the real clip one wrong frame then turned every later frame over.)
+
+    Returns
+    -------
+    (n_frames, 33, 3) ndarray, list of int
+        The relabelled landmarks (a copy) and the frames that were swapped.
+    """
+    out = np.array(lm, dtype=float, copy=True)
+    left, right = list(_LEG_LEFT), list(_LEG_RIGHT)
+    swapped: list[int] = []
+    lo, hi = frames
+    for t in range(lo + 1, min(hi, out.shape[0] - 1) + 1):
+        p, q = out[t - 1, :, :2], out[t, :, :2]
+
+        def moved(a: list[int], b: list[int]) -> float:
+            d = np.hypot(*(q[a] - p[left]).T) + np.hypot(*(q[b] - p[right]).T)  # noqa: B023
+            return float(np.nansum(d))
+
+        if np.isfinite(q[left + right]).all() and moved(right, left) < moved(left, right):
+            row = out[t].copy()
+            out[t, left], out[t, right] = row[right], row[left]
+            swapped.append(t)
+    return out, swapped
+
+
+def in_view_frames(
+    meta: dict[str, Any], frames: tuple[int, int] = REFERENCE_FRAMES, margin: float = 0.4
+) -> NDArray[np.int64]:
+    """Frames of ``frames`` where the walker is in view: our torso centre at least
+    ``margin`` body heights from the left and right image borders (all frames when the
+    capture's ``meta`` has no torso, heights or width)."""
+    lo, hi = frames
+    t = np.arange(lo, hi + 1)
+    if not all(k in meta for k in ("torso", "body_height_px", "width")):
+        return t
+    x = np.asarray(meta["torso"], dtype=float)[t, 0]
+    h = np.asarray(meta["body_height_px"], dtype=float)[t]
+    ok = (x - margin * h >= 0) & (x + margin * h <= float(meta["width"]))
+    return np.asarray(t[ok], dtype=np.int64)
+
+
 def _compare(ours: NDArray[np.float64], ref: NDArray[np.float64]) -> dict[str, float]:
     ok = np.isfinite(ours) & np.isfinite(ref)
     d = ours[ok] - ref[ok]
@@ -191,8 +274,32 @@ def evaluate_real(meta: dict[str, Any], reference: NDArray[np.float64]) -> dict[
             per[f"hip_{side}"] = _compare(src[f"hip_{side}"], ref[f"hip_{leg}"])
         per["trunk"] = _compare(src["torso"], ref["trunk"])
         joints[name] = per
+    # the same on a reference cleaned of MediaPipe's label swaps and the frames where
+    # the walker is partly out of view (see the module docstring)
+    fixed, swapped = continuous_labels(reference)
+    keep = in_view_frames(meta) - lo
+    ref_c = {k: v[sl][keep] for k, v in reference_angles(fixed, direction).items()}
+    vis = {
+        leg: float(np.nanmean(reference[sl][:, list(idx), 2]))
+        for leg, idx in (("left", _LEG_LEFT), ("right", _LEG_RIGHT))
+    }
+    clean: dict[str, Any] = {}
+    for side, leg in (("near", near), ("far", far)):
+        clean[f"knee_{side}"] = _compare(ours[f"knee_{side}"][keep], ref_c[f"knee_{leg}"])
+        thigh = (ours[f"hip_{side}"] - ours["torso"])[keep]
+        clean[f"thigh_{side}"] = _compare(thigh, ref_c[f"thigh_{leg}"])
+        clean[f"hip_{side}"] = _compare(ours[f"hip_{side}"][keep], ref_c[f"hip_{leg}"])
+    checks = {
+        "mediapipe_label_swaps": swapped,
+        "in_view_frames": [int(keep.size), int(hi - lo + 1)],
+        "last_in_view_frame": int(keep[-1] + lo) if keep.size else None,
+        "mediapipe_leg_visibility": vis,
+        "near_leg_by_visibility": max(vis, key=lambda k: vis[k]),
+        "tracking_clean": clean,
+    }
     ours_p = float(meta["period_frames"])
     return {
+        "checks": checks,
         "reference": "MediaPipe Pose 0.10.21 (legacy API, model complexity 1): a reference "
         "with its own error (about 5-6 deg at the knee in gait), not the truth",
         "frames": [lo, hi],
@@ -229,4 +336,21 @@ def format_real(res: dict[str, Any]) -> str:
             f"| {j} | {a['rmse_deg']:.1f} | {a['rmse_offset_removed_deg']:.1f} | {a['r']:.2f} | "
             f"{b['rmse_deg']:.1f} | {b['rmse_offset_removed_deg']:.1f} | {b['r']:.2f} |"
         )
+    ck = res.get("checks")
+    if ck:
+        n_in, n_all = ck["in_view_frames"]
+        lines += [
+            "",
+            "the reference cleaned of MediaPipe's left/right label swaps (frames "
+            + (", ".join(str(t) for t in ck["mediapipe_label_swaps"]) or "none")
+            + f") and of the frames where the walker is partly out of view ({n_in} of "
+            f"{n_all} frames kept, to frame {ck['last_in_view_frame']}); near leg by "
+            f"MediaPipe's visibility: {ck['near_leg_by_visibility']}",
+            "| joint | RMSE tracking | offset removed | r |",
+            "|---|---|---|---|",
+        ]
+        for j, a in ck["tracking_clean"].items():
+            lines.append(
+                f"| {j} | {a['rmse_deg']:.1f} | {a['rmse_offset_removed_deg']:.1f} | {a['r']:.2f} |"
+            )
     return "\n".join(lines)
