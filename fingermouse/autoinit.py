@@ -714,11 +714,11 @@ def _measure(
     vc = np.polyval(ccoef, s_web)
     ax_rows = (s >= s_web - 1.5 * w_ref) & (s <= s_web)
     ax_cols = np.abs(v - vc) <= 0.5 * w_ref
-    behind = float(on[ax_rows][:, ax_cols].mean()) if ax_rows.any() else 0.0
+    behind = float(on[ax_rows][:, ax_cols].mean()) if ax_rows.any() and ax_cols.any() else 0.0
     # ... and it is wide: skin across +-2 finger widths
     back_rows = (s >= s_web - 1.0 * w_ref) & (s <= s_web - 0.25 * w_ref)
     back_cols = np.abs(v - vc) <= 2.0 * w_ref
-    mass = float(on[back_rows][:, back_cols].mean()) if back_rows.any() else 0.0
+    mass = float(on[back_rows][:, back_cols].mean()) if back_rows.any() and back_cols.any() else 0.0
     # cues
     free_rows = valid & (s >= s_web + 0.5 * w_ref) & (s <= s_tip - w_ref)
     if free_rows.sum() < 3:
