@@ -672,7 +672,8 @@ class StableFinder:
             # forearm once, at frame 9, and tracking would start there)
             last, self._last_fallback = self._last_fallback, found
             last_frame, self._last_fallback_frame = self._last_fallback_frame, frame.copy()
-            if last is None or not self._agree(found.points, last.points):
+            moving = "outline" in getattr(found, "cues", {})  # found by its motion
+            if last is None or not self._agree(found.points, last.points, moving):
                 return None
             assert last_frame is not None
             p, q = np.asarray(found.points, float), np.asarray(last.points, float)
@@ -706,16 +707,24 @@ class StableFinder:
             return None
         return frame, earlier
 
-    def _agree(self, points: np.ndarray, last: np.ndarray) -> bool:
-        """Two consecutive fallback detections agree: the same finger shape
-        (every joint within ``agree`` proximal lengths once both are centred
-        on their joints' mean) moved by at most ``agree_shift`` proximal
-        lengths (a hand moving at start-up: desk_0003 of the scene families,
-        cut to 90 frames, is found right on frames 8 and 9, 0.3 proximal
-        lengths apart, and the track started from two agreeing wrong
-        detections at 12-13 when they had to stand still)."""
+    def _agree(self, points: np.ndarray, last: np.ndarray, moving: bool = False) -> bool:
+        """Two consecutive fallback detections agree: every joint within
+        ``agree`` proximal lengths; or, for detections found by their motion
+        (``moving``), the same finger shape (every joint within ``agree``
+        proximal lengths once both are centred on their joints' mean) moved
+        by at most ``agree_shift`` proximal lengths. A hand found by its
+        motion is moving: desk_0003 of the scene families, cut to 90 frames,
+        is found right on frames 8 and 9, 0.3 proximal lengths apart, and
+        the track started from two agreeing wrong detections at 12-13 when
+        they had to stand still. Elsewhere a start waits for a still finger
+        (camera_0017, 90 frames: started on a moving finger it drifts, 0.867
+        -> 0.567 tracked)."""
         p, q = np.asarray(points, float), np.asarray(last, float)
         length = float(np.linalg.norm(p[1] - p[0]))
+        if np.all(np.linalg.norm(p - q, axis=1) <= self.agree * length):
+            return True
+        if not moving:
+            return False
         shift = p.mean(0) - q.mean(0)
         same = np.all(np.linalg.norm((p - q) - shift, axis=1) <= self.agree * length)
         return bool(same and np.hypot(*shift) <= self.agree_shift * length)

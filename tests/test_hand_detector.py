@@ -202,10 +202,11 @@ def test_matches_mediapipe_on_real_crops(row):
 
 
 class _Found:
-    def __init__(self, points, score=0.9):
+    def __init__(self, points, score=0.9, cues=None):
         self.points = np.asarray(points, float)
         self.score = score
         self.flex_sign = 1
+        self.cues = cues or {}
 
 
 def test_stable_finder_waits_for_two_agreeing_detections_at_start_up(monkeypatch):
@@ -240,17 +241,32 @@ def test_stable_finder_waits_for_two_agreeing_detections_at_start_up(monkeypatch
 
 def test_stable_finder_falls_back_where_the_learned_detector_cannot_run():
     """At start-up the fallback's detection too must agree with the previous
-    frame's (the same shape, moved by at most ``agree_shift`` proximal
-    lengths); then it is returned."""
+    frame's (every joint within ``agree`` proximal lengths); then it is
+    returned."""
+    pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    seq = iter([_Found(pts), _Found(pts + [0, 10]), _Found(pts + [0, 11]), _Found(pts + [50, 0])])
+    finder = hd.StableFinder(fallback=lambda frame: next(seq))
+    finder.learned = False
+    frame = np.zeros((8, 8, 3), np.uint8)
+    assert finder(frame) is None  # first: remembered
+    assert finder(frame) is None  # moved 0.5 L
+    assert np.allclose(finder(frame).points, pts + [0, 11]) and finder.started
+    assert np.allclose(finder(frame).points, pts + [50, 0])  # started: as it is
+
+
+def test_stable_finder_lets_a_finger_found_by_its_motion_move_between_the_two():
+    """Detections found by their motion (an ``outline`` cue) agree with the
+    same shape moved by at most ``agree_shift`` proximal lengths; the track
+    then starts on the confirming frame."""
     pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
     bent = pts + [[0, 0], [0, 0], [0, 4], [0, 9]]  # another shape: tip 0.45 L off
+    mv = {"outline": 1.0}
     seq = iter(
         [
-            _Found(pts),
-            _Found(bent),  # not the same shape
-            _Found(pts + [0, 30]),  # moved 1.5 L
-            _Found(pts + [0, 40]),  # the same shape, moved 0.5 L: agrees
-            _Found(pts + [50, 0]),
+            _Found(pts, cues=mv),
+            _Found(bent, cues=mv),  # not the same shape
+            _Found(pts + [0, 30], cues=mv),  # moved 1.5 L
+            _Found(pts + [0, 40], cues=mv),  # the same shape, moved 0.5 L: agrees
         ]
     )
     finder = hd.StableFinder(fallback=lambda frame: next(seq))
@@ -261,7 +277,6 @@ def test_stable_finder_falls_back_where_the_learned_detector_cannot_run():
     assert finder(frame) is None  # moved too far
     assert np.allclose(finder(frame).points, pts + [0, 40]) and finder.started
     assert finder.take_start(pts + [0, 40]) is None  # moved: starts on the confirming frame
-    assert np.allclose(finder(frame).points, pts + [50, 0])  # started: as it is
 
 
 def test_stable_finder_gives_the_earlier_frame_of_a_fallback_start_once():
