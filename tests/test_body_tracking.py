@@ -331,6 +331,92 @@ def test_refind_puts_a_lost_forearm_back(short_clip):
         assert np.max(np.linalg.norm(ends_new[i] - ends_true[i], axis=1)) < 0.2 * length
 
 
+def test_limbs_are_held_to_their_length_times_the_torso_scale(short_clip):
+    """Every part but the torso has its scale term against its first-frame
+    length times the torso's scale change; the limb search builds its
+    candidates at those lengths."""
+    from walker.body_tracking import _kernels
+    from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    states = model.states0.copy()
+    t = model.index["torso"]
+    states[t, :4] *= 1.1  # the torso 10 % longer (a zoom)
+    assert tracker.torso_scale(states) == pytest.approx(1.1)
+    tracker._follow_torso_scale(states)
+    lengths = np.array([c.params[_kernels.P_LENGTH] for c in tracker.cues])
+    others = np.arange(len(model)) != t
+    np.testing.assert_allclose(lengths[others], 1.1 * model.lengths[others])
+    assert lengths[t] == pytest.approx(model.lengths[t])
+    sigma = TrackerParams().limb_scale_sigma
+    assert tracker.cues[1].params[_kernels.P_INV_SCALE2] == pytest.approx(sigma**-2)
+    # the search's candidates have the lengths it is given
+    ch = next(c for c in limb_chains(model) if model.names[c.upper] == "upper_arm_near")
+    feats = compute_features(frames[0])
+    tracker._set_depth(feats, model.states0, (ch.upper, ch.lower))
+    want = (0.8 * model.lengths[ch.upper], 0.8 * model.lengths[ch.lower])
+    new, _ = refind_chain(
+        model,
+        ch,
+        model.states0,
+        lambda i, x: tracker.cues[i].log_likelihood(x, feats),
+        RefindParams(margin=-np.inf, only_lost=False),
+        lengths=want,
+    )
+    assert new is not None
+    got = [float(np.hypot(new[i, 0], new[i, 2])) for i in (ch.upper, ch.lower)]
+    np.testing.assert_allclose(got, want)
+
+
+def test_shoulders_and_hips_per_side_for_a_body_seen_from_the_front():
+    """Given both sides' shoulder and hip points (a body facing the camera),
+    each arm and leg hangs from its own; without them, from the one point."""
+    j = truth_joints(forward_kinematics(BodyShape(200.0), Pose(160.0, 150.0, np.zeros(12)), 1))
+    side = BodyModel(j)
+    assert {e[2] for e in side.edges} >= {"shoulder", "hip"}
+    front = dict(j)
+    for k, dx in (("near", -20.0), ("far", 20.0)):
+        front[f"shoulder_{k}"] = j["shoulder"] + [dx, 0.0]
+        front[f"hip_{k}"] = j["hip"] + [0.6 * dx, 0.0]
+    m = BodyModel(front)
+    joints = {e[2] for e in m.edges}
+    assert {"shoulder_near", "shoulder_far", "hip_near", "hip_far"} <= joints
+    assert not joints & {"shoulder", "hip"}
+    ends = m.part_ends(m.states0)
+    np.testing.assert_allclose(ends[m.index["upper_arm_far"], 0], front["shoulder_far"])
+    np.testing.assert_allclose(ends[m.index["thigh_near"], 0], front["hip_near"])
+    pts = m.joint_points(m.states0)
+    np.testing.assert_allclose(pts["shoulder_near"], front["shoulder_near"], atol=1e-9)
+
+
+def test_capture_frames_are_enlarged_to_the_reference_height(short_clip, monkeypatch):
+    """A small walker's frames are enlarged (at most 4 x) so that the body is
+    the tracker's reference height; the start is the pose given either way."""
+    import walker.body_tracking.capture_hook as hook
+
+    truth, frames = short_clip
+    seen = []
+    real = hook.BodyTracker.initialize
+
+    def spy(self, frame, joints, direction=1, body_height=None):
+        seen.append((frame.shape[:2], body_height))
+        return real(self, frame, joints, direction, body_height)
+
+    monkeypatch.setattr(hook.BodyTracker, "initialize", spy)
+    h = float(truth.shape(0).height)  # 110 px
+    m = 2
+    args = (frames[:m], truth.torso[:m], np.full(m, h), 1, truth.angles[0])
+    out = hook.svmap_span_angles(*args, params=TrackerParams(n_samples=10))
+    assert seen[-1][1] == pytest.approx(200.0)
+    assert seen[-1][0] == tuple(round(200.0 / h * d) for d in frames[0].shape[:2])
+    np.testing.assert_allclose(out[0, :6], truth.angles[0, :6], atol=1e-6)
+    hook.svmap_span_angles(*args, params=TrackerParams(n_samples=10), upscale_to=0)
+    assert seen[-1] == (frames[0].shape[:2], pytest.approx(h))
+
+
 def test_refind_torso_puts_a_turned_torso_back(short_clip):
     """A torso turned 12 degrees about its neck and shifted 4 px is found
     again by the torso search (head and limbs follow its joint points)."""

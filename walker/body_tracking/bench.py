@@ -6,7 +6,11 @@ method for 10 parts, then the cost per part for 6, 10 and 14 parts (SV-MAP,
 50 samples, 6 annealing steps) and its spread (largest / smallest). The time
 is the whole :meth:`BodyTracker.update`: feature maps, depth map, inference,
 outputs, the limb re-finding; rendering is not timed. ``--warmup`` frames
-run first, untimed (numba compiles or loads its cache then). Variants of a
+run first, untimed (numba compiles or loads its cache then). With
+``--repeats R`` every configuration is timed R times, the configurations
+interleaved, and the least CPU time per frame is kept (other processes on a
+shared host inflate a process's CPU time through the caches and the memory
+bus, never deflate it). Variants of a
 method: ``svmap:general`` (svmap's general annealing loop calling the
 likelihoods instead of the fused kernel) and ``METHOD:norefind`` (no limb
 re-finding).
@@ -60,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
         default=["svmap", "svmap:norefind", "svmap:general", "mfmc", "mict"],
     )
     ap.add_argument("--parts", nargs="*", type=int, default=[6, 10, 14])
+    ap.add_argument(
+        "--repeats", type=int, default=1, help="time each configuration R times, keep the least"
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -98,9 +105,15 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
     per_part, per_part_step = [], []
+    best: dict[int, tuple[float, float]] = {}
+    for _ in range(max(args.repeats, 1)):  # interleaved: the host's load hits all alike
+        for k in args.parts:
+            prm = TrackerParams(method="svmap", n_samples=args.samples, n_parts=k)
+            s, _, st = time_tracker(frames, truth, prm, args.warmup)
+            old = best.get(k, (np.inf, np.inf))
+            best[k] = (min(old[0], s), min(old[1], st))
     for k in args.parts:
-        prm = TrackerParams(method="svmap", n_samples=args.samples, n_parts=k)
-        s, _, st = time_tracker(frames, truth, prm, args.warmup)
+        s, st = best[k]
         per_part.append(s / k)
         per_part_step.append(st / k)
         print(

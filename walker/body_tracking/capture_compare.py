@@ -3,7 +3,8 @@
 ``python -m walker.body_tracking.capture_compare [--scenes NAME...]`` renders
 each standard walker scene (:data:`walker.synth.STANDARD_WALKER_SCENES`),
 captures it with each tracker and prints the tracked joint-angle RMSE against
-the truth over the clip, the period and the phase. With ``--tracker svmap``
+the truth over the clip (differences wrapped to +-180 deg), the period and
+the phase. With ``--tracker svmap``
 only the angles over the walker span change (anchors, period and phase come
 from recognition and the hwta's events either way).
 """
@@ -60,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 meta = res.meta
                 got = np.array([meta["angles_deg"][n] for n in ANGLE_NAMES]).T
-                rmse = float(np.sqrt(np.mean((got - want) ** 2)))
+                # the difference of two angles, wrapped to (-180, 180]
+                diff = (got - want + 180.0) % 360.0 - 180.0
+                rmse = float(np.sqrt(np.mean(diff**2)))
                 ph = float((meta["phase"] - scene["phase"] + 0.5) % 1.0 - 0.5)
                 print(
                     f"{name:20s} {tr:7s} {rmse:8.2f} {meta['period_frames']:7.2f} "

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -24,6 +25,8 @@ from walker.body_tracking.tracker import BodyTracker, TrackerParams
 __all__ = ["TRACKERS", "svmap_span_angles", "with_svmap_angles"]
 
 TRACKERS = ("hwta", "svmap")
+#: the largest enlargement of the frames (:func:`svmap_span_angles`)
+MAX_UPSCALE = 4.0
 
 
 def svmap_span_angles(
@@ -35,8 +38,17 @@ def svmap_span_angles(
     fallback: NDArray[np.float64] | None = None,
     seed: int = 0,
     params: TrackerParams | None = None,
+    upscale_to: float | None = None,
 ) -> NDArray[np.float64]:
     """The 12 angles (m, 12) over the span's m frames by SV-MAP.
+
+    The capture's walkers are small (72-95 px on the standard scenes, a
+    forearm 2-3 px wide), while the tracker's pixel scales (the smoothing
+    before the gradient and of the colours, the edge saturation) are those of
+    a body of ``params.reference_height`` (200 px): the frames are enlarged
+    (bilinear, at most 4 x) so that the body is ``upscale_to`` pixels tall
+    (default the reference height; None or a body already that tall: no
+    enlarging). The angles do not depend on the scale.
 
     Parameters
     ----------
@@ -54,6 +66,9 @@ def svmap_span_angles(
     seed : int
     params : TrackerParams, optional
         Default: 10 parts, no turning round, the tracker's defaults.
+    upscale_to : float, optional
+        Body height (px) to enlarge the frames to (default: the reference
+        height); 0 for none.
     """
     m = len(frames)
     # one pass walks one way: the capture knows the direction, no turning round
@@ -61,13 +76,20 @@ def svmap_span_angles(
     # (static_cam: ankle_far RMSE 58.6 deg with 12 parts); hwta's ankles stay
     prm = params or TrackerParams(n_parts=10, direction_flip_deg=float("inf"))
     tracker = BodyTracker(prm, np.random.default_rng(seed))
+    target = prm.reference_height if upscale_to is None else float(upscale_to)
+    k = float(np.clip(target / float(heights[0]), 1.0, MAX_UPSCALE)) if target > 0 else 1.0
     joints = joints_from_pose(
-        np.asarray(torso[0], float), np.asarray(start_angles, float), float(heights[0]), direction
+        k * np.asarray(torso[0], float),
+        np.asarray(start_angles, float),
+        k * float(heights[0]),
+        direction,
     )
     out = np.full((m, len(ANGLE_NAMES)), np.nan)
     for i, f in enumerate(frames):
+        if k > 1.0:
+            f = cv2.resize(f, None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)
         st = (
-            tracker.initialize(f, joints, direction, float(heights[0]))
+            tracker.initialize(f, joints, direction, k * float(heights[0]))
             if i == 0
             else tracker.update(f)
         )

@@ -28,7 +28,7 @@ arm)``, ``head = lean(head) - torso``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -167,6 +167,25 @@ def part_specs(n_parts: int = 10) -> tuple[PartSpec, ...]:
 
 _SIZES = (6, 10, 12, 14)
 
+
+def split_torso_joints(
+    specs: Sequence[PartSpec], joints: Mapping[str, ArrayLike2]
+) -> tuple[PartSpec, ...]:
+    """``specs`` with a limb's joint on the torso made per side where
+    ``joints`` gives both sides' points (``shoulder_near`` and
+    ``shoulder_far``, ``hip_near`` and ``hip_far``): a body seen from the front
+    (a man doing jumping jacks facing the camera) has its shoulders and hips
+    apart, the side view one point each. The torso still spans ``hip`` to
+    ``neck``."""
+    out = []
+    for s in specs:
+        if s.parent == "torso" and s.start in ("shoulder", "hip") and s.joint == s.start:
+            side = s.name.rsplit("_", 1)[1]
+            if all(f"{s.start}_{x}" in joints for x in SIDES):
+                s = replace(s, start=f"{s.start}_{side}", joint=f"{s.start}_{side}")
+        out.append(s)
+    return tuple(out)
+
 #: number of parts -> part names, in network order
 PART_SETS: dict[int, tuple[str, ...]] = {n: tuple(s.name for s in part_specs(n)) for n in _SIZES}
 
@@ -260,7 +279,7 @@ class BodyModel:
         if direction not in (1, -1):
             raise ValueError("direction must be +1 or -1")
         self.direction = int(direction)
-        self.specs = part_specs(n_parts)
+        self.specs = split_torso_joints(part_specs(n_parts), joints)
         self.names = tuple(s.name for s in self.specs)
         self.index = {n: i for i, n in enumerate(self.names)}
         pts: dict[str, NDArray[np.float64]] = {}

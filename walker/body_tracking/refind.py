@@ -65,6 +65,11 @@ class RefindParams:
     #: search a limb only while its lower part is lost (scores under that
     #: evidence level where it is now); False: every frame
     only_lost: bool = True
+    #: also search a limb whose lower part scores this much below a well-seen
+    #: one's (the better first-frame log phi of that part and of the other
+    #: side's): a limb partly on clutter is not "lost" by the rule above but
+    #: may still be in the wrong place; None: only the rule above
+    weak_drop: float | None = None
     #: the torso's search: rotations about the neck (deg) and shifts (px at
     #: a body of 200 px) on a grid; the gain it needs (its cue weighs 3)
     torso_rotation: float = 20.0
@@ -181,6 +186,8 @@ def refind_chain(
     params: RefindParams,
     hidden: Sequence[float] | NDArray[np.float64] | None = None,
     looks: Callable[[int, NDArray[np.float64]], NDArray[np.float64]] | None = None,
+    lengths: tuple[float, float] | None = None,
+    reference: float | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search ``chain``'s configurations around the parent's joint point.
 
@@ -191,7 +198,10 @@ def refind_chain(
     with ``looks(i, X)`` (the appearance term alone, relative to a wholly
     hidden part's) only those where it is >= 0: the part's colours match
     better than a hidden part is assumed to (a strong edge of the background
-    alone does not make a limb).
+    alone does not make a limb). ``lengths`` (upper, lower) are the parts'
+    lengths of the candidates (default: those of their estimates);
+    ``reference`` the log phi of a well-seen lower part (with
+    ``params.weak_drop``, a limb scoring that much below it is searched too).
     Returns (the new states of every part, the gain) when the best
     configuration beats the current estimate by ``params.margin``, else
     (None, gain).
@@ -199,10 +209,11 @@ def refind_chain(
     sgn = model.direction
     tmpl = model.templates[chain.parent]
     joint = apply_state(states[chain.parent], np.asarray(tmpl.joints[chain.joint]))
-    lengths = (
-        float(np.hypot(states[chain.upper, 0], states[chain.upper, 2])),
-        float(np.hypot(states[chain.lower, 0], states[chain.lower, 2])),
-    )
+    if lengths is None:
+        lengths = (
+            float(np.hypot(states[chain.upper, 0], states[chain.upper, 2])),
+            float(np.hypot(states[chain.lower, 0], states[chain.lower, 2])),
+        )
     lo_rng = params.elbow_range if chain.kind == "arm" else params.knee_range
     current = float(
         score(chain.upper, states[chain.upper][None])[0]
@@ -210,7 +221,12 @@ def refind_chain(
     )
     if hidden is not None and params.only_lost:
         lo_now = float(score(chain.lower, states[chain.lower][None])[0])
-        if lo_now >= hidden[chain.lower] + params.min_evidence:
+        weak = (
+            params.weak_drop is not None
+            and reference is not None
+            and lo_now < reference - params.weak_drop
+        )
+        if lo_now >= hidden[chain.lower] + params.min_evidence and not weak:
             return None, 0.0  # the lower part is seen where it is: not lost
     h_up, h_lo = _hang(states[chain.upper], sgn), _hang(states[chain.lower], sgn)
     inv2 = 0.5 / np.radians(params.angle_sigma) ** 2

@@ -93,6 +93,13 @@ class TrackerParams:
     t_max_scale: float = 0.05**2  # log-scale variance
     t_max_matrix: float = 0.03**2  # isotropic matrix variance, (fraction of the length)^2
     width_scale: float = 1.0
+    #: the scale term of every part but the torso measured against its
+    #: first-frame length times the torso's scale change (the predicted
+    #: torso's length over its first), with this sigma (log scale): a hidden
+    #: limb cannot stretch towards evidence elsewhere while the torso follows
+    #: a zoom; None: against the first-frame length with the likelihood's
+    #: ``scale_sigma``, as the torso
+    limb_scale_sigma: float | None = 0.15
     likelihood: LikelihoodParams = field(default_factory=LikelihoodParams)
     occlusion: bool = True
     occlusion_border: float = 0.0  # px (at 200 px) around a part also hides what is behind
@@ -226,6 +233,10 @@ class BodyTracker:
             PartCue.from_template(t, prm.likelihood, int(r), dict(prm.cue_weights).get(t.name, 1.0))
             for t, r in zip(model.templates, self.ranks, strict=True)
         ]
+        if prm.limb_scale_sigma is not None:
+            for t, cue in zip(model.templates, self.cues, strict=True):
+                if t.name != "torso":
+                    cue.params[_kernels.P_INV_SCALE2] = 1.0 / prm.limb_scale_sigma**2
         states = model.states0
         self._set_depth(feats, states)
         for i, cue in enumerate(self.cues):
@@ -479,6 +490,7 @@ class BodyTracker:
             raise RuntimeError("call initialize() first")
         t0 = time.perf_counter()
         predicted = self.predicted_states()
+        self._follow_torso_scale(predicted)
         feats = compute_features(frame, self.params.likelihood, self._roi(predicted))
         self._set_depth(feats, predicted)
         # a part hidden behind others explores wider (nothing in the image holds it)
@@ -510,6 +522,26 @@ class BodyTracker:
                     cue.learn(states[i], feats, self._visible(i, cue, states, feats))
         self._check_direction(states)
         return self._state(states, ll, time.perf_counter() - t0)
+
+    def torso_scale(self, states: NDArray[np.float64]) -> float:
+        """The torso's length at ``states`` over its first frame's."""
+        assert self.model is not None
+        i = self.model.index["torso"]
+        x = states[i]
+        return float(np.sqrt(np.hypot(x[0], x[2]) * np.hypot(x[1], x[3])) / self.model.lengths[i])
+
+    def _follow_torso_scale(self, states: NDArray[np.float64]) -> None:
+        """Every part's expected length (the scale term's) is its first-frame
+        length times the torso's scale change at ``states``."""
+        assert self.model is not None
+        if self.params.limb_scale_sigma is None:
+            return
+        r = self.torso_scale(states)
+        if not (np.isfinite(r) and r > 0):
+            return
+        for i, cue in enumerate(self.cues):
+            if self.model.names[i] != "torso":
+                cue.params[_kernels.P_LENGTH] = self.model.lengths[i] * r
 
     def _looks(self, i: int, states: NDArray[np.float64], feats: Features) -> NDArray[np.float64]:
         """Part i's appearance term (and shape term) at ``states``, minus that
@@ -569,6 +601,8 @@ class BodyTracker:
                 prm,
                 self._hidden,
                 lambda i, x: self._looks(i, x, feats),
+                self._chain_lengths(chain),
+                self._seen_reference(chain.lower),
             )
             if new is None:
                 continue
@@ -576,6 +610,29 @@ class BodyTracker:
             states = new
             self.refound.append((self.frame_index + 1, self.model.names[chain.upper], gain))
         return states
+
+    def _seen_reference(self, i: int) -> float:
+        """How well part i scores where it is well seen: the better of its
+        first-frame log phi and that of the other side's part of its kind."""
+        assert self.model is not None
+        name = self.model.names[i]
+        ref = float(self._ll0[i])
+        for a, b in (("_far", "_near"), ("_near", "_far")):
+            other = name.replace(a, b)
+            if name.endswith(a) and other in self.model.index:
+                ref = max(ref, float(self._ll0[self.model.index[other]]))
+        return ref
+
+    def _chain_lengths(self, chain) -> tuple[float, float] | None:
+        """The lengths the limb search gives a chain's parts: their expected
+        lengths (first frame's times the torso's scale change) when limbs are
+        held to them, else None (their estimates')."""
+        if self.params.limb_scale_sigma is None:
+            return None
+        return (
+            float(self.cues[chain.upper].params[_kernels.P_LENGTH]),
+            float(self.cues[chain.lower].params[_kernels.P_LENGTH]),
+        )
 
     def _roi(self, states: NDArray[np.float64]) -> tuple[int, int, int, int] | None:
         """The region the likelihoods can look at: the parts' bounding box
