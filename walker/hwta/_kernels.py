@@ -36,6 +36,10 @@ def chain_grid_cost(
     segment index, ``pivots`` (K, 2), ``signs`` (K,), ``axes`` (K, G) float64 radians
     padded, ``counts`` (K,) int64, ``dist``/``phase`` (h, w) float32. Returns a flat (prod
     counts,) float64 array.
+
+    Segment k moves with the first k + 1 angles only, so its points' summed cost is
+    computed once per value of that prefix of the grid (``prod(counts[:k + 1])``
+    times, not once per grid point) and the grid's costs are sums of those.
     """
     n_ang = counts.shape[0]
     total = 1
@@ -45,52 +49,67 @@ def chain_grid_cost(
     out = np.zeros(total)
     n_pts = xy.shape[0]
     t2 = truncate * truncate
+    # the points of each segment, in order
+    order = np.argsort(seg, kind="mergesort")
+    start = np.zeros(n_ang + 1, np.int64)
+    for p in range(n_pts):
+        start[seg[p] + 1] += 1
+    for k in range(n_ang):
+        start[k + 1] += start[k]
+    idx = np.zeros(n_ang, np.int64)
     turn = np.zeros(n_ang)
     jx = np.zeros(n_ang)
     jy = np.zeros(n_ang)
     cs = np.zeros(n_ang)
     sn = np.zeros(n_ang)
-    idx = np.zeros(n_ang, np.int64)
+    n_prefix = 1
+    for k in range(n_ang):
+        n_prefix *= counts[k]
+        below = total // n_prefix  # grid points per value of this prefix
+        for q in range(n_prefix):
+            rem = q
+            for i in range(k, -1, -1):
+                idx[i] = rem % counts[i]
+                rem //= counts[i]
+            acc = 0.0
+            for i in range(k + 1):
+                acc += signs[i] * axes[i, idx[i]]
+                turn[i] = turn_sign * acc
+                cs[i] = math.cos(turn[i])
+                sn[i] = math.sin(turn[i])
+                if i == 0:
+                    jx[0] = pivots[0, 0]
+                    jy[0] = pivots[0, 1]
+                else:
+                    dx = pivots[i, 0] - pivots[i - 1, 0]
+                    dy = pivots[i, 1] - pivots[i - 1, 1]
+                    jx[i] = jx[i - 1] + cs[i - 1] * dx - sn[i - 1] * dy
+                    jy[i] = jy[i - 1] + sn[i - 1] * dx + cs[i - 1] * dy
+            c = 0.0
+            for r in range(start[k], start[k + 1]):
+                p = order[r]
+                dx = xy[p, 0] - pivots[k, 0]
+                dy = xy[p, 1] - pivots[k, 1]
+                x = jx[k] + cs[k] * dx - sn[k] * dy
+                y = jy[k] + sn[k] * dx + cs[k] * dy
+                xi = int(np.rint(x))
+                yi = int(np.rint(y))
+                if xi < 0 or xi >= w or yi < 0 or yi >= h:
+                    c += t2
+                    continue
+                o = (orient[p] + turn[k]) % math.pi
+                dphi = abs(float(phase[yi, xi]) - o)
+                dphi = min(dphi, math.pi - dphi)
+                if dphi > tol:
+                    c += t2
+                else:
+                    d = min(float(dist[yi, xi]), truncate)
+                    c += d * d
+            if start[k + 1] > start[k]:
+                for g in range(q * below, (q + 1) * below):
+                    out[g] += c
     for g in range(total):
-        rem = g
-        for k in range(n_ang - 1, -1, -1):
-            idx[k] = rem % counts[k]
-            rem //= counts[k]
-        acc = 0.0
-        for k in range(n_ang):
-            acc += signs[k] * axes[k, idx[k]]
-            turn[k] = turn_sign * acc
-            cs[k] = math.cos(turn[k])
-            sn[k] = math.sin(turn[k])
-            if k == 0:
-                jx[0] = pivots[0, 0]
-                jy[0] = pivots[0, 1]
-            else:
-                dx = pivots[k, 0] - pivots[k - 1, 0]
-                dy = pivots[k, 1] - pivots[k - 1, 1]
-                jx[k] = jx[k - 1] + cs[k - 1] * dx - sn[k - 1] * dy
-                jy[k] = jy[k - 1] + sn[k - 1] * dx + cs[k - 1] * dy
-        c = 0.0
-        for p in range(n_pts):
-            k = seg[p]
-            dx = xy[p, 0] - pivots[k, 0]
-            dy = xy[p, 1] - pivots[k, 1]
-            x = jx[k] + cs[k] * dx - sn[k] * dy
-            y = jy[k] + sn[k] * dx + cs[k] * dy
-            xi = int(np.rint(x))
-            yi = int(np.rint(y))
-            if xi < 0 or xi >= w or yi < 0 or yi >= h:
-                c += t2
-                continue
-            o = (orient[p] + turn[k]) % math.pi
-            dphi = abs(float(phase[yi, xi]) - o)
-            dphi = min(dphi, math.pi - dphi)
-            if dphi > tol:
-                c += t2
-            else:
-                d = min(float(dist[yi, xi]), truncate)
-                c += d * d
-        out[g] = c / max(n_pts, 1)
+        out[g] /= max(n_pts, 1)
     return out
 
 
