@@ -294,6 +294,26 @@ def test_angle_plot_with_truth_and_selected_panels(tmp_path):
         plot_angles(data, None, names=["nose"])
 
 
+@pytest.mark.parametrize("seams", [False, True])
+def test_edge_kernel_equals_its_twin(static, seams):
+    """draw_edges against render.edges_from_labels, the walker also cut by the frame edge."""
+    from walker._kernels import draw_edges, draw_edges_ref
+    from walker.render import _LABEL_RANK, _SEAM, render_part_masks
+
+    truth, frames, meta = static
+    motion = meta.motion()
+    colour = np.array([7, 8, 9], np.uint8)
+    w = meta.size[0]
+    for k, u in ((5, None), (20, None), (30, 3.0), (40, w - 3.0)):  # the last two: cut
+        pose = motion.pose_at(k)
+        pose = Pose(pose.u if u is None else u, pose.v, pose.angles)
+        labels = render_part_masks(meta.shape, pose, 1, meta.size)
+        a, b = frames[k].copy(), frames[k].copy()
+        n = draw_edges(labels, _LABEL_RANK, _SEAM, seams, a, colour)
+        assert n == draw_edges_ref(labels, _LABEL_RANK, _SEAM, seams, b, colour) > 0
+        assert_array_equal(a, b)
+
+
 def test_model_contour_overlay_and_video(static, tmp_path):
     truth, frames, meta = static
     motion = meta.motion()

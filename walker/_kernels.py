@@ -1038,3 +1038,50 @@ def area_resize_2tap_ref(src, xi, xw, yi, yw, out):
 
 
 __all__ += ["area_table", "area_resize_2tap", "area_resize_2tap_ref"]
+
+
+# --------------------------------------------------------------------------- overlay
+# (:mod:`walker.figures`) The model's occluding contours drawn over a frame: a pixel of
+# part ``c`` is an edge pixel when a 4-neighbour shows a part (or the background, label
+# 0, also beyond the frame) ranked behind it, ``rank[n] < rank[c]``, and, unless
+# ``seams``, not the other part of a joint in one limb chain (``seam[c, n]``); the
+# rules of :func:`walker.render.edges_from_labels`.
+
+
+@nb.njit(cache=True, fastmath=False)
+def draw_edges(labels, rank, seam, seams, out, colour):
+    """Set the edge pixels of a part label image ``(H, W)`` to ``colour`` in ``out``
+    ``(H, W, ch)`` in place; returns the number of edge pixels."""
+    h, w = labels.shape
+    count = 0
+    for r in range(h):
+        for c in range(w):
+            a = labels[r, c]
+            if a == 0:
+                continue
+            ra = rank[a]
+            edge = False
+            for k in range(4):
+                rr = r + (0, 0, 1, -1)[k]
+                cc = c + (1, -1, 0, 0)[k]
+                b = labels[rr, cc] if 0 <= rr < h and 0 <= cc < w else 0
+                if b != a and rank[b] < ra and (seams or not seam[a, b]):
+                    edge = True
+                    break
+            if edge:
+                count += 1
+                for q in range(out.shape[2]):
+                    out[r, c, q] = colour[q]
+    return count
+
+
+def draw_edges_ref(labels, rank, seam, seams, out, colour):
+    """NumPy twin of :func:`draw_edges` (by :func:`walker.render.edges_from_labels`)."""
+    from walker.render import edges_from_labels
+
+    e = edges_from_labels(labels, seams=bool(seams)) > 0
+    out[e] = colour
+    return int(e.sum())
+
+
+__all__ += ["draw_edges", "draw_edges_ref"]

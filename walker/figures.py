@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from walker.body import ANGLE_NAMES, BodyShape, Pose
-from walker.render import render_edges
+from walker.render import _LABEL_RANK, _SEAM, render_edges, render_part_masks
 
 __all__ = [
     "DEFAULT_PANELS",
@@ -426,6 +426,13 @@ def draw_model_contour(
     img = np.asarray(frame)
     out = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
     h, w = out.shape[:2]
+    if thickness <= 1 and out.dtype == np.uint8:
+        # the contours of render_edges drawn in one pass (NumPy twin: draw_edges_ref)
+        from walker._kernels import draw_edges
+
+        labels = render_part_masks(shape, pose, direction, (w, h))
+        draw_edges(labels, _LABEL_RANK, _SEAM, bool(seams), out, np.asarray(colour, np.uint8))
+        return out
     edges = render_edges(shape, pose, direction, (w, h), seams=seams)
     if thickness > 1:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (thickness, thickness))
