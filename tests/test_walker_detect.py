@@ -310,6 +310,34 @@ def test_robust_statistics_kernels_match_numpy():
         assert np.array_equal(k.percentiles(grey, qs), k.percentiles_ref(grey, qs))
 
 
+def test_gain_fit_of_all_channels_matches_numpy_and_the_per_channel_kernels():
+    """gain_fit_channels: the subsample and the fits of _compensate_gain in one kernel."""
+    from walker import _kernels as k
+
+    rng = np.random.default_rng(9)
+    bg = rng.integers(20, 230, (90, 120, 3)).astype(np.uint8)
+    frame = np.clip(1.1 * bg - 6.0 + rng.normal(0, 2, bg.shape), 0, 255).astype(np.uint8)
+    frame[30:60, 40:70] = 255  # a mover, an outlier block
+    valid = rng.random((90, 120)) > 0.2
+    qs = np.array([2.0, 98.0])
+    n, gains, offsets, pct = k.gain_fit_channels(frame, bg, valid, 2, qs)
+    n_ref, gains_ref, offsets_ref, pct_ref = k.gain_fit_channels_ref(frame, bg, valid, 2, qs)
+    assert n == n_ref == int(valid[::2, ::2].sum())
+    np.testing.assert_allclose(gains, gains_ref, rtol=1e-10)
+    np.testing.assert_allclose(offsets, offsets_ref, rtol=1e-10, atol=1e-9)
+    assert np.array_equal(pct, pct_ref)
+    np.testing.assert_allclose(gains, 1.1, atol=0.02)
+    # bit for bit the per-channel kernels on the same samples
+    f = frame[::2, ::2].reshape(-1, 3)[valid[::2, ::2].ravel()].astype(float)
+    b = bg[::2, ::2].reshape(-1, 3)[valid[::2, ::2].ravel()].astype(float)
+    for c in range(3):
+        g, o = k.gain_fit(np.ascontiguousarray(b[:, c]), np.ascontiguousarray(f[:, c]))
+        assert (gains[c], offsets[c]) == (g, o)
+    few = np.zeros_like(valid)
+    few[:10, :10] = True
+    assert k.gain_fit_channels(frame, bg, few, 2, qs)[0] < 200
+
+
 def _candidates_whole_frame(mask, motion, min_area):
     """walker_candidates as it was: connected components of the whole frame."""
     n, labels, stats, cents = cv2.connectedComponentsWithStats(

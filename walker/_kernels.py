@@ -1085,3 +1085,58 @@ def draw_edges_ref(labels, rank, seam, seams, out, colour):
 
 
 __all__ += ["draw_edges", "draw_edges_ref"]
+
+
+@nb.njit(cache=True, fastmath=False)
+def gain_fit_channels(frame, bg, valid, step, qs):
+    """:func:`gain_fit` and :func:`percentiles` of every channel on the pixels
+    ``[::step, ::step]`` where ``valid`` (row-major), background as x, frame as y.
+
+    Returns ``(n, gains, offsets, pct)``: the number of samples, ``(ch,)`` gains
+    and offsets, ``(ch, len(qs))`` percentiles of the background samples; with
+    fewer than 200 samples only ``n`` is meaningful (nothing is fitted).
+    """
+    rows, cols, ch = frame.shape
+    n = 0
+    for r in range(0, rows, step):
+        for c in range(0, cols, step):
+            if valid[r, c]:
+                n += 1
+    gains = np.ones(ch)
+    offsets = np.zeros(ch)
+    pct = np.zeros((ch, qs.shape[0]))
+    if n < 200:
+        return n, gains, offsets, pct
+    x = np.empty(n)
+    y = np.empty(n)
+    for q in range(ch):
+        k = 0
+        for r in range(0, rows, step):
+            for c in range(0, cols, step):
+                if valid[r, c]:
+                    x[k] = bg[r, c, q]
+                    y[k] = frame[r, c, q]
+                    k += 1
+        gains[q], offsets[q] = gain_fit(x, y)
+        pct[q] = percentiles(x, qs)
+    return n, gains, offsets, pct
+
+
+def gain_fit_channels_ref(frame, bg, valid, step, qs):
+    """NumPy twin of :func:`gain_fit_channels`."""
+    ch = frame.shape[2]
+    f = frame[::step, ::step].reshape(-1, ch)
+    b = bg[::step, ::step].reshape(-1, ch)
+    v = valid[::step, ::step].ravel()
+    n = int(v.sum())
+    gains, offsets, pct = np.ones(ch), np.zeros(ch), np.zeros((ch, len(qs)))
+    if n < 200:
+        return n, gains, offsets, pct
+    f, b = f[v].astype(np.float64), b[v].astype(np.float64)
+    for q in range(ch):
+        gains[q], offsets[q] = gain_fit_ref(b[:, q].copy(), f[:, q].copy())
+        pct[q] = percentiles_ref(b[:, q], qs)
+    return n, gains, offsets, pct
+
+
+__all__ += ["gain_fit_channels", "gain_fit_channels_ref"]

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from walker._kernels import background_median, gain_fit, percentiles
+from walker._kernels import background_median, gain_fit, gain_fit_channels, percentiles
 from walker.stabilize import Canvas
 
 __all__ = [
@@ -224,21 +224,38 @@ def _compensate_gain(frame: np.ndarray, bg: np.ndarray, valid: np.ndarray) -> np
     """
     channels = 1 if frame.ndim == 2 else frame.shape[2]
     step = max(2, int(np.sqrt(frame.shape[0] * frame.shape[1] / 4000.0)))  # ~4000 samples
-    f = frame[::step, ::step].reshape(-1, channels)
-    b = bg[::step, ::step].reshape(-1, channels)
-    v = valid[::step, ::step].ravel()
-    if v.sum() < 200:
-        return bg
-    f = f[v].astype(np.float64)
-    b = b[v].astype(np.float64)
+    fits: list[tuple[float, float, float, float]] = []  # gain, offset, 2 and 98 % of bg
+    if frame.ndim == 3 and frame.dtype == np.uint8 and bg.dtype == np.uint8:
+        # the subsample and every channel's fit in one kernel (NumPy twin:
+        # gain_fit_channels_ref, the expressions of the branch below)
+        n, gains, offsets, pct = gain_fit_channels(
+            np.ascontiguousarray(frame),
+            np.ascontiguousarray(bg),
+            np.ascontiguousarray(valid, dtype=bool),
+            step,
+            _GAIN_PERCENTILES,
+        )
+        if n < 200:
+            return bg
+        fits = [(gains[c], offsets[c], pct[c, 0], pct[c, 1]) for c in range(channels)]
+    else:
+        f = frame[::step, ::step].reshape(-1, channels)
+        b = bg[::step, ::step].reshape(-1, channels)
+        v = valid[::step, ::step].ravel()
+        if v.sum() < 200:
+            return bg
+        f = f[v].astype(np.float64)
+        b = b[v].astype(np.float64)
+        for c in range(channels):
+            x, y = np.ascontiguousarray(b[:, c]), np.ascontiguousarray(f[:, c])
+            # trimmed least squares, 3 rounds from the identity (NumPy twin: gain_fit_ref)
+            gain, offset = gain_fit(x, y)
+            lo, hi = percentiles(x, _GAIN_PERCENTILES)  # np.percentile(x, [2, 98])
+            fits.append((gain, offset, lo, hi))
     luts = []
     changed = False
     levels = np.arange(256, dtype=np.float64)
-    for c in range(channels):
-        x, y = np.ascontiguousarray(b[:, c]), np.ascontiguousarray(f[:, c])
-        # trimmed least squares, 3 rounds from the identity (NumPy twin: gain_fit_ref)
-        gain, offset = gain_fit(x, y)
-        lo, hi = percentiles(x, _GAIN_PERCENTILES)  # np.percentile(x, [2, 98])
+    for gain, offset, lo, hi in fits:
         ends = gain * np.array([lo, hi]) + offset - np.array([lo, hi])
         changed |= bool(np.abs(ends).max() >= 2.0)
         luts.append(np.clip(gain * levels + offset, 0, 255).round().astype(np.uint8))
