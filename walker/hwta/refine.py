@@ -28,6 +28,13 @@ observe a constant offset. This step looks at each frame by itself:
    of the anchors) is fitted to them by iteratively reweighted least squares
    (Huber weights, ridge towards zero), and the tracked angles are moved by
    it.
+3. **Again** (``RefineSettings.iterations``): the searches and the pooling
+   are repeated around the corrected angles, on the same edge maps.
+
+The outline of each part is its capsule's two end arcs and points along its
+two straight sides (``RefineSettings.side_spacing``): the arcs alone sample
+where a part ends, i.e. mostly its length, while the sides carry its
+direction.
 
 Conventions: as :mod:`walker.hwta` (images ``[row, col]``, points ``(x, y)``,
 angles in degrees).
