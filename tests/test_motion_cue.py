@@ -57,7 +57,7 @@ def test_work_factor_matches_the_coarse_search():
 
 
 @cache
-def _desk_0003(n: int = 10) -> tuple[list[np.ndarray], list[dict]]:
+def _desk_0003(n: int = 14) -> tuple[list[np.ndarray], list[dict]]:
     # tuning clip desk_0003: an olive hand on wood of its own colour (the
     # finger's mean YCrCb (128, 148, 105), the border's (129, 147, 104))
     # (the whole clip's motion; only its first frames rendered)
@@ -78,6 +78,7 @@ def _errors(det, row) -> np.ndarray:
 
 def test_a_hand_the_colour_of_the_wood_is_found_once_it_moves():
     frames, truth = _desk_0003()
+    frames = frames[:10]
     # by colour alone nothing confident (the whole frame is skin-coloured)
     det = autoinit.find_finger(frames[8])
     assert det is None or det.score < autoinit.CONFIDENT_SCORE
@@ -93,7 +94,7 @@ def test_a_hand_the_colour_of_the_wood_is_found_once_it_moves():
 
 
 def test_stable_finder_forgets_the_motion_frames_when_a_track_starts():
-    frames, _ = _desk_0003(14)
+    frames, _ = _desk_0003()
     fallback = autoinit.ModelFinder()
     finder = StableFinder(fallback=fallback)
     finder.learned = False  # the model-based search alone (no networks)
