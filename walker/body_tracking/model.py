@@ -186,6 +186,7 @@ def split_torso_joints(
         out.append(s)
     return tuple(out)
 
+
 #: number of parts -> part names, in network order
 PART_SETS: dict[int, tuple[str, ...]] = {n: tuple(s.name for s in part_specs(n)) for n in _SIZES}
 
