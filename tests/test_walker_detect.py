@@ -9,6 +9,9 @@ import pytest
 
 from walker.detect import (
     Background,
+    Candidate,
+    _select_track,
+    _walking_track,
     build_background,
     detect_walker,
     foreground_mask,
@@ -422,3 +425,61 @@ def test_background_image_in_frame_is_in_frames_image():
     h = np.array([[1.02, 0.01, -4.0], [-0.01, 0.99, 1.5], [1e-5, 0.0, 1.0]])
     for hom in (h, np.eye(3)):
         assert np.array_equal(bg.image_in_frame(hom, (40, 60)), bg.in_frame(hom, (40, 60))[0])
+
+
+# --------------------------------------------------------------------------- track selection
+
+
+def _person(x: float, height: int, area: int) -> Candidate:
+    w = height // 3
+    return Candidate(
+        0, (int(x) - w // 2, 200 - height, w, height), (x, 200 - height / 2), area, 0.8
+    )
+
+
+TRACK_KW = dict(min_travel=1.0, min_motion=0.05, max_step=0.25, miss_cost=20.0, max_gap=30)
+
+
+def _crossing(n: int = 100) -> tuple[list[list[Candidate] | None], list[float]]:
+    """A walker (100 px) walking right meets a shorter person (85 px) walking left.
+
+    Where they overlap the second person is in front: the walker's blob
+    shrinks to its uncovered part. After they meet the walker's blob is
+    fainter (1300 pixels, against the other's 1500): on the area alone the
+    other person is the better blob from there on.
+    """
+    rng = np.random.default_rng(17)
+    cands: list[list[Candidate] | None] = []
+    xs = []
+    for t in range(n):
+        xa = 40.0 + 2.0 * t + rng.normal(0.0, 1.0)  # the centroid jitters with the gait
+        xb = 240.0 - 2.0 * t + rng.normal(0.0, 1.0)
+        xs.append(xa)
+        near = abs(xa - xb) < 40.0
+        a = _person(xa, 100, 600 if near else (2000 if xa < xb else 1300))
+        cands.append([_person(xb, 85, 1500), a])
+    return cands, xs
+
+
+def test_track_stays_on_the_walker_where_a_person_walking_the_other_way_meets_her():
+    cands, _ = _crossing()
+    new = _walking_track(cands, **TRACK_KW)
+    heights = [cands[t][j].bbox[3] for t, j in enumerate(new) if j is not None]  # type: ignore[index]
+    assert len(heights) == len(cands)
+    assert set(heights) == {100}
+    # without the velocity/height memory, the path continues on the other person
+    first_order = _select_track(
+        cands, min_motion=0.05, max_step=0.25, miss_cost=20.0, memory_cap=0.0
+    )
+    assert {cands[t][j].bbox[3] for t, j in enumerate(first_order) if t > 60} == {85}  # type: ignore[index]
+
+
+def test_track_follows_a_walker_who_turns_round_beside_someone_walking_on():
+    rng = np.random.default_rng(18)
+    cands: list[list[Candidate] | None] = []
+    for t in range(100):
+        xa = 60.0 + 2.0 * min(t, 40) - 2.0 * max(t - 40, 0) + rng.normal(0.0, 1.0)
+        xb = 60.0 + 2.0 * t + rng.normal(0.0, 1.0)  # level with her when she turns
+        cands.append([_person(xb, 85, 1500), _person(xa, 100, 2000)])
+    path = _walking_track(cands, **TRACK_KW)
+    assert all(j == 1 for j in path)

@@ -543,6 +543,16 @@ def walker_candidates(
 
 # --------------------------------------------------------------------------- track selection
 
+#: Track selection's continuity with the path's past (:func:`_select_track`): the
+#: horizontal velocity change (blob heights per frame) and log height change, from
+#: the path's smoothed velocity and height, that cost 1, and the cap of each term.
+TRACK_VELOCITY_SIGMA = 0.08
+TRACK_HEIGHT_SIGMA = 0.05
+TRACK_MEMORY_CAP = 3.0
+#: Smoothing weights (per frame) of the path's velocity and log-height memories.
+_VELOCITY_MEMORY = 0.3
+_HEIGHT_MEMORY = 0.1
+
 
 def _select_track(
     cands: list[list[Candidate] | None],
@@ -551,6 +561,9 @@ def _select_track(
     max_step: float,
     miss_cost: float,
     banned: set[tuple[int, int]] | None = None,
+    velocity_sigma: float = TRACK_VELOCITY_SIGMA,
+    height_sigma: float = TRACK_HEIGHT_SIGMA,
+    memory_cap: float = TRACK_MEMORY_CAP,
 ) -> list[int | None]:
     """Viterbi over per-frame candidates (plus a 'no walker' state).
 
@@ -563,6 +576,20 @@ def _select_track(
     Frames whose entry is None (unreliable) are skipped: the path links across
     them. ``banned`` holds ``(frame, candidate index)`` pairs that may not be
     used.
+
+    Continuity with the path's recent past: each state carries the
+    exponentially smoothed horizontal velocity (blob heights per frame,
+    :data:`_VELOCITY_MEMORY`) and log blob height (:data:`_HEIGHT_MEMORY`)
+    of the best path into it, and a step also pays
+    ``((vx - v) / velocity_sigma) ** 2`` and ``((log h - m) / height_sigma) ** 2``,
+    each capped at ``memory_cap``. So where two people meet, the path stays
+    on the one with the height and direction it has been following instead
+    of continuing on someone walking the other way at another height; the
+    caps keep a lone candidate always worth following (a walker who turns
+    round reverses her velocity within a few frames but keeps her height).
+    ``memory_cap=0`` switches the two terms off (first-order Viterbi). The
+    memory is that of the best path into each state, not a full second-order
+    search.
     """
     banned = banned or set()
     frames = [t for t, c in enumerate(cands) if c is not None]
@@ -573,6 +600,9 @@ def _select_track(
     # state 0 = no walker, state j+1 = lists[k][j]
     score = [np.zeros(len(c) + 1) for c in lists]
     back = [np.zeros(len(c) + 1, int) for c in lists]
+    # the best path's smoothed x velocity (NaN: not yet known) and log height, per state
+    vmem = [np.full(len(c) + 1, np.nan) for c in lists]
+    hmem = [np.array([np.nan] + [np.log(q.bbox[3]) for q in c]) for c in lists]
 
     def emission(k: int, j: int) -> float:
         c = lists[k][j]
@@ -595,16 +625,31 @@ def _select_track(
                 c = cur[j - 1]
                 e = emission(k, j - 1)
                 options[0] = score[k - 1][0] - miss_cost
+                logh = np.log(c.bbox[3])
+                vx = np.zeros(len(prev) + 1)
                 for i, p in enumerate(prev):
                     h = 0.5 * (p.bbox[3] + c.bbox[3]) * dt
                     dx = (c.centroid[0] - p.centroid[0]) / h
                     dy = (c.centroid[1] - p.centroid[1]) / h
                     dsize = np.log(c.bbox[3] / p.bbox[3])
                     step = (dx * dx + dy * dy) / max_step**2 + (dsize / 0.25) ** 2
+                    vx[i + 1] = dx
+                    if memory_cap > 0:
+                        v = vmem[k - 1][i + 1]
+                        if not np.isnan(v):
+                            step += min(((dx - v) / velocity_sigma) ** 2, memory_cap)
+                        dh = logh - hmem[k - 1][i + 1]
+                        step += min((dh / height_sigma) ** 2, memory_cap)
                     options[i + 1] = score[k - 1][i + 1] - step
             best = int(np.argmax(options))
             back[k][j] = best
             score[k][j] = options[best] + e
+            if j > 0 and best > 0:  # carry the memory on along the best path
+                v, m = vmem[k - 1][best], hmem[k - 1][best]
+                a_v = 1.0 - (1.0 - _VELOCITY_MEMORY) ** dt
+                a_h = 1.0 - (1.0 - _HEIGHT_MEMORY) ** dt
+                vmem[k][j] = vx[best] if np.isnan(v) else v + a_v * (vx[best] - v)
+                hmem[k][j] = m + a_h * (hmem[k][j] - m)
     state = int(np.argmax(score[-1]))
     for k in range(len(lists) - 1, -1, -1):
         path[frames[k]] = state - 1 if state > 0 else None
@@ -847,7 +892,9 @@ def detect_walker(
     component is a candidate, scored by its area and moving fraction.
 
     Over the sequence: a Viterbi search picks one candidate (or none) per
-    frame, penalising jumps and size changes between consecutive frames. The
+    frame, penalising jumps and size changes between consecutive frames and
+    departures from the path's smoothed horizontal velocity and height (so
+    that where two people meet it stays on the one it followed). The
     path is cut where it jumps, the pieces are chained across gaps by
     constant-velocity extrapolation, and the chain that travels furthest
     horizontally in the reference frame (at least ``min_travel`` heights) is
