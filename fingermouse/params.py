@@ -50,9 +50,12 @@ class LikelihoodParams:
     roi_margin: float = 0.6
     #: joint limits (degrees of flexion at PIP and DIP, a half-Gaussian of std
     #: ``joint_limit_sigma_deg`` beyond; 0 turns them off), about the
-    #: neighbouring parts' predicted axes: a finger does not bend backwards
+    #: neighbouring parts' predicted axes: a finger does not bend backwards.
+    #: Off by default: (-15, 110) with std 4 raised the scene families'
+    #: tracked mean (tuning, from the true start) by 0.02-0.08 but lowered
+    #: real cam0 (seeds 0/1/2) from 0.923/0.969/0.959 to 0.744/0.703/0.944
     joint_limits_deg: tuple[float, float] = (-15.0, 110.0)
-    joint_limit_sigma_deg: float = 4.0
+    joint_limit_sigma_deg: float = 0.0
 
 
 @dataclass(frozen=True)
