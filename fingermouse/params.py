@@ -32,6 +32,8 @@ from typing import Any
 
 #: a detection (``fingermouse.autoinit.find_finger``) scoring this or more is
 #: confident: it may start the tracker, or restart it after a loss
+#: the inference methods a tracker can run: SV-MAP and the paper's two baselines
+METHODS = ("svmap", "mfmc", "mict")
 CONFIDENT_SCORE = 0.6
 
 

@@ -20,16 +20,18 @@ from fingermouse import _kernels
 from fingermouse import likelihood as lk
 from fingermouse.doubt import Question
 from fingermouse.geometry import JOINT_NAMES, key_is_down
+from fingermouse.measure import edge_scale, measure_widths, quad_mask
+from fingermouse.measure import to_ycrcb as _ycrcb
 from fingermouse.model import (
     BASE_JOINT,
     END_JOINT,
     STATE_DIM,
     FingerModel,
-    apply_state,
     joint_map,
     part_ends,
     points_array,
 )
+from fingermouse.params import METHODS as METHODS  # (re-exported)
 from fingermouse.params import TrackerParams as TrackerParams  # (re-exported)
 from svmap.inference import MFMC, SVMAP, MiCT
 from svmap.model import (
@@ -41,7 +43,6 @@ from svmap.model import (
     RandomWalk,
 )
 
-METHODS = ("svmap", "mfmc", "mict")
 #: the frame interval (s) the motion model's widths are set for (30 fps)
 REFERENCE_DT = 1.0 / 30.0
 
@@ -949,85 +950,3 @@ def _check_frame(frame: np.ndarray, shape: tuple[int, int] | None = None) -> np.
             f"initial {shape[1]}x{shape[0]}"
         )
     return frame
-
-
-def _ycrcb(frame: np.ndarray) -> np.ndarray:
-    import cv2
-
-    return cv2.cvtColor(frame, cv2.COLOR_BGR2YCrCb)
-
-
-def quad_mask(shape: tuple[int, int], quads: np.ndarray, shrink: float = 1.0) -> np.ndarray:
-    """uint8 mask of the (n, 4, 2) quadrangles, each shrunk about its centre."""
-    import cv2
-
-    mask = np.zeros(shape, np.uint8)
-    for q in quads:
-        c = q.mean(axis=0)
-        poly = c + (q - c) * shrink
-        cv2.fillConvexPoly(mask, np.round(poly).astype(np.int32), 255)
-    return mask
-
-
-def measure_widths(frame: np.ndarray, p: np.ndarray) -> list[float]:
-    """Finger widths (px) at mcp, pip, dip and tip, measured on frame 0.
-
-    Across each part's axis, the skin profile of the axis pixels' chroma: the
-    width is where the chroma distance from the axis colour crosses a
-    threshold. Falls back to proportions of the proximal length when the
-    profile is unclear (e.g. the finger over a skin-coloured background).
-    """
-    length = float(np.linalg.norm(p[1] - p[0]))
-    defaults = [r * length for r in (0.40, 0.36, 0.33, 0.30)]
-    ycrcb = _ycrcb(frame).astype(np.float32)
-    h, w = frame.shape[:2]
-    axis_pts = [p[0] + 0.1 * (p[1] - p[0])] + [(p[i] + p[i + 1]) / 2 for i in range(3)]
-    dirs = [p[1] - p[0]] + [p[i + 1] - p[i] for i in range(3)]
-    # axis chroma: mean over the middle of each segment
-    samples = []
-    for i in range(3):
-        for f in np.linspace(0.3, 0.7, 5):
-            q = p[i] + f * (p[i + 1] - p[i])
-            samples.append(ycrcb[int(np.clip(q[1], 0, h - 1)), int(np.clip(q[0], 0, w - 1)), 1:])
-    ref = np.median(np.array(samples), axis=0)
-    widths = []
-    for c, d, default in zip(axis_pts, dirs, defaults, strict=True):
-        n = np.array([-d[1], d[0]]) / (np.linalg.norm(d) + 1e-9)
-        half = []
-        for sgn in (-1, 1):
-            r = np.arange(1, int(0.6 * length) + 1)
-            q = c + sgn * r[:, None] * n
-            inside = (q[:, 0] >= 0) & (q[:, 0] < w) & (q[:, 1] >= 0) & (q[:, 1] < h)
-            q = q[inside].astype(int)
-            dist = np.linalg.norm(ycrcb[q[:, 1], q[:, 0], 1:] - ref, axis=1)
-            out = np.nonzero(dist > 12.0)[0]
-            half.append(float(r[out[0]]) if out.size else np.nan)
-        width = np.nansum(half) if np.all(np.isfinite(half)) else np.nan
-        ok = np.isfinite(width) and 0.5 * default <= width <= 1.6 * default
-        widths.append(float(width) if ok else default)
-    return widths
-
-
-def edge_scale(
-    feats: lk.Features, states: Sequence[np.ndarray], sample_points: Sequence[lk.PartSamplePoints]
-) -> float:
-    """Half-saturation of the edge cue: half the median normal gradient on
-    the initial quadrangles' sides (so a true edge scores about 2/3)."""
-    values = []
-    for s, sp in zip(states, sample_points, strict=True):
-        pe = apply_state(s, sp.edge_q) - np.array([feats.x0, feats.y0])
-        m = s[:4].reshape(2, 2)
-        tang = sp.edge_t @ m.T
-        nrm = np.stack([-tang[:, 1], tang[:, 0]], 1)
-        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-        from fingermouse._kernels import _bilinear_ref
-
-        g = np.stack(
-            [
-                _bilinear_ref(feats.gx, pe[:, 0], pe[:, 1]),
-                _bilinear_ref(feats.gy, pe[:, 0], pe[:, 1]),
-            ],
-            1,
-        )
-        values.append(np.abs(np.sum(g * nrm, axis=1)))
-    return float(max(0.5 * np.median(np.concatenate(values)), 2.0))

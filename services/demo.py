@@ -425,8 +425,8 @@ def _frames_with_states(
     """(frame, state or None, quads or None) for every frame of the clip. The
     quadrangles are rebuilt from the event's joint points with the part
     widths the worker measured on its first frame (``measure_widths``)."""
+    from fingermouse.measure import measure_widths
     from fingermouse.model import FingerModel
-    from fingermouse.tracker import measure_widths
     from fingermouse.video import read_frames
 
     model: FingerModel | None = None

@@ -423,7 +423,7 @@ def serve(cfg: ServeConfig, stop: threading.Event | None = None) -> int:
 
 
 def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
-    from fingermouse.tracker import METHODS
+    from fingermouse.params import METHODS  # (not the tracker: --help stays cheap)
 
     b = argparse.BooleanOptionalAction
     parser.add_argument("--source", metavar="VIDEO|/dev/videoN", help="video file or V4L2 device")

@@ -859,7 +859,7 @@ def _json_object(text: str) -> dict[str, Any]:
 def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     """One flag per :class:`WorkerConfig` field; absent flags are left out of
     the namespace, so that only the given ones override ``--config``."""
-    from fingermouse.tracker import METHODS
+    from fingermouse.params import METHODS  # (not the tracker: --help stays cheap)
 
     d = WorkerConfig.__dataclass_fields__
     add = parser.add_argument

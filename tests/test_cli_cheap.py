@@ -37,7 +37,8 @@ def _run(*argv: str, package: str = "fingermouse") -> tuple[int, list[str], str]
 
 
 @pytest.mark.parametrize(
-    "argv", [("--help",), ("-h",), ("subscribe", "--help"), ("subscribe", "-h")]
+    "argv",
+    [("--help",), ("-h",), ("subscribe", "--help"), ("subscribe", "-h"), ("serve", "--help")],
 )
 def test_help_imports_neither_numba_nor_opencv(argv):
     code, loaded, text = _run(*argv)

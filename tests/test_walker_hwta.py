@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from walker import _kernels as k
 from walker import hwta
 from walker.body import ANGLE_NAMES, PART_NAMES, BodyShape, Pose, forward_kinematics
 from walker.gait import WalkingModel
+from walker.hwta import _kernels as k
 from walker.hwta.limbs import _Kinematics
 from walker.hwta.refine import RefineSettings, refine_angles
 from walker.recognize import CanonicalFrame, recognize_walk

@@ -12,7 +12,7 @@ in the frame number) into tracked joint angles:
    middle of each cycle. The search minimises an SSD (Eq. 10) between each
    frame's walker region and the model walker rendered at poses near the
    anchor pose -- here a phase-filtered truncated *squared chamfer* distance
-   between edge images (:func:`walker._kernels.chamfer_ssd`), summed along
+   between edge images (:func:`walker.hwta._kernels.chamfer_ssd`), summed along
    the frames of the window for a sub-frame anchor time.
 2. **Registration** (:func:`canonical_gray`). Each frame's walker region is
    resampled to a canonical scale around the torso centre of the pursuit (or

@@ -1,9 +1,9 @@
 """Numba kernels of the tracking stage (:mod:`walker.hwta`), each with a plain NumPy twin.
 
 The ``*_ref`` functions are the readable NumPy definitions; tests assert that
-both agree. Kernels are deterministic and take no random draws. (The tracking
-stage's other kernels, the chamfer SSD of the anchor search and the flow
-residuals of the limb tracking, are in :mod:`walker._kernels`.)
+both agree. Kernels are deterministic and take no random draws: the chamfer
+SSD of the anchor search, the flow residuals of the limb tracking and the
+outline cost of the edge refinement.
 """
 
 from __future__ import annotations
@@ -14,6 +14,296 @@ import numba as nb
 import numpy as np
 
 __all__: list[str] = []
+
+
+# ---------------------------------------------------------------------------
+# Tracking stage (:mod:`walker.hwta`): anchor search by chamfer SSD
+# ---------------------------------------------------------------------------
+#
+# The anchor search compares a data frame's edges with model edge images at
+# a few poses near an anchor (pose 0) or complement anchor (pose 0.5). The
+# cost is a phase-filtered, truncated *squared* chamfer distance -- an SSD of
+# the distance images at the edge pixels (Cheng & Moura Eq. 10 applied to
+# edges rather than grey levels)::
+#
+#     c(d, dtheta) = min(d, tau)^2 / tau^2  if dtheta <= tol  else 1
+#     forward  = mean over data edge pixels i  of c(D_model(x_i - t), ...)
+#     reverse  = mean over model edge pixels j of c(D_data(m_j + t), ...)
+#     cost     = (1 - w_rev) * forward + w_rev * reverse
+#
+# minimised over the integer offsets ``|tx - tx0[p]|, |ty - ty0[p]| <= max_shift``
+# around a search centre per candidate ``p``. Pixels
+# falling outside the maps cost 1. ``n_data >= K`` is the forward
+# denominator: data pixels left out by the caller (too far from every
+# candidate to be matched) cost 1 each. Model maps are ``(P, h, w)`` (one
+# per candidate) with edge pixels concatenated and ``offsets`` (P + 1,).
+
+
+@nb.njit(cache=True, fastmath=False)
+def _ssd_directed(xs, ys, os, tx, ty, dist, phase, tau, tol):
+    """Sum of the truncated squared chamfer cost of points (xs + tx, ys + ty)."""
+    n = xs.shape[0]
+    h, w = dist.shape
+    acc = 0.0
+    for i in range(n):
+        x = xs[i] + tx
+        y = ys[i] + ty
+        if x < 0 or y < 0 or x >= w or y >= h:
+            acc += 1.0
+            continue
+        c = float(dist[y, x]) / tau
+        c = c if c < 1.0 else 1.0
+        dth = abs(float(os[i]) - float(phase[y, x]))
+        dth = min(dth, math.pi - dth)
+        acc += c * c if dth <= tol else 1.0
+    return acc
+
+
+@nb.njit(cache=True, fastmath=False)
+def chamfer_ssd(
+    xs,
+    ys,
+    os,
+    n_data,
+    data_dist,
+    data_phase,
+    model_dist,
+    model_phase,
+    mx,
+    my,
+    mo,
+    offsets,
+    tx0,
+    ty0,
+    max_shift,
+    tau,
+    tol,
+    w_rev,
+):
+    """Symmetric chamfer SSD of one frame against P model candidates.
+
+    Returns
+    -------
+    cost : (P,) float64
+        Smallest cost over the offsets within ``max_shift`` of ``(tx0[p],
+        ty0[p])`` (ties: the first in row-major ``(ty, tx)`` order).
+    tx, ty : (P,) int64
+        The minimising offset (model pixel ``m`` lies on data pixel ``m + t``).
+    """
+    n_pose = model_dist.shape[0]
+    r = max_shift
+    cost = np.empty(n_pose)
+    btx = np.zeros(n_pose, dtype=np.int64)
+    bty = np.zeros(n_pose, dtype=np.int64)
+    n_far = float(n_data - xs.shape[0])
+    for p in range(n_pose):
+        a, b = offsets[p], offsets[p + 1]
+        best = np.inf
+        for ty in range(ty0[p] - r, ty0[p] + r + 1):
+            for tx in range(tx0[p] - r, tx0[p] + r + 1):
+                fwd = 1.0
+                if n_data > 0:
+                    s = _ssd_directed(xs, ys, os, -tx, -ty, model_dist[p], model_phase[p], tau, tol)
+                    fwd = (s + n_far) / n_data
+                rev = 1.0
+                if b > a:
+                    s = _ssd_directed(
+                        mx[a:b], my[a:b], mo[a:b], tx, ty, data_dist, data_phase, tau, tol
+                    )
+                    rev = s / (b - a)
+                v = (1.0 - w_rev) * fwd + w_rev * rev
+                if v < best:
+                    best = v
+                    btx[p] = tx
+                    bty[p] = ty
+        cost[p] = best
+    return cost, btx, bty
+
+
+def _ssd_directed_ref(xs, ys, os, tx, ty, dist, phase, tau, tol):
+    """NumPy twin of the directed squared chamfer sum."""
+    h, w = dist.shape
+    x = xs.astype(np.int64) + tx
+    y = ys.astype(np.int64) + ty
+    ok = (x >= 0) & (y >= 0) & (x < w) & (y < h)
+    c = np.minimum(dist[y[ok], x[ok]].astype(np.float64) / tau, 1.0)
+    dth = np.abs(os[ok].astype(np.float64) - phase[y[ok], x[ok]].astype(np.float64))
+    dth = np.minimum(dth, np.pi - dth)
+    return float(np.sum(np.where(dth <= tol, c * c, 1.0)) + np.count_nonzero(~ok))
+
+
+def chamfer_ssd_ref(
+    xs,
+    ys,
+    os,
+    n_data,
+    data_dist,
+    data_phase,
+    model_dist,
+    model_phase,
+    mx,
+    my,
+    mo,
+    offsets,
+    tx0,
+    ty0,
+    max_shift,
+    tau,
+    tol,
+    w_rev,
+):
+    """NumPy twin of :func:`chamfer_ssd` (same search order and tie-breaking)."""
+    n_pose = model_dist.shape[0]
+    cost = np.empty(n_pose)
+    btx = np.zeros(n_pose, dtype=np.int64)
+    bty = np.zeros(n_pose, dtype=np.int64)
+    n_far = float(n_data - xs.shape[0])
+    for p in range(n_pose):
+        a, b = offsets[p], offsets[p + 1]
+        best = np.inf
+        for ty in range(ty0[p] - max_shift, ty0[p] + max_shift + 1):
+            for tx in range(tx0[p] - max_shift, tx0[p] + max_shift + 1):
+                fwd = 1.0
+                if n_data > 0:
+                    s = _ssd_directed_ref(
+                        xs, ys, os, -tx, -ty, model_dist[p], model_phase[p], tau, tol
+                    )
+                    fwd = (s + n_far) / n_data
+                rev = 1.0
+                if b > a:
+                    s = _ssd_directed_ref(
+                        mx[a:b], my[a:b], mo[a:b], tx, ty, data_dist, data_phase, tau, tol
+                    )
+                    rev = s / (b - a)
+                v = (1.0 - w_rev) * fwd + w_rev * rev
+                if v < best:
+                    best, btx[p], bty[p] = v, tx, ty
+        cost[p] = best
+    return cost, btx, bty
+
+
+__all__ += ["chamfer_ssd", "chamfer_ssd_ref"]
+
+
+# ---------------------------------------------------------------------------
+# Tracking stage (:mod:`walker.hwta`): flow constraint of the limb manipulators
+# ---------------------------------------------------------------------------
+#
+# Template pixels ``xy0`` (M, 2) of frame t-1, each on part ``part[i]``, move
+# rigidly with their part from the pose of frame t-1 (part frames ``o0``
+# (12, 2) origins and ``a0`` (12,) axis angles, radians) to the current
+# estimate for frame t (``o1``, ``a1``): ``x' = R(a1 - a0)(x - o0) + o1``.
+# The kernel samples frame t and its gradient at ``x'`` (bilinear, border
+# replicated), and returns the residual ``r = I_t(x') - templ``, the
+# Jacobian row ``dI_t(x')/dq = grad I . dx'/dq`` of the 14 DOF (torso offset,
+# then the 12 angles: ``sgn[part, j] * ((x'_y - pv_y[j]) gx - (x'_x - pv_x[j]) gy)``,
+# ``sgn`` already scaled by direction and degrees -> radians), and whether
+# ``x'`` shows the same part (labels ``lab``, and ``ok`` True) in frame t.
+
+
+@nb.njit(cache=True, fastmath=False)
+def _bilinear(img, x, y):
+    h, w = img.shape
+    x = min(max(x, 0.0), w - 1.0)
+    y = min(max(y, 0.0), h - 1.0)
+    x0 = int(math.floor(x))
+    y0 = int(math.floor(y))
+    x1 = min(x0 + 1, w - 1)
+    y1 = min(y0 + 1, h - 1)
+    fx = x - x0
+    fy = y - y0
+    top = (1.0 - fx) * img[y0, x0] + fx * img[y0, x1]
+    bot = (1.0 - fx) * img[y1, x0] + fx * img[y1, x1]
+    return (1.0 - fy) * top + fy * bot
+
+
+@nb.njit(cache=True, fastmath=False)
+def flow_residuals(xy0, part, templ, o0, a0, o1, a1, pv, sgn, img, gx, gy, lab, ok):
+    """Residuals, Jacobian rows and visibility of the warped template pixels.
+
+    Returns
+    -------
+    r : (M,) float64
+    jac : (M, 14) float64
+    vis : (M,) bool
+    """
+    m = xy0.shape[0]
+    n_ang = sgn.shape[1]
+    h, w = lab.shape
+    r = np.empty(m)
+    jac = np.empty((m, 2 + n_ang))
+    vis = np.empty(m, dtype=np.bool_)
+    for i in range(m):
+        k = part[i]
+        da = a1[k] - a0[k]
+        c = math.cos(da)
+        s = math.sin(da)
+        dx = xy0[i, 0] - o0[k, 0]
+        dy = xy0[i, 1] - o0[k, 1]
+        x = c * dx - s * dy + o1[k, 0]
+        y = s * dx + c * dy + o1[k, 1]
+        r[i] = _bilinear(img, x, y) - templ[i]
+        g_x = _bilinear(gx, x, y)
+        g_y = _bilinear(gy, x, y)
+        jac[i, 0] = g_x
+        jac[i, 1] = g_y
+        for j in range(n_ang):
+            sj = sgn[k, j]
+            if sj == 0.0:
+                jac[i, 2 + j] = 0.0
+            else:
+                jac[i, 2 + j] = sj * ((y - pv[j, 1]) * g_x - (x - pv[j, 0]) * g_y)
+        xi = int(math.floor(x + 0.5))
+        yi = int(math.floor(y + 0.5))
+        if xi < 0 or yi < 0 or xi >= w or yi >= h:
+            vis[i] = False
+        else:
+            vis[i] = lab[yi, xi] == k + 1 and ok[yi, xi]
+    return r, jac, vis
+
+
+def _bilinear_ref(img, x, y):
+    """NumPy twin of the bilinear sampler (vectorised, border replicated)."""
+    h, w = img.shape
+    x = np.clip(x, 0.0, w - 1.0)
+    y = np.clip(y, 0.0, h - 1.0)
+    x0 = np.floor(x).astype(np.int64)
+    y0 = np.floor(y).astype(np.int64)
+    x1 = np.minimum(x0 + 1, w - 1)
+    y1 = np.minimum(y0 + 1, h - 1)
+    fx = x - x0
+    fy = y - y0
+    im = img.astype(np.float64)
+    top = (1.0 - fx) * im[y0, x0] + fx * im[y0, x1]
+    bot = (1.0 - fx) * im[y1, x0] + fx * im[y1, x1]
+    return (1.0 - fy) * top + fy * bot
+
+
+def flow_residuals_ref(xy0, part, templ, o0, a0, o1, a1, pv, sgn, img, gx, gy, lab, ok):
+    """NumPy twin of :func:`flow_residuals`."""
+    h, w = lab.shape
+    da = (a1 - a0)[part]
+    c, s = np.cos(da), np.sin(da)
+    d = xy0 - o0[part]
+    x = c * d[:, 0] - s * d[:, 1] + o1[part, 0]
+    y = s * d[:, 0] + c * d[:, 1] + o1[part, 1]
+    r = _bilinear_ref(img, x, y) - templ
+    g_x = _bilinear_ref(gx, x, y)
+    g_y = _bilinear_ref(gy, x, y)
+    sg = sgn[part]  # (M, 12)
+    ang = sg * (
+        (y[:, None] - pv[None, :, 1]) * g_x[:, None] - (x[:, None] - pv[None, :, 0]) * g_y[:, None]
+    )
+    jac = np.concatenate([g_x[:, None], g_y[:, None], np.where(sg == 0.0, 0.0, ang)], axis=1)
+    xi = np.floor(x + 0.5).astype(np.int64)
+    yi = np.floor(y + 0.5).astype(np.int64)
+    inside = (xi >= 0) & (yi >= 0) & (xi < w) & (yi < h)
+    xc, yc = np.clip(xi, 0, w - 1), np.clip(yi, 0, h - 1)
+    vis = inside & (lab[yc, xc] == part + 1) & ok[yc, xc]
+    return r, jac, vis
+
+
+__all__ += ["flow_residuals", "flow_residuals_ref"]
 
 
 # --------------------------------------------------------------------------- edge refinement

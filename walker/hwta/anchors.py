@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from walker import _kernels
 from walker._lru import LRUCache
 from walker.body import (
     WINTER,
@@ -19,6 +18,7 @@ from walker.body import (
     Proportions,
 )
 from walker.gait import WalkingModel
+from walker.hwta import _kernels
 from walker.recognize import (
     CanonicalFrame,
     DataFeatures,
@@ -536,7 +536,7 @@ def locate_anchors(
 
     The search: frame ``m`` is compared with the model walker at poses
     ``e + d`` near the event pose ``e`` by the chamfer SSD
-    (:func:`walker._kernels.chamfer_ssd`, best over small offsets); an event
+    (:func:`walker.hwta._kernels.chamfer_ssd`, best over small offsets); an event
     at (sub-frame) time ``tau`` puts frame ``m`` at pose ``e + (m - tau) /
     T_k``, and the event time minimises the mean cost along that line over
     the frames of the window.

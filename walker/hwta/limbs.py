@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from walker import _kernels
 from walker.body import (
     ANGLE_NAMES,
     PART_NAMES,
@@ -25,6 +24,7 @@ from walker.body import (
     forward_kinematics,
 )
 from walker.gait import DEPARTURE_WEIGHTS, WalkingModel
+from walker.hwta import _kernels
 from walker.hwta.anchors import Anchors
 from walker.hwta.kinematics import _DEG, CHAIN_SIGNS, N_STATE, joint_limits
 from walker.hwta.registration import canonical_gray
