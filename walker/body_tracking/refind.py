@@ -69,7 +69,7 @@ class RefindParams:
     #: one's (the better first-frame log phi of that part and of the other
     #: side's): a limb partly on clutter is not "lost" by the rule above but
     #: may still be in the wrong place; None: only the rule above
-    weak_drop: float | None = None
+    weak_drop: float | None = 6.0
     #: the torso's search: rotations about the neck (deg) and shifts (px at
     #: a body of 200 px) on a grid; the gain it needs (its cue weighs 3)
     torso_rotation: float = 20.0
