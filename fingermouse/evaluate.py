@@ -174,7 +174,9 @@ def run_scene(
         if pose is None:
             rows.append(FingerState.not_found(i, t["t"]).to_json())
             continue
-        state = tracker.initialize(frame, pose, pose.get("flex_sign"), frame_index=i, t=t["t"])
+        state = tracker.initialize(
+            frame, pose, pose.get("flex_sign"), frame_index=i, t=t["t"], key_armed=init != "auto"
+        )
         rows.append(state.to_json() | {"t": t["t"]})  # (the first row's t unrounded)
         started = True
     elapsed = time.process_time() - t0

@@ -165,9 +165,11 @@ class RecoveryParams:
     #: detector (if any) then looks for it in every frame and re-initialises
     lost_confidence: float = 0.3
     lost_frames: int = 3
-    #: the key stays up after a (re)start and after a loss until a frame
-    #: tracked with the finger straight and this confidence or more
+    #: the key stays up while lost, and after a start from a detection and
+    #: after a loss until a frame tracked with the finger straight and this
+    #: confidence or more (``key_gate`` False reports the tracked pose's key)
     key_arm_confidence: float = 0.6
+    key_gate: bool = True
     #: a detection re-initialises the tracker only from this score, and only
     #: with every joint this many proximal lengths inside the image
     refind_score: float = CONFIDENT_SCORE

@@ -131,7 +131,9 @@ def track_clip(
             states.append(FingerState.not_found(i, t))
             continue
         pose = found.to_init()
-        state = tracker.initialize(frame, pose, pose.get("flex_sign"), frame_index=i, t=t)
+        state = tracker.initialize(
+            frame, pose, pose.get("flex_sign"), frame_index=i, t=t, key_armed=False
+        )
         states.append(state)
         started = True
     return states, time.process_time() - t0

@@ -90,7 +90,12 @@ def track_video(
                 else:
                     try:
                         state = tracker.initialize(
-                            frame, pose, pose.get("flex_sign"), frame_index=i, t=t
+                            frame,
+                            pose,
+                            pose.get("flex_sign"),
+                            frame_index=i,
+                            t=t,
+                            key_armed=init is not None,
                         )
                     except ValueError as exc:
                         raise InitError(f"initial pose: {exc}") from None

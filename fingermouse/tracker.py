@@ -165,12 +165,18 @@ class FingerTracker:
         *,
         frame_index: int = 0,
         t: float = 0.0,
+        key_armed: bool = True,
     ) -> FingerState:
         """Learn the model from a first frame and its joint points; returns its state.
 
         ``frame_index`` and ``t`` (s) are that frame's index in its stream and
         its time (a finger found only at frame 40 starts there); the next
         :meth:`update` is frame ``frame_index + 1``. They only label the states.
+
+        ``key_armed``: a key-down may be reported from this frame on. True for
+        a pose the caller gives (INIT.json, the truth); a start from a
+        detection passes False, and the key then stays up until the finger
+        has been seen straight (:meth:`_gate_key`), as after a re-find.
 
         When ``points`` are a start the detector has just confirmed from an
         agreeing detection on the frame before (``detector.take_start``,
@@ -194,9 +200,10 @@ class FingerTracker:
                 pose.get("flex_sign"),
                 frame_index - 1,
                 t - 1.0 / 30.0,  # (a label only: nothing is output for that frame)
+                key_armed,
             )
             return self.update(frame, t)
-        return self._learn(frame, points, flex_sign, frame_index, t)
+        return self._learn(frame, points, flex_sign, frame_index, t, key_armed)
 
     def _learn(
         self,
@@ -205,6 +212,7 @@ class FingerTracker:
         flex_sign: int | None,
         frame_index: int,
         t: float,
+        key_armed: bool = False,
     ) -> FingerState:
         frame = _check_frame(frame)
         p = points_array(points)
@@ -252,7 +260,7 @@ class FingerTracker:
         self._frame_index = int(frame_index)
         self.lost = False
         self._low_frames = 0
-        self._key_armed = False
+        self._key_armed = key_armed
         self._doubt_frames = 0
         return self._gate_key(self._state(states, float(t), 1.0))
 
@@ -476,11 +484,15 @@ class FingerTracker:
         return self._gate_key(state)
 
     def _gate_key(self, state: FingerState) -> FingerState:
-        """The key as reported: up while the finger is lost, and after a
-        (re)start or a loss until the track has shown the finger straight
-        (key up) with confidence ``key_arm_confidence`` (a start or re-find
-        can be made on a bent finger, or land on one wrongly: a key-down
-        then would be a click nobody made)."""
+        """The key as reported: up while the finger is lost, and after a loss
+        or a start from a detection (a re-find, ``initialize(key_armed=False)``)
+        until the track has shown the finger straight (key up) with confidence
+        ``key_arm_confidence``: a detection can be made on a bent finger, or
+        land on one wrongly, and a track that was lost on a bent finger may
+        come back on the background; a key-down then would be a click nobody
+        made."""
+        if not self.params.recovery.key_gate:
+            return state
         if self.lost:
             self._key_armed = False
         elif not self._key_armed:
@@ -633,7 +645,9 @@ class FingerTracker:
     def _restart(self, frame: np.ndarray, found: FingerDetection, t: float) -> FingerState:
         """Initialise again on ``frame`` at a detection, keeping the frame count."""
         points = dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
-        state = self.initialize(frame, points, found.flex_sign, frame_index=self.frame_index, t=t)
+        state = self.initialize(
+            frame, points, found.flex_sign, frame_index=self.frame_index, t=t, key_armed=False
+        )
         return replace(state, confidence=float(found.score))
 
     def _prepare_next(self) -> None:

@@ -477,9 +477,11 @@ class TrackerWorker:
         """Initialise the tracker on this frame; the state or None (not yet)."""
         from fingermouse.geometry import JOINT_NAMES
 
+        given = False  # a given pose (INIT.json) may report a key-down at once
         if self.init_points is not None and header.frame == 0:
             points: Mapping[str, Any] = self.init_points
             flex = self.init_points.get("flex_sign")
+            given = True
         else:
             # INIT.json is frame 0's pose: any other frame (a worker restarted
             # mid-clip, a stream restarted on a new size) is found by autoinit
@@ -501,7 +503,7 @@ class TrackerWorker:
             points = dict(zip(JOINT_NAMES, np.asarray(found.points, float), strict=True))
             flex = int(found.flex_sign)
         try:
-            state = self.tracker.initialize(px, points, flex)
+            state = self.tracker.initialize(px, points, flex, key_armed=given)
         except ValueError as exc:
             if not self._init_error_sent:
                 self._error("init", f"frame seq {header.seq}: initial pose: {exc}", header.seq)

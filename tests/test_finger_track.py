@@ -1,6 +1,7 @@
 """Tracking generated clips, the ``fingermouse track`` command, and bad input."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ from fingermouse import synth
 from fingermouse.cli import main
 from fingermouse.evaluate import key_onsets, onset_f1, run_scene, score_track
 from fingermouse.geometry import JOINT_NAMES
+from fingermouse.params import RecoveryParams
 from fingermouse.tracker import FingerState, FingerTracker, TrackerParams
 
 
@@ -330,3 +332,20 @@ def test_key_stays_up_while_lost_and_until_a_straight_confident_frame():
     assert tr._gate_key(state("down", 0.9)).key == "up"  # not again until straight
     assert tr._gate_key(state("up", 0.9)).key == "up"
     assert tr._gate_key(state("down", 0.9)).key == "down"
+    # the gate off: the tracked pose's key, lost or not
+    off = FingerTracker(replace(TrackerParams(), recovery=RecoveryParams(key_gate=False)))
+    off.lost = True
+    assert off._gate_key(state("down", 0.1)).key == "down"
+
+
+def test_a_given_start_may_press_at_once_a_start_from_a_detection_may_not(clip):
+    """A pose the caller gives (INIT.json) arms the key; a start from a
+    detection (``key_armed=False``, as a re-find) holds a bent finger's key up."""
+    _, truth, frames = clip
+    bent = next(i for i, t in enumerate(truth) if t["key"] == "down")
+    pose = {k: truth[bent][k] for k in JOINT_NAMES}
+    given = FingerTracker(TrackerParams()).initialize(frames[bent], pose, truth[bent]["flex_sign"])
+    found = FingerTracker(TrackerParams()).initialize(
+        frames[bent], pose, truth[bent]["flex_sign"], key_armed=False
+    )
+    assert given.key == "down" and found.key == "up"

@@ -44,8 +44,8 @@ CAM1_INIT = {
 }
 
 
-def track_clip(path: Path, first: int, last: int, init: dict, overlay: Path | None):
-    tracker = FingerTracker(TrackerParams())
+def track_clip(path: Path, first: int, last: int, init: dict, overlay: Path | None, params=None):
+    tracker = FingerTracker(params or TrackerParams())
     writer = VideoWriter(overlay, 25.0) if overlay else None
     states = []
     for i, t, frame in read_frames(path):
