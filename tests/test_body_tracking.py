@@ -331,6 +331,46 @@ def test_refind_puts_a_lost_forearm_back(short_clip):
         assert np.max(np.linalg.norm(ends_new[i] - ends_true[i], axis=1)) < 0.2 * length
 
 
+def test_a_weak_limb_is_searched_though_not_lost(short_clip):
+    """``RefindParams.weak_drop``: a limb whose lower part is seen (it beats
+    the hidden hypothesis) is left alone, unless it scores ``weak_drop`` below
+    a well-seen lower part (``reference``); then it is searched and put back."""
+    from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    feats = compute_features(frames[0])
+    ch = next(c for c in limb_chains(model) if model.names[c.upper] == "upper_arm_near")
+    tracker._set_depth(feats, model.states0, (ch.upper, ch.lower))
+
+    def score(i, x):
+        return tracker.cues[i].log_likelihood(x, feats)
+
+    bad = model.states0.copy()
+    c, s = np.cos(np.radians(70)), np.sin(np.radians(70))
+    rot = np.array([[c, -s], [s, c]])
+    shoulder = bad[ch.upper, 4:6].copy()
+    for i in (ch.upper, ch.lower):
+        bad[i, :4] = (rot @ bad[i, :4].reshape(2, 2)).ravel()
+        bad[i, 4:6] = rot @ (bad[i, 4:6] - shoulder) + shoulder
+    now = float(score(ch.lower, bad[ch.lower][None])[0])
+    seen = np.full(len(model), now - 100.0)  # the lower part beats "hidden" by far
+    prm = RefindParams()
+    assert prm.weak_drop is not None
+    strong = now + prm.weak_drop - 1.0  # within weak_drop of a well-seen part
+    weak = now + prm.weak_drop + 1.0
+    assert refind_chain(model, ch, bad, score, prm, hidden=seen, reference=strong)[0] is None
+    off = RefindParams(weak_drop=None)
+    assert refind_chain(model, ch, bad, score, off, hidden=seen, reference=weak)[0] is None
+    new, gain = refind_chain(model, ch, bad, score, prm, hidden=seen, reference=weak)
+    assert new is not None and gain > 1.5
+    ends_new, ends_true = model.part_ends(new), model.part_ends(model.states0)
+    length = model.lengths[ch.lower]
+    assert np.max(np.linalg.norm(ends_new[ch.lower] - ends_true[ch.lower], axis=1)) < 0.2 * length
+
+
 def test_limbs_are_held_to_their_length_times_the_torso_scale(short_clip):
     """Every part but the torso has its scale term against its first-frame
     length times the torso's scale change; the limb search builds its
