@@ -222,3 +222,57 @@ def test_an_init_outside_the_image_is_reported(clip, short_dir):
     assert errors and errors[0].code == "init" and "initial pose" in errors[0].message
     tracked = [e for e in seen if e.type == "finger"]
     assert (rc == 0 and tracked and tracked[0].frame > 0) or rc == 3
+
+
+def _source_pid(serve_pid: int) -> int | None:
+    for pid in _children(serve_pid):
+        if "services.source" in _cmdline(pid):
+            return pid
+    return None
+
+
+def test_kill_9_of_the_source_is_reported_restarted_and_frames_flow_again(clip, short_dir):
+    """The source's restart (serve.py) had no test: a killed source is named in
+    one line, started again, and the same worker tracks its frames (the clip
+    from its first frame again) with no key left down."""
+    events = f"ipc://{short_dir}/events"
+    log = short_dir / "serve.log"
+    serve = _serve(clip, events, "--loop", log=log)
+    driver = PointerDriver(FakeBackend((1920, 1080)))
+    try:
+        with Subscriber(events, topics=[""], heartbeat_timeout=30) as sub:
+            deadline = time.monotonic() + 180
+            last_frame = -1
+            while time.monotonic() < deadline and last_frame < 20:
+                ev = sub.recv(timeout=1.0)
+                if ev is not None:
+                    driver.handle(ev)
+                    if ev.type == "finger":
+                        last_frame = ev.frame
+            assert last_frame >= 20, "no finger events: " + log.read_text(errors="replace")
+            worker, old = _worker_pid(serve.pid), _source_pid(serve.pid)
+            assert worker is not None and old is not None
+            os.kill(old, signal.SIGKILL)
+            killed = time.monotonic()
+            restarted_frames = []
+            while time.monotonic() - killed < 60 and len(restarted_frames) < 10:
+                ev = sub.recv(timeout=0.5)
+                if ev is None:
+                    continue
+                driver.handle(ev)
+                # the new source replays the clip from its start: frame numbers fall back
+                if ev.type == "finger" and (restarted_frames or ev.frame < last_frame - 5):
+                    restarted_frames.append(ev.frame)
+                elif ev.type == "finger":
+                    last_frame = ev.frame
+            new = _source_pid(serve.pid)
+            same_worker = _worker_pid(serve.pid) == worker
+        assert serve.poll() is None, log.read_text(errors="replace")
+    finally:
+        _stop(serve)
+    text = log.read_text(errors="replace")
+    assert f"the frame source (pid {old}) was killed by SIGKILL; restarting it (1 of 3)" in text
+    assert "Traceback" not in text
+    assert new is not None and new != old and same_worker
+    assert len(restarted_frames) == 10 and restarted_frames == sorted(restarted_frames)
+    assert not driver.held
