@@ -24,6 +24,7 @@ from services import bus, schemas
 from services.walker_jobs import JOURNAL_NAME, Journal, state_dir
 
 __all__ = [
+    "ClientCurve",
     "NoService",
     "add_jobs_arguments",
     "add_submit_arguments",
@@ -48,6 +49,24 @@ class NoService(RuntimeError):
     """The service did not answer."""
 
 
+@dataclass(frozen=True)
+class ClientCurve:
+    """CURVE keys of a client of a service started with ``--curve-secret``:
+    the service's public key (Z85) and, for a service that admits only listed
+    clients (``--curve-clients``), this client's ``(public, secret)`` pair."""
+
+    server_key: bytes
+    client_keys: tuple[bytes, bytes] | None = None
+
+    @classmethod
+    def from_files(cls, server_cert: str | Path, client_secret: str | Path | None) -> ClientCurve:
+        keys = bus.load_key_pair(client_secret) if client_secret else None
+        return cls(bus.load_public_key(server_cert), keys)
+
+    def apply(self, sock: zmq.Socket[Any]) -> None:
+        bus.apply_curve_client(sock, self.server_key, self.client_keys)
+
+
 def _jobs_endpoint(explicit: str | None) -> str:
     return explicit or os.environ.get("FINGERMOUSE_WALKER_JOBS") or bus.default_endpoint(JOBS_NAME)
 
@@ -64,9 +83,11 @@ def request(
     message: schemas.WalkerSubmit | schemas.WalkerJobsQuery,
     timeout_s: float = 10.0,
     try_s: float = 2.0,
+    curve: ClientCurve | None = None,
 ) -> schemas.WalkerReply:
     """Send one request and return the reply, retrying on a new socket every
-    ``try_s`` until ``timeout_s``.
+    ``try_s`` until ``timeout_s`` (a CURVE client with ``curve``; a service
+    that refuses this client's keys looks like no service).
 
     Raises
     ------
@@ -81,6 +102,8 @@ def request(
         sock: zmq.Socket[Any] = ctx.socket(zmq.REQ)
         sock.linger = 0
         bus.limit_inbound(sock, schemas.MAX_JSON_BYTES)
+        if curve is not None:
+            curve.apply(sock)
         sock.connect(endpoint)
         try:
             sock.send_multipart(payload)
@@ -115,12 +138,13 @@ def submit(
     endpoint: str,
     specs: Sequence[schemas.WalkerJobSpec],
     timeout_s: float = 10.0,
+    curve: ClientCurve | None = None,
 ) -> list[schemas.WalkerJobInfo]:
     """Submit jobs (in batches that fit the protocol's limits); one
     :class:`WalkerJobInfo` per spec, in order."""
     infos: list[schemas.WalkerJobInfo] = []
     for batch in _batches(specs):
-        reply = request(ctx, endpoint, schemas.WalkerSubmit(jobs=batch), timeout_s)
+        reply = request(ctx, endpoint, schemas.WalkerSubmit(jobs=batch), timeout_s, curve=curve)
         if not reply.ok:
             raise NoService(f"the service refused the jobs: {reply.error}")
         infos.extend(reply.jobs)
@@ -260,6 +284,7 @@ def wait(
     out: TextIO,
     timeout_s: float | None = None,
     refresh_s: float = 2.0,
+    curve: ClientCurve | None = None,
 ) -> list[_JobView]:
     """Follow the jobs until each has ended; returns their final views."""
     views: list[_JobView] = []
@@ -300,7 +325,8 @@ def wait(
             window = (pending[start:] + pending[:start])[:REFRESH_IDS]
             rotation += REFRESH_IDS
             try:
-                reply = request(ctx, jobs_endpoint, schemas.WalkerJobsQuery(ids=window), 1.5, 1.5)
+                query = schemas.WalkerJobsQuery(ids=window)
+                reply = request(ctx, jobs_endpoint, query, 1.5, 1.5, curve=curve)
             except NoService:
                 reply = None
             if reply is not None:
@@ -344,6 +370,24 @@ def _add_endpoint_arguments(parser: argparse.ArgumentParser) -> None:
         default=10.0,
         help="seconds to wait for the service to answer (default 10)",
     )
+    parser.add_argument(
+        "--server-key", metavar="CERT", help="the service's CURVE public certificate (zmq.auth)"
+    )
+    parser.add_argument(
+        "--client-secret",
+        metavar="CERT",
+        help="this client's CURVE secret certificate (for a service with --curve-clients)",
+    )
+
+
+def _curve(args: argparse.Namespace) -> ClientCurve | None:
+    """The CURVE keys the flags name (None without --server-key); BusError
+    for an unreadable certificate."""
+    if args.server_key:
+        return ClientCurve.from_files(args.server_key, args.client_secret)
+    if args.client_secret:
+        raise bus.BusError("--client-secret needs --server-key (the service's public key)")
+    return None
 
 
 def add_submit_arguments(parser: argparse.ArgumentParser) -> None:
@@ -388,7 +432,8 @@ def run_submit(args: argparse.Namespace) -> int:
             schemas.WalkerJobSpec(video=str(v.expanduser().resolve()), out=out, settings=settings)
             for v in args.videos
         ]
-    except ValueError as exc:
+        curve = _curve(args)
+    except (ValueError, bus.BusError) as exc:
         print(f"walker submit: error: {exc}", file=sys.stderr)
         return 2
     ctx: zmq.Context[Any] = zmq.Context()
@@ -397,10 +442,16 @@ def run_submit(args: argparse.Namespace) -> int:
     try:
         if args.wait:
             # subscribe before submitting, so that no event of the jobs is missed
-            sub = bus.make_event_subscriber(ctx, _events_endpoint(args.events), ["walker."])
+            sub = bus.make_event_subscriber(
+                ctx,
+                _events_endpoint(args.events),
+                ["walker."],
+                server_public_key=curve.server_key if curve else None,
+                client_keys=curve.client_keys if curve else None,
+            )
             time.sleep(0.2)
         try:
-            infos = submit(ctx, jobs_ep, specs, args.timeout)
+            infos = submit(ctx, jobs_ep, specs, args.timeout, curve=curve)
         except (NoService, schemas.SchemaError) as exc:
             print(f"walker submit: error: {exc}", file=sys.stderr)
             return 2
@@ -415,7 +466,7 @@ def run_submit(args: argparse.Namespace) -> int:
             return 1 if any(i.state == "failed" for i in infos) else 0
         assert sub is not None
         try:
-            views = wait(ctx, sub, jobs_ep, infos, sys.stdout, args.wait_timeout)
+            views = wait(ctx, sub, jobs_ep, infos, sys.stdout, args.wait_timeout, curve=curve)
         except TimeoutError as exc:
             print(f"walker submit: {exc}", file=sys.stderr)
             return 1
@@ -455,11 +506,17 @@ def run_jobs(args: argparse.Namespace) -> int:
     """``walker jobs``: the jobs and their states (from the service, or from
     the journal when the service is not running)."""
     limit = min(max(1, args.limit), schemas.WALKER_MAX_JOBS)
+    try:
+        curve = _curve(args)
+    except bus.BusError as exc:
+        print(f"walker jobs: error: {exc}", file=sys.stderr)
+        return 2
     ctx: zmq.Context[Any] = zmq.Context()
     try:
         query = schemas.WalkerJobsQuery(ids=args.ids or None, limit=limit)
         try:
-            reply = request(ctx, _jobs_endpoint(args.jobs), query, args.timeout, args.timeout)
+            endpoint = _jobs_endpoint(args.jobs)
+            reply = request(ctx, endpoint, query, args.timeout, args.timeout, curve=curve)
             infos, counts = reply.jobs, {str(s): n for s, n in reply.counts.items()}
         except NoService:
             try:

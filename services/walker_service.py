@@ -83,6 +83,12 @@ class ServiceConfig:
     heartbeat_s: float = 1.0
     wait_subscriber_s: float = 0.0
     verbose: bool = False
+    #: CURVE: the service's secret certificate (zmq.auth); with it both sockets
+    #: are CURVE servers and may listen on a non-local endpoint
+    curve_secret: str | None = None
+    #: CURVE: a directory of the public certificates of the clients admitted
+    #: (without it, any client that knows the service's public key)
+    curve_clients: str | None = None
 
 
 @dataclass
@@ -132,13 +138,7 @@ class WalkerService:
         ctx: zmq.Context[Any] = zmq.Context()
         self.journal = Journal(cfg.state_dir / JOURNAL_NAME)
         try:
-            self.router = ctx.socket(zmq.ROUTER)
-            self.router.linger = 0
-            bus.limit_inbound(self.router, MAX_REQUEST_BYTES)
-            # the bus's one way to bind: local only, ipc files 0600, never over
-            # a live socket or a file that is not one
-            jobs = bus._bind(self.router, cfg.jobs_endpoint, None)
-            self.pub, events = bus.make_event_publisher(ctx, cfg.events_endpoint)
+            jobs, events = self._open_sockets(ctx)
             print(
                 f"walker service: jobs on {jobs}, events on {events}, "
                 f"journal {cfg.state_dir / JOURNAL_NAME}",
@@ -159,6 +159,29 @@ class WalkerService:
         finally:
             self._shutdown(ctx)
             lock.close()
+
+    def _open_sockets(self, ctx: zmq.Context[Any]) -> tuple[str, str]:
+        """Bind the jobs ROUTER and the events XPUB (CURVE servers when the
+        config has a secret); their bound endpoints."""
+        cfg = self.config
+        curve = (
+            bus.load_curve_server(cfg.curve_secret, cfg.curve_clients) if cfg.curve_secret else None
+        )
+        if curve is not None and curve.clients_dir is not None:
+            from zmq.auth.thread import ThreadAuthenticator
+
+            # one authenticator per context admits the listed clients on both sockets
+            self._auth = ThreadAuthenticator(ctx)
+            self._auth.start()
+            self._auth.configure_curve(domain="*", location=str(curve.clients_dir))
+        self.router = ctx.socket(zmq.ROUTER)
+        self.router.linger = 0
+        bus.limit_inbound(self.router, MAX_REQUEST_BYTES)
+        # the bus's one way to bind: local only unless CURVE, ipc files 0600,
+        # never over a live socket or a file that is not one
+        jobs = bus._bind(self.router, cfg.jobs_endpoint, curve)
+        self.pub, events = bus.make_event_publisher(ctx, cfg.events_endpoint, curve)
+        return jobs, events
 
     def _wait_subscriber(self) -> None:
         deadline = time.monotonic() + self.config.wait_subscriber_s
@@ -212,6 +235,9 @@ class WalkerService:
             except Exception:  # noqa: BLE001
                 log.debug("closing the local cluster failed", exc_info=True)
         self.journal.close()
+        auth = getattr(self, "_auth", None)
+        if auth is not None:
+            auth.stop()
         ctx.destroy(linger=0)
 
     def _loop(self) -> int:
@@ -581,6 +607,19 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wait up to S seconds for a first subscriber before starting",
     )
+    parser.add_argument(
+        "--curve-secret",
+        metavar="SERVER.key_secret",
+        default=None,
+        help="CURVE: the service's secret certificate (zmq.auth); required to listen on a "
+        "non-local endpoint",
+    )
+    parser.add_argument(
+        "--curve-clients",
+        metavar="DIR",
+        default=None,
+        help="CURVE: directory of the public certificates of the clients admitted",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log more")
 
 
@@ -600,6 +639,8 @@ def config_from_args(args: argparse.Namespace) -> ServiceConfig:
         heartbeat_s=max(0.05, args.heartbeat),
         wait_subscriber_s=max(0.0, args.wait_subscriber),
         verbose=bool(args.verbose),
+        curve_secret=args.curve_secret,
+        curve_clients=args.curve_clients,
     )
 
 

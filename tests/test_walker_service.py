@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 import zmq
 
-from services import schemas
+from services import bus, schemas
 from services.walker_jobs import (
     RESULT_MARKER,
     Journal,
@@ -620,3 +620,86 @@ def test_the_service_keeps_nothing_per_finished_job(service, tmp_path):
     tracemalloc.stop()
     assert svc._active == {} and svc.journal.counts()["done"] == 500
     assert grown < 400 * 50, f"{grown} bytes for 400 jobs"  # < 50 B a job
+
+
+def test_curve_service_answers_and_publishes_to_admitted_clients_only(tmp_path):
+    """``walker service --curve-secret S --curve-clients DIR``: a listed client
+    gets replies and events; a client that knows the service's key but is not
+    listed, and a plain client, get nothing. Without keys a non-local endpoint
+    is refused."""
+    import threading
+
+    import zmq.auth
+
+    from services.walker_client import ClientCurve, NoService, request
+    from services.walker_jobs import JOURNAL_NAME
+    from services.walker_service import ServiceConfig, WalkerService
+
+    keys, clients = tmp_path / "keys", tmp_path / "clients"
+    keys.mkdir()
+    clients.mkdir()
+    server_public, server_secret = zmq.auth.create_certificates(keys, "server")
+    known_public, known_secret = zmq.auth.create_certificates(keys, "known")
+    _, stranger_secret = zmq.auth.create_certificates(keys, "stranger")
+    (clients / "known.key").write_bytes(Path(known_public).read_bytes())
+
+    def config(**kw: Any) -> ServiceConfig:
+        return ServiceConfig(state_dir=tmp_path, results_dir=tmp_path / "results", **kw)
+
+    ctx = zmq.Context()
+    plain = WalkerService(config(jobs_endpoint="tcp://0.0.0.0:*", events_endpoint="inproc://e"))
+    with pytest.raises(bus.BusError, match="non-local"):
+        plain._open_sockets(ctx)
+    svc = WalkerService(
+        config(
+            jobs_endpoint="tcp://127.0.0.1:*",
+            events_endpoint="tcp://127.0.0.1:*",
+            curve_secret=str(server_secret),
+            curve_clients=str(clients),
+        )
+    )
+    jobs, events = svc._open_sockets(ctx)
+    stop = threading.Event()
+
+    def serve() -> None:  # the service's loop: its sockets and journal in one thread
+        svc.journal = Journal(tmp_path / JOURNAL_NAME)
+        while not stop.is_set():
+            if svc.router.poll(20):
+                svc._requests()
+            svc._publish(svc._status("running"))
+        svc.journal.close()
+
+    thread = threading.Thread(target=serve)
+    thread.start()
+    known = ClientCurve.from_files(server_public, known_secret)
+    stranger = ClientCurve.from_files(server_public, stranger_secret)
+    query = schemas.WalkerJobsQuery(limit=5)
+    subs = []
+    try:
+        assert request(ctx, jobs, query, 10.0, 2.0, curve=known).ok
+        for curve in (stranger, None):
+            with pytest.raises(NoService):
+                request(ctx, jobs, query, 1.0, 1.0, curve=curve)
+        for curve in (known, stranger):
+            subs.append(
+                bus.make_event_subscriber(
+                    ctx, events, ["walker."], curve.server_key, client_keys=curve.client_keys
+                )
+            )
+        heard = [False, False]
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not heard[0]:
+            for i, sub in enumerate(subs):
+                if sub.poll(100):
+                    topic, data = sub.recv_multipart()
+                    heard[i] = schemas.decode_walker_event(topic, data).type == "walker.status"
+        assert heard[0] and not heard[1] and not subs[1].poll(500)
+    finally:
+        stop.set()
+        thread.join()
+        for sub in subs:
+            sub.close()
+        svc._auth.stop()
+        svc.router.close()
+        svc.pub.close()
+        ctx.destroy(linger=0)
