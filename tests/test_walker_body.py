@@ -15,9 +15,12 @@ from walker.body import (
     angles_to_array,
     angles_to_dict,
     forward_kinematics,
+    forward_kinematics_ref,
 )
 from walker.render import (
     capsule_polygon,
+    capsule_polygons,
+    capsule_polygons_ref,
     render_edges,
     render_part_masks,
     render_silhouette,
@@ -168,6 +171,46 @@ def test_lengths_preserved_and_batch_matches_single() -> None:
         single = forward_kinematics(shape, Pose(float(u[7]), float(v[7]), angles[7]), direction)
         for name in PART_NAMES:
             np.testing.assert_allclose(single.parts[name][1], pts.parts[name][1][7])
+
+
+@pytest.mark.parametrize("batch", [(), (9,), (3, 4)])
+def test_forward_kinematics_kernel_equals_numpy_twin(batch: tuple[int, ...]) -> None:
+    # walker._kernels.body_points against the NumPy definition: equal bit for bit,
+    # the same names, order, shapes (a single pose: (2,) points, scalar angles)
+    rng = np.random.default_rng(3)
+    shape = BodyShape(137.3)
+    angles = rng.uniform(-80, 80, (*batch, 12))
+    u, v = rng.uniform(-50, 400, batch), rng.uniform(-50, 300, batch)
+    for direction in (1, -1):
+        pose = Pose(u, v, angles) if batch else Pose(float(u), float(v), angles)
+        got = forward_kinematics(shape, pose, direction)
+        ref = forward_kinematics_ref(shape, pose, direction)
+        for attr in ("parts", "joints", "absolute_deg"):
+            a, b = getattr(got, attr), getattr(ref, attr)
+            assert list(a) == list(b)
+            for name in b:
+                xa, xb = np.asarray(a[name]), np.asarray(b[name])
+                assert xa.shape == xb.shape and np.array_equal(xa, xb), (attr, name)
+        if not batch:
+            p0 = np.stack([ref.parts[n][0] for n in PART_NAMES])
+            p1 = np.stack([ref.parts[n][1] for n in PART_NAMES])
+            assert np.array_equal(got.part_ends, np.stack([p0, p1]))
+    # a scalar centre with a batch of angles broadcasts like the twin
+    pose = Pose(5.0, 7.0, angles.reshape(-1, 12))
+    a, b = forward_kinematics(shape, pose, 1), forward_kinematics_ref(shape, pose, 1)
+    assert np.array_equal(a.joints["toe_far"], b.joints["toe_far"])
+
+
+def test_capsule_polygons_kernel_equals_numpy_twin() -> None:
+    rng = np.random.default_rng(4)
+    p0 = rng.uniform(0, 200, (12, 2))
+    p1 = p0 + rng.normal(0, 25, (12, 2))
+    p1[3] = p0[3]  # coinciding centres
+    p1[5] = p0[5] + 0.5  # one disc inside the other
+    r0, r1 = rng.uniform(0.25, 12, 12), rng.uniform(0.25, 12, 12)
+    for n_arc in (8, 31, 64):
+        got = capsule_polygons(p0, p1, r0, r1, n_arc)
+        assert np.array_equal(got, capsule_polygons_ref(p0, p1, r0, r1, n_arc))
 
 
 def test_shape_proportions_and_scaling() -> None:

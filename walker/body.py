@@ -373,6 +373,9 @@ class BodyPoints:
     parts: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]
     joints: dict[str, NDArray[np.float64]]
     absolute_deg: dict[str, NDArray[np.float64]]
+    #: ``(2, 12, 2)``: every part's start and end, PART_NAMES order (single poses from
+    #: :func:`forward_kinematics`; None otherwise).
+    part_ends: NDArray[np.float64] | None = field(default=None, repr=False, compare=False)
 
 
 def _hanging(phi_deg: NDArray[np.float64], direction: int) -> NDArray[np.float64]:
@@ -385,6 +388,100 @@ def _upward(lean_deg: NDArray[np.float64], direction: int) -> NDArray[np.float64
     """Unit vectors ``(..., 2)`` of upward segments leaning ``lean`` forward."""
     r = np.deg2rad(lean_deg)
     return np.stack([direction * np.sin(r), -np.cos(r)], axis=-1)
+
+
+#: Point rows of the kernel :func:`walker._kernels.body_points` (``(29, N, 2)``).
+_FK_POINTS: tuple[str, ...] = (
+    "centre",
+    "hip",
+    "shoulder",
+    "neck",
+    "torso_top",
+    "head_top",
+    "head_end",
+) + tuple(
+    f"{j}_{side}"
+    for side in SIDES
+    for j in (
+        "knee",
+        "ankle",
+        "heel_c",
+        "toe_c",
+        "elbow",
+        "wrist",
+        "hand",
+        "heel",
+        "toe",
+        "sole_heel",
+        "sole_toe",
+    )
+)
+#: Rows of its absolute angles (``(12, N)``).
+_FK_ABSOLUTE: tuple[str, ...] = ("torso", "head") + tuple(
+    f"{p}_{side}" for side in SIDES for p in ("upper_arm", "forearm", "thigh", "shank", "foot")
+)
+_FK_ROW = {name: i for i, name in enumerate(_FK_POINTS)}
+_FK_JOINTS = (
+    ("centre", "centre"),
+    ("hip", "hip"),
+    ("shoulder", "shoulder"),
+    ("neck", "neck"),
+    ("torso_top", "torso_top"),
+    ("head_top", "head_top"),
+) + tuple(
+    (f"{j}_{side}", src)
+    for side in SIDES
+    for j, src in (
+        ("hip", "hip"),
+        ("shoulder", "shoulder"),
+        ("knee", f"knee_{side}"),
+        ("ankle", f"ankle_{side}"),
+        ("heel", f"heel_{side}"),
+        ("toe", f"toe_{side}"),
+        ("sole_heel", f"sole_heel_{side}"),
+        ("sole_toe", f"sole_toe_{side}"),
+        ("elbow", f"elbow_{side}"),
+        ("wrist", f"wrist_{side}"),
+        ("hand", f"hand_{side}"),
+    )
+)
+_FK_PARTS = {
+    "head": ("neck", "head_end"),
+    "torso": ("hip", "torso_top"),
+    **{
+        f"{p}_{side}": (f"{a}_{side}" if a not in ("hip", "shoulder") else a, f"{b}_{side}")
+        for side in SIDES
+        for p, a, b in (
+            ("upper_arm", "shoulder", "elbow"),
+            ("forearm", "elbow", "hand"),
+            ("thigh", "hip", "knee"),
+            ("shank", "knee", "ankle"),
+            ("foot", "heel_c", "toe_c"),
+        )
+    },
+}
+
+_FK_END_ROWS = np.array([[_FK_ROW[_FK_PARTS[n][k]] for n in PART_NAMES] for k in (0, 1)])
+
+
+def _fk_constants(shape: BodyShape) -> NDArray[np.float64]:
+    """The lengths of :func:`walker._kernels.body_points`, computed as the NumPy
+    twin computes them (cached on the shape)."""
+    cached = shape.__dict__.get("_fk_constants")
+    if cached is not None:
+        return cached
+    q, h, ps = shape.proportions, float(shape.height), shape.parts
+    lt = ps["torso"].length
+    c = [lt / 2, q.shoulder_along_torso * h, lt + q.neck_gap * h]
+    c += [ps["head"].length, ps["head"].r_end]
+    r_heel, r_toe = q.r_foot[0] * h, q.r_foot[1] * h
+    for side in SIDES:
+        c += [ps[f"{p}_{side}"].length for p in ("thigh", "shank", "upper_arm", "forearm")]
+        c += [q.ankle_height * h - r_heel, q.heel_back * h]
+        c += [q.ankle_height * h - r_toe, q.toe_forward * h, r_heel, r_toe, q.forearm * h]
+    arr = np.array(c, dtype=np.float64)
+    shape.__dict__["_fk_constants"] = arr  # frozen dataclass: as cached_property does
+    return arr
 
 
 def forward_kinematics(shape: BodyShape, pose: Pose, direction: int = 1) -> BodyPoints:
@@ -413,6 +510,45 @@ def forward_kinematics(shape: BodyShape, pose: Pose, direction: int = 1) -> Body
     >>> pts.joints["knee_near"].round(1).tolist()  # straight below the hip
     [50.0, 88.0]
     """
+    if direction not in (1, -1):
+        raise ValueError(f"direction must be +1 or -1, got {direction}")
+    from walker._kernels import body_points
+
+    ang = angles_to_array(pose.angles)
+    u, v = np.asarray(pose.u, dtype=float), np.asarray(pose.v, dtype=float)
+    single = u.ndim == 0 and v.ndim == 0 and ang.ndim == 1
+    batch = () if single else np.broadcast_shapes(u.shape, v.shape, ang.shape[:-1])
+    n = 1 if single else int(np.prod(batch, dtype=np.int64))
+    pts = np.empty((len(_FK_POINTS), n, 2))
+    absd = np.empty((len(_FK_ABSOLUTE), n))
+    body_points(
+        np.ascontiguousarray(np.broadcast_to(u, batch), dtype=np.float64).reshape(n),
+        np.ascontiguousarray(np.broadcast_to(v, batch), dtype=np.float64).reshape(n),
+        np.ascontiguousarray(ang if single else np.broadcast_to(ang, (*batch, 12))).reshape(n, 12),
+        float(direction),
+        _fk_constants(shape),
+        pts,
+        absd,
+    )
+    ends = None
+    if single:  # (2,) views and float64 scalars
+        rows, angles = list(pts[:, 0]), list(absd[:, 0])
+        ends = pts[_FK_END_ROWS, 0]
+    else:
+        rows = [p.reshape(*batch, 2) for p in pts]
+        angles = [a.reshape(batch) for a in absd]
+    row = _FK_ROW
+    parts = {
+        name: (rows[row[_FK_PARTS[name][0]]], rows[row[_FK_PARTS[name][1]]]) for name in PART_NAMES
+    }
+    joints = {name: rows[row[src]] for name, src in _FK_JOINTS}
+    absolute = dict(zip(_FK_ABSOLUTE, angles, strict=True))
+    return BodyPoints(parts=parts, joints=joints, absolute_deg=absolute, part_ends=ends)
+
+
+def forward_kinematics_ref(shape: BodyShape, pose: Pose, direction: int = 1) -> BodyPoints:
+    """NumPy twin of :func:`forward_kinematics` (the kernel
+    :func:`walker._kernels.body_points`); the same points bit for bit."""
     if direction not in (1, -1):
         raise ValueError(f"direction must be +1 or -1, got {direction}")
     s = int(direction)

@@ -22,6 +22,7 @@ accuracy).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 
 import cv2
@@ -116,9 +117,51 @@ def capsule_polygons(
     length = np.hypot(d[:, 0], d[:, 1])
     theta = np.arctan2(d[:, 1], d[:, 0])
     dr = r0 - r1
+    # dr / length, or +-1 where the discs coincide (the twin's np.where, without 0/0)
+    ratio = np.divide(dr, length, out=np.where(dr >= 0, 1.0, -1.0), where=length > 1e-9)
+    beta = np.arccos(np.clip(ratio, -1.0, 1.0))  # angle of the external tangent points
+    u = _arc_steps(n_arc)
+    from walker._kernels import capsule_arcs  # the twin's arcs, bit for bit
+
+    out = np.empty((p0.shape[0], 2 * n_arc, 2))
+    capsule_arcs(
+        np.ascontiguousarray(p0),
+        np.ascontiguousarray(p1),
+        np.ascontiguousarray(r0),
+        np.ascontiguousarray(r1),
+        theta - beta,
+        2 * beta,
+        theta + beta,
+        2 * np.pi - 2 * beta,
+        u,
+        out,
+    )
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _arc_steps(n_arc: int) -> NDArray[np.float64]:
+    u = np.linspace(0.0, 1.0, n_arc)
+    u.flags.writeable = False
+    return u
+
+
+def capsule_polygons_ref(
+    p0: ArrayLike, p1: ArrayLike, r0: ArrayLike, r1: ArrayLike, n_arc: int = 24
+) -> NDArray[np.float64]:
+    """NumPy twin of :func:`capsule_polygons` (its arcs are the kernel
+    :func:`walker._kernels.capsule_arcs`)."""
+    p0 = np.atleast_2d(np.asarray(p0, dtype=float))
+    p1 = np.atleast_2d(np.asarray(p1, dtype=float))
+    r0 = np.atleast_1d(np.asarray(r0, dtype=float))
+    r1 = np.atleast_1d(np.asarray(r1, dtype=float))
+    d = p1 - p0
+    length = np.hypot(d[:, 0], d[:, 1])
+    theta = np.arctan2(d[:, 1], d[:, 0])
+    dr = r0 - r1
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(length > 1e-9, dr / length, np.where(dr >= 0, 1.0, -1.0))
-    beta = np.arccos(np.clip(ratio, -1.0, 1.0))  # angle of the external tangent points
+    beta = np.arccos(np.clip(ratio, -1.0, 1.0))
     u = np.linspace(0.0, 1.0, n_arc)
     t1 = (theta - beta)[:, None] + (2 * beta)[:, None] * u  # front arc around p1
     t0 = (theta + beta)[:, None] + (2 * np.pi - 2 * beta)[:, None] * u  # back arc around p0
@@ -156,17 +199,40 @@ def part_polygons(
 
     ``inset`` shrinks every radius by that many pixels (at least to 0.25 px).
     """
-    pts = _points_for(shape, pose, direction)
-    p0 = np.stack([pts.parts[n][0] for n in PART_NAMES])
-    p1 = np.stack([pts.parts[n][1] for n in PART_NAMES])
-    radii = np.maximum(shape.radii() - inset, 0.25)
-    polys = capsule_polygons(p0, p1, radii[:, 0], radii[:, 1], _n_arc(shape))
+    polys = _polygon_array(shape, pose, direction, inset)
     return {n: polys[i] for i, n in enumerate(PART_NAMES)}
+
+
+def _polygon_array(
+    shape: BodyShape, pose: Pose | BodyPoints, direction: int, inset: float
+) -> NDArray[np.float64]:
+    """The outlines of :func:`part_polygons` as one ``(12, M, 2)`` array."""
+    pts = _points_for(shape, pose, direction)
+    if pts.part_ends is not None:
+        p0, p1 = pts.part_ends
+    else:
+        p0 = np.stack([pts.parts[n][0] for n in PART_NAMES])
+        p1 = np.stack([pts.parts[n][1] for n in PART_NAMES])
+    radii = shape.__dict__.get("_render_radii")
+    if radii is None:  # cached on the (frozen) shape, as a cached_property is
+        radii = shape.__dict__["_render_radii"] = (shape.radii(), _n_arc(shape))
+    r = np.maximum(radii[0] - inset, 0.25)
+    return capsule_polygons(p0, p1, r[:, 0], r[:, 1], radii[1])
 
 
 def _fixed(poly: NDArray[np.float64], offset: tuple[float, float] = (0.0, 0.0)) -> NDArray:
     q = (poly - np.asarray(offset, dtype=float)) * _SCALE
     return np.round(q).astype(np.int32).reshape(-1, 1, 2)
+
+
+def _fixed_parts(polys: NDArray[np.float64]) -> list[NDArray[np.int32]]:
+    """:func:`_fixed` of each part of a ``(12, M, 2)`` outline array, PART_NAMES order."""
+    q = np.round(polys * _SCALE).astype(np.int32)
+    return [p.reshape(-1, 1, 2) for p in q]
+
+
+#: Part indices in drawing order, and their labels.
+_DRAW_INDEX = [PART_NAMES.index(n) for n in DRAW_ORDER]
 
 
 def _check_size(size: tuple[int, int]) -> tuple[int, int]:
@@ -196,12 +262,10 @@ def render_part_masks(
         ``PART_NAMES.index(part) + 1`` where a part is visible, 0 elsewhere.
     """
     w, h = _check_size(size)
-    polys = part_polygons(shape, pose, direction, inset=_RASTER_INSET)
+    fixed = _fixed_parts(_polygon_array(shape, pose, direction, _RASTER_INSET))
     labels = np.zeros((h, w), dtype=np.uint8)
-    for name in DRAW_ORDER:
-        cv2.fillPoly(
-            labels, [_fixed(polys[name])], PART_NAMES.index(name) + 1, cv2.LINE_8, shift=_SHIFT
-        )
+    for i in _DRAW_INDEX:
+        cv2.fillPoly(labels, [fixed[i]], i + 1, cv2.LINE_8, shift=_SHIFT)
     return labels
 
 
@@ -210,10 +274,10 @@ def render_silhouette(
 ) -> NDArray[np.uint8]:
     """Binary silhouette (255 inside the walker, 0 outside), ``(height, width)`` uint8."""
     w, h = _check_size(size)
-    polys = part_polygons(shape, pose, direction, inset=_RASTER_INSET)
     mask = np.zeros((h, w), dtype=np.uint8)
-    for p in polys.values():  # one call per part: fillPoly XORs overlapping contours
-        cv2.fillPoly(mask, [_fixed(p)], 255, cv2.LINE_8, shift=_SHIFT)
+    # one call per part: fillPoly XORs overlapping contours
+    for p in _fixed_parts(_polygon_array(shape, pose, direction, _RASTER_INSET)):
+        cv2.fillPoly(mask, [p], 255, cv2.LINE_8, shift=_SHIFT)
     return mask
 
 
