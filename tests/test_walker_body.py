@@ -25,6 +25,7 @@ from walker.render import (
     render_part_masks,
     render_silhouette,
     render_textured,
+    render_textured_ref,
 )
 
 SIZE = (320, 240)  # (width, height)
@@ -304,6 +305,24 @@ def test_render_textured_draws_parts_on_a_copy() -> None:
     assert tuple(out[y, x]) == (0, 0, 255)
     x, y = np.round(0.2 * ankle + 0.8 * knee).astype(int)
     assert tuple(out[y, x]) == (0, 0, 0)
+
+
+def test_render_textured_kernels_equal_numpy_twin() -> None:
+    # walker._kernels.part_shading / blend_part against the NumPy definition: colours,
+    # textures, shading, both outlines, both directions, parts cut by the border
+    rng = np.random.default_rng(5)
+    shape = BodyShape(90.0)
+    frame = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    textures = {n: rng.integers(0, 256, (30, 12, 3), dtype=np.uint8) for n in PART_NAMES[::2]}
+    for k in range(6):
+        pose = Pose(rng.uniform(-10, 170), rng.uniform(-10, 130), rng.uniform(-50, 50, 12))
+        for direction, antialias in ((1, True), (-1, False)):
+            kw = {"shade": {"thigh_far": 0.75}, "antialias": antialias, "ambient": 0.4}
+            app = textures if k % 2 else {"torso": (10, 200, 30)}
+            got = render_textured(shape, pose, direction, frame, app, **kw)
+            assert np.array_equal(
+                got, render_textured_ref(shape, pose, direction, frame, app, **kw)
+            )
 
 
 def test_pose_accepts_mapping_or_array() -> None:

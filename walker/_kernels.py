@@ -946,3 +946,53 @@ def capsule_arcs(p0, p1, r0, r1, start1, span1, start0, span0, u, out):
 
 
 __all__ += ["body_points", "capsule_arcs"]
+
+
+# The model's textured rendering (walker.render.render_textured), per part on its box:
+# the same float32 operations as the NumPy twin, on the pixels the part's outline
+# covers (elsewhere the twin's blend leaves the frame as it is).
+
+
+@nb.njit(cache=True, fastmath=False)
+def part_shading(x0, y0, g, alpha, textured, light, map_x, map_y):
+    """Cylinder light and (``textured``) texture maps of one part on its box, where
+    ``alpha > 0``; ``g`` float32: p0 (x, y), axis (x, y), normal (x, y), length,
+    r0, r1 - r0, min radius, ambient, 1 - ambient, shade, total length, th - 1,
+    (tw - 1) / 2 (as :func:`walker.render.render_textured_ref` rounds them)."""
+    one, zero = np.float32(1.0), np.float32(0.0)
+    for r in range(alpha.shape[0]):
+        y = np.float32(y0 + r) - g[1]
+        for c in range(alpha.shape[1]):
+            if alpha[r, c] == 0:
+                continue
+            x = np.float32(x0 + c) - g[0]
+            along = x * g[2] + y * g[3]
+            across = x * g[4] + y * g[5]
+            frac = min(max(along / g[6], zero), one)
+            rad = g[7] + g[8] * frac
+            sig = min(max(across / max(rad, g[9]), -one), one)
+            light[r, c] = (g[10] + g[11] * np.sqrt(one - sig * sig)) * g[12]
+            if textured:
+                map_y[r, c] = (along + g[7]) / g[13] * g[14]
+                map_x[r, c] = (sig + one) * g[15]
+
+
+@nb.njit(cache=True, fastmath=False)
+def blend_part(out, x0, y0, alpha, light, colour, sample, textured):
+    """``out`` box at ``(x0, y0)`` += alpha / 255 * (light * source - out), rounded;
+    the source is ``sample`` (``textured``) or ``colour`` (float32 (3,))."""
+    inv, half = np.float32(1.0 / 255.0), np.float32(0.5)
+    zero, top = np.float32(0.0), np.float32(255.0)
+    for r in range(alpha.shape[0]):
+        for c in range(alpha.shape[1]):
+            if alpha[r, c] == 0:
+                continue
+            a = np.float32(alpha[r, c]) * inv
+            for q in range(out.shape[2]):
+                src = np.float32(sample[r, c, q]) if textured else colour[q]
+                reg = np.float32(out[y0 + r, x0 + c, q])
+                reg = reg + a * (light[r, c] * src - reg)
+                out[y0 + r, x0 + c, q] = np.uint8(min(max(reg + half, zero), top))
+
+
+__all__ += ["part_shading", "blend_part"]

@@ -48,6 +48,7 @@ __all__ = [
     "render_silhouette",
     "render_edges",
     "render_textured",
+    "render_textured_ref",
     "DEFAULT_COLOURS",
     "Colour",
 ]
@@ -374,6 +375,100 @@ def render_textured(
     antialias: bool = True,
 ) -> NDArray[np.uint8]:
     """Draw the walker with colours or textures and cylinder shading onto a frame.
+
+    Parameters
+    ----------
+    shape, pose, direction
+        As :func:`render_part_masks`.
+    frame : (H, W, 3) ndarray of uint8
+        Background; not modified.
+    appearance : mapping part -> BGR colour (3,) or texture (th, tw, 3) uint8
+        Missing parts use :data:`DEFAULT_COLOURS`. A texture is mapped in
+        part coordinates: rows run along the axis from the rounded start cap
+        (row 0) to the rounded end cap (last row); columns run across the part
+        from one side (col 0) to the other (last col); for a part hanging
+        downward the last column is on the walking-direction side.
+    shade : mapping part -> float, optional
+        Brightness factor per part (e.g. 0.75 for the far limbs).
+    ambient : float
+        Brightness at the part's silhouette edge relative to its axis
+        (``ambient + (1 - ambient) * sqrt(1 - s^2)`` across the width).
+    antialias : bool
+        Anti-aliased part outlines.
+
+    Returns
+    -------
+    (H, W, 3) ndarray of uint8
+        A new image, equal to :func:`render_textured_ref`'s (the per-pixel work is
+        the kernels :func:`walker._kernels.part_shading` and ``blend_part``).
+    """
+    from walker._kernels import blend_part, part_shading
+
+    if frame.ndim != 3 or frame.shape[2] != 3:
+        raise ValueError(f"frame must be (H, W, 3), got {frame.shape}")
+    pts = _points_for(shape, pose, direction)
+    out = frame.copy()
+    fh, fw = frame.shape[:2]
+    ps = shape.parts
+    appearance = appearance or {}
+    shade = shade or {}
+    line = cv2.LINE_AA if antialias else cv2.LINE_8
+    s = int(direction)
+    polys = _polygon_array(shape, pts, direction, 0.0)
+    lo, hi = np.floor(polys.min(axis=1)), np.ceil(polys.max(axis=1))
+    no_sample, no_maps = np.zeros((1, 1, 3), np.uint8), np.zeros((2, 1, 1), np.float32)
+    for i in _DRAW_INDEX:
+        name = PART_NAMES[i]
+        x0, y0 = max(int(lo[i, 0]) - 1, 0), max(int(lo[i, 1]) - 1, 0)
+        x1, y1 = min(int(hi[i, 0]) + 2, fw), min(int(hi[i, 1]) + 2, fh)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        p0, p1 = (np.asarray(x, dtype=float) for x in pts.parts[name])
+        r0, r1 = ps[name].r_start, ps[name].r_end
+        alpha = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+        cv2.fillPoly(alpha, [_fixed(polys[i], (x0, y0))], 255, line, shift=_SHIFT)
+        d = p1 - p0
+        length = float(np.hypot(d[0], d[1]))
+        dn = d / length if length > 1e-9 else np.array([0.0, 1.0])
+        src = appearance.get(name, DEFAULT_COLOURS.get(name, (128, 128, 128)))
+        colour = _as_colour(src)
+        tex = None if colour is not None else np.ascontiguousarray(np.asarray(src, np.uint8))
+        th, tw = (1, 1) if tex is None else tex.shape[:2]
+        g = [p0[0], p0[1], dn[0], dn[1], s * dn[1], -s * dn[0], max(length, 1e-6), r0, r1 - r0]
+        g += [1e-3, ambient, 1.0 - ambient, shade.get(name, 1.0), r0 + length + r1, th - 1]
+        g += [0.5 * (tw - 1)]
+        light = np.empty(alpha.shape, np.float32)
+        # texture coordinates (x, y) where textured, else unused placeholders
+        maps = np.zeros((2, *alpha.shape), np.float32) if tex is not None else no_maps
+        part_shading(x0, y0, np.array(g, np.float32), alpha, tex is not None, light, *maps)
+        if tex is not None:
+            sample = cv2.remap(tex, *maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        blend_part(
+            out,
+            x0,
+            y0,
+            alpha,
+            light,
+            colour if colour is not None else np.zeros(3, np.float32),
+            sample if tex is not None else no_sample,
+            tex is not None,
+        )
+    return out
+
+
+def render_textured_ref(
+    shape: BodyShape,
+    pose: Pose | BodyPoints,
+    direction: int,
+    frame: NDArray[np.uint8],
+    appearance: Mapping[str, ArrayLike] | None = None,
+    *,
+    shade: Mapping[str, float] | None = None,
+    ambient: float = 0.55,
+    antialias: bool = True,
+) -> NDArray[np.uint8]:
+    """NumPy twin of :func:`render_textured`: draw the walker with colours or textures
+    and cylinder shading onto a frame.
 
     Parameters
     ----------
