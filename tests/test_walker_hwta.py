@@ -353,6 +353,32 @@ def test_tracking_beats_recognition_on_static_cam(static_cam_90, static_cam_trac
     assert res.ms_per_frame > 0
 
 
+def test_periodic_departure_continues_the_tracked_gait():
+    """The departure from the prior, fitted over the tracked frames, is given at other
+    poses (frames where the walker is not seen); too little of the cycle: none."""
+    rng = np.random.default_rng(3)
+    amp, lag, mean = rng.normal(size=(3, 12))
+
+    def curve(p):
+        p = np.asarray(p, dtype=float)[:, None]
+        return amp * np.cos(2 * np.pi * (p + lag)) + mean + 0.5 * np.sin(6 * np.pi * p)
+
+    pose = np.arange(70) / 33.0 + 0.2
+    fit = hwta.periodic_departure(pose, curve(pose) + 0.01 * rng.normal(size=(70, 12)))
+    assert fit is not None and len(fit) == 12
+    res = hwta.TrackingResult(
+        np.zeros((1, 12)), [], [], np.zeros(1), np.zeros(1), np.zeros((1, 12)), np.zeros((1, 2)),
+        departure=fit,
+    )  # fmt: skip
+    later = np.array([3.1, 3.55, np.nan])
+    got = res.departure_at(later)
+    assert got.shape == (3, 12)
+    assert_allclose(got[:2], curve(later[:2]), atol=0.02)
+    assert np.all(got[2] == 0.0)
+    assert hwta.periodic_departure(pose[:20], curve(pose[:20])) is None  # 0.6 of a cycle
+    assert_array_equal(replace(res, departure=None).departure_at(later), np.zeros((3, 12)))
+
+
 def test_edge_refinement_on_static_cam_with_exact_heights(static_cam_90, static_cam_track):
     """With the true heights (the capture's run about 2 % high) the refinement's scale
     search picks legs about 2 % too long on this street scene and costs up to a degree

@@ -367,7 +367,7 @@ def _analyze(
     else:
         pose = line_pose.copy()
     rec_angles = wm_main.angles(line_pose)
-    angles = wm_main.angles(pose)
+    angles = wm_main.angles(pose) + track.departure_at(pose)  # the tracked gait, continued
     angles[span] = track.angles
     torso_all = _extrapolate_torso(torso_span, s0, s1, n, line_period)
     heights_all = np.empty(n)

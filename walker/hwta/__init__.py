@@ -74,7 +74,7 @@ from walker.hwta.limbs import (
     track_limbs,
 )
 from walker.hwta.registration import canonical_gray
-from walker.hwta.stage import placement_correction, track_walk
+from walker.hwta.stage import periodic_departure, placement_correction, track_walk
 
 __all__ = [
     "N_STATE",
@@ -96,5 +96,6 @@ __all__ = [
     "TrackingResult",
     "track_limbs",
     "placement_correction",
+    "periodic_departure",
     "track_walk",
 ]

@@ -23,7 +23,7 @@ from walker.body import (
     Proportions,
     forward_kinematics,
 )
-from walker.gait import DEPARTURE_WEIGHTS, WalkingModel
+from walker.gait import DEPARTURE_WEIGHTS, FourierCurve, WalkingModel
 from walker.hwta import _kernels
 from walker.hwta.anchors import Anchors
 from walker.hwta.kinematics import _DEG, CHAIN_SIGNS, N_STATE, joint_limits
@@ -490,6 +490,12 @@ class TrackingResult:
         Sub-frame event times (empty when anchors were given as frames).
     seconds : dict
         Wall time per stage (``"anchors"``, ``"registration"``, ``"tracking"``).
+    departure : tuple of 12 FourierCurve, or None
+        The tracked angles' departure from the prior (``angles - prior_angles``)
+        per angle as a periodic curve in the pose, fitted over the frames
+        tracked (:func:`walker.hwta.stage.periodic_departure`);
+        :meth:`departure_at` gives it at other poses (frames where the walker
+        is not seen). None: no departure known.
     """
 
     angles: NDArray[np.float64]
@@ -502,6 +508,22 @@ class TrackingResult:
     anchor_times: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros(0))
     complement_times: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.zeros(0))
     seconds: dict[str, float] = field(default_factory=dict)
+    departure: tuple[FourierCurve, ...] | None = field(repr=False, default=None)
+
+    def departure_at(self, pose: ArrayLike) -> NDArray[np.float64]:
+        """The walker's periodic departure from the prior at ``pose`` (M,), ``(M, 12)`` degrees.
+
+        Zero where it is not known (``departure`` None, or a pose not finite).
+        Added to the prior at the same poses it continues the tracked gait
+        outside the frames tracked.
+        """
+        p = np.asarray(pose, dtype=float).ravel()
+        out = np.zeros((p.size, len(ANGLE_NAMES)))
+        if self.departure is None:
+            return out
+        ok = np.isfinite(p)
+        out[ok] = np.stack([c(p[ok]) for c in self.departure], axis=1)
+        return out
 
     @property
     def angles_deg(self) -> dict[str, NDArray[np.float64]]:

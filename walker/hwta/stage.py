@@ -16,7 +16,7 @@ from walker.body import (
     WINTER,
     Proportions,
 )
-from walker.gait import WalkingModel
+from walker.gait import FourierCurve, WalkingModel, fit_fourier
 from walker.hwta.anchors import AnchorSettings, locate_anchors
 from walker.hwta.kinematics import joint_limits
 from walker.hwta.limbs import TrackingResult, TrackSettings, track_limbs
@@ -27,8 +27,12 @@ from walker.recognize import (
 
 __all__ = [
     "placement_correction",
+    "periodic_departure",
     "track_walk",
 ]
+
+#: Harmonics of :func:`periodic_departure`.
+DEPARTURE_HARMONICS = 3
 
 
 def placement_correction(walk: WalkRecognition, window: float | None = None) -> NDArray[np.float64]:
@@ -55,6 +59,41 @@ def placement_correction(walk: WalkRecognition, window: float | None = None) -> 
     """
     off = np.asarray(walk.result.offset, dtype=float).reshape(-1, 2)
     return shifted_running_mean(off, walk.fit.period_frames if window is None else window)
+
+
+def periodic_departure(
+    pose: ArrayLike, departure: ArrayLike, harmonics: int = DEPARTURE_HARMONICS
+) -> tuple[FourierCurve, ...] | None:
+    """Per angle, the departure from the prior as a periodic curve in the pose.
+
+    A least-squares Fourier series (:func:`walker.gait.fit_fourier`) through
+    the tracked frames' departures. It is what the tracking learnt about how
+    this walker's gait differs from the prior, and continues it to frames
+    where the walker is not seen (:meth:`TrackingResult.departure_at`: she
+    has left the frame, or not yet entered it). Without it those frames get
+    the prior alone.
+
+    Parameters
+    ----------
+    pose : (N,) array_like
+        Pose per frame, cycles.
+    departure : (N, 12) array_like
+        Tracked angles minus the prior at ``pose``, degrees.
+    harmonics : int
+
+    Returns
+    -------
+    tuple of 12 FourierCurve, or None
+        None unless every tenth of the cycle has a finite sample (the series
+        would be unconstrained somewhere).
+    """
+    p = np.asarray(pose, dtype=float).ravel()
+    d = np.asarray(departure, dtype=float).reshape(p.size, -1)
+    ok = np.isfinite(p) & np.all(np.isfinite(d), axis=1)
+    bins = np.floor(np.mod(p[ok], 1.0) * 10).astype(int)
+    if np.unique(bins).size < 10 or ok.sum() < 2 * harmonics + 1:
+        return None
+    return tuple(fit_fourier(np.mod(p[ok], 1.0), d[ok, j], harmonics) for j in range(d.shape[1]))
 
 
 def track_walk(
@@ -115,7 +154,9 @@ def track_walk(
     TrackingResult
         The walking prior at the pose through the refined anchors is the
         starting point and regulariser of the tracking; ``prior_angles`` is
-        that prior, ``angles`` the result after the refinement.
+        that prior, ``angles`` the result after the refinement, ``departure``
+        their difference as a periodic curve in the pose
+        (:func:`periodic_departure`).
 
     Examples
     --------
@@ -174,4 +215,4 @@ def track_walk(
         lo, hi = joint_limits(wm, (settings or TrackSettings()).joint_margin_deg)
         res = replace(res, angles=np.clip(ref.angles, lo, hi))
         res.seconds["refine"] = time.perf_counter() - t2
-    return res
+    return replace(res, departure=periodic_departure(res.pose, res.angles - wm.angles(res.pose)))
