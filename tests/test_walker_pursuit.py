@@ -270,3 +270,21 @@ def test_track_input_validation(image):
         track_head_torso(frames, BOX, appearance="silhouette")
     with pytest.raises(IndexError):
         track_head_torso(frames, BOX, template_index=2)
+
+
+def test_silhouette_images_equal_the_whole_frame_blur():
+    # silhouette_images blurs each mask's box only: the same image as the whole
+    # frame's blur, for masks inside the frame and cut by every border
+    rng = np.random.default_rng(0)
+    shape = (90, 120)
+    dets = [None]
+    for x0, y0, w, h in ((40, 30, 20, 40), (-5, 10, 30, 50), (100, -8, 30, 40), (0, 60, 120, 40)):
+        m = np.zeros(shape, bool)
+        ys, xs = slice(max(y0, 0), y0 + h), slice(max(x0, 0), x0 + w)
+        m[ys, xs] = rng.random(m[ys, xs].shape) > 0.3
+        dets.append(Detection((0, 0, 1, 1), m, (0.0, 0.0), 1, 1.0))
+    dets.append(Detection((0, 0, 1, 1), np.zeros(shape, bool), (0.0, 0.0), 0, 0.0))
+    for sigma in (0.8, 1.5, 2.5):
+        for d, img in zip(dets, silhouette_images(dets, shape, sigma), strict=True):
+            full = np.zeros(shape, np.uint8) if d is None else d.mask.view(np.uint8) * np.uint8(255)
+            assert np.array_equal(img, cv2.GaussianBlur(full, (0, 0), sigma))

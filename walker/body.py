@@ -521,10 +521,10 @@ def forward_kinematics(shape: BodyShape, pose: Pose, direction: int = 1) -> Body
     n = 1 if single else int(np.prod(batch, dtype=np.int64))
     pts = np.empty((len(_FK_POINTS), n, 2))
     absd = np.empty((len(_FK_ABSOLUTE), n))
-    body_points(
-        np.ascontiguousarray(np.broadcast_to(u, batch), dtype=np.float64).reshape(n),
-        np.ascontiguousarray(np.broadcast_to(v, batch), dtype=np.float64).reshape(n),
-        np.ascontiguousarray(ang if single else np.broadcast_to(ang, (*batch, 12))).reshape(n, 12),
+    body_points(  # fresh, writable copies: one kernel signature
+        np.array(np.broadcast_to(u, batch), dtype=np.float64).reshape(n),
+        np.array(np.broadcast_to(v, batch), dtype=np.float64).reshape(n),
+        np.array(ang if single else np.broadcast_to(ang, (*batch, 12)), np.float64).reshape(n, 12),
         float(direction),
         _fk_constants(shape),
         pts,

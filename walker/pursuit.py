@@ -680,12 +680,25 @@ def silhouette_images(
         255 inside the walker, 0 outside (all 0 where there is no detection).
     """
     out = []
+    # OpenCV's 8-bit Gaussian is bit-exact per pixel: blurring the mask's box with a
+    # margin of twice the kernel radius (zeros all round, or the frame's own border)
+    # gives the whole frame's blur; beyond the box it is 0
+    ksize = int(round(sigma * 8 + 1)) | 1  # OpenCV's kernel size for 8-bit images
+    pad = ksize + 1
     for d in detections:
+        img = np.zeros(shape, np.uint8)
+        out.append(img)
         if d is None:
-            out.append(np.zeros(shape, np.uint8))
             continue
-        m = np.asarray(d.mask, dtype=bool).view(np.uint8) * np.uint8(255)
-        out.append(cv2.GaussianBlur(m, (0, 0), sigma))
+        m = np.asarray(d.mask, dtype=bool).view(np.uint8)
+        x, y, w, h = cv2.boundingRect(m)
+        if w == 0 or h == 0:
+            continue
+        roi = (
+            slice(max(y - pad, 0), min(y + h + pad, shape[0])),
+            slice(max(x - pad, 0), min(x + w + pad, shape[1])),
+        )
+        img[roi] = cv2.GaussianBlur(m[roi] * np.uint8(255), (0, 0), sigma)
     return out
 
 

@@ -125,11 +125,11 @@ def capsule_polygons(
     from walker._kernels import capsule_arcs  # the twin's arcs, bit for bit
 
     out = np.empty((p0.shape[0], 2 * n_arc, 2))
-    capsule_arcs(
-        np.ascontiguousarray(p0),
-        np.ascontiguousarray(p1),
-        np.ascontiguousarray(r0),
-        np.ascontiguousarray(r1),
+    capsule_arcs(  # fresh, writable copies: one kernel signature
+        np.array(p0, order="C"),
+        np.array(p1, order="C"),
+        np.array(r0, order="C"),
+        np.array(r1, order="C"),
         theta - beta,
         2 * beta,
         theta + beta,
