@@ -493,3 +493,65 @@ def test_failing_frames_are_printed_as_ranges():
     errs = {1: 10.0, 2: 50.0, 3: 60.0, 4: 5.0, 7: 70.0, 8: float("nan")}
     assert failing_ranges(errs, 100.0) == "2-3, 7-8"
     assert failing_ranges({1: 1.0}, 100.0) == "none"
+
+
+def test_refind_torso_reaims_the_limbs_and_scores_them(short_clip):
+    """A torso shifted 6 px with everything hanging from it is put back; each
+    upper limb keeps its distal end (elbow, knee) and starts at the torso's
+    new joint point, the parts below stay, and the head follows the neck
+    (the children's scores are part of the candidates' scores)."""
+    from dataclasses import replace
+
+    from walker.body_tracking.refind import RefindParams, refind_torso
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    i = model.index["torso"]
+    feats = compute_features(frames[0])
+    tracker._set_depth(feats, model.states0, (i,))
+
+    def score(k, x):
+        return tracker.cues[k].log_likelihood(x, feats)
+
+    good = model.states0.copy()
+    bad = good.copy()
+    bad[:, 4:6] += [6.0, 0.0]  # the whole body shifted: the legs' lower parts stay
+    for name in ("shank_near", "shank_far", "forearm_near", "forearm_far"):
+        bad[model.index[name]] = good[model.index[name]]
+    ends_bad = model.part_ends(bad)
+    new, gain = refind_torso(model, bad, score, RefindParams(), 110 / 200)
+    assert new is not None and gain > 3.0
+    ends = model.part_ends(new)
+    np.testing.assert_allclose(ends[i], model.part_ends(good)[i], atol=0.1 * model.lengths[i])
+    for name in ("thigh_near", "thigh_far", "upper_arm_near", "upper_arm_far"):
+        k = model.index[name]
+        np.testing.assert_allclose(ends[k, 1], ends_bad[k, 1], atol=1e-6)  # distal end kept
+        joint = model.specs[k].joint
+        tq = np.asarray(model.templates[i].joints[joint])
+        np.testing.assert_allclose(ends[k, 0], apply_state(new[i], tq), atol=1e-6)
+    for name in ("shank_near", "shank_far", "forearm_near", "forearm_far"):
+        k = model.index[name]
+        np.testing.assert_array_equal(new[k], bad[k])
+    h = model.index["head"]
+    nq = np.asarray(model.templates[i].joints["neck"])
+    neck_move = apply_state(new[i], nq) - apply_state(bad[i], nq)
+    np.testing.assert_allclose(new[h, 4:6] - bad[h, 4:6], neck_move, atol=1e-6)
+    np.testing.assert_allclose(new[h, :4], bad[h, :4])  # shifted, not turned
+    # the same search without the children's scores and without the re-aim
+    # still finds the torso (the old behaviour: everything shifted)
+    old = replace(RefindParams(), torso_reaim=False, torso_children=False)
+    new2, _ = refind_torso(model, bad, score, old, 110 / 200)
+    assert new2 is not None
+    k = model.index["thigh_near"]
+    np.testing.assert_allclose(new2[k, :4], bad[k, :4])
+
+
+def test_bench_keeps_each_frames_least_time():
+    from walker.body_tracking.bench import least_per_frame
+
+    a = np.array([1.0, 5.0, 1.0, 1.0])  # one frame hit by the load
+    b = np.array([4.0, 1.0, 1.0, 1.0])  # another frame hit
+    assert least_per_frame([a, b]) == pytest.approx(1.0)
+    assert min(a.mean(), b.mean()) == pytest.approx(1.75)  # the least whole run keeps a hit

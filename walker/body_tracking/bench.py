@@ -6,11 +6,20 @@ method for 10 parts, then the cost per part for 6, 10 and 14 parts (SV-MAP,
 50 samples, 6 annealing steps) and its spread (largest / smallest). The time
 is the whole :meth:`BodyTracker.update`: feature maps, depth map, inference,
 outputs, the limb re-finding; rendering is not timed. ``--warmup`` frames
-run first, untimed (numba compiles or loads its cache then). With
-``--repeats R`` every configuration is timed R times, the configurations
-interleaved, and the least CPU time per frame is kept (other processes on a
-shared host inflate a process's CPU time through the caches and the memory
-bus, never deflate it). Variants of a
+run first, untimed (numba compiles or loads its cache then), and one untimed
+pass of every configuration runs before the timed ones.
+
+What is measured: the CPU time of this process (``time.process_time``), per
+frame. With ``--repeats R`` (default 5) every configuration is run R times,
+the configurations interleaved (6, 10, 14, 6, 10, 14, ...). A run is
+deterministic (same clip, same random seed), so frame f does the same work
+in every repeat; the figure kept for frame f is its least CPU time over the
+R repeats, and a configuration's cost is the mean of these per-frame minima.
+Other processes on a shared host only ever add to a frame's CPU time (cache
+and memory-bus contention, a preempted frame's lost cache), and they hit
+single frames at random: the per-frame minimum removes what the least
+whole-run time of R runs (also printed) keeps whenever every run was hit
+somewhere. Variants of a
 method: ``svmap:general`` (svmap's general annealing loop calling the
 likelihoods instead of the fused kernel) and ``METHOD:norefind`` (no limb
 re-finding).
@@ -24,15 +33,18 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 __all__ = ["time_tracker", "main"]
 
 
-def time_tracker(frames, truth, params, warmup: int = 5, seed: int = 0) -> tuple[float, int, float]:
-    """(CPU seconds of this process per frame over the timed frames, number
-    timed, CPU seconds per frame of the inference step alone). CPU time, not
-    wall time: the machine may be shared, and with one thread the process's
-    CPU time is the time the tracker needs."""
+def frame_cpu_times(
+    frames, truth, params, warmup: int = 5, seed: int = 0
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """CPU seconds of this process for each timed frame (the whole update)
+    and of its inference step alone, over ``frames[1 + warmup:]``. CPU time,
+    not wall time: the machine may be shared, and with one thread the
+    process's CPU time is the time the tracker needs."""
     from walker.body_tracking.tracker import BodyTracker
 
     tracker = BodyTracker(params, np.random.default_rng(seed))
@@ -42,13 +54,27 @@ def time_tracker(frames, truth, params, warmup: int = 5, seed: int = 0) -> tuple
     for f in frames[1 : 1 + warmup]:
         tracker.update(f)
     timed = frames[1 + warmup :]
-    t0 = time.process_time()
-    step = 0.0
-    for f in timed:
+    whole, step = np.zeros(len(timed)), np.zeros(len(timed))
+    for k, f in enumerate(timed):
+        t0 = time.process_time()
         tracker.update(f)
-        step += tracker.step_cpu_seconds
-    k = max(len(timed), 1)
-    return (time.process_time() - t0) / k, len(timed), step / k
+        whole[k] = time.process_time() - t0
+        step[k] = tracker.step_cpu_seconds
+    return whole, step
+
+
+def time_tracker(frames, truth, params, warmup: int = 5, seed: int = 0) -> tuple[float, int, float]:
+    """(CPU seconds per frame over the timed frames, number timed, CPU
+    seconds per frame of the inference step alone) of one run."""
+    whole, step = frame_cpu_times(frames, truth, params, warmup, seed)
+    k = max(len(whole), 1)
+    return float(whole.sum()) / k, len(whole), float(step.sum()) / k
+
+
+def least_per_frame(runs: list[NDArray[np.float64]]) -> float:
+    """Mean over frames of each frame's least time over the repeated runs
+    (each (n,), the same frames in the same order)."""
+    return float(np.mean(np.min(np.stack(runs), axis=0)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,7 +91,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--parts", nargs="*", type=int, default=[6, 10, 14])
     ap.add_argument(
-        "--repeats", type=int, default=1, help="time each configuration R times, keep the least"
+        "--repeats",
+        type=int,
+        default=5,
+        help="time each configuration R times (interleaved), keep each frame's least CPU time",
     )
     args = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -85,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     frames = [f for f, _ in zip(render_clip(truth), range(n), strict=False)]
     print(
         f"640x480, {args.samples} samples per part, 6 annealing steps (6 + 5 x 3 sweeps), "
-        "one thread, CPU time of the process"
+        f"one thread, CPU time of the process: per frame the least of {args.repeats} runs"
     )
     head = f"{'method':15s} {'parts':>5s} {'ms/frame':>9s} {'fps':>7s} {'ms/part':>8s}"
     print(head + f" {'step ms/part':>13s}")
@@ -98,33 +127,45 @@ def main(argv: list[str] | None = None) -> int:
             prm = replace(prm, refind=None)
         elif variant:
             raise SystemExit(f"unknown variant {variant!r}")
-        s, _, st = time_tracker(frames, truth, prm, args.warmup)
+        reps = [frame_cpu_times(frames, truth, prm, args.warmup) for _ in range(args.repeats)]
+        s = least_per_frame([w for w, _ in reps])
+        st = least_per_frame([p for _, p in reps])
         print(
             f"{name:15s} {10:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / 10:8.2f} "
             f"{1e3 * st / 10:13.2f}",
             flush=True,
         )
-    per_part, per_part_step = [], []
-    best: dict[int, tuple[float, float]] = {}
-    for _ in range(max(args.repeats, 1)):  # interleaved: the host's load hits all alike
+    runs: dict[int, list[tuple[NDArray[np.float64], NDArray[np.float64]]]] = {
+        k: [] for k in args.parts
+    }
+    for rep in range(max(args.repeats, 1) + 1):  # interleaved: the host's load hits all alike
         for k in args.parts:
             prm = TrackerParams(method="svmap", n_samples=args.samples, n_parts=k)
-            s, _, st = time_tracker(frames, truth, prm, args.warmup)
-            old = best.get(k, (np.inf, np.inf))
-            best[k] = (min(old[0], s), min(old[1], st))
+            whole, step = frame_cpu_times(frames, truth, prm, args.warmup)
+            if rep > 0:  # the first pass of each configuration is a warm-up
+                runs[k].append((whole, step))
+    per_part, per_part_step, per_part_run = [], [], []
     for k in args.parts:
-        s, st = best[k]
+        s = least_per_frame([w for w, _ in runs[k]])
+        st = least_per_frame([p for _, p in runs[k]])
+        run_min = min(float(np.mean(w)) for w, _ in runs[k])
         per_part.append(s / k)
         per_part_step.append(st / k)
+        per_part_run.append(run_min / k)
         print(
             f"{'svmap':15s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f} "
             f"{1e3 * st / k:13.2f}",
             flush=True,
         )
+
+    def spread(v: list[float]) -> float:
+        return max(v) / min(v)
+
     print(
-        f"cost per part over {args.parts} parts, spread (max/min): whole frame "
-        f"{max(per_part) / min(per_part):.3f}, inference step "
-        f"{max(per_part_step) / min(per_part_step):.3f}"
+        f"cost per part over {args.parts} parts, spread (max/min), per-frame least CPU time of "
+        f"{max(args.repeats, 1)} interleaved runs: whole frame {spread(per_part):.3f}, "
+        f"inference step {spread(per_part_step):.3f}; least whole-run time: "
+        f"{spread(per_part_run):.3f}"
     )
     return 0
 

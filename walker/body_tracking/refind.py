@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from walker.body_tracking.model import BodyModel, apply_state
+from walker.body_tracking.model import BodyModel, apply_state, joint_map
 
 __all__ = [
     "RefindParams",
@@ -80,6 +80,13 @@ class RefindParams:
     #: search the torso only when its log phi fell this much below its first
     #: frame's
     torso_drop: float = 6.0
+    #: when the torso is replaced, a limb hanging from it keeps its elbow /
+    #: knee and is re-aimed from its new shoulder / hip (the rest of the limb
+    #: stays); False: the whole limb is shifted by its joint's move
+    torso_reaim: bool = True
+    #: a torso candidate's score includes the change of the scores of the
+    #: parts hanging from it (head, upper arms, thighs) where it puts them
+    torso_children: bool = True
 
 
 @dataclass(frozen=True)
@@ -279,8 +286,10 @@ def refind_torso(
     """Search the torso's rotations about its neck end and its shifts on a
     grid (``params.torso_*``, shifts times ``scale``); when the best beats
     the current estimate by ``params.torso_margin``, the torso is replaced
-    and every part hanging from it (head, limbs) is shifted by the move of
-    its joint point (the limb search then re-aims the limbs). With
+    and every part hanging from it (head, limbs) is moved with its joint
+    point (:func:`_torso_children`); with ``params.torso_children`` a
+    candidate's score includes what that move does to those parts' scores.
+    With
     ``first`` (the torso's log phi in the first frame) it searches only when
     the torso scores ``params.torso_drop`` below that. Returns (new states,
     gain) or (None, gain)."""
@@ -306,22 +315,68 @@ def refind_torso(
     d = x[4:6] - neck
     cand[:, 4] = neck[0] + c * d[0] - s * d[1] + sx
     cand[:, 5] = neck[1] + s * d[0] + c * d[1] + sy
+    moved = _torso_children(model, states, cand, params.torso_reaim)
     ll = score(i, cand)
+    if params.torso_children:  # the parts hanging from the torso, where the move puts them
+        for j, xs in moved.items():
+            if model.specs[j].parent == "torso":
+                ll = ll + score(j, xs) - float(score(j, states[j][None])[0])
     k = int(np.argmax(np.where(np.isfinite(ll), ll, -np.inf)))
     gain = float(ll[k]) - current
     if not gain > params.torso_margin:
         return None, gain
     out = np.array(states, dtype=float, copy=True)
     out[i] = cand[k]
+    for j, xs in moved.items():
+        out[j] = xs[k]
+    return out, gain
+
+
+def _torso_children(
+    model: BodyModel, states: NDArray[np.float64], cand: NDArray[np.float64], reaim: bool
+) -> dict[int, NDArray[np.float64]]:
+    """Part index -> its states (K, 6) when the torso moves from its
+    estimate to each of the K candidate states ``cand``: a part hanging from
+    the torso (and everything below it) is shifted by the move of its joint
+    point on the torso,
+    or with ``reaim`` a limb (a part with parts below it) keeps its distal
+    end and is re-aimed from the moved joint, the parts below it staying."""
+    i = model.index["torso"]
     tmpl = model.templates[i]
+    out: dict[int, NDArray[np.float64]] = {}
     for j, spec in enumerate(model.specs):
         if spec.parent != "torso" or spec.joint is None:
             continue
         q = np.asarray(tmpl.joints[spec.joint])
-        move = apply_state(cand[k], q) - apply_state(x, q)
-        for p in (j, *[c for c in range(len(model)) if _descends(model, c, j)]):
-            out[p, 4:6] += move
-    return out, gain
+        move = (cand - states[i]) @ joint_map(q).T  # (K, 2): the joint point's move
+        below = [c for c in range(len(model)) if _descends(model, c, j)]
+        if reaim and below:
+            out[j] = _reaim(states[j], move)
+            continue
+        for p in (j, *below):
+            xs = np.repeat(states[p][None], len(cand), axis=0)
+            xs[:, 4:6] += move
+            out[p] = xs
+    return out
+
+
+def _reaim(x: NDArray[np.float64], move: NDArray[np.float64]) -> NDArray[np.float64]:
+    """States (K, 6) of part ``x`` whose proximal end moves by ``move`` (K, 2)
+    while its distal end (u = 1) stays: the similarity taking the old axis
+    to the new one applied to the part's matrix."""
+    far = x[4:6] + x[[0, 2]]
+    start = x[4:6] + move
+    a, b = far - x[4:6], far - start
+    den = max(float(a @ a), 1e-12)
+    c = (b @ a) / den
+    s = (a[0] * b[:, 1] - a[1] * b[:, 0]) / den
+    out = np.empty((len(move), 6))
+    out[:, 0] = c * x[0] - s * x[2]
+    out[:, 1] = c * x[1] - s * x[3]
+    out[:, 2] = s * x[0] + c * x[2]
+    out[:, 3] = s * x[1] + c * x[3]
+    out[:, 4:6] = start
+    return out
 
 
 def hang_angles(model: BodyModel, states: NDArray[np.float64], parts: Sequence[int]) -> list[float]:
