@@ -726,3 +726,181 @@ def skin_lut_ref(mean_cr, mean_cb, inv_cov, inv_two_spread2):
     db = np.arange(256.0)[None, :] - mean_cb
     d2 = inv_cov[0, 0] * dc**2 + 2 * inv_cov[0, 1] * dc * db + inv_cov[1, 1] * db**2
     return np.exp(-d2 * inv_two_spread2).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------
+# The tracker's per-frame glue: the flow's part motion, the estimates' bounds
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, boundscheck=False)
+def flow_steps(local, new, status, back, status_b, n_parts, out):
+    """Each part's state change (``out`` (n_parts, 6)) from the forward-backward
+    checked Lucas-Kanade flow of points along the parts' axes (``local``
+    (n_parts * P, 2) float32 starts, P per part from base to end; ``new`` and
+    ``back`` (N, 1, 2) float32 the forward and backward results, ``status``
+    and ``status_b`` (N, 1) uint8). A point passes when both calls found it
+    and it came back within 2 px; the points that did not move with the
+    median of those that did. Each part's base moves with the mean of its
+    first two points, its axis with the mean of its last two (the change of
+    ``model.state_from_segment``). Returns False, ``out`` untouched, when
+    fewer than 4 points pass. (No fast-math: the same rounding as
+    :func:`flow_steps_ref`.)"""
+    n = local.shape[0]
+    p_n = n // n_parts
+    good = np.empty(n, np.bool_)
+    count = 0
+    for i in range(n):
+        ex = back[i, 0, 0] - local[i, 0]  # (float32, as NumPy's)
+        ey = back[i, 0, 1] - local[i, 1]
+        fb2 = ex * ex + ey * ey
+        good[i] = status[i, 0] == 1 and status_b[i, 0] == 1 and fb2 < np.float32(4.0)
+        count += good[i]
+    if count < 4:
+        return False
+    flow = np.empty((n, 2))
+    col = np.empty(count)
+    for c in range(2):
+        m = 0
+        for i in range(n):
+            flow[i, c] = np.float64(new[i, 0, c]) - np.float64(local[i, c])
+            if good[i]:
+                col[m] = flow[i, c]
+                m += 1
+        col.sort()
+        median = (col[(count - 1) // 2] + col[count // 2]) / 2.0
+        for i in range(n):
+            if not good[i]:
+                flow[i, c] = median
+    for p in range(n_parts):
+        first, last = p * p_n, (p + 1) * p_n
+        bx = (flow[first, 0] + flow[first + 1, 0]) / 2
+        by = (flow[first, 1] + flow[first + 1, 1]) / 2
+        ax = (flow[last - 2, 0] + flow[last - 1, 0]) / 2 - bx
+        ay = (flow[last - 2, 1] + flow[last - 1, 1]) / 2 - by
+        out[p, 0] = ax
+        out[p, 3] = ax
+        out[p, 1] = -ay
+        out[p, 2] = ay
+        out[p, 4] = bx
+        out[p, 5] = by
+    return True
+
+
+def median_rows_ref(a):
+    """``np.median(a, axis=0)`` of a small (n, d) array, at a tenth of its cost."""
+    s = np.sort(a, axis=0)
+    n = s.shape[0]
+    return (s[(n - 1) // 2] + s[n // 2]) / 2.0
+
+
+def similarity_step_ref(d_base, d_axis):
+    """(n, 6) state change of parts whose base moves by ``d_base`` (n, 2) and
+    whose axis vector (base to end) changes by ``d_axis`` (n, 2): the change of
+    ``state_from_segment``, which is linear in the segment."""
+    out = np.empty((len(d_base), 6))
+    out[:, 0] = out[:, 3] = d_axis[:, 0]
+    out[:, 1] = -d_axis[:, 1]
+    out[:, 2] = d_axis[:, 1]
+    out[:, 4:] = d_base
+    return out
+
+
+def flow_steps_ref(local, new, status, back, status_b, n_parts, out):
+    """NumPy twin of :func:`flow_steps`."""
+    good = status[:, 0] == 1
+    err = back[:, 0] - local
+    fb2 = err[:, 0] ** 2 + err[:, 1] ** 2
+    good = good & (status_b[:, 0] == 1) & (fb2 < 4.0)
+    if good.sum() < 4:
+        return False
+    flow = new[:, 0, :].astype(float) - local
+    flow[~good] = median_rows_ref(flow[good])  # unreliable points move with the finger
+    flow = flow.reshape(n_parts, -1, 2)
+    # each part's axis moves with the mean flow of its two end points at
+    # either end (the sum over two and a halving: what .mean(axis=1) does)
+    d_base = (flow[:, 0] + flow[:, 1]) / 2
+    d_axis = (flow[:, -2] + flow[:, -1]) / 2 - d_base
+    out[:] = similarity_step_ref(d_base, d_axis)
+    return True
+
+
+@nb.njit(cache=True, boundscheck=False)
+def keep_in_bounds(est, previous, width, height, margin, lengths):
+    """Clamp part states ``est`` (n, 6) in place: a non-finite entry takes
+    ``previous``'s, the translation stays within ``margin`` px of the image
+    (width, height), and each part's matrix scale (its RMS entry over sqrt 2,
+    per part length ``lengths`` (n,)) within [0.25, 4]. NaN stays NaN, as
+    with NumPy's minimum and maximum. (No fast-math: the rounding of
+    :func:`keep_in_bounds_ref`.)"""
+    n = est.shape[0]
+    for i in range(n):
+        for a in range(6):
+            if not math.isfinite(est[i, a]):
+                est[i, a] = previous[i, a]
+        for a in range(4, 6):
+            hi = width + margin if a == 4 else height + margin
+            v = est[i, a]
+            v = v if (v != v or v > -margin) else -margin
+            est[i, a] = v if (v != v or v < hi) else hi
+        s = est[i, 0] * est[i, 0]
+        for a in range(1, 4):
+            s = s + est[i, a] * est[i, a]
+        norm = math.sqrt(s / 2.0) / lengths[i]
+        lo = norm if (norm != norm or norm > 0.25) else 0.25
+        lo = lo if (lo != lo or lo < 4.0) else 4.0
+        den = norm if (norm != norm or norm > 1e-9) else 1e-9
+        f = lo / den
+        for a in range(4):
+            est[i, a] *= f
+
+
+def keep_in_bounds_ref(est, previous, width, height, margin, lengths):
+    """NumPy twin of :func:`keep_in_bounds`."""
+    finite = np.isfinite(est)
+    if not finite.all():
+        est[:] = np.where(finite, est, previous)
+    # (np.minimum/np.maximum: np.clip costs several times more on 3 rows)
+    est[:, 4:6] = np.minimum(np.maximum(est[:, 4:6], -margin), [width + margin, height + margin])
+    norm = np.sqrt(np.sum(est[:, :4] ** 2, axis=1) / 2.0) / lengths
+    est[:, :4] *= (np.minimum(np.maximum(norm, 0.25), 4.0) / np.maximum(norm, 1e-9))[:, None]
+
+
+@nb.njit(cache=True, boundscheck=False)
+def ends_roi(states, previous, predict, margin, height, width):
+    """``likelihood.roi_around`` of the parts' end points (``model.part_ends``)
+    of states (n, 6), or with ``predict`` of the states moved on by their
+    velocity, ``2 states - previous`` (as ``s + (s - p)``): (x0, y0, x1, y1)."""
+    lo_x = lo_y = np.inf
+    hi_x = hi_y = -np.inf
+    for i in range(states.shape[0]):
+        s = states[i]
+        if predict:
+            p = previous[i]
+            a11, a21 = s[0] + (s[0] - p[0]), s[2] + (s[2] - p[2])
+            tx, ty = s[4] + (s[4] - p[4]), s[5] + (s[5] - p[5])
+        else:
+            a11, a21, tx, ty = s[0], s[2], s[4], s[5]
+        for x, y in ((tx, ty), (tx + a11, ty + a21)):
+            lo_x, lo_y = min(lo_x, x), min(lo_y, y)
+            hi_x, hi_y = max(hi_x, x), max(hi_y, y)
+    x0 = max(int(np.floor(lo_x - margin)), 0)
+    y0 = max(int(np.floor(lo_y - margin)), 0)
+    x1 = min(int(np.ceil(hi_x + margin)), width)
+    y1 = min(int(np.ceil(hi_y + margin)), height)
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        # the finger left the image: keep a small valid ROI at the nearest border
+        x0, y0 = min(max(x0, 0), width - 8), min(max(y0, 0), height - 8)
+        x1, y1 = x0 + 8, y0 + 8
+    return x0, y0, x1, y1
+
+
+def ends_roi_ref(states, previous, predict, margin, height, width):
+    """NumPy twin of :func:`ends_roi`."""
+    from fingermouse.likelihood import roi_around
+    from fingermouse.model import part_ends
+
+    s = np.asarray(states, float)
+    if predict:
+        s = s + (s - np.asarray(previous, float))
+    return roi_around(part_ends(s).reshape(-1, 2), margin, (height, width))

@@ -28,7 +28,6 @@ from fingermouse.model import (
     STATE_DIM,
     FingerModel,
     joint_map,
-    part_ends,
     points_array,
 )
 from fingermouse.params import METHODS as METHODS  # (re-exported)
@@ -247,6 +246,7 @@ class FingerTracker:
             for i in range(3)
         ]
         self.engine = self._make_engine()
+        self._lk = self._lk_args()
         self._confident_frames = 0
         self._pending = None  # nothing left from a frame before this one
         self._lost_gray = None  # no frame of a loss before this start
@@ -630,7 +630,7 @@ class FingerTracker:
         constant velocity would otherwise predict it standing still)."""
         assert self.engine is not None and self.model is not None
         now = self.model.joint_points(self.states).astype(np.float32)[:, None, :]
-        back, status, _ = cv2.calcOpticalFlowPyrLK(gray, before, now, None, **self._lk_args())
+        back, status, _ = cv2.calcOpticalFlowPyrLK(gray, before, now, None, **self._lk)
         good = status[:, 0] == 1
         if good.sum() < 2:
             return
@@ -665,11 +665,10 @@ class FingerTracker:
             2 * estimates - previous, self.model.flex_sign, lp.joint_limits_deg,
             lp.joint_limit_sigma_deg,
         )  # fmt: skip
-        self._next_roi = lk.roi_around(
-            self._predicted_points(),
-            self.params.likelihood.roi_margin * self.finger_length,
-            self.image_shape,
-        )  # type: ignore[arg-type]
+        assert self.image_shape is not None
+        # the predicted finger: the estimates moved on by their velocity
+        margin = self.params.likelihood.roi_margin * self.finger_length
+        self._next_roi = _kernels.ends_roi(estimates, previous, True, margin, *self.image_shape)
         self._next_noise = self._noise_factors(estimates)
         if self.params.engine.structured_t_max and isinstance(self.engine, SVMAP):
             self.engine.set_t_max_all(self._t_max(estimates))
@@ -745,16 +744,12 @@ class FingerTracker:
         sizes, so that a lost tracker cannot run away numerically."""
         assert self.engine is not None and self.model is not None and self.image_shape
         h, w = self.image_shape
-        margin = self.finger_length
         beliefs = self.engine.beliefs
         est = np.array(states, dtype=float)
-        finite = np.isfinite(est)
-        if not finite.all():
-            est = np.where(finite, est, np.array([b.previous_estimate for b in beliefs]))
-        # (np.minimum/np.maximum: np.clip costs several times more on 3 rows)
-        est[:, 4:6] = np.minimum(np.maximum(est[:, 4:6], -margin), [w + margin, h + margin])
-        norm = np.sqrt(np.sum(est[:, :4] ** 2, axis=1) / 2.0) / self._part_lengths
-        est[:, :4] *= (np.minimum(np.maximum(norm, 0.25), 4.0) / np.maximum(norm, 1e-9))[:, None]
+        previous = np.array([b.previous_estimate for b in beliefs])
+        _kernels.keep_in_bounds(
+            est, previous, float(w), float(h), float(self.finger_length), self._part_lengths
+        )
         out = list(est)
         for b, s in zip(beliefs, out, strict=True):
             b.estimate = s
@@ -771,10 +766,9 @@ class FingerTracker:
         taken from this frame's converted ``patch`` when it covers it (the
         luminance Y is the grey level, to 1 in 400 pixels off by one)."""
         assert self.model is not None and self.image_shape is not None
-        states = self.states if states is None else states
-        ends = part_ends(np.asarray(states)).reshape(-1, 2)
+        states = np.asarray(self.states if states is None else states, dtype=float)
         margin = self.params.flow.margin * self.finger_length + 24
-        rect = lk.roi_around(ends, margin, self.image_shape)
+        rect = _kernels.ends_roi(states, states, False, margin, *self.image_shape)
         if patch is not None and patch.covers(rect):
             return rect, np.ascontiguousarray(patch.crop(rect)[:, :, 0])
         x0, y0, x1, y1 = rect
@@ -802,8 +796,14 @@ class FingerTracker:
         pts = states[:, None, 4:6] + _FLOW_POINTS[None, :, None] * states[:, None, [0, 2]]
         local = (pts.reshape(-1, 2) - np.array([x0, y0], dtype=float)).astype(np.float32)
         prm = self.params
-        lk_args = self._lk_args()
+        lk_args = self._lk
         new, status, _ = cv2.calcOpticalFlowPyrLK(prev, gray, local[:, None, :], None, **lk_args)
+        if prm.flow.check and prm.flow.fallback_fraction <= 0:
+            back, status_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev, new, None, **lk_args)
+            steps = np.empty((len(states), 6))
+            if not _kernels.flow_steps(local, new, status, back, status_b, len(states), steps):
+                return [None] * 3
+            return list(steps)
         good = status[:, 0] == 1
         if prm.flow.check:
             # forward-backward check: keep points that come back to where they started
@@ -834,12 +834,6 @@ class FingerTracker:
         d_base = (flow[:, 0] + flow[:, 1]) / 2
         d_axis = (flow[:, -2] + flow[:, -1]) / 2 - d_base
         return list(_similarity_step(d_base, d_axis))
-
-    def _predicted_points(self) -> np.ndarray:
-        assert self.engine is not None
-        beliefs = self.engine.beliefs
-        states = np.array([b.estimate + (b.estimate - b.previous_estimate) for b in beliefs])
-        return part_ends(states).reshape(-1, 2)
 
     def _adapt_skin(self, feats: lk.Features, states: list[np.ndarray], rate: float) -> None:
         assert self.model is not None
@@ -918,11 +912,11 @@ class _Patch:
     @classmethod
     def convert(cls, frame: np.ndarray, rects: Sequence[tuple[int, int, int, int]]) -> _Patch:
         h, w = frame.shape[:2]
-        box = np.array(rects)
-        x0, y0 = np.maximum(box[:, :2].min(axis=0) - _PATCH_SLACK, 0)
-        x1 = min(int(box[:, 2].max()) + _PATCH_SLACK, w)
-        y1 = min(int(box[:, 3].max()) + _PATCH_SLACK, h)
-        rect = (int(x0), int(y0), x1, y1)
+        x0 = max(min(int(r[0]) for r in rects) - _PATCH_SLACK, 0)
+        y0 = max(min(int(r[1]) for r in rects) - _PATCH_SLACK, 0)
+        x1 = min(max(int(r[2]) for r in rects) + _PATCH_SLACK, w)
+        y1 = min(max(int(r[3]) for r in rects) + _PATCH_SLACK, h)
+        rect = (x0, y0, x1, y1)
         return cls(rect, cv2.cvtColor(frame[rect[1] : y1, rect[0] : x1], cv2.COLOR_BGR2YCrCb))
 
     def covers(self, rect: tuple[int, int, int, int]) -> bool:
@@ -935,23 +929,10 @@ class _Patch:
         return self.ycrcb[rect[1] - oy : rect[3] - oy, rect[0] - ox : rect[2] - ox]
 
 
-def _median_rows(a: np.ndarray) -> np.ndarray:
-    """``np.median(a, axis=0)`` of a small (n, d) array, at a tenth of its cost."""
-    s = np.sort(a, axis=0)
-    n = s.shape[0]
-    return (s[(n - 1) // 2] + s[n // 2]) / 2.0
-
-
-def _similarity_step(d_base: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
-    """(n, 6) state change of parts whose base moves by ``d_base`` (n, 2) and
-    whose axis vector (base to end) changes by ``d_axis`` (n, 2): the change of
-    ``state_from_segment``, which is linear in the segment."""
-    out = np.empty((len(d_base), 6))
-    out[:, 0] = out[:, 3] = d_axis[:, 0]
-    out[:, 1] = -d_axis[:, 1]
-    out[:, 2] = d_axis[:, 1]
-    out[:, 4:] = d_base
-    return out
+#: ``np.median(a, axis=0)`` of a small (n, d) array; the (n, 6) state change of
+#: parts whose base and axis move by (n, 2) each (``fingermouse._kernels``)
+_median_rows = _kernels.median_rows_ref
+_similarity_step = _kernels.similarity_step_ref
 
 
 def _check_frame(frame: np.ndarray, shape: tuple[int, int] | None = None) -> np.ndarray:

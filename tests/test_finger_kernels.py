@@ -168,3 +168,46 @@ def test_joint_limits_match_twin_and_penalise_only_beyond_the_limits():
     assert np.all(got[inside] == 0.0)
     beyond = np.where(phi < lo, lo - phi, phi - hi)[~inside]
     assert_allclose(got[~inside], -0.5 * (beyond / np.radians(4.0)) ** 2, rtol=1e-9)
+
+
+def test_flow_steps_match_twin_bit_for_bit():
+    """The tracker's flow glue (``flow_steps``) against its NumPy twin: random
+    starts, forward and backward results with some points lost or off by
+    more than 2 px; too few points passing gives False."""
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        n_parts, per = 3, 5
+        n = n_parts * per
+        local = rng.uniform(0, 200, (n, 2)).astype(np.float32)
+        new = (local + rng.normal(0, 3, (n, 2)).astype(np.float32))[:, None, :]
+        back = (local + rng.normal(0, 1.5, (n, 2)).astype(np.float32))[:, None, :]
+        status = (rng.uniform(size=(n, 1)) > 0.2 * (trial % 5)).astype(np.uint8)
+        status_b = (rng.uniform(size=(n, 1)) > 0.1).astype(np.uint8)
+        got, want = np.full((n_parts, 6), 7.0), np.full((n_parts, 6), 7.0)
+        ok = k.flow_steps(local, new, status, back, status_b, n_parts, got)
+        ok_ref = k.flow_steps_ref(local, new, status, back, status_b, n_parts, want)
+        assert ok == ok_ref
+        assert np.array_equal(got, want)
+    lost = np.zeros((15, 1), np.uint8)
+    out = np.full((3, 6), 7.0)
+    assert not k.flow_steps(local, new, lost, back, status_b, 3, out)
+    assert np.all(out == 7.0)
+
+
+def test_keep_in_bounds_and_ends_roi_match_twins_bit_for_bit():
+    rng = np.random.default_rng(4)
+    lengths = np.array([40.0, 25.0, 20.0])
+    for trial in range(300):
+        est = rng.standard_normal((3, 6)) * rng.uniform(1, 400)
+        est[:, 4:] += rng.uniform(-100, 700, 2)
+        if trial % 7 == 0:
+            est[rng.integers(3), rng.integers(6)] = np.nan if trial % 2 else np.inf
+        prev = rng.standard_normal((3, 6)) * 30
+        got, want = est.copy(), est.copy()
+        k.keep_in_bounds(got, prev, 640.0, 480.0, 50.0, lengths)
+        k.keep_in_bounds_ref(want, prev, 640.0, 480.0, 50.0, lengths)
+        assert np.array_equal(got, want, equal_nan=True)
+        for predict in (False, True):
+            roi = k.ends_roi(got, prev, predict, 30.5, 480, 640)
+            assert roi == k.ends_roi_ref(got, prev, predict, 30.5, 480, 640)
+            assert all(type(v) is int for v in roi)
