@@ -366,15 +366,14 @@ class _Template:
             cen[:2, 2] = t.ucentre
             uncen = np.eye(3)
             uncen[:2, 2] = -t.ucentre
-            radius = float(np.abs(t.uq).max())
+            tvec, full_wsum, full_mu_t, full_dtv, full_var_t, radius = _level_stats(t)
             # template pixel (this level) -> current-frame pixel (this level)
             a = d @ g @ d_inv @ shift
             img = pyr[lev]
             rows, cols = img.shape
             th, tw = t.image.shape
             corners = np.array([[0, 0, 1], [tw - 1, 0, 1], [tw - 1, th - 1, 1], [0, th - 1, 1.0]])
-            tvec = t.image.ravel().astype(np.float64)
-            wtot = max(float(t.weight.sum()), 1e-12)
+            wtot = max(full_wsum, 1e-12)
             for _ in range(max_iter):
                 its += 1
                 warped = cv2.warpAffine(
@@ -400,17 +399,18 @@ class _Template:
                         & (pts[:, 1] <= rows - 1)
                     )
                     w = t.weight * inside
-                wsum = float(w.sum())
+                full = w is t.weight  # the template's own statistics, computed once
+                wsum = full_wsum if full else float(w.sum())
                 coverage = wsum / wtot
                 if wsum < 12:
                     break
                 # photometric normalisation of the patch to the template's mean and contrast
                 mu_i = np.dot(w, warped) / wsum
-                mu_t = np.dot(w, tvec) / wsum
+                mu_t = full_mu_t if full else np.dot(w, tvec) / wsum
                 di = warped - mu_i
-                dtv = tvec - mu_t
+                dtv = full_dtv if full else tvec - mu_t
                 var_i = np.dot(w, di * di) / wsum
-                var_t = np.dot(w, dtv * dtv) / wsum
+                var_t = full_var_t if full else np.dot(w, dtv * dtv) / wsum
                 if var_i < 1e-6 or var_t < 1e-6:
                     break
                 ncc = float(np.dot(w, di * dtv) / wsum / np.sqrt(var_i * var_t))
@@ -452,6 +452,25 @@ class _Template:
             iterations=its,
             coverage=coverage,
         )
+
+
+def _level_stats(t: _LevelTemplate) -> tuple[np.ndarray, float, Any, np.ndarray, Any, float]:
+    """The template's pixels as float64, its weight sum, weighted mean, centred pixels
+    and variance with its own weights, and its rim radius: what
+    :meth:`_Template.register` computes per iteration, kept on ``t`` (until its
+    weights are replaced)."""
+    cached = t.__dict__.get("_stats")
+    if cached is not None and cached[0] is t.weight:
+        return cached[1]
+    w = t.weight
+    tvec = t.image.ravel().astype(np.float64)
+    wsum = float(w.sum())
+    mu_t = np.dot(w, tvec) / wsum if wsum > 0 else 0.0
+    dtv = tvec - mu_t
+    var_t = np.dot(w, dtv * dtv) / wsum if wsum > 0 else 0.0
+    stats = (tvec, wsum, mu_t, dtv, var_t, float(np.abs(t.uq).max()))
+    t.__dict__["_stats"] = (w, stats)
+    return stats
 
 
 def _inv_similarity(m: np.ndarray) -> np.ndarray:
