@@ -122,6 +122,28 @@ def test_outline_samples_the_straight_sides_of_each_capsule():
     assert np.all(np.minimum(d, np.pi - d) < 0.1)  # orientations modulo pi (the taper tilts them)
 
 
+def test_far_arm_points_clear_of_the_other_parts():
+    """The far arm's outline counts only where it is clear of the torso and the near arm
+    (there it would find their edges); the rule keeps the points far from them."""
+    from walker.body import PART_NAMES
+    from walker.hwta.refine import _FrameOutline, _Outline
+
+    wm = WalkingModel.load("cgm23")
+    out = _Outline(BodyShape(96.0), 1, side_spacing=1.5)
+    fo = _FrameOutline(out, Pose(60.0, 60.0, wm.angles(np.array([0.1]))[0]), (120, 130))
+    parts = CHAINS["arm_far"][1]
+    arm = np.isin(fo.part, [PART_NAMES.index(p) for p in parts])
+    clear = fo.clear_of_others(parts, 3.0)
+    assert np.all(fo.clear_of_others(parts, 0.0))
+    others = np.argwhere(~np.isin(fo.labels, [0] + [PART_NAMES.index(p) + 1 for p in parts]))
+    kept = fo.xy[arm & fo.visible & clear]
+    dropped = fo.xy[arm & fo.visible & ~clear]
+    assert kept.shape[0] > 0 and dropped.shape[0] > 0
+    d_kept = np.min(np.hypot(*(kept[:, None, ::-1] - others[None]).transpose(2, 0, 1)), axis=1)
+    d_dropped = np.min(np.hypot(*(dropped[:, None, ::-1] - others[None]).transpose(2, 0, 1)), axis=1)
+    assert np.all(d_kept >= 2.0) and np.all(d_dropped <= 3.5)
+
+
 def test_refine_checks_its_arguments(planted):
     pose, prior, _, frames = planted
     n = len(frames)

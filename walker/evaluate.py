@@ -57,6 +57,7 @@ __all__ = [
     "evaluate_scene",
     "format_table",
     "add_cli_arguments",
+    "development_scenes",
     "run_cli",
 ]
 
@@ -267,11 +268,13 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, default=None, help="also write the scores as JSON")
     parser.add_argument(
         "--family",
-        choices=("standard", "generality", "held-out"),
+        choices=("standard", "generality", "development", "held-out"),
         default="standard",
         help="scene family: the standard scenes, walker.synth.GENERALITY_SCENES (rooms, "
-        "measured gait; development seeds) or walker.synth.held_out_scenes() (other seeds "
-        "and measured walks, not tuned on); the last two need ../shared/data/gait",
+        "measured gait; development seeds), development_scenes() (the same families with "
+        "the other development walk, more development seeds) or "
+        "walker.synth.held_out_scenes() (other seeds and measured walks, not tuned on); "
+        "the last three need ../shared/data/gait",
     )
     parser.add_argument(
         "--real",
@@ -323,15 +326,48 @@ def run_cli(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The development walks, each family's walk swapped for the other one
+#: (:func:`development_scenes`).
+_OTHER_DEVELOPMENT_WALK = {
+    "measured:ktk_walk": "measured:cmu_02_01",
+    "measured:cmu_02_01": "measured:ktk_walk",
+}
+
+
+def development_scenes(seed: int = 41) -> dict[str, WalkerSceneSpec]:
+    """More development scenes: the :data:`GENERALITY_SCENES` families with other seeds
+    and the *other* development walk (``ktk_walk`` <-> ``cmu_02_01``).
+
+    Four of the six generality scenes walk ``ktk_walk``, whose trunk and arms
+    are the prior's; ``cmu_02_01`` departs from every shipped prior in the
+    trunk, the arms and the knees, as the held-out walks do. Scene ``k`` gets
+    seed ``seed + k`` and the name suffix ``_d<seed + k>``. Tuned on, like the
+    generality scenes; no held-out walk or seed is used.
+    """
+    out = {}
+    for k, spec in enumerate(GENERALITY_SCENES.values()):
+        name = f"{spec.name}_d{seed + k}"
+        motion = _OTHER_DEVELOPMENT_WALK.get(spec.motion, spec.motion)
+        out[name] = replace(spec, name=name, seed=seed + k, motion=motion)
+    return out
+
+
 def _every_scene() -> dict[str, WalkerSceneSpec]:
     """Every named scene ``walker eval --scene`` accepts."""
-    return {**STANDARD_WALKER_SCENES, **GENERALITY_SCENES, **held_out_scenes()}
+    return {
+        **STANDARD_WALKER_SCENES,
+        **GENERALITY_SCENES,
+        **development_scenes(),
+        **held_out_scenes(),
+    }
 
 
 def _family(name: str) -> dict[str, WalkerSceneSpec]:
     """The scenes of ``walker eval --family``."""
     if name == "generality":
         return dict(GENERALITY_SCENES)
+    if name == "development":
+        return development_scenes()
     if name == "held-out":
         return held_out_scenes()
     return dict(STANDARD_WALKER_SCENES)

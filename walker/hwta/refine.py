@@ -7,9 +7,10 @@ every cycle (a knee that never straightens, a higher swing peak, a trunk that
 leans back) keeps most of that departure out of the output: the flow cannot
 observe a constant offset. This step looks at each frame by itself:
 
-1. **Per frame, per chain** (each leg: hip, knee, ankle; the near arm:
-   shoulder, elbow; the trunk: its lean, the limbs keeping their absolute
-   angles), on every few frames, a grid search around the tracked
+1. **Per frame, per chain** (each leg: hip, knee, ankle; each arm:
+   shoulder, elbow, the far one by its outline clear of the other parts;
+   the trunk: its lean, the limbs keeping their absolute angles), on every
+   few frames, a grid search around the tracked
    angles for the pose whose visible model outline lies on the frame's
    edges: the mean truncated squared distance (paper Eq. 5) from the model's
    outline points to the nearest data edge of similar orientation (the phase
@@ -46,6 +47,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -159,6 +161,14 @@ class RefineSettings:
         is left again); the edge maps and the model scale are found once.
     later_leg_steps : tuple of (float, int)
         The leg grid of the passes after the first (empty: ``leg_steps``).
+    far_arm_clearance : float
+        The far arm's outline points count only this many canonical pixels or
+        more from every other part at the tracked pose: it hangs behind the
+        torso and the near arm, and its points next to them found *their*
+        edges (on the standard scenes, whose arms keep to the prior, the far
+        elbow was pulled about 3 degrees towards extension).
+    far_arm_shrink : float
+        ``shrink`` of the far arm's pooled corrections (few frames show it).
     """
 
     canonical_height: float = 96.0
@@ -170,16 +180,18 @@ class RefineSettings:
     orient_tol_deg: float = 30.0
     min_points: int = 12
     harmonics: int = 2
-    ridge: float = 5.0
+    ridge: float = 1.0
     huber_deg: float = 4.0
     max_correction_deg: float = 15.0
     frame_step: int = 4
-    shrink: float = 3.0
+    shrink: float = 4.0
     scales: tuple[float, ...] = (0.96, 0.99, 1.02)
     scale_frame_stride: int = 3
     side_spacing: float = 1.5
-    iterations: int = 2
+    iterations: int = 3
     later_leg_steps: tuple[tuple[float, int], ...] = ()
+    far_arm_clearance: float = 3.0
+    far_arm_shrink: float = 8.0
 
 
 @dataclass(frozen=True)
@@ -308,6 +320,17 @@ class _FrameOutline:
         self.xy, self.orient, self.part = xy[0], orient[0], part
         labels = render_part_masks(out.shape, self.pts, out.direction, size)
         self.visible = _visible(self.xy, part, labels)  # not hidden by a part in front
+        self.labels = labels
+
+    def clear_of_others(self, parts: Sequence[str], clearance: float) -> NDArray[np.bool_]:
+        """Outline points at least ``clearance`` pixels from every part not in ``parts``."""
+        own = np.isin(self.labels, [PART_NAMES.index(p) + 1 for p in parts])
+        free = ((self.labels == 0) | own).astype(np.uint8)
+        dist = cv2.distanceTransform(free, cv2.DIST_L2, 3)
+        h, w = dist.shape
+        xi = np.clip(np.rint(self.xy[:, 0]).astype(np.int64), 0, w - 1)
+        yi = np.clip(np.rint(self.xy[:, 1]).astype(np.int64), 0, h - 1)
+        return np.asarray(dist[yi, xi] >= clearance, dtype=bool)
 
     def joint(self, name: str) -> NDArray[np.float64]:
         return np.asarray(self.pts.joints[name], dtype=float).reshape(2)
@@ -394,6 +417,8 @@ def _chain_departure(
     steps = [st.trunk_step] if chain == "trunk" else list(st.leg_steps[:n_ang])
     pidx = [PART_NAMES.index(p) for p in parts]
     keep = fo.visible & np.isin(fo.part, pidx)
+    if chain == "arm_far" and st.far_arm_clearance > 0:
+        keep &= fo.clear_of_others(parts, st.far_arm_clearance)
     if int(keep.sum()) < st.min_points:
         return None
     d0 = np.zeros(2) if shift is None else np.asarray(shift, dtype=float)
@@ -509,7 +534,7 @@ def refine_angles(
     pose: ArrayLike,
     *,
     masks: Sequence[NDArray[Any] | None] | None = None,
-    chains: Sequence[str] = ("trunk", "leg_near", "leg_far", "arm_near"),
+    chains: Sequence[str] = ("trunk", "leg_near", "leg_far", "arm_near", "arm_far"),
     settings: RefineSettings | None = None,
     proportions: Proportions = WINTER,
 ) -> EdgeRefinement:
@@ -534,8 +559,10 @@ def refine_angles(
     chains : sequence of str
         Which of :data:`CHAINS` to refine. The trunk, when listed, is searched
         first and the limbs hang from the hip and shoulder it moved (keeping
-        their absolute angles). The far arm is left out by default: it is
-        behind the torso for most of the cycle (as in the limb tracking).
+        their absolute angles). The far arm is behind the torso for most of
+        the cycle (the limb tracking leaves it out): only its outline points
+        clear of the other parts count (``RefineSettings.far_arm_clearance``),
+        and its corrections are shrunk harder (``far_arm_shrink``).
     settings : RefineSettings, optional
     proportions : Proportions
 
@@ -622,6 +649,7 @@ def refine_angles(
             c = np.array([sum(p[key] for key in common) for p in per])
             scale = float(_parabola_min(scales, c[:, None])[0])
     corr = np.zeros_like(ang)
+    st_far = replace(st, shrink=st.far_arm_shrink)
     searched = sorted({_IDX[nm] for c in chains for nm in CHAINS[c][0]})
     for it in range(max(int(st.iterations), 1)):
         # each pass searches around the angles the passes before it corrected: the
@@ -634,7 +662,9 @@ def refine_angles(
         search(scale, ts_all, True)
         step = np.zeros_like(ang)
         for j in searched:
-            step[:, j] = _pooled_fit(ps, dep[:, j], st)
+            # the far arm's few visible points: a correction must be surer to count
+            st_j = st_far if ANGLE_NAMES[j] in CHAINS["arm_far"][0] else st
+            step[:, j] = _pooled_fit(ps, dep[:, j], st_j)
         if "trunk" in chains:  # the limbs keep their absolute angles
             for name in _ON_TRUNK:
                 step[:, _IDX[name]] += step[:, _IDX["torso"]]
