@@ -18,9 +18,19 @@ figure covers decoding-side queueing, transport, tracking and publishing).
 The source has no pacing override: a file replays at its recorded rate. So
 the clip for each rate is rendered with ``fingermouse.synth`` at that rate
 (``quick_scene("plain", n_frames=seconds*fps, fps=rate)``), once per rate, and
-cached in a temporary directory shared by the transports. The worker is given
-frame 0's true pose (``--init init.json`` from the scene's truth) rather than
-``--init auto``, so that start-up does not depend on the detector.
+cached in a temporary directory shared by the transports. By default the
+worker is given frame 0's true pose (``--init init.json`` from the scene's
+truth), so that start-up does not depend on the detector and no detector
+runs. ``--init auto`` starts the worker with ``--init auto`` instead: the
+detector (``fingermouse.autoinit.auto_finder``) finds the finger at start-up
+on the frame path (the frames of that search are dropped, and counted), and
+the doubt check runs it now and then on its thread while tracking (the
+worker's ``TrackerParams.realtime()``).
+
+``worker_cpu_ms`` is the worker process's CPU time (user + system, from
+``/proc``, in clock ticks of 10 ms) from its first finger event to its last
+sample, per finger event after the first: the figure a loaded machine
+distorts least (the detector's thread included, the start-up not).
 
 Dropped frames are the worker's ``frames_skipped`` from its final ``status``
 (``ended``) event; when that event is not seen, the sum of the finger events'
@@ -65,6 +75,8 @@ class Result:
     transport: str
     fps: int
     frames: int
+    #: the worker's start: "truth" (INIT.json) or "auto" (the detector)
+    init: str = "truth"
     latencies: list[float] = field(default_factory=list)
     #: the worker's own figures per finger event: tracking time, and capture
     #: to the moment the event is built (so transport = total - this)
@@ -72,8 +84,16 @@ class Result:
     at_worker: list[float] = field(default_factory=list)
     skipped_sum: int = 0
     last_seq: int | None = None
+    #: the first finger event's seq: with --init auto, the frames before it
+    #: are the start-up search's (no event is published until the finger is found)
+    first_seq: int | None = None
     final_status: dict[str, Any] | None = None
     note: str = ""
+    #: the worker's CPU seconds at its first finger event and at the last sample
+    cpu_first: float | None = None
+    cpu_last: float | None = None
+    #: finger events received from the first one to the last CPU sample
+    cpu_events: int = 0
 
     @property
     def received(self) -> int:
@@ -86,6 +106,15 @@ class Result:
         tail = self.frames - (-1 if self.last_seq is None else self.last_seq) - 1
         return self.skipped_sum + max(0, tail)
 
+    @property
+    def dropped_tracking(self) -> int:
+        """Frames dropped from the first finger event on (the seq gaps among
+        them and the frames after the last)."""
+        if self.first_seq is None or self.last_seq is None:
+            return self.dropped
+        tail = self.frames - self.last_seq - 1
+        return self.last_seq - self.first_seq + 1 - self.received + max(0, tail)
+
     def pct_ms(self, q: float) -> float:
         if not self.latencies:
             return math.nan
@@ -97,6 +126,7 @@ class Result:
         s = (
             f"transport={self.transport} fps={self.fps} frames={self.frames} "
             f"received={self.received} dropped={self.dropped} "
+            f"first_seq={self.first_seq} dropped_tracking={self.dropped_tracking} "
             f"p50_ms={self.pct_ms(50):.2f} p99_ms={self.pct_ms(99):.2f} max_ms={mx:.2f}"
         )
         if self.processing:
@@ -117,9 +147,20 @@ class Result:
                     f" {name}_p50_ms={1e3 * float(np.median(v)):.2f}"
                     f" {name}_p99_ms={1e3 * float(np.percentile(v, 99)):.2f}"
                 )
+        if self.cpu_first is not None and self.cpu_last is not None and self.cpu_events > 0:
+            s += f" worker_cpu_ms={1e3 * (self.cpu_last - self.cpu_first) / self.cpu_events:.2f}"
         if self.note:
             s += f"  ({self.note})"
         return s
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time (s) of process ``pid`` so far (None when gone)."""
+    try:
+        fields_ = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _free_port() -> int:
@@ -169,17 +210,23 @@ def _tail(path: Path, n: int = 5) -> str:
 
 
 def run_one(
-    transport: str, fps: int, seconds: float, cache: Path, workdir: Path, ctx: zmq.Context[Any]
+    transport: str,
+    fps: int,
+    seconds: float,
+    cache: Path,
+    workdir: Path,
+    ctx: zmq.Context[Any],
+    init_mode: str = "truth",
 ) -> Result:
     video, init, n_frames = make_clip(cache, fps, seconds)
     tag = f"{transport}{fps}"
     frames_ep, events_ep = _endpoints(transport, workdir, tag)
-    res = Result(transport, fps, n_frames)
+    res = Result(transport, fps, n_frames, init_mode)
     py = [sys.executable, "-m"]
     worker_cmd = [
         *py, "services.tracker_worker", "--frames", frames_ep, "--events", events_ep,
-        "--mode", "newest", "--init", str(init), "--wait-subscriber", "10",
-        "--exit-with-parent",
+        "--mode", "newest", "--init", "auto" if init_mode == "auto" else str(init),
+        "--wait-subscriber", "10", "--exit-with-parent",
     ]  # fmt: skip
     source_cmd = [
         *py, "services.source", str(video), "--frames", frames_ep, "--mode", "newest",
@@ -209,6 +256,8 @@ def run_one(
                     if res.final_status is None:
                         res.note = f"worker exited {worker.returncode} without final status"
                     break
+            if res.cpu_first is not None and (cpu := _cpu_seconds(worker.pid)) is not None:
+                res.cpu_last, res.cpu_events = cpu, len(res.latencies) - 1  # (after the first)
             if not sub.poll(50, zmq.POLLIN):
                 continue
             while True:
@@ -226,6 +275,8 @@ def run_one(
                     res.last_seq = int(ev["seq"])
                     if first_frame_at is None:
                         first_frame_at = time.monotonic()
+                        res.first_seq = int(ev["seq"])
+                        res.cpu_first = _cpu_seconds(worker.pid)
                         # the clip has started: bound the rest by its duration
                         deadline = min(deadline, first_frame_at + n_frames / fps + TAIL_S)
                 elif topic == b"status" and ev.get("state") == "ended":
@@ -252,10 +303,11 @@ def verdict(results: list[Result]) -> str:
     parts = []
     for r in at:
         p99 = r.pct_ms(99)
-        ok = r.received > 0 and p99 <= TARGET_P99_MS and r.dropped == 0
-        parts.append(
-            f"{r.transport}: p99_ms={p99:.2f} dropped={r.dropped} {'PASS' if ok else 'FAIL'}"
-        )
+        # (with --init auto, the frames of the start-up search are not tracked by design)
+        dropped = r.dropped_tracking if r.init == "auto" else r.dropped
+        ok = r.received > 0 and p99 <= TARGET_P99_MS and dropped == 0
+        name = "dropped_tracking" if r.init == "auto" else "dropped"
+        parts.append(f"{r.transport}: p99_ms={p99:.2f} {name}={dropped} {'PASS' if ok else 'FAIL'}")
     return f"target @{TARGET_FPS}fps (p99 <= {TARGET_P99_MS:g} ms, no drops): " + "; ".join(parts)
 
 
@@ -268,6 +320,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=8.0, help="clip length (s)")
     parser.add_argument("--fps", type=int, nargs="+", default=[30, 60, 120])
     parser.add_argument("--transport", nargs="+", choices=("ipc", "tcp"), default=["ipc", "tcp"])
+    parser.add_argument(
+        "--init",
+        choices=("truth", "auto"),
+        default="truth",
+        help="the worker's start: frame 0's true pose (default; no detector runs) or "
+        "--init auto (the detector at start-up and in the doubt check)",
+    )
     args = parser.parse_args(argv)
     if args.seconds <= 0 or any(f <= 0 for f in args.fps):
         parser.error("--seconds and --fps must be positive")
@@ -283,7 +342,7 @@ def main(argv: list[str] | None = None) -> int:
             make_clip(cache, fps, args.seconds)
         for transport in args.transport:
             for fps in args.fps:
-                r = run_one(transport, fps, args.seconds, cache, workdir, ctx)
+                r = run_one(transport, fps, args.seconds, cache, workdir, ctx, args.init)
                 results.append(r)
                 print(r.line(), flush=True)
         print(verdict(results), flush=True)
