@@ -26,6 +26,9 @@ PIP_FRACTION = 1.0 / 2.14
 DIP_FRACTION = 1.62 / 2.14
 #: the mcp lies this many finger widths behind the web (measured on the synth scenes)
 MCP_SETBACK = 0.4
+#: the proportion cue (:func:`_proportion`): length over width 0 below the
+#: first, 1 from the second to the third, 0 above the fourth (None: no such cue)
+PROPORTION: tuple[float, float, float, float] | None = (2.5, 3.5, 11.0, 14.0)
 
 
 def _ramp(x: float, lo: float, hi: float) -> float:
@@ -290,7 +293,27 @@ def _measure(
         "contrast": _ramp(contrast, 0.35, 0.8),
         "bend": _ramp(bend, 45.0, 15.0),
     }
+    if PROPORTION is not None:
+        cues["proportion"] = _proportion(total / float(np.median(widths)))
     return _Measured(pts, float(np.median(widths)), flex_sign, cues)
+
+
+def _proportion(ratio: float) -> float:
+    """The finger's length (mcp -> pip -> dip -> tip) over its width: 1
+    within :data:`PROPORTION`'s inner bounds, 0 outside its outer ones.
+
+    A weak prior: what the search takes for a pointing finger when it is
+    not (a bent finger read up to its PIP, or its distal part alone; a
+    wrist's edge; a stripe along a finger and its hand) is often too short
+    or too long for one. The synthetic hands' right detections are 5.8-7.5
+    widths long (95 %), the wrong ones on the families' tuning seeds 4.9 in
+    the median, a quarter under 3.7 and a tenth over 9. Real fingers are
+    detected shorter (the knuckle lies further behind the web than
+    :data:`MCP_SETBACK`): 2.6-5.3 on ``cam1_test``'s frames 0-210, 3.2 and
+    more where confident. So the bounds stay wide, to cost real footage
+    nothing."""
+    lo0, lo1, hi1, hi0 = PROPORTION or (0.0, 0.0, np.inf, np.inf)
+    return min(_ramp(ratio, lo0, lo1), _ramp(ratio, hi0, hi1))
 
 
 def _chain_points(

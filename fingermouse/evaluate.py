@@ -241,9 +241,11 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--init",
         default="true",
-        choices=["true", "truth", "auto", "both"],
+        choices=["true", "truth", "auto", "both", "refind"],
         help="initial pose: the true one, or found by the detector (which also re-finds "
-        "the finger after loss); 'both' (with --family only) tracks each clip both ways",
+        "the finger after loss); 'both' (with --family only) tracks each clip both ways; "
+        "'refind' (with --family only) starts from the true pose with the detector there "
+        "to re-find the finger and for the doubt check",
     )
     parser.add_argument(
         "--real",
@@ -299,8 +301,8 @@ def run_cli(args: argparse.Namespace) -> int:
         from fingermouse.family_eval import run_families
 
         return run_families(args)
-    if args.init == "both":
-        raise SystemExit("fingermouse eval: --init both needs --family")
+    if args.init in ("both", "refind"):
+        raise SystemExit(f"fingermouse eval: --init {args.init} needs --family")
     if args.fps is not None and not args.fps > 0:
         raise SystemExit("fingermouse eval: --fps must be positive")
     scenes = args.scene or list(synth.STANDARD_SCENES)

@@ -6,7 +6,11 @@ true first pose (``--init truth``, as ``fingermouse eval --init true``: no
 detector, so after a loss or a leave only the tracker's own search can find
 the finger again) or finding the finger by itself and again after losing it
 (``--init auto``, as ``fingermouse track`` does); ``--init both`` renders
-each clip once and does both. Printed per clip:
+each clip once and does both. ``--init refind`` starts from the true first
+pose as ``truth`` does, but with ``--init auto``'s detector there to re-find
+the finger after a loss or a leave and for the doubt check: it separates
+what the tracker loses from what the finder gets wrong at the start.
+Printed per clip:
 
 * ``lost``: the first visible untracked frame after the first tracked one
   (``-`` if none; with ``--init auto`` ``fail`` is the first frame, on which
@@ -28,7 +32,8 @@ click F1, mean double-click F1, the clips with a key down out of view, the
 slowest re-find, and whether the issue-14 targets are met: with ``--init
 auto``, mean tracked >= 0.97, worst >= 0.90, mean click F1 >= 0.95, no key
 down out of view and every re-find within 10 frames; with ``--init truth``,
-every clip >= 0.98 tracked.
+every clip >= 0.98 tracked; with ``--init refind``, both the latter and
+``auto``'s key-down and re-find targets.
 """
 
 from __future__ import annotations
@@ -142,7 +147,10 @@ def evaluate_clip(
     timed = _TimedFrames(synth.render_frames(spec, truth) if frames is None else frames, len(truth))
     params = TrackerParams(method=method, n_samples=samples, seed=tracker_seed)
     t0 = time.process_time()
-    rows, _ = run_scene(timed, truth, params, "auto" if init == "auto" else "true")
+    if init == "refind":
+        rows = run_true_refind(timed, truth, params)
+    else:
+        rows, _ = run_scene(timed, truth, params, "auto" if init == "auto" else "true")
     cpu = time.process_time() - t0 - timed.seconds
     m = score_track(rows, truth)
     m |= leave_metrics(rows, truth, spec.width, spec.height)
@@ -151,8 +159,40 @@ def evaluate_clip(
     return m
 
 
+def run_true_refind(
+    frames: Iterable[np.ndarray], truth: Sequence[dict[str, Any]], params: Any
+) -> list[dict[str, Any]]:
+    """Track from the true pose of frame 0 (the key armed, as any given
+    start), with ``--init auto``'s finder (:func:`fingermouse.autoinit.auto_finder`)
+    as the tracker's detector: it re-finds the finger after a loss and
+    answers the doubt check. The finder is told a track has started, as
+    after a start of its own (the motion frames forgotten, the colour search
+    unlike the background left out)."""
+    from fingermouse.autoinit import auto_finder
+    from fingermouse.geometry import JOINT_NAMES
+    from fingermouse.tracker import FingerTracker
+
+    finder = auto_finder()
+    finder.started = True
+    reset = getattr(finder.fallback, "reset", None)
+    if reset is not None:
+        reset()
+    tracker = FingerTracker(params, detector=finder)
+    rows: list[dict[str, Any]] = []
+    for i, (frame, t) in enumerate(zip(frames, truth, strict=True)):
+        if i:
+            rows.append(tracker.update(frame, t["t"]).to_json())
+            continue
+        pose = {k: t[k] for k in JOINT_NAMES}
+        state = tracker.initialize(
+            frame, pose, t.get("flex_sign"), frame_index=0, t=t["t"], key_armed=True
+        )
+        rows.append(state.to_json() | {"t": t["t"]})
+    return rows
+
+
 HEADER = (
-    f"{'clip':20s} {'set':8s} {'init':5s} {'tracked':>7s} {'fail':>5s} {'lost':>5s} "
+    f"{'clip':20s} {'set':8s} {'init':6s} {'tracked':>7s} {'fail':>5s} {'lost':>5s} "
     f"{'click_f1':>8s} "
     f"{'clk_f1':>6s} {'dbl_f1':>6s} {'down_out':>8s} {'refind':>6s} {'pip_med':>7s} {'fps':>5s}"
 )
@@ -163,7 +203,7 @@ def format_clip(name: str, sset: str, init: str, m: dict[str, Any]) -> str:
     lost = "-" if m["lost"] is None else str(m["lost"])
     refind = {None: "-", -1: "never"}.get(m["refind"], str(m["refind"]))
     return (
-        f"{name:20s} {sset:8s} {init:5s} {m['tracked']:7.3f} {fail:>5s} {lost:>5s} "
+        f"{name:20s} {sset:8s} {init:6s} {m['tracked']:7.3f} {fail:>5s} {lost:>5s} "
         f"{m['click_f1']:8.3f} "
         f"{m['clk_f1']:6.3f} {m['dbl_f1']:6.3f} {m['down_out']:8d} {refind:>6s} "
         f"{m['pip_med']:7.2f} {m['fps']:5.0f}"
@@ -191,6 +231,9 @@ def summarise(family: str, sset: str, init: str, clips: list[tuple[str, dict[str
         }
     else:
         checks = {f"every clip >= {TRUTH_EVERY}": tr.min() >= TRUTH_EVERY}
+    if init == "refind":
+        checks["no key down out of view"] = not down
+        checks[f"re-found within {REFIND_TARGET}"] = not never and (slow or 0) <= REFIND_TARGET
     failed = [k for k, ok in checks.items() if not ok]
     lines = [
         f"family {family} {sset} --init {init}: {len(clips)} clips, tracked mean "
@@ -241,7 +284,9 @@ def run_families(args: argparse.Namespace) -> int:
         seeds = synth.parse_seeds(args.seeds)
     except ValueError as exc:
         raise SystemExit(f"fingermouse eval: {exc}") from None
-    inits = {"auto": ["auto"], "both": ["auto", "truth"]}.get(args.init, ["truth"])
+    inits = {"auto": ["auto"], "both": ["auto", "truth"], "refind": ["refind"]}.get(
+        args.init, ["truth"]
+    )
     method = (args.method or ["svmap"])[0]
     tracker_seed = args.seed[0]
     overlays = Path(args.overlays) if getattr(args, "overlays", None) else None

@@ -566,6 +566,13 @@ def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | Non
 #: a detection this many proximal lengths inside the frame can start a track
 #: (``fingermouse.params.RecoveryParams.refind_margin``)
 START_MARGIN = 0.25
+#: at start-up, the fallback's detections must agree on this many frames in a
+#: row. Three cut the wrong starts of 60-frame cuts of the desk and
+#: skin_surfaces tuning seeds (each detection scored against the truth) from
+#: 16 to 9 of 40 clips, but on the desk tuning seeds cut to 90 frames the
+#: hand found by its motion agrees on two frames before a press, and a third
+#: lands in the press: tracked 0.809 -> 0.746 (desk_0001, 0003, 0012 lost)
+FALLBACK_START_FRAMES = 2
 
 
 class StableFinder:
@@ -604,11 +611,15 @@ class StableFinder:
         agree: float = 0.15,
         agree_shift: float = 1.0,
         fallback: Callable[[np.ndarray], Any] | None = None,
+        fallback_frames: int = FALLBACK_START_FRAMES,
     ) -> None:
         self.min_score = min_score
         self.agree = agree
         self.agree_shift = agree_shift
         self.fallback = fallback
+        self.fallback_frames = max(2, int(fallback_frames))
+        #: the fallback's agreeing detections on the last frames, at start-up
+        self._run = 0
         #: whether the learned detector can run (None: not yet looked at, so
         #: that making a finder does not load the networks)
         self.learned: bool | None = None
@@ -665,15 +676,23 @@ class StableFinder:
         found = self.fallback(frame)
         if found is None or found.score < self.min_score:
             self._last_fallback = self._last_fallback_frame = None
+            self._run = 0
             return None
         if not self.started:
             # at start-up the fallback's detection, too, must agree with the
-            # previous frame's (on cam1_test the model-based search scores the
-            # forearm once, at frame 9, and tracking would start there)
+            # previous frames' (on cam1_test the model-based search scores the
+            # forearm once, at frame 9, and tracking would start there), on
+            # ``fallback_frames`` frames in a row: a press bends the finger
+            # for several frames, and a bent finger read as a short straight
+            # one agrees with itself from one frame to the next
             last, self._last_fallback = self._last_fallback, found
             last_frame, self._last_fallback_frame = self._last_fallback_frame, frame.copy()
             moving = "outline" in getattr(found, "cues", {})  # found by its motion
             if last is None or not self._agree(found.points, last.points, moving):
+                self._run = 1
+                return None
+            self._run += 1
+            if self._run < self.fallback_frames:
                 return None
             assert last_frame is not None
             p, q = np.asarray(found.points, float), np.asarray(last.points, float)

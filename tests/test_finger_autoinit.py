@@ -203,6 +203,21 @@ def test_refinds_the_finger_after_the_hand_comes_back():
     assert det.flex_sign == row["flex_sign"]
 
 
+def test_proportion_cue_is_a_wide_prior_on_length_over_width():
+    """The ``proportion`` cue: 0 for a "finger" much shorter or longer than
+    a finger's length over width (a bent finger read up to its PIP, a stripe
+    along a hand), 1 over the wide range real and synthetic fingers are
+    detected in (cam1: 3.2-5.3 where confident; synthetic 5.8-7.5)."""
+    from fingermouse.autoinit_measure import _proportion
+
+    assert _proportion(2.0) == 0.0 and _proportion(20.0) == 0.0
+    assert all(_proportion(r) == 1.0 for r in (3.6, 5.0, 7.5, 10.5))
+    assert 0.0 < _proportion(3.0) < 1.0 and 0.0 < _proportion(12.5) < 1.0
+    frame, _ = _first_visible("plain")
+    det = autoinit.find_finger(frame)
+    assert det is not None and det.cues["proportion"] == 1.0
+
+
 def test_rejects_bad_frames():
     with pytest.raises(ValueError):
         autoinit.find_finger(np.zeros((48, 64), np.uint8))

@@ -178,3 +178,48 @@ def test_eval_family_runs_on_a_tiny_clip(capsys: pytest.CaptureFixture[str]) -> 
     assert sum("targets:" in line for line in out) == 2
     with pytest.raises(SystemExit):
         cli_main(["eval", "--init", "both", "--scene", "plain", "--frames", "2"])
+    with pytest.raises(SystemExit):
+        cli_main(["eval", "--init", "refind", "--scene", "plain", "--frames", "2"])
+    rc = cli_main(
+        ["eval", "--family", "desk", "--seeds", "1000", "--frames", "4", "--init", "refind",
+         "--no-steadiness"]
+    )  # fmt: skip
+    out = capsys.readouterr().out.splitlines()
+    assert rc == 0 and out[1].split()[:3] == ["desk_1000", "held-out", "refind"]
+    assert any(line.startswith("family desk held-out --init refind: 1 clips") for line in out)
+
+
+def test_true_start_with_the_detector_refinds_after_the_hand_is_gone() -> None:
+    """``--init refind``: the true first pose, and the finder as the tracker's
+    detector; frames without the hand lose the finger (key up), and the
+    finder puts the track back on it when the hand is there again."""
+    from fingermouse.family_eval import run_true_refind
+    from fingermouse.tracker import TrackerParams
+
+    spec = synth.quick_scene("plain", n_frames=24)
+    truth = synth.generate_truth(spec)
+    frames = list(synth.render_frames(spec, truth))
+    empty = list(synth.render_frames(spec, truth, draw_hand=False))
+    gone = range(6, 14)
+    shown = [empty[i] if i in gone else f for i, f in enumerate(frames)]
+    rows = run_true_refind(shown, truth, TrackerParams(n_samples=30, seed=0))
+    assert len(rows) == len(truth)
+    assert np.allclose(rows[0]["pip"], truth[0]["pip"])
+    length = np.linalg.norm(np.subtract(truth[0]["pip"], truth[0]["mcp"]))
+
+    def good(i: int) -> bool:
+        r, t = rows[i], truth[i]
+        return r.get("pip") is not None and all(
+            np.linalg.norm(np.subtract(r[k], t[k])) < 0.35 * length for k in ("pip", "tip")
+        )
+
+    assert all(good(i) for i in range(6))
+    # lost after ``lost_frames`` frames of low confidence: from then on the key
+    # is up and the finder searches every frame (on the first frames of the
+    # gap the tracker may still report the key down: measured when written,
+    # frames 6-7 of this clip)
+    lost_after = gone[0] + TrackerParams().recovery.lost_frames
+    assert all(rows[i]["key"] == "up" for i in range(lost_after, gone[-1] + 1))
+    assert all(rows[i]["confidence"] == 0.0 for i in gone)
+    back = [i for i in range(14, 24) if good(i)]
+    assert back and back[0] <= 17 and all(good(i) for i in range(back[0], 24)), back

@@ -245,13 +245,31 @@ def test_stable_finder_falls_back_where_the_learned_detector_cannot_run():
     returned."""
     pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
     seq = iter([_Found(pts), _Found(pts + [0, 10]), _Found(pts + [0, 11]), _Found(pts + [50, 0])])
-    finder = hd.StableFinder(fallback=lambda frame: next(seq))
+    finder = hd.StableFinder(fallback=lambda frame: next(seq), fallback_frames=2)
     finder.learned = False
     frame = np.zeros((8, 8, 3), np.uint8)
     assert finder(frame) is None  # first: remembered
     assert finder(frame) is None  # moved 0.5 L
     assert np.allclose(finder(frame).points, pts + [0, 11]) and finder.started
     assert np.allclose(finder(frame).points, pts + [50, 0])  # started: as it is
+
+
+def test_stable_finder_can_wait_for_three_agreeing_fallback_frames():
+    """``fallback_frames=3``: the fallback's detections must agree on three
+    frames in a row before a track starts; a disagreeing one, or none,
+    starts the count again."""
+    pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    seq = iter(
+        [_Found(pts), _Found(pts + [1, 0]), None, _Found(pts), _Found(pts + [0, 10]),
+         _Found(pts + [0, 11]), _Found(pts + [0, 12])]
+    )  # fmt: skip
+    finder = hd.StableFinder(fallback=lambda frame: next(seq), fallback_frames=3)
+    finder.learned = False
+    frame = np.zeros((8, 8, 3), np.uint8)
+    for _ in range(6):
+        assert finder(frame) is None and not finder.started
+    assert np.allclose(finder(frame).points, pts + [0, 12]) and finder.started
+    assert np.allclose(finder.take_start(pts + [0, 12])[1].points, pts + [0, 11])
 
 
 def test_stable_finder_lets_a_finger_found_by_its_motion_move_between_the_two():
@@ -269,7 +287,7 @@ def test_stable_finder_lets_a_finger_found_by_its_motion_move_between_the_two():
             _Found(pts + [0, 40], cues=mv),  # the same shape, moved 0.5 L: agrees
         ]
     )
-    finder = hd.StableFinder(fallback=lambda frame: next(seq))
+    finder = hd.StableFinder(fallback=lambda frame: next(seq), fallback_frames=2)
     finder.learned = False
     frame = np.zeros((8, 8, 3), np.uint8)
     assert finder(frame) is None  # first: remembered
@@ -284,7 +302,7 @@ def test_stable_finder_gives_the_earlier_frame_of_a_fallback_start_once():
     frame and its detection, for the confirming detection's points only, once."""
     pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
     seq = iter([_Found(pts), _Found(pts + [1, 0]), _Found(pts + [50, 0])])
-    finder = hd.StableFinder(fallback=lambda frame: next(seq))
+    finder = hd.StableFinder(fallback=lambda frame: next(seq), fallback_frames=2)
     finder.learned = False
     frames = [np.full((8, 8, 3), v, np.uint8) for v in (10, 20, 30)]
     assert finder(frames[0]) is None and finder.take_start(pts) is None
@@ -293,7 +311,7 @@ def test_stable_finder_gives_the_earlier_frame_of_a_fallback_start_once():
     found = finder(frames[1])  # (started: returned as it is, no start kept)
     assert finder.take_start(found.points) is None
     seq = iter([_Found(pts), _Found(pts + [1, 0])])
-    finder = hd.StableFinder(fallback=lambda frame: next(seq))
+    finder = hd.StableFinder(fallback=lambda frame: next(seq), fallback_frames=2)
     finder.learned = False
     finder(frames[0])
     found = finder(frames[1])
@@ -312,7 +330,9 @@ def test_auto_finder_falls_back_to_the_model_based_search_on_a_rendered_hand():
     frame = next(iter(synth.render_frames(spec, truth)))
     assert hd.find_finger(frame) is None or hd.find_finger(frame).score < 0.6
     finder = autoinit.auto_finder()
-    assert finder(frame) is None  # start-up: the fallback's detection must be seen twice
+    # start-up: the fallback's detection must be seen on FALLBACK_START_FRAMES frames
+    for _ in range(hd.FALLBACK_START_FRAMES - 1):
+        assert finder(frame) is None
     found = finder(frame)
     assert isinstance(found, autoinit.Detection) and found.score >= 0.6
     length = np.linalg.norm(np.subtract(truth[0]["pip"], truth[0]["mcp"]))
