@@ -4,8 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from walker._kernels import area_resize_2tap, area_resize_2tap_ref, area_table
-from walker.capture.video import _area_tables, _resize
+from walker._kernels import area_resize_2tap, area_resize_2tap_ref
+from walker.capture.video import _area_tables, _resize, area_table
 
 
 def _image(rng, w, h):

@@ -311,6 +311,11 @@ def test_robust_statistics_kernels_match_numpy():
         assert np.array_equal(k.percentiles(x, qs), k.percentiles_ref(x, qs))
         grey = rng.integers(0, 256, n).astype(float)
         assert np.array_equal(k.percentiles(grey, qs), k.percentiles_ref(grey, qs))
+        # gain_fit_channels' percentiles of 8-bit samples from their histogram
+        narrow = rng.integers(100, 104, n).astype(float)  # many ties
+        for v in (grey, narrow):
+            hist = np.bincount(v.astype(int), minlength=256).astype(np.int64)
+            assert np.array_equal(k._hist_percentiles(hist, n, qs), k.percentiles_ref(v, qs))
 
 
 def test_gain_fit_of_all_channels_matches_numpy_and_the_per_channel_kernels():

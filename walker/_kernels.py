@@ -644,38 +644,8 @@ __all__ += [
 # bit for bit, where every output pixel takes 2 source pixels along each axis (a 4:3
 # shrink such as 640x480 -> 480x360): each source row's horizontal sums
 # ``h = s0 * a0 + s1 * a1`` and then ``rint(b0 * h(row0) + b1 * h(row1))`` in float32,
-# the order of OpenCV's ``resizeArea_``. The tables (:func:`area_table`) are OpenCV's
-# ``computeResizeAreaTab`` in double, the weights cast to float32.
-
-
-def area_table(src_size: int, dst_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Source indices ``(dst, k)`` int64 and weights ``(dst, k)`` float32 of an area shrink
-    (``k`` the most taps of one output pixel; shorter rows padded with weight 0 on their
-    last index)."""
-    scale = src_size / dst_size
-    rows: list[list[tuple[int, float]]] = []
-    for dx in range(dst_size):
-        fsx1 = dx * scale
-        fsx2 = fsx1 + scale
-        cell = min(scale, src_size - fsx1)
-        sx1 = min(math.ceil(fsx1), min(math.floor(fsx2), src_size - 1))
-        sx2 = min(math.floor(fsx2), src_size - 1)
-        taps = []
-        if sx1 - fsx1 > 1e-3:
-            taps.append((sx1 - 1, (sx1 - fsx1) / cell))
-        for sx in range(sx1, sx2):
-            taps.append((sx, 1.0 / cell))
-        if fsx2 - sx2 > 1e-3:
-            taps.append((sx2, min(min(fsx2 - sx2, 1.0), cell) / cell))
-        rows.append(taps)
-    k = max(len(t) for t in rows)
-    idx = np.zeros((dst_size, k), np.int64)
-    w = np.zeros((dst_size, k), np.float32)
-    for i, taps in enumerate(rows):
-        for j, (s, a) in enumerate(taps):
-            idx[i, j], w[i, j] = s, a
-        idx[i, len(taps) :] = taps[-1][0]
-    return idx, w
+# the order of OpenCV's ``resizeArea_``. The tables (:func:`walker.capture.video.area_table`) are
+# OpenCV's ``computeResizeAreaTab`` in double, the weights cast to float32.
 
 
 @nb.njit(cache=True, fastmath=False)
@@ -688,7 +658,7 @@ def _area_row(s, i0, i1, w0, w1, h):
 @nb.njit(cache=True, fastmath=False)
 def area_resize_2tap(src, xi, xw, yi, yw, out):
     """Area shrink of ``src`` ``(H, W, ch)`` uint8 into ``out`` ``(h, w, ch)`` with 2-tap
-    tables (:func:`area_table`, ``k == 2`` on both axes); a source row's horizontal sums
+    tables (:func:`walker.capture.video.area_table`, ``k == 2``); a source row's horizontal sums
     are kept for the next output row that reads it."""
     oh, ow, ch = out.shape
     n = ow * ch
@@ -747,7 +717,7 @@ def area_resize_2tap_ref(src, xi, xw, yi, yw, out):
     return out
 
 
-__all__ += ["area_table", "area_resize_2tap", "area_resize_2tap_ref"]
+__all__ += ["area_resize_2tap", "area_resize_2tap_ref"]
 
 
 # --------------------------------------------------------------------------- overlay
@@ -821,15 +791,33 @@ def gain_fit_channels(frame, bg, valid, step, qs):
     y = np.empty(n)
     for q in range(ch):
         k = 0
+        hist = np.zeros(256, np.int64)
         for r in range(0, rows, step):
             for c in range(0, cols, step):
                 if valid[r, c]:
                     x[k] = bg[r, c, q]
                     y[k] = frame[r, c, q]
+                    hist[bg[r, c, q]] += 1
                     k += 1
         gains[q], offsets[q] = gain_fit(x, y)
-        pct[q] = percentiles(x, qs)
+        pct[q] = _hist_percentiles(hist, n, qs)  # = percentiles(x, qs): x is 8-bit
     return n, gains, offsets, pct
+
+
+@nb.njit(cache=True, fastmath=False)
+def _hist_percentiles(hist, n, qs):
+    """:func:`percentiles` of ``n`` integers from their histogram (the same statistics)."""
+    cum = np.cumsum(hist)
+    out = np.empty(qs.shape[0])
+    for i in range(qs.shape[0]):
+        idx = qs[i] / 100.0 * (n - 1)
+        lo = int(math.floor(idx))
+        t = idx - lo
+        v_lo = float(np.searchsorted(cum, lo, side="right"))
+        v_hi = float(np.searchsorted(cum, min(lo + 1, n - 1), side="right"))
+        d = v_hi - v_lo
+        out[i] = v_hi - d * (1.0 - t) if t >= 0.5 else v_lo + d * t
+    return out
 
 
 def gain_fit_channels_ref(frame, bg, valid, step, qs):
@@ -852,10 +840,8 @@ def gain_fit_channels_ref(frame, bg, valid, step, qs):
 __all__ += ["gain_fit_channels", "gain_fit_channels_ref"]
 
 
-# Model geometry (walker.body.forward_kinematics, walker.render.capsule_polygons): the
-# same floating-point operations in the same order as the NumPy code, so the points
-# and outlines are equal bit for bit (sin and cos are libm's in both; atan2 and acos,
-# whose NumPy loops differ from libm, stay in NumPy). Layouts: walker.body._FK_*.
+# Model geometry (walker.body, walker.render): the NumPy twins' operations in their order,
+# equal bit for bit (sin, cos are libm's in both; atan2, acos stay in NumPy).
 
 
 @nb.njit(cache=True, fastmath=False, inline="always")
@@ -883,11 +869,10 @@ def body_points(u, v, ang, s, c, pts, absd):
         r = head * (math.pi / 180.0)
         vx, vy = s * math.sin(r), -math.cos(r)
         ex, ey = nx + vx * c[3], ny + vy * c[3]
-        for k, (x, y) in enumerate(
-            ((cx, cy), (hx, hy), (sx, sy), (nx, ny), (cx + ux * c[0], cy + uy * c[0]))
-        ):
+        top = (cx + ux * c[0], cy + uy * c[0])
+        head_top = (ex + vx * c[4], ey + vy * c[4])
+        for k, (x, y) in enumerate(((cx, cy), (hx, hy), (sx, sy), (nx, ny), top, head_top)):
             pts[k, i, 0], pts[k, i, 1] = x, y
-        pts[5, i, 0], pts[5, i, 1] = ex + vx * c[4], ey + vy * c[4]
         pts[6, i, 0], pts[6, i, 1] = ex, ey
         absd[0, i], absd[1, i] = torso, head
         for side in range(2):
@@ -948,17 +933,15 @@ def capsule_arcs(p0, p1, r0, r1, start1, span1, start0, span0, u, out):
 __all__ += ["body_points", "capsule_arcs"]
 
 
-# The model's textured rendering (walker.render.render_textured), per part on its box:
-# the same float32 operations as the NumPy twin, on the pixels the part's outline
-# covers (elsewhere the twin's blend leaves the frame as it is).
+# walker.render.render_textured per part on its box, where its outline covers (elsewhere
+# the twin's blend leaves the frame as it is): the twin's float32 operations.
 
 
 @nb.njit(cache=True, fastmath=False)
 def part_shading(x0, y0, g, alpha, textured, light, map_x, map_y):
-    """Cylinder light and (``textured``) texture maps of one part on its box, where
-    ``alpha > 0``; ``g`` float32: p0 (x, y), axis (x, y), normal (x, y), length,
-    r0, r1 - r0, min radius, ambient, 1 - ambient, shade, total length, th - 1,
-    (tw - 1) / 2 (as :func:`walker.render.render_textured_ref` rounds them)."""
+    """Cylinder light and (``textured``) texture maps of one part where ``alpha > 0``;
+    ``g`` float32: p0 (x, y), axis, normal, length, r0, r1 - r0, min radius, ambient,
+    1 - ambient, shade, total length, th - 1, (tw - 1) / 2 (render_textured_ref's)."""
     one, zero = np.float32(1.0), np.float32(0.0)
     for r in range(alpha.shape[0]):
         y = np.float32(y0 + r) - g[1]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -156,6 +157,36 @@ def _resize(frame: NDArray[np.uint8], work: tuple[int, int]) -> NDArray[np.uint8
 _AREA_TABLES: dict[tuple[int, int, int, int], Any] = {}
 
 
+def area_table(src_size: int, dst_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Source indices ``(dst, k)`` int64 and weights ``(dst, k)`` float32 of an area shrink
+    (``k`` the most taps of one output pixel; shorter rows padded with weight 0 on their
+    last index)."""
+    scale = src_size / dst_size
+    rows: list[list[tuple[int, float]]] = []
+    for dx in range(dst_size):
+        fsx1 = dx * scale
+        fsx2 = fsx1 + scale
+        cell = min(scale, src_size - fsx1)
+        sx1 = min(math.ceil(fsx1), min(math.floor(fsx2), src_size - 1))
+        sx2 = min(math.floor(fsx2), src_size - 1)
+        taps = []
+        if sx1 - fsx1 > 1e-3:
+            taps.append((sx1 - 1, (sx1 - fsx1) / cell))
+        for sx in range(sx1, sx2):
+            taps.append((sx, 1.0 / cell))
+        if fsx2 - sx2 > 1e-3:
+            taps.append((sx2, min(min(fsx2 - sx2, 1.0), cell) / cell))
+        rows.append(taps)
+    k = max(len(t) for t in rows)
+    idx = np.zeros((dst_size, k), np.int64)
+    w = np.zeros((dst_size, k), np.float32)
+    for i, taps in enumerate(rows):
+        for j, (s, a) in enumerate(taps):
+            idx[i, j], w[i, j] = s, a
+        idx[i, len(taps) :] = taps[-1][0]
+    return idx, w
+
+
 def _area_tables(size: tuple[int, int], work: tuple[int, int]) -> Any:
     """The 2-tap tables of :func:`walker._kernels.area_resize_2tap` when it gives
     ``cv2.resize(..., INTER_AREA)`` bit for bit: a shrink by a factor in (1, 2) on both
@@ -163,8 +194,6 @@ def _area_tables(size: tuple[int, int], work: tuple[int, int]) -> Any:
     enlargements); None otherwise."""
     key = (*size, *work)
     if key not in _AREA_TABLES:
-        from walker._kernels import area_table
-
         tables = None
         sx, sy = size[0] / work[0], size[1] / work[1]
         if 1.0 < sx < 2.0 and 1.0 < sy < 2.0:
