@@ -16,6 +16,12 @@ every ``doubt_every`` = 15 frames), once asked and answered on the frame
 (``doubt_delay_s`` 0) and once on its thread (the default); per-frame wall
 time of ``update`` p50 / p99 / max, and the CPU time of the tracker's own
 thread (``time.thread_time``: the detector's thread not counted).
+
+``--phases`` prints where a frame's time goes instead: the wall time of each
+stage of ``update`` per call (the fused kernel, Lucas-Kanade, SV-MAP's step
+around the kernel, the next frame's bookkeeping, ...), its median and its
+10th percentile over the frames. The 10th percentile is a run of the stage
+that nothing else interrupted, the figure to read on a loaded machine.
 """
 
 from __future__ import annotations
@@ -52,6 +58,11 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         help="instead: per-frame latency at FPS with the doubt check's detector running "
         "every 15 frames, answered on the frame and on its thread",
     )
+    parser.add_argument(
+        "--phases",
+        action="store_true",
+        help="instead: where a frame's time goes (each stage's median and 10th percentile)",
+    )
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -73,6 +84,8 @@ def run_cli(args: argparse.Namespace) -> int:
 
         if args.doubt:
             return _doubt_bench(frames, init, first.get("flex_sign"), params, args.doubt)
+        if args.phases:
+            return _phases(frames, init, first.get("flex_sign"), params, spec.fps)
 
         tracker = FingerTracker(params)
         tracker.initialize(frames[0], init, first.get("flex_sign"))
@@ -146,4 +159,74 @@ def _doubt_bench(
             f"{np.percentile(ms[:, 1], 50):.2f} ms, p99 {np.percentile(ms[:, 1], 99):.2f} ms, "
             f"max {ms[:, 1].max():.2f} ms"
         )
+    return 0
+
+
+def _phases(
+    frames: list[np.ndarray],
+    init: dict[str, Any],
+    flex_sign: int | None,
+    params: TrackerParams,
+    fps: float,
+) -> int:
+    """``--phases`` (see the module's docstring): each stage timed by a wrapper
+    put on it for this run only (the wrappers' own cost, about a microsecond
+    a call, is in the figures)."""
+    import cv2 as cv
+
+    from fingermouse import _kernels
+    from fingermouse import likelihood as lk
+    from fingermouse import tracker as tr
+    from svmap import inference
+
+    stages = [
+        (tr.FingerTracker, "update", "update (all)"),
+        (inference.SVMAP, "step", "SV-MAP step (with the kernel)"),
+        (_kernels, "anneal_parts", "  fused annealing kernel"),
+        (tr.FingerTracker, "_flow_offsets", "flow (with Lucas-Kanade)"),
+        (cv, "calcOpticalFlowPyrLK", "  Lucas-Kanade, per call"),
+        (tr.FingerTracker, "settle", "settle: the next frame's bookkeeping"),
+        (inference.SVMAP, "draw_ahead", "  the next step's random draws"),
+        (tr.FingerTracker, "_prepare_next", "  next ROI, noise, annealing shapes"),
+        (tr.FingerTracker, "_adapt_skin", "  skin model (every 8th frame)"),
+        (tr._Patch, "convert", "colour conversion of the patch"),
+        (lk, "features_from_ycrcb", "feature maps"),
+        (tr.FingerTracker, "_bend_offsets", "bend prediction"),
+        (tr.FingerTracker, "_dynamics", "motion models, per part"),
+        (tr.FingerTracker, "_state", "the frame's state"),
+    ]
+    times: dict[str, list[float]] = {label: [] for _, _, label in stages}
+    saved = [(owner, name, getattr(owner, name)) for owner, name, _ in stages]
+
+    def timed(f: Any, label: str) -> Any:
+        def run(*a: Any, **kw: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return f(*a, **kw)
+            finally:
+                times[label].append(time.perf_counter() - t0)
+
+        return run
+
+    try:
+        for (owner, name, label), (_, _, f) in zip(stages, saved, strict=True):
+            setattr(owner, name, timed(f, label))
+        lk.anneal_parts.__defaults__ = (_kernels.anneal_parts, None)  # (bound at import)
+        tracker = FingerTracker(params)
+        tracker.initialize(frames[0], init, flex_sign)
+        for i, frame in enumerate(frames[1:], start=1):
+            tracker.update(frame, i / fps)
+    finally:
+        for owner, name, f in saved:
+            setattr(owner, name, f)
+        lk.anneal_parts.__defaults__ = (_kernels.anneal_parts, None)
+    n = len(frames) - 1
+    print(f"frames={n} wall time per call: calls/frame, median, 10th percentile")
+    for label, ts in times.items():
+        if ts:
+            ms = 1e3 * np.asarray(ts)
+            print(
+                f"{label:40s} {len(ts) / n:5.2f} {np.median(ms):7.3f} ms "
+                f"{np.percentile(ms, 10):7.3f} ms"
+            )
     return 0

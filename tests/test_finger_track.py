@@ -256,6 +256,28 @@ def test_bench_command_prints_both_figures(capsys):
         assert float(line.split("=")[1].split()[0]) > 0
 
 
+def test_bench_phases_times_every_stage_and_puts_the_stages_back(capsys):
+    """``fingermouse bench --phases`` times each stage of a frame by wrappers
+    and removes them after: the fused kernel and Lucas-Kanade are seen once
+    and twice a frame, and the tracker's functions are its own again."""
+    import cv2
+
+    from fingermouse import _kernels
+    from fingermouse import likelihood as lk
+    from fingermouse.tracker import FingerTracker
+
+    before = (FingerTracker.update, _kernels.anneal_parts, cv2.calcOpticalFlowPyrLK)
+    assert main(["bench", "--frames", "8", "--warmup", "2", "--phases"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("frames=8 ")
+    rows = {x[:40].strip(): x[40:].split() for x in out[1:]}
+    assert float(rows["update (all)"][0]) == 1.0
+    assert float(rows["fused annealing kernel"][0]) == 1.0
+    assert float(rows["Lucas-Kanade, per call"][0]) == 2.0
+    assert (FingerTracker.update, _kernels.anneal_parts, cv2.calcOpticalFlowPyrLK) == before
+    assert lk.anneal_parts.__defaults__[0] is _kernels.anneal_parts
+
+
 def test_state_json_rounds_and_nulls_what_is_unknown():
     from fingermouse.tracker import FingerState
 
