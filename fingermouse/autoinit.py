@@ -183,13 +183,22 @@ class _Candidate:
         return _combine(self.cues)
 
 
+#: cues that only ever lower a score: it is multiplied by them, not combined
+#: with them (a cue of 1 in the geometric mean would raise every score; with
+#: ``proportion`` combined, cam1_test's fallback found a confident "finger"
+#: at frame 3 where it had found none before frame 18: 0.979 -> 0.918)
+PENALTIES = ("proportion",)
+
+
 def _combine(cues: dict[str, float]) -> float:
     """sqrt(geometric mean x minimum) of the cue scores: one bad cue weighs
-    more than in a plain mean, but several good ones still count."""
-    vals = np.clip(np.array(list(cues.values()), float), 0.0, 1.0)
+    more than in a plain mean, but several good ones still count; times
+    the :data:`PENALTIES` cues."""
+    factor = float(np.prod([np.clip(cues[k], 0.0, 1.0) for k in PENALTIES if k in cues]))
+    vals = np.clip(np.array([v for k, v in cues.items() if k not in PENALTIES], float), 0, 1)
     if vals.size == 0 or np.any(vals <= 0):
         return 0.0
-    return float(np.sqrt(np.exp(np.mean(np.log(vals))) * vals.min()))
+    return factor * float(np.sqrt(np.exp(np.mean(np.log(vals))) * vals.min()))
 
 
 # ---------------------------------------------------------------------------

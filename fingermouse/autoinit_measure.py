@@ -27,8 +27,16 @@ DIP_FRACTION = 1.62 / 2.14
 #: the mcp lies this many finger widths behind the web (measured on the synth scenes)
 MCP_SETBACK = 0.4
 #: the proportion cue (:func:`_proportion`): length over width 0 below the
-#: first, 1 from the second to the third, 0 above the fourth (None: no such cue)
-PROPORTION: tuple[float, float, float, float] | None = (2.5, 3.5, 11.0, 14.0)
+#: first, 1 from the second to the third, 0 above the fourth; None (the
+#: default): no such cue. (2.5, 3.5, 11, 14) took desk_0019 of the tuning
+#: seeds (90 frames) from 0.000 to 0.078 tracked and changed no other desk
+#: clip, but on cam1_test it turned down a wrong colour detection at frame 2,
+#: so that the search on motion ran and started the track at frame 3 from a
+#: right but model-based detection (its mcp too close to the web on a real
+#: hand) instead of MediaPipe's at frame 18: 0.979 -> 0.918
+PROPORTION: tuple[float, float, float, float] | None = None
+#: the bounds measured (see :func:`_proportion`), for ``PROPORTION``
+PROPORTION_TRIED = (2.5, 3.5, 11.0, 14.0)
 
 
 def _ramp(x: float, lo: float, hi: float) -> float:
@@ -310,9 +318,11 @@ def _proportion(ratio: float) -> float:
     the median, a quarter under 3.7 and a tenth over 9. Real fingers are
     detected shorter (the knuckle lies further behind the web than
     :data:`MCP_SETBACK`): 2.6-5.3 on ``cam1_test``'s frames 0-210, 3.2 and
-    more where confident. So the bounds stay wide, to cost real footage
-    nothing."""
-    lo0, lo1, hi1, hi0 = PROPORTION or (0.0, 0.0, np.inf, np.inf)
+    more where confident. So the bounds are wide; even so the cue is off by
+    default (:data:`PROPORTION`, which says why): it only ever lowers a
+    score (:data:`fingermouse.autoinit.PENALTIES`), and what it turns down
+    lets another search start the track."""
+    lo0, lo1, hi1, hi0 = PROPORTION or PROPORTION_TRIED
     return min(_ramp(ratio, lo0, lo1), _ramp(ratio, hi0, hi1))
 
 

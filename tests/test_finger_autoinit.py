@@ -208,6 +208,7 @@ def test_proportion_cue_is_a_wide_prior_on_length_over_width():
     a finger's length over width (a bent finger read up to its PIP, a stripe
     along a hand), 1 over the wide range real and synthetic fingers are
     detected in (cam1: 3.2-5.3 where confident; synthetic 5.8-7.5)."""
+    from fingermouse import autoinit_measure
     from fingermouse.autoinit_measure import _proportion
 
     assert _proportion(2.0) == 0.0 and _proportion(20.0) == 0.0
@@ -215,7 +216,19 @@ def test_proportion_cue_is_a_wide_prior_on_length_over_width():
     assert 0.0 < _proportion(3.0) < 1.0 and 0.0 < _proportion(12.5) < 1.0
     frame, _ = _first_visible("plain")
     det = autoinit.find_finger(frame)
-    assert det is not None and det.cues["proportion"] == 1.0
+    assert det is not None and "proportion" not in det.cues  # off by default
+    # on, it only ever lowers a score (it multiplies, autoinit.PENALTIES)
+    cues = dict(det.cues)
+    assert autoinit._combine(cues | {"proportion": 1.0}) == pytest.approx(det.score)
+    assert autoinit._combine(cues | {"proportion": 0.5}) == pytest.approx(0.5 * det.score)
+    monkey = pytest.MonkeyPatch()
+    try:
+        monkey.setattr(autoinit_measure, "PROPORTION", autoinit_measure.PROPORTION_TRIED)
+        on = autoinit.find_finger(frame)
+    finally:
+        monkey.undo()
+    assert on is not None and on.cues["proportion"] == 1.0
+    assert on.score == pytest.approx(det.score)
 
 
 def test_rejects_bad_frames():
