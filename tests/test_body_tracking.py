@@ -236,6 +236,21 @@ def test_svmap_span_angles_for_the_capture(short_clip):
     np.testing.assert_allclose(out[0], truth.angles[0], atol=1e-6)  # the start is the pose given
     err = np.abs((out[1:] - truth.angles[1:m] + 180) % 360 - 180)
     assert np.median(err) < 8.0
+    # a hidden part's angles come from the prior: every part "hidden" at a
+    # threshold above 1, none at 0; the far upper arm is mostly hidden in a walk
+    args = (frames[:m], truth.torso[:m], np.full(m, float(truth.shape(0).height)), 1)
+    prior = np.full((m, 12), 7.0)
+    prm = TrackerParams(n_parts=10, n_samples=20)
+    every = svmap_span_angles(
+        *args, truth.angles[0], params=prm, prior=prior, hidden_below=1.01, fallback=prior
+    )
+    np.testing.assert_allclose(every[1:], 7.0)
+    none = svmap_span_angles(*args, truth.angles[0], params=prm, prior=prior, hidden_below=0.0)
+    plain = svmap_span_angles(*args, truth.angles[0], params=prm)
+    np.testing.assert_array_equal(none, plain)
+    half = svmap_span_angles(*args, truth.angles[0], params=prm, prior=prior, hidden_below=0.5)
+    far = [ANGLE_NAMES.index(n) for n in ("shoulder_far", "elbow_far")]
+    assert np.any(half[1:, far] == 7.0) and not np.any(half[1:, ANGLE_NAMES.index("torso")] == 7.0)
 
 
 def test_with_svmap_angles_replaces_only_the_angles(short_clip):
@@ -546,6 +561,36 @@ def test_refind_torso_reaims_the_limbs_and_scores_them(short_clip):
     assert new2 is not None
     k = model.index["thigh_near"]
     np.testing.assert_allclose(new2[k, :4], bad[k, :4])
+
+
+def test_refind_hang_limit_keeps_the_upper_part_near_straight_down(short_clip):
+    """With ``hang_limit`` the limb search never puts an upper part further
+    than that from straight down, whatever the scores say."""
+    from walker.body_tracking.refind import RefindParams, hang_angles, limb_chains, refind_chain
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    feats = compute_features(frames[0])
+    chain = next(c for c in limb_chains(model) if model.names[c.upper] == "upper_arm_near")
+    tracker._set_depth(feats, model.states0, (chain.upper, chain.lower))
+    up = model.index["upper_arm_near"]
+    # an upper arm whose evidence is only where it points straight up
+    target = 150.0
+
+    def score(i, x):
+        if i != chain.upper:
+            return np.zeros(len(x))
+        h = np.degrees(np.arctan2(x[:, 0], x[:, 2]))
+        return -np.abs((h - target + 180) % 360 - 180) / 10.0
+
+    prm = RefindParams(only_lost=False, angle_sigma=1e6, margin=0.0)
+    new, _ = refind_chain(model, chain, model.states0, score, prm)
+    assert new is not None and abs(np.degrees(hang_angles(model, new, [up])[0])) > 120
+    limited = RefindParams(only_lost=False, angle_sigma=1e6, margin=0.0, hang_limit=60.0)
+    new, _ = refind_chain(model, chain, model.states0, score, limited)
+    assert new is not None and abs(np.degrees(hang_angles(model, new, [up])[0])) <= 60.0 + 1e-6
 
 
 def test_bench_keeps_each_frames_least_time():

@@ -6,7 +6,9 @@ captures it with each tracker and prints the tracked joint-angle RMSE against
 the truth over the clip (differences wrapped to +-180 deg), the period and
 the phase. With ``--tracker svmap``
 only the angles over the walker span change (anchors, period and phase come
-from recognition and the hwta's events either way).
+from recognition and the hwta's events either way). ``--per-angle`` adds each
+angle's RMSE; ``--hidden-from-prior none`` turns off the prior's angles for
+hidden parts (:data:`walker.body_tracking.capture_hook.HIDDEN_FROM_PRIOR`).
 """
 
 from __future__ import annotations
@@ -32,7 +34,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--scenes", nargs="*", default=list(STANDARD_WALKER_SCENES))
     ap.add_argument("--trackers", nargs="*", default=["hwta", "svmap"])
+    ap.add_argument("--per-angle", action="store_true", help="also print each angle's RMSE (deg)")
+    ap.add_argument(
+        "--hidden-from-prior",
+        default=None,
+        help="capture_hook.HIDDEN_FROM_PRIOR for the svmap runs (a fraction, or 'none')",
+    )
     args = ap.parse_args(argv)
+    if args.hidden_from_prior is not None:
+        from walker.body_tracking import capture_hook
+
+        v = args.hidden_from_prior
+        capture_hook.HIDDEN_FROM_PRIOR = None if v.lower() == "none" else float(v)
     print(
         f"{'scene':20s} {'tracker':7s} {'rmse deg':>8s} {'period':>7s} {'true':>6s} "
         f"{'phase err':>9s}"
@@ -70,6 +83,13 @@ def main(argv: list[str] | None = None) -> int:
                     f"{scene['period_frames']:6.2f} {ph:9.3f}",
                     flush=True,
                 )
+                if args.per_angle:
+                    per = np.sqrt(np.mean(diff**2, axis=0))
+                    print(
+                        "    "
+                        + " ".join(f"{n} {v:.1f}" for n, v in zip(ANGLE_NAMES, per, strict=True)),
+                        flush=True,
+                    )
     return 0
 
 

@@ -70,6 +70,10 @@ class RefindParams:
     #: side's): a limb partly on clutter is not "lost" by the rule above but
     #: may still be in the wrong place; None: only the rule above
     weak_drop: float | None = 6.0
+    #: the upper part's hang angle searched only within +-this of straight
+    #: down (deg; the capture of a walk: arms and thighs swing within about
+    #: 40 deg); None: the full circle
+    hang_limit: float | None = None
     #: the torso's search: rotations about the neck (deg) and shifts (px at
     #: a body of 200 px) on a grid; the gain it needs (its cue weighs 3)
     torso_rotation: float = 20.0
@@ -258,12 +262,16 @@ def refind_chain(
 
     step_u, step_b = np.radians(params.upper_step), np.radians(params.bend_step)
     hang = np.arange(0.0, 2 * np.pi, step_u) - np.pi
+    lim = np.pi if params.hang_limit is None else np.radians(params.hang_limit)
+    hang = hang[np.abs(hang) <= lim + 1e-9]
     bend = np.radians(np.arange(lo_rng[0], lo_rng[1] + 1e-9, params.bend_step))
     best, h0, b0 = best_of(hang, bend)
     if params.refine > 0:
         r = np.arange(-params.refine, params.refine + 1) / (2.0 * params.refine)
         b_lo, b_hi = np.radians(lo_rng[0]), np.radians(lo_rng[1])
-        best, h0, b0 = best_of(h0 + r * step_u, np.clip(b0 + r * step_b, b_lo, b_hi))
+        best, h0, b0 = best_of(
+            np.clip(h0 + r * step_u, -lim, lim), np.clip(b0 + r * step_b, b_lo, b_hi)
+        )
     gain = best - current
     if not (np.isfinite(best) and gain > params.margin):
         return None, gain

@@ -148,6 +148,9 @@ class BodyState:
     confidence: float
     part_confidence: NDArray[np.float64]
     seconds: float = 0.0
+    #: per part, the fraction of its inside points no nearer part covers at
+    #: the estimates (1 where not computed)
+    part_visible: NDArray[np.float64] | None = None
 
     def to_json(self, names: tuple[str, ...], t: float, scale: float = 1.0) -> dict[str, Any]:
         """The ``TRACK.jsonl`` record of this frame (see docs/body_tracking.md);
@@ -515,13 +518,16 @@ class BodyTracker:
         if self.params.refind is not None:
             states = self._refind(states, feats, ll)
         self.frame_index += 1
+        self._set_depth(feats, states)
+        seen = [self._visible(i, cue, states, feats) for i, cue in enumerate(self.cues)]
         if self.params.learn_unseen:  # colours of inside points first seen now
-            self._set_depth(feats, states)
             for i, cue in enumerate(self.cues):
                 if cue.learned_fraction < 1.0:
-                    cue.learn(states[i], feats, self._visible(i, cue, states, feats))
+                    cue.learn(states[i], feats, seen[i])
         self._check_direction(states)
-        return self._state(states, ll, time.perf_counter() - t0)
+        out = self._state(states, ll, time.perf_counter() - t0)
+        out.part_visible = np.array([float(np.mean(v)) for v in seen])
+        return out
 
     def torso_scale(self, states: NDArray[np.float64]) -> float:
         """The torso's length at ``states`` over its first frame's."""
