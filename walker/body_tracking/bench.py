@@ -19,7 +19,10 @@ Other processes on a shared host only ever add to a frame's CPU time (cache
 and memory-bus contention, a preempted frame's lost cache), and they hit
 single frames at random: the per-frame minimum removes what the least
 whole-run time of R runs (also printed) keeps whenever every run was hit
-somewhere. Variants of a
+somewhere. The cost per part of a size is its whole frame's cost over its
+number of parts, so a fixed per-frame cost (the feature maps, the depth map,
+Python around the kernel call) weighs more on 6 parts than on 14: the bench
+also prints a straight-line fit, fixed + slope x parts. Variants of a
 method: ``svmap:general`` (svmap's general annealing loop calling the
 likelihoods instead of the fused kernel) and ``METHOD:norefind`` (no limb
 re-finding).
@@ -160,6 +163,16 @@ def main(argv: list[str] | None = None) -> int:
 
     def spread(v: list[float]) -> float:
         return max(v) / min(v)
+
+    if len(args.parts) >= 2:  # cost = fixed + per part x parts, least squares
+        ks = np.array(args.parts, float)
+        costs = np.array(per_part) * ks
+        slope, fixed = np.polyfit(ks, costs, 1)
+        worst = float(np.max(np.abs(costs - (fixed + slope * ks)) / costs))
+        print(
+            f"linear fit of the whole frame: {1e3 * fixed:.2f} ms fixed + {1e3 * slope:.2f} ms "
+            f"per part (largest residual {100 * worst:.1f} % of a size's cost)"
+        )
 
     print(
         f"cost per part over {args.parts} parts, spread (max/min), per-frame least CPU time of "
