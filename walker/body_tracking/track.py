@@ -128,6 +128,14 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         help="no wide search for a lost limb after each step (docs/body_tracking.md)",
     )
     parser.add_argument(
+        "--hang-limit",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="the limb search keeps arms and thighs within DEG of straight down "
+        "(e.g. 60 for a walk; default: the full circle)",
+    )
+    parser.add_argument(
         "--max-height",
         type=int,
         default=540,
@@ -155,6 +163,8 @@ def run_cli(args: argparse.Namespace) -> int:
     params = TrackerParams(method=args.method, n_samples=args.samples, n_parts=args.parts)
     if args.no_refind:
         params = replace(params, refind=None)
+    elif args.hang_limit is not None and params.refind is not None:
+        params = replace(params, refind=replace(params.refind, hang_limit=args.hang_limit))
     t0 = time.perf_counter()
     try:
         records, states, tracker = track_frames(
