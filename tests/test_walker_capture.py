@@ -329,6 +329,21 @@ def test_cli_out_is_a_file(tmp_path, capsys):
     assert (tmp_path / "out").read_text() == "keep me"
 
 
+def test_development_scenes_use_no_held_out_walk_or_seed():
+    from walker.evaluate import _family, development_scenes
+    from walker.synth import GENERALITY_SCENES, HELD_OUT_SOURCES, held_out_scenes
+
+    dev = development_scenes()
+    assert _family("development") == dev and len(dev) == len(GENERALITY_SCENES)
+    held = {s.seed for s in held_out_scenes().values()}
+    seen = {s.seed for s in GENERALITY_SCENES.values()}
+    for (name, spec), base in zip(dev.items(), GENERALITY_SCENES.values(), strict=True):
+        assert name == spec.name and name.startswith(base.name + "_d")
+        assert spec.seed not in held | seen
+        assert spec.motion != base.motion
+        assert spec.motion.split(":", 1)[1] not in HELD_OUT_SOURCES
+
+
 def test_event_error_and_table():
     assert event_error([10, 46, 80], [11, 46, 80]) == 1
     assert event_error([10, 46], [10, 46, 80]) == 34  # a missed anchor counts
