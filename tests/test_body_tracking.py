@@ -472,22 +472,29 @@ def test_capture_frames_are_enlarged_to_the_reference_height(short_clip, monkeyp
     assert seen[-1] == (frames[0].shape[:2], pytest.approx(h))
 
 
+def _torso_search_setup(short_clip):
+    """The model at the short clip's first frame and a part score with the
+    depth map of every part but the torso (as the torso search sees it)."""
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    feats = compute_features(frames[0])
+    tracker._set_depth(feats, model.states0, (model.index["torso"],))
+
+    def score(k, x):
+        return tracker.cues[k].log_likelihood(x, feats)
+
+    return model, score
+
+
 def test_refind_torso_puts_a_turned_torso_back(short_clip):
     """A torso turned 12 degrees about its neck and shifted 4 px is found
     again by the torso search (head and limbs follow its joint points)."""
     from walker.body_tracking.refind import RefindParams, refind_torso
 
-    truth, frames = short_clip
-    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
-    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
-    model = tracker.model
+    model, score = _torso_search_setup(short_clip)
     i = model.index["torso"]
-    feats = compute_features(frames[0])
-    tracker._set_depth(feats, model.states0, (i,))
-
-    def score(k, x):
-        return tracker.cues[k].log_likelihood(x, feats)
-
     good = model.states0.copy()
     assert refind_torso(model, good, score, RefindParams(), 110 / 200)[0] is None
     bad = good.copy()
@@ -519,17 +526,8 @@ def test_refind_torso_reaims_the_limbs_and_scores_them(short_clip):
 
     from walker.body_tracking.refind import RefindParams, refind_torso
 
-    truth, frames = short_clip
-    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
-    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
-    model = tracker.model
+    model, score = _torso_search_setup(short_clip)
     i = model.index["torso"]
-    feats = compute_features(frames[0])
-    tracker._set_depth(feats, model.states0, (i,))
-
-    def score(k, x):
-        return tracker.cues[k].log_likelihood(x, feats)
-
     good = model.states0.copy()
     bad = good.copy()
     bad[:, 4:6] += [6.0, 0.0]  # the whole body shifted: the legs' lower parts stay
@@ -568,13 +566,8 @@ def test_refind_hang_limit_keeps_the_upper_part_near_straight_down(short_clip):
     than that from straight down, whatever the scores say."""
     from walker.body_tracking.refind import RefindParams, hang_angles, limb_chains, refind_chain
 
-    truth, frames = short_clip
-    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
-    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
-    model = tracker.model
-    feats = compute_features(frames[0])
+    model, _ = _torso_search_setup(short_clip)  # only the model is used
     chain = next(c for c in limb_chains(model) if model.names[c.upper] == "upper_arm_near")
-    tracker._set_depth(feats, model.states0, (chain.upper, chain.lower))
     up = model.index["upper_arm_near"]
     # an upper arm whose evidence is only where it points straight up
     target = 150.0
