@@ -95,6 +95,17 @@ MAX_BOX_FRACTION = 0.5
 OUTLINE_LO, OUTLINE_HI = 0.4, 0.6
 #: below this score find_finger returns None
 MIN_SCORE = 0.3
+#: before a track has started, a finger found by its motion (the search on
+#: the skin that moved) must score this much, not just CONFIDENT_SCORE. At
+#: start-up what moves is often a press: on 60-frame cuts of the desk and
+#: skin_surfaces tuning seeds the motion search's confident detections
+#: scored 0.98 in the median where right (10th percentile 0.71), 0.73 where
+#: wrong (90th 0.94), mostly a bent finger read as a short straight one;
+#: replayed on those cuts, wrong starts 16 -> 11 of 40 clips at 0.75 (6 at
+#: 0.85). Tracked on the tuning seeds cut to 90 frames (--init auto):
+#: skin_surfaces 0.476 -> 0.516, desk 0.809 -> 0.786 (desk_0012's right
+#: start scored 0.65; 0.85 left desk_0001 and _0012 without any start: 0.745)
+MOTION_START_SCORE = 0.75
 #: at most this many coarse candidates are measured at full resolution
 MAX_REFINED = 3
 
@@ -707,6 +718,12 @@ class ModelFinder:
         Detections below this are not returned.
     motion : bool
         Use the motion cue (else each frame is searched by colour alone).
+    unlike_after_start : bool
+        Keep the search unlike the background's colour after a start.
+    motion_start_score : float
+        Before a start (:meth:`reset`), a detection of the search on the skin
+        that moved is returned only from this score on
+        (:data:`MOTION_START_SCORE`).
     """
 
     def __init__(
@@ -714,10 +731,12 @@ class ModelFinder:
         min_score: float = CONFIDENT_SCORE,
         motion: bool = True,
         unlike_after_start: bool = False,
+        motion_start_score: float = MOTION_START_SCORE,
     ) -> None:
         self.min_score = min_score
         self.motion = MotionCue(WORK_SIDE) if motion else None
         self.unlike_after_start = unlike_after_start
+        self.motion_start_score = motion_start_score
         #: a track has started from one of this finder's answers (:meth:`reset`)
         self.started = False
 
@@ -726,7 +745,12 @@ class ModelFinder:
         outline = self.motion.edge_support if self.motion is not None else None
         unlike = self.unlike_after_start or not self.started
         found = find_finger(frame, moving=moving, outline=outline, unlike=unlike)
-        return found if found is not None and found.score >= self.min_score else None
+        if found is None:
+            return None
+        bar = self.min_score
+        if not self.started and "outline" in found.cues:
+            bar = max(bar, self.motion_start_score)  # found by its motion, at start-up
+        return found if found.score >= bar else None
 
     def reset(self) -> None:
         """A track starts from a detection: forget the frames kept for the

@@ -126,3 +126,26 @@ def test_edge_support_tells_the_hand_where_it_is_from_where_it_was():
 
     assert cue.edge_support(finger(200), 16.0) > 0.7  # (0.80 when written)
     assert cue.edge_support(finger(100), 16.0) < 0.3
+
+
+def test_model_finder_wants_more_of_a_finger_found_by_its_motion_before_a_start(monkeypatch):
+    """Before a track has started, a detection of the search on the skin
+    that moved (an ``outline`` cue) is returned only from
+    ``motion_start_score`` on (what moves at start-up is often a press);
+    a colour detection, and any after a start, from ``min_score`` on."""
+    pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    answers = iter(
+        [autoinit.Detection(pts, 1, 0.7, 8.0, {"outline": 1.0}),
+         autoinit.Detection(pts, 1, 0.7, 8.0, {"hand": 1.0}),
+         autoinit.Detection(pts, 1, 0.8, 8.0, {"outline": 1.0}),
+         autoinit.Detection(pts, 1, 0.7, 8.0, {"outline": 1.0})]
+    )  # fmt: skip
+    monkeypatch.setattr(autoinit, "find_finger", lambda frame, **kw: next(answers))
+    finder = autoinit.ModelFinder(motion=False)
+    assert finder.motion_start_score == autoinit.MOTION_START_SCORE == 0.75
+    frame = np.zeros((8, 8, 3), np.uint8)
+    assert finder(frame) is None  # found by its motion, 0.7 < 0.75
+    assert finder(frame).score == 0.7  # by colour
+    assert finder(frame).score == 0.8  # by motion, above the bar
+    finder.reset()
+    assert finder(frame).score == 0.7  # after a start: min_score
