@@ -312,6 +312,9 @@ def test_edge_kernel_equals_its_twin(static, seams):
         n = draw_edges(labels, _LABEL_RANK, _SEAM, seams, a, colour)
         assert n == draw_edges_ref(labels, _LABEL_RANK, _SEAM, seams, b, colour) > 0
         assert_array_equal(a, b)
+        # draw_model_contour draws on the walker's box only: the same frame
+        got = draw_model_contour(frames[k], meta.shape, pose, 1, colour=(7, 8, 9), seams=seams)
+        assert_array_equal(got, a)
 
 
 def test_model_contour_overlay_and_video(static, tmp_path):

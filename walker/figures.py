@@ -431,7 +431,18 @@ def draw_model_contour(
         from walker._kernels import draw_edges
 
         labels = render_part_masks(shape, pose, direction, (w, h))
-        draw_edges(labels, _LABEL_RANK, _SEAM, bool(seams), out, np.asarray(colour, np.uint8))
+        # on the walker's box only: beyond it every label is 0, as beyond the frame
+        x, y, bw, bh = cv2.boundingRect(labels)
+        if bw > 0 and bh > 0:
+            box = (slice(y, y + bh), slice(x, x + bw))
+            draw_edges(
+                np.ascontiguousarray(labels[box]),
+                _LABEL_RANK,
+                _SEAM,
+                bool(seams),
+                out[box],
+                np.asarray(colour, np.uint8),
+            )
         return out
     edges = render_edges(shape, pose, direction, (w, h), seams=seams)
     if thickness > 1:
