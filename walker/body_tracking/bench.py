@@ -22,7 +22,10 @@ whole-run time of R runs (also printed) keeps whenever every run was hit
 somewhere. The cost per part of a size is its whole frame's cost over its
 number of parts, so a fixed per-frame cost (the feature maps, the depth map,
 Python around the kernel call) weighs more on 6 parts than on 14: the bench
-also prints a straight-line fit, fixed + slope x parts. Variants of a
+also prints a straight-line fit, fixed + slope x parts. The limb
+re-finding's cost depends on how many limbs are searched in a frame (lost or
+weak ones), not on the number of parts; ``--sizes-norefind`` times the sizes
+without it. Variants of a
 method: ``svmap:general`` (svmap's general annealing loop calling the
 likelihoods instead of the fused kernel) and ``METHOD:norefind`` (no limb
 re-finding).
@@ -99,6 +102,12 @@ def main(argv: list[str] | None = None) -> int:
         default=5,
         help="time each configuration R times (interleaved), keep each frame's least CPU time",
     )
+    ap.add_argument(
+        "--sizes-norefind",
+        action="store_true",
+        help="time the 6/10/14-part sizes without the limb re-finding (its cost depends on "
+        "how many limbs are searched, not on the number of parts)",
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -144,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     for rep in range(max(args.repeats, 1) + 1):  # interleaved: the host's load hits all alike
         for k in args.parts:
             prm = TrackerParams(method="svmap", n_samples=args.samples, n_parts=k)
+            if args.sizes_norefind:
+                prm = replace(prm, refind=None)
             whole, step = frame_cpu_times(frames, truth, prm, args.warmup)
             if rep > 0:  # the first pass of each configuration is a warm-up
                 runs[k].append((whole, step))
@@ -155,8 +166,9 @@ def main(argv: list[str] | None = None) -> int:
         per_part.append(s / k)
         per_part_step.append(st / k)
         per_part_run.append(run_min / k)
+        label = "svmap:norefind" if args.sizes_norefind else "svmap"
         print(
-            f"{'svmap':15s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f} "
+            f"{label:15s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f} "
             f"{1e3 * st / k:13.2f}",
             flush=True,
         )
