@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping
+from typing import Any
 
 import cv2
 import numpy as np
@@ -110,17 +111,7 @@ def capsule_polygons(
         ``p0``. Where one disc contains the other, the outline is that disc
         (the other arc collapses to a point inside it).
     """
-    p0 = np.atleast_2d(np.asarray(p0, dtype=float))
-    p1 = np.atleast_2d(np.asarray(p1, dtype=float))
-    r0 = np.atleast_1d(np.asarray(r0, dtype=float))
-    r1 = np.atleast_1d(np.asarray(r1, dtype=float))
-    d = p1 - p0
-    length = np.hypot(d[:, 0], d[:, 1])
-    theta = np.arctan2(d[:, 1], d[:, 0])
-    dr = r0 - r1
-    # dr / length, or +-1 where the discs coincide (the twin's np.where, without 0/0)
-    ratio = np.divide(dr, length, out=np.where(dr >= 0, 1.0, -1.0), where=length > 1e-9)
-    beta = np.arccos(np.clip(ratio, -1.0, 1.0))  # angle of the external tangent points
+    p0, p1, r0, r1, theta, beta = _tangents(p0, p1, r0, r1)
     u = _arc_steps(n_arc)
     from walker._kernels import capsule_arcs  # the twin's arcs, bit for bit
 
@@ -140,6 +131,23 @@ def capsule_polygons(
     return out
 
 
+def _tangents(p0: ArrayLike, p1: ArrayLike, r0: ArrayLike, r1: ArrayLike) -> tuple[Any, ...]:
+    """The capsules as float arrays, each axis's angle and that of its external tangent
+    points (from the axis)."""
+    p0 = np.atleast_2d(np.asarray(p0, dtype=float))
+    p1 = np.atleast_2d(np.asarray(p1, dtype=float))
+    r0 = np.atleast_1d(np.asarray(r0, dtype=float))
+    r1 = np.atleast_1d(np.asarray(r1, dtype=float))
+    d = p1 - p0
+    length = np.hypot(d[:, 0], d[:, 1])
+    theta = np.arctan2(d[:, 1], d[:, 0])
+    dr = r0 - r1
+    # dr / length, or +-1 where the discs coincide
+    ratio = np.divide(dr, length, out=np.where(dr >= 0, 1.0, -1.0), where=length > 1e-9)
+    beta = np.arccos(np.clip(ratio, -1.0, 1.0))
+    return p0, p1, r0, r1, theta, beta
+
+
 @functools.lru_cache(maxsize=64)
 def _arc_steps(n_arc: int) -> NDArray[np.float64]:
     u = np.linspace(0.0, 1.0, n_arc)
@@ -152,17 +160,7 @@ def capsule_polygons_ref(
 ) -> NDArray[np.float64]:
     """NumPy twin of :func:`capsule_polygons` (its arcs are the kernel
     :func:`walker._kernels.capsule_arcs`)."""
-    p0 = np.atleast_2d(np.asarray(p0, dtype=float))
-    p1 = np.atleast_2d(np.asarray(p1, dtype=float))
-    r0 = np.atleast_1d(np.asarray(r0, dtype=float))
-    r1 = np.atleast_1d(np.asarray(r1, dtype=float))
-    d = p1 - p0
-    length = np.hypot(d[:, 0], d[:, 1])
-    theta = np.arctan2(d[:, 1], d[:, 0])
-    dr = r0 - r1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(length > 1e-9, dr / length, np.where(dr >= 0, 1.0, -1.0))
-    beta = np.arccos(np.clip(ratio, -1.0, 1.0))
+    p0, p1, r0, r1, theta, beta = _tangents(p0, p1, r0, r1)
     u = np.linspace(0.0, 1.0, n_arc)
     t1 = (theta - beta)[:, None] + (2 * beta)[:, None] * u  # front arc around p1
     t0 = (theta + beta)[:, None] + (2 * np.pi - 2 * beta)[:, None] * u  # back arc around p0
@@ -467,34 +465,7 @@ def render_textured_ref(
     ambient: float = 0.55,
     antialias: bool = True,
 ) -> NDArray[np.uint8]:
-    """NumPy twin of :func:`render_textured`: draw the walker with colours or textures
-    and cylinder shading onto a frame.
-
-    Parameters
-    ----------
-    shape, pose, direction
-        As :func:`render_part_masks`.
-    frame : (H, W, 3) ndarray of uint8
-        Background; not modified.
-    appearance : mapping part -> BGR colour (3,) or texture (th, tw, 3) uint8
-        Missing parts use :data:`DEFAULT_COLOURS`. A texture is mapped in
-        part coordinates: rows run along the axis from the rounded start cap
-        (row 0) to the rounded end cap (last row); columns run across the part
-        from one side (col 0) to the other (last col); for a part hanging
-        downward the last column is on the walking-direction side.
-    shade : mapping part -> float, optional
-        Brightness factor per part (e.g. 0.75 for the far limbs).
-    ambient : float
-        Brightness at the part's silhouette edge relative to its axis
-        (``ambient + (1 - ambient) * sqrt(1 - s^2)`` across the width).
-    antialias : bool
-        Anti-aliased part outlines.
-
-    Returns
-    -------
-    (H, W, 3) ndarray of uint8
-        A new image.
-    """
+    """NumPy twin of :func:`render_textured` (the same parameters and image)."""
     if frame.ndim != 3 or frame.shape[2] != 3:
         raise ValueError(f"frame must be (H, W, 3), got {frame.shape}")
     pts = _points_for(shape, pose, direction)
