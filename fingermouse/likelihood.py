@@ -374,3 +374,49 @@ def anneal_parts(
         mu, samples, log_w, updated, trace,
         particle_log_w if p.particles is not None else None, final_ll,
     )  # fmt: skip
+
+
+def turned_shifted(
+    states: np.ndarray, centre: np.ndarray, phi: np.ndarray, dx: np.ndarray, dy: np.ndarray
+) -> np.ndarray:
+    """(K, n, 6) part states (n, 6) turned by ``phi`` (K,) rad about ``centre``
+    (2,) and then shifted by (dx, dy) (K,) px each: M -> R M, t -> c + R (t - c) + d."""
+    c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    out = np.empty((len(phi), len(states), 6))
+    for i, st in enumerate(np.asarray(states, dtype=float)):
+        out[:, i, 0:2] = c * st[0:2] - s * st[2:4]
+        out[:, i, 2:4] = s * st[0:2] + c * st[2:4]
+        rx, ry = st[4] - centre[0], st[5] - centre[1]
+        out[:, i, 4] = centre[0] + c[:, 0] * rx - s[:, 0] * ry + dx
+        out[:, i, 5] = centre[1] + s[:, 0] * rx + c[:, 0] * ry + dy
+    return out
+
+
+def search_turned_shifted(
+    scorers: list, states: np.ndarray, centre: np.ndarray, ref_scores: np.ndarray,
+    step: float, n: int,
+) -> tuple[np.ndarray, float]:  # fmt: skip
+    """The best of a finger's part states (n_parts, 6) turned about ``centre``
+    by -45..45 deg (15 deg steps) and shifted over a (2n + 1)^2 grid of
+    ``step`` px, then around the best by +-5 deg and a grid a third as fine:
+    the highest summed score (``scorers[i](states (K, 6)) -> (K,)``). Returns
+    those states and their confidence, each part's score over its
+    ``ref_scores`` at the lowest."""
+    best = (0.0, 0.0, 0.0)  # (turn rad, dx, dy)
+    best_states, best_conf = np.asarray(states, dtype=float), -np.inf
+    coarse = (np.radians(np.arange(-45.0, 46.0, 15.0)), np.arange(-n, n + 1) * step)
+    fine = (np.radians([-5.0, 0.0, 5.0]), np.arange(-3, 4) * step / 3)
+    for turns, grid in (coarse, fine):
+        phi, dx, dy = (
+            a.ravel() for a in np.meshgrid(turns + best[0], grid + best[1], grid + best[2])
+        )
+        cand = turned_shifted(states, centre, phi, dx, dy)
+        conf = np.full(len(phi), np.inf)
+        total = np.zeros(len(phi))
+        for i, score_of in enumerate(scorers):
+            score = score_of(np.ascontiguousarray(cand[:, i]))
+            total += score
+            conf = np.minimum(conf, score / max(float(ref_scores[i]), 1e-6))
+        k = int(np.argmax(np.where(np.isfinite(total), total, -np.inf)))
+        best, best_states, best_conf = (phi[k], dx[k], dy[k]), cand[k], float(conf[k])
+    return best_states, best_conf

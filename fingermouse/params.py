@@ -192,6 +192,24 @@ class RecoveryParams:
     #: asked one (``fingermouse.doubt``: off the frame path, deterministic;
     #: :meth:`TrackerParams.realtime` sets :data:`REALTIME_DOUBT_DELAY_S`)
     doubt_delay_s: float = 0.0
+    #: a frame tracked below this confidence is searched again (0 turns it
+    #: off): the finger's shape of the last confident frame, centred on the
+    #: track, turned by -45..45 deg in 15 deg steps and shifted over a grid of
+    #: ``research_step`` proximal lengths within ``research_range``, then a
+    #: grid a third as fine (and +-5 deg) around the best, scored by the
+    #: likelihood on this frame. The track restarts at the best pose when
+    #: every part there scores ``research_accept`` of its first frame's score
+    #: or more (a finger that looks like the one learned) and better than the
+    #: track. The key gate is left as it is. At 15 fps a
+    #: fast move with a turn leaves the track a finger length behind in the
+    #: blur; the frames after it, sharp again, show where the finger went.
+    #: Measured (standard scenes, 15 fps): fast_blur 0.060 -> 0.853 tracked
+    #: from the true start, 0.873 -> 0.940 with --init auto; 30 and 60 fps
+    #: and real cam0/cam1 unchanged
+    research_confidence: float = 0.5
+    research_accept: float = 0.7
+    research_range: float = 1.5
+    research_step: float = 0.25
 
 
 #: the doubt check's delay in a real-time service (s): the detector takes

@@ -247,6 +247,7 @@ class FingerTracker:
         ]
         self.engine = self._make_engine()
         self._lk = self._lk_args()
+        self._good_states = list(states)
         self._confident_frames = 0
         self._pending = None  # nothing left from a frame before this one
         self._lost_gray = None  # no frame of a loss before this start
@@ -475,6 +476,8 @@ class FingerTracker:
                 self._start_moving(before, gray)
             return state
         state = self._track(frame, t)
+        if state.confidence < self.params.recovery.research_confidence:
+            state = self._research(frame, state)
         self._low_frames = (
             self._low_frames + 1 if state.confidence < self.params.recovery.lost_confidence else 0
         )
@@ -482,6 +485,46 @@ class FingerTracker:
         if self.detector is not None and not self.lost:
             state = self._check_against_detector(frame, state)
         return self._gate_key(state)
+
+    def _research(self, frame: np.ndarray, state: FingerState) -> FingerState:
+        """Search a low-confidence frame again (``RecoveryParams.research_*``):
+        the last confident frame's shape, centred on the track, turned and
+        shifted over a coarse grid, then a fine one around the best; restart
+        the track at the best pose when each part there scores
+        ``research_accept`` of its reference or more and the finger's
+        confidence beats the track's. The key gate is left as it
+        is: the finger was doubtful, not lost (a restart in the middle of a
+        press would otherwise hold its key up to the end of it)."""
+        assert self.model is not None and self.engine is not None and self.image_shape
+        rec = self.params.recovery
+        length = self.finger_length * self.hand_scale
+        # the finger's shape of the last confident frame, centred on the track
+        # (a lost track is often bent out of shape: moving it would not fit)
+        good = np.array(self._good_states)
+        joints = self.model.joint_points(list(self.states))
+        states = good.copy()
+        states[:, 4:6] += joints.mean(axis=0) - self.model.joint_points(list(good)).mean(axis=0)
+        reach = rec.research_range * length
+        roi = lk.roi_around(joints, reach + self.params.likelihood.roi_margin * length,
+                            self.image_shape)  # fmt: skip
+        feats = lk.compute_features(frame, roi, self.skin)
+        step = rec.research_step * length
+        n = max(int(round(rec.research_range / rec.research_step)), 1)
+        scorers = [self._likelihood_callback(i) for i in range(3)]
+        moved, best_conf = lk.search_turned_shifted(
+            [lambda x, f=f: f(x, feats) for f in scorers], states, joints.mean(axis=0),
+            self.ref_score, step, n,
+        )  # fmt: skip
+        if best_conf < rec.research_accept or best_conf <= state.confidence:
+            return state
+        self.engine.initialize(
+            list(moved), [self._initial_spread(p.length) for p in self.model.parts]
+        )
+        confidence = min(best_conf, 1.0)
+        pending = self._pending
+        assert pending is not None
+        self._pending = (frame, pending[1], feats, list(moved), confidence)
+        return self._state(list(moved), state.t, confidence)
 
     def _gate_key(self, state: FingerState) -> FingerState:
         """The key as reported: up while the finger is lost, and after a loss
@@ -714,6 +757,7 @@ class FingerTracker:
             self.prev_gray = self._flow_crop(frame, states, patch)
         if confidence >= self.params.adaptation.confidence:
             self._confident_frames += 1
+            self._good_states = states  # (the shape a re-search moves, _research)
             every = max(self.params.adaptation.skin_every, 1)
             if self.params.adaptation.skin_rate > 0 and self._confident_frames % every == 0:
                 rate = 1.0 - (1.0 - self.params.adaptation.skin_rate) ** every

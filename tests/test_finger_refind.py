@@ -147,11 +147,13 @@ def test_a_doubtful_track_is_restarted_where_a_disagreeing_detector_finds_it():
     frames the detector is asked; its fingertip being far from the tracked
     one, and its finger explaining the image better, tracking restarts on its
     pose. Here the track is pushed 40 px off the finger and the detector is
-    right."""
+    right. (The re-search of a low-confidence frame is off: it would find the
+    finger itself, to a few pixels, before the detector is asked.)"""
     truth, frames = _plain_clip(12)
     detector = OracleDetector(truth)
+    flat = {"doubt_confidence": 1.01, "doubt_frames": 3, "research_confidence": 0.0}
     tracker = FingerTracker(
-        TrackerParams.from_flat({"doubt_confidence": 1.01, "doubt_frames": 3, **SYNC}),
+        TrackerParams.from_flat(flat | SYNC),
         detector=detector,
     )
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
@@ -331,11 +333,14 @@ def test_the_doubt_check_runs_on_a_thread_and_is_answered_later_on_its_frame():
     """Asked at frame 3 (t = 0.1 s), the detector runs on a thread; its answer
     is used at the first frame ``doubt_delay_s`` (0.1 s) later, frame 6,
     whatever the thread's speed; the track restarts from the detection on
-    frame 3, where it was made, and frames 4-6 are tracked again."""
+    frame 3, where it was made, and frames 4-6 are tracked again. (Never
+    lost, and no re-search of low-confidence frames, which would find the
+    finger by itself.)"""
     truth, frames = _plain_clip(12)
     detector = FrameOracle(truth, frames)
+    flat = {"doubt_confidence": 1.01, "doubt_frames": 3, "lost_confidence": 0.0}
     params = TrackerParams.from_flat(
-        {"doubt_confidence": 1.01, "doubt_frames": 3, "lost_confidence": 0.0}  # never lost
+        flat | {"research_confidence": 0.0}
     ).realtime()  # (as the tracker worker runs it)
     assert params.recovery.doubt_delay_s == pytest.approx(0.1)
     tracker = FingerTracker(params, detector=detector)
@@ -367,3 +372,36 @@ def test_realtime_settings_take_the_doubt_check_off_the_frame_path():
     assert p.realtime().recovery.doubt_delay_s == REALTIME_DOUBT_DELAY_S
     own = TrackerParams.from_flat({"doubt_delay_s": 0.25})
     assert own.realtime() is own  # a delay already set is kept
+
+
+def test_a_track_left_behind_in_the_blur_is_found_by_the_re_search():
+    """``fast_blur`` at 15 fps: a fast move with a turn leaves the track a
+    finger length behind at frames 3-4; at frame 5 the finger is sharp again
+    and the re-search (the last confident shape, turned and shifted over a
+    grid) restarts the track on it. With the re-search off, the track stays
+    behind. No detector is involved."""
+    from dataclasses import replace
+
+    from fingermouse.evaluate import scene_spec
+
+    spec = scene_spec("fast_blur", fps=15.0)
+    truth = synth.generate_truth(spec)
+    frames = []
+    for frame in synth.render_frames(spec, truth):
+        frames.append(frame)
+        if len(frames) == 7:
+            break
+    pose = {k: truth[0][k] for k in JOINT_NAMES}
+    errors = {}
+    for on in (True, False):
+        params = TrackerParams()
+        if not on:
+            params = replace(params, recovery=replace(params.recovery, research_confidence=0.0))
+        tracker = FingerTracker(params)
+        tracker.initialize(frames[0], pose, truth[0]["flex_sign"])
+        for i in range(1, 7):
+            state = tracker.update(frames[i], truth[i]["t"])
+        true_points = np.array([truth[6][k] for k in JOINT_NAMES])
+        errors[on] = np.linalg.norm(state.points - true_points, axis=1) / tracker.finger_length
+    assert errors[True][[1, 3]].max() < 0.35  # PIP and tip tracked again
+    assert errors[False][[1, 3]].max() > 0.5  # still behind without it
