@@ -568,10 +568,11 @@ def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | Non
 START_MARGIN = 0.25
 #: at start-up, the fallback's detections must agree on this many frames in a
 #: row. Three cut the wrong starts of 60-frame cuts of the desk and
-#: skin_surfaces tuning seeds (each detection scored against the truth) from
-#: 16 to 9 of 40 clips, but on the desk tuning seeds cut to 90 frames the
-#: hand found by its motion agrees on two frames before a press, and a third
-#: lands in the press: tracked 0.809 -> 0.746 (desk_0001, 0003, 0012 lost)
+#: skin_surfaces tuning seeds (each detection scored against the truth,
+#: starts replayed) from 16 to 9 of 40 clips, but on the desk tuning seeds
+#: cut to 90 frames the hand found by its motion agrees on two frames before
+#: a press, and a third lands in the press: tracked 0.813 -> 0.746 (both
+#: with autoinit_measure.PROPORTION_TRIED on; desk_0001, 0003, 0012 lost)
 FALLBACK_START_FRAMES = 2
 
 
