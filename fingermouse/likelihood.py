@@ -420,3 +420,37 @@ def search_turned_shifted(
         k = int(np.argmax(np.where(np.isfinite(total), total, -np.inf)))
         best, best_states, best_conf = (phi[k], dx[k], dy[k]), cand[k], float(conf[k])
     return best_states, best_conf
+
+
+def search_bends(
+    scorers: list, states: np.ndarray, ref_scores: np.ndarray, step_deg: float = 10.0,
+    reach_deg: float = 60.0,
+) -> tuple[np.ndarray, float]:  # fmt: skip
+    """The best of a finger's tracked part states (3, 6) with the middle and
+    distal parts turned about the PIP joint (the middle part's base) by b1
+    and the distal part then about the DIP joint by b2, each over
+    -reach..reach deg in ``step_deg`` steps (the proximal part stays): the
+    highest summed score of the two parts. Returns those states and their
+    confidence (every part's score over its ``ref_scores``, the lowest; the
+    proximal part's as it is)."""
+    st = np.asarray(states, dtype=float)
+    turns = np.radians(np.arange(-reach_deg, reach_deg + 1e-9, step_deg))
+    b1, b2 = (a.ravel() for a in np.meshgrid(turns, turns))
+    zeros = np.zeros(len(b1))
+    pip = st[1, 4:6]
+    mid = turned_shifted(st[1:2], pip, b1, zeros, zeros)[:, 0]
+    # the distal part turned with the middle one, then about the DIP joint
+    dist = turned_shifted(st[2:3], pip, b1, zeros, zeros)[:, 0]
+    for k in range(len(b2)):
+        dist[k] = turned_shifted(dist[k : k + 1], dist[k, 4:6], b2[k : k + 1], zeros[:1],
+                                 zeros[:1])[0, 0]  # fmt: skip
+    base = scorers[0](st[0:1])[0]
+    s1, s2 = scorers[1](np.ascontiguousarray(mid)), scorers[2](np.ascontiguousarray(dist))
+    total = np.where(np.isfinite(s1 + s2), s1 + s2, -np.inf)
+    k = int(np.argmax(total))
+    conf = min(
+        base / max(float(ref_scores[0]), 1e-6),
+        s1[k] / max(float(ref_scores[1]), 1e-6),
+        s2[k] / max(float(ref_scores[2]), 1e-6),
+    )
+    return np.stack([st[0], mid[k], dist[k]]), float(conf)

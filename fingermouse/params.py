@@ -208,6 +208,12 @@ class RecoveryParams:
     #: and real cam0/cam1 unchanged
     research_confidence: float = 0.5
     research_accept: float = 0.7
+    #: failing that, the tracked finger with its middle and distal parts
+    #: turned about the PIP joint and the distal part about the DIP joint
+    #: (-60..60 deg each, 10 deg steps): a fast press or release that left
+    #: the distal parts behind. Accepted from this confidence (at 0.7, on
+    #: 15 fps ``textured`` it took a bend onto the texture: 0.967 -> 0.813)
+    research_bend_accept: float = 0.8
     research_range: float = 1.5
     research_step: float = 0.25
 

@@ -492,7 +492,8 @@ class FingerTracker:
         shifted over a coarse grid, then a fine one around the best; restart
         the track at the best pose when each part there scores
         ``research_accept`` of its reference or more and the finger's
-        confidence beats the track's. The key gate is left as it
+        confidence beats the track's; failing that, the tracked finger with
+        its PIP and DIP bent otherwise (``research_bend_accept``). The key gate is left as it
         is: the finger was doubtful, not lost (a restart in the middle of a
         press would otherwise hold its key up to the end of it)."""
         assert self.model is not None and self.engine is not None and self.image_shape
@@ -516,7 +517,14 @@ class FingerTracker:
             self.ref_score, step, n,
         )  # fmt: skip
         if best_conf < rec.research_accept or best_conf <= state.confidence:
-            return state
+            # a press or release that left the distal parts behind: the
+            # tracked finger with its PIP and DIP bent otherwise
+            moved, best_conf = lk.search_bends(
+                [lambda x, f=f: f(x, feats) for f in scorers], np.array(self.states),
+                self.ref_score,
+            )  # fmt: skip
+            if best_conf < rec.research_bend_accept or best_conf <= state.confidence:
+                return state
         self.engine.initialize(
             list(moved), [self._initial_spread(p.length) for p in self.model.parts]
         )

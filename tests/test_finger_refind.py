@@ -405,3 +405,24 @@ def test_a_track_left_behind_in_the_blur_is_found_by_the_re_search():
         errors[on] = np.linalg.norm(state.points - true_points, axis=1) / tracker.finger_length
     assert errors[True][[1, 3]].max() < 0.35  # PIP and tip tracked again
     assert errors[False][[1, 3]].max() > 0.5  # still behind without it
+
+
+def test_the_bend_search_turns_the_distal_parts_about_their_joints():
+    """``likelihood.search_bends`` on a straight finger whose true pose has
+    the PIP bent by 30 deg and the DIP by a further 20 deg (scorers that
+    prefer the true part states): the middle part turns about the PIP, the
+    distal part with it and then about the DIP, and the proximal part stays."""
+    from fingermouse.likelihood import search_bends, turned_shifted
+
+    straight = np.array([[40.0, 0, 0, 40, 0, 0], [25.0, 0, 0, 25, 40, 0], [20.0, 0, 0, 20, 65, 0]])
+    zero = np.zeros(1)
+    b1, b2 = np.radians([30.0]), np.radians([20.0])
+    mid = turned_shifted(straight[1:2], straight[1, 4:6], b1, zero, zero)[0, 0]
+    dist = turned_shifted(straight[2:3], straight[1, 4:6], b1, zero, zero)[0, 0]
+    dist = turned_shifted(dist[None], dist[4:6], b2, zero, zero)[0, 0]
+    want = [straight[0], mid, dist]
+    # the DIP of the bent pose is the middle part's end
+    assert np.allclose(dist[4:6], mid[4:6] + mid[[0, 2]])
+    scorers = [lambda x, w=w: -np.abs(x - w).sum(axis=1) for w in want]
+    found, _ = search_bends(scorers, straight, np.ones(3))
+    assert np.allclose(found, want, atol=1e-9)
