@@ -203,9 +203,10 @@ class RecoveryParams:
     #: track. The key gate is left as it is. At 15 fps a
     #: fast move with a turn leaves the track a finger length behind in the
     #: blur; the frames after it, sharp again, show where the finger went.
-    #: Measured (standard scenes, 15 fps): fast_blur 0.060 -> 0.853 tracked
-    #: from the true start, 0.873 -> 0.940 with --init auto; 30 and 60 fps
-    #: and real cam0/cam1 unchanged
+    #: Measured (standard scenes, 15 fps, with the bends below): from the
+    #: true start fast_blur 0.060 -> 0.867, cluttered 0.907 -> 0.993; with
+    #: --init auto fast_blur 0.873 -> 0.940; 30 and 60 fps and real cam0/cam1
+    #: unchanged (docs/benchmarks.md)
     research_confidence: float = 0.5
     research_accept: float = 0.7
     #: failing that, the tracked finger with its middle and distal parts
