@@ -131,6 +131,8 @@ class FingerTracker:
         #: whether the key may go down: not until a (re)started or recovered
         #: track has shown the finger straight with confidence (_gate_key)
         self._key_armed = False
+        #: the key as last reported (a press begins only on a confident frame)
+        self._reported_key = "up"
         #: the last frame interval (s): the next one's process noise and
         #: annealing widths scale with it (kept across restarts)
         self._frame_dt = REFERENCE_DT
@@ -262,6 +264,7 @@ class FingerTracker:
         self.lost = False
         self._low_frames = 0
         self._key_armed = key_armed
+        self._reported_key = "up"
         self._doubt_frames = 0
         return self._gate_key(self._state(states, float(t), 1.0))
 
@@ -550,8 +553,15 @@ class FingerTracker:
             self._key_armed = (
                 state.key == "up" and state.confidence >= self.params.recovery.key_arm_confidence
             )
-        if state.key == "down" and not self._key_armed:
-            return replace(state, key="up")
+        # a press begins only on a frame that does not count towards a loss: a
+        # finger fading out (the hand leaving) bends in the model before the
+        # loss is declared, and that down and the loss's up would be a click
+        starts_low = (
+            self._reported_key == "up" and state.confidence < self.params.recovery.lost_confidence
+        )
+        if state.key == "down" and (not self._key_armed or starts_low):
+            state = replace(state, key="up")
+        self._reported_key = state.key
         return state
 
     def _check_against_detector(self, frame: np.ndarray, state: FingerState) -> FingerState:

@@ -426,3 +426,29 @@ def test_the_bend_search_turns_the_distal_parts_about_their_joints():
     scorers = [lambda x, w=w: -np.abs(x - w).sum(axis=1) for w in want]
     found, _ = search_bends(scorers, straight, np.ones(3))
     assert np.allclose(found, want, atol=1e-9)
+
+
+@pytest.mark.parametrize("cut", [5, 12, 45, 100])
+def test_a_hand_gone_at_once_gives_no_press(leave_return, cut):
+    """The hand vanishes between two frames (cut from the clip's first ``cut``
+    frames, key up, to its frames without the hand). The given start arms the
+    key at once, and before the loss is declared the faded finger bends in the
+    model: the tracker reported a key-down (finger events, TRACK.jsonl; frames
+    5, 8, 12, 45, 101 of these cuts) before the rule that a press begins only
+    on a frame that does not count towards a loss. The mouse layer's own
+    confidence gate drops those frames (docs/gestures.md), and is checked
+    here too."""
+    truth, frames = leave_return
+    away = [i for i, r in enumerate(truth) if not r["visible"]][5:25]
+    assert truth[cut - 1]["key"] == "up"
+    seq = frames[:cut] + [frames[i] for i in away]
+    tracker = FingerTracker()
+    tracker.initialize(seq[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    mouse = make_finger_mouse()
+    kinds, keys = [], []
+    for i, frame in enumerate(seq[1:], start=1):
+        state = tracker.update(frame, i / 30.0)
+        keys.append(state.key)
+        kinds += [e.kind for e in mouse.update(state) if i >= cut]
+    assert "down" not in keys[cut - 1 :]
+    assert not {"down", "click", "double_click"} & set(kinds)
