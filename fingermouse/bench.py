@@ -174,7 +174,7 @@ def _phases(
     a call, is in the figures)."""
     import cv2 as cv
 
-    from fingermouse import _kernels
+    from fingermouse import _kernels, measure
     from fingermouse import likelihood as lk
     from fingermouse import tracker as tr
     from svmap import inference
@@ -189,7 +189,7 @@ def _phases(
         (inference.SVMAP, "draw_ahead", "  the next step's random draws"),
         (tr.FingerTracker, "_prepare_next", "  next ROI, noise, annealing shapes"),
         (tr.FingerTracker, "_adapt_skin", "  skin model (every 8th frame)"),
-        (tr._Patch, "convert", "colour conversion of the patch"),
+        (measure.YCrCbPatch, "convert", "colour conversion of the patch"),
         (lk, "features_from_ycrcb", "feature maps"),
         (tr.FingerTracker, "_bend_offsets", "bend prediction"),
         (tr.FingerTracker, "_dynamics", "motion models, per part"),

@@ -5,6 +5,7 @@ learns its model, and by the demo)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -12,7 +13,7 @@ from fingermouse import likelihood as lk
 from fingermouse._kernels import _bilinear_ref
 from fingermouse.model import apply_state
 
-__all__ = ["edge_scale", "measure_widths", "quad_mask", "to_ycrcb"]
+__all__ = ["YCrCbPatch", "edge_scale", "measure_widths", "quad_mask", "to_ycrcb"]
 
 
 def to_ycrcb(frame: np.ndarray) -> np.ndarray:
@@ -93,3 +94,38 @@ def edge_scale(
         )
         values.append(np.abs(np.sum(g * nrm, axis=1)))
     return float(max(0.5 * np.median(np.concatenate(values)), 2.0))
+
+
+#: extra border (px) of a frame's converted patch, so that it usually covers
+#: the next frame's flow patch as well
+_PATCH_SLACK = 16
+
+
+@dataclass(frozen=True)
+class YCrCbPatch:
+    """One YCrCb conversion of the part of a frame that covers some rectangles
+    (x0, y0, x1, y1), plus a little slack."""
+
+    rect: tuple[int, int, int, int]
+    ycrcb: np.ndarray
+
+    @classmethod
+    def convert(cls, frame: np.ndarray, rects: Sequence[tuple[int, int, int, int]]) -> YCrCbPatch:
+        import cv2
+
+        h, w = frame.shape[:2]
+        x0 = max(min(int(r[0]) for r in rects) - _PATCH_SLACK, 0)
+        y0 = max(min(int(r[1]) for r in rects) - _PATCH_SLACK, 0)
+        x1 = min(max(int(r[2]) for r in rects) + _PATCH_SLACK, w)
+        y1 = min(max(int(r[3]) for r in rects) + _PATCH_SLACK, h)
+        rect = (x0, y0, x1, y1)
+        return cls(rect, cv2.cvtColor(frame[rect[1] : y1, rect[0] : x1], cv2.COLOR_BGR2YCrCb))
+
+    def covers(self, rect: tuple[int, int, int, int]) -> bool:
+        x0, y0, x1, y1 = self.rect
+        return rect[0] >= x0 and rect[1] >= y0 and rect[2] <= x1 and rect[3] <= y1
+
+    def crop(self, rect: tuple[int, int, int, int]) -> np.ndarray:
+        """The YCrCb pixels of ``rect`` (inside this patch), a view."""
+        ox, oy = self.rect[:2]
+        return self.ycrcb[rect[1] - oy : rect[3] - oy, rect[0] - ox : rect[2] - ox]

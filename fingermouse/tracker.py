@@ -20,7 +20,7 @@ from fingermouse import _kernels
 from fingermouse import likelihood as lk
 from fingermouse.doubt import Question
 from fingermouse.geometry import JOINT_NAMES, key_is_down
-from fingermouse.measure import edge_scale, measure_widths, quad_mask
+from fingermouse.measure import YCrCbPatch, edge_scale, measure_widths, quad_mask
 from fingermouse.measure import to_ycrcb as _ycrcb
 from fingermouse.model import (
     BASE_JOINT,
@@ -739,7 +739,7 @@ class FingerTracker:
         # one colour conversion for every patch of this frame: the features'
         # ROI, the flow's patch and (most often) the next frame's flow patch
         flow_rect = self.prev_gray[0] if self.params.flow.enabled and self.prev_gray else None
-        patch = _Patch.convert(frame, [roi] if flow_rect is None else [roi, flow_rect])
+        patch = YCrCbPatch.convert(frame, [roi] if flow_rect is None else [roi, flow_rect])
         feats = lk.features_from_ycrcb(patch.crop(roi), roi, self.skin)
         offsets = [None] * 3
         if flow_rect is not None:
@@ -821,7 +821,7 @@ class FingerTracker:
         self,
         frame: np.ndarray,
         states: Sequence[np.ndarray] | None = None,
-        patch: _Patch | None = None,
+        patch: YCrCbPatch | None = None,
     ) -> tuple[tuple[int, int, int, int], np.ndarray]:
         """The grey patch around the finger that the next frame's flow starts
         from: the finger's box plus ``flow_margin`` (farther than it moves);
@@ -958,39 +958,6 @@ def warm_up(params: TrackerParams | None = None) -> float:
 
 #: template points along a part's axis whose image motion predicts the part's
 _FLOW_POINTS = np.linspace(0.0, 1.0, 5)
-#: extra border (px) of a frame's converted patch, so that it usually covers
-#: the next frame's flow patch as well
-_PATCH_SLACK = 16
-
-
-@dataclass(frozen=True)
-class _Patch:
-    """One YCrCb conversion of the part of a frame that covers some rectangles
-    (x0, y0, x1, y1), plus a little slack."""
-
-    rect: tuple[int, int, int, int]
-    ycrcb: np.ndarray
-
-    @classmethod
-    def convert(cls, frame: np.ndarray, rects: Sequence[tuple[int, int, int, int]]) -> _Patch:
-        h, w = frame.shape[:2]
-        x0 = max(min(int(r[0]) for r in rects) - _PATCH_SLACK, 0)
-        y0 = max(min(int(r[1]) for r in rects) - _PATCH_SLACK, 0)
-        x1 = min(max(int(r[2]) for r in rects) + _PATCH_SLACK, w)
-        y1 = min(max(int(r[3]) for r in rects) + _PATCH_SLACK, h)
-        rect = (x0, y0, x1, y1)
-        return cls(rect, cv2.cvtColor(frame[rect[1] : y1, rect[0] : x1], cv2.COLOR_BGR2YCrCb))
-
-    def covers(self, rect: tuple[int, int, int, int]) -> bool:
-        x0, y0, x1, y1 = self.rect
-        return rect[0] >= x0 and rect[1] >= y0 and rect[2] <= x1 and rect[3] <= y1
-
-    def crop(self, rect: tuple[int, int, int, int]) -> np.ndarray:
-        """The YCrCb pixels of ``rect`` (inside this patch), a view."""
-        ox, oy = self.rect[:2]
-        return self.ycrcb[rect[1] - oy : rect[3] - oy, rect[0] - ox : rect[2] - ox]
-
-
 #: ``np.median(a, axis=0)`` of a small (n, d) array; the (n, 6) state change of
 #: parts whose base and axis move by (n, 2) each (``fingermouse._kernels``)
 _median_rows = _kernels.median_rows_ref
