@@ -13,15 +13,35 @@ stays deterministic. A detection that restarts the track restarts it on the
 frame it was made on, and the kept frames are tracked again up to the
 answering one (``FingerTracker._judge``): the same track as a check answered
 at once, from the answering frame on.
+
+A detector on a thread of the tracker's process still slows every frame
+while it runs: most of its CPU is Python and NumPy code holding the
+interpreter lock, which the tracker's thread then waits for each time it
+comes back from a kernel or an OpenCV call. :class:`RemoteFinder` runs the
+finder in a child process instead (the tracker worker's default with
+``--init auto``); a :class:`Question`'s thread then only waits on a pipe.
 """
 
 from __future__ import annotations
 
+import argparse
+import importlib
+import logging
+import os
+import subprocess
+import sys
 import threading
+import weakref
 from collections.abc import Callable
+from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: the finder :class:`RemoteFinder` runs by default (``module:callable``)
+AUTO_FINDER = "fingermouse.autoinit:auto_finder"
 
 
 class Question:
@@ -85,4 +105,213 @@ class Question:
         return not self._thread.is_alive()
 
 
-__all__ = ["Question"]
+def _serve(conn: Any, factory: str, nice: int) -> None:
+    """The child process of a :class:`RemoteFinder`: make the finder, say
+    which public methods it has, then answer ``(name, args)`` requests in
+    order until the pipe closes (the parent has gone) or ``None`` comes."""
+    try:
+        os.nice(nice)  # the tracker's frames come first on a busy machine
+    except OSError:
+        pass
+    import cv2
+
+    cv2.setNumThreads(1)  # one core: the tracker has the other
+    module, _, name = factory.partition(":")
+    finder = getattr(importlib.import_module(module), name)()
+    methods = [m for m in dir(finder) if not m.startswith("_") and callable(getattr(finder, m))]
+    conn.send(("hello", methods))
+    while True:
+        try:
+            request = conn.recv()
+        except (EOFError, OSError):
+            return
+        if request is None:
+            return
+        method, args = request
+        try:
+            call = finder if method == "__call__" else getattr(finder, method)
+            conn.send(("ok", call(*args)))
+        except Exception as exc:  # reported to the caller, the child goes on
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+class FinderStartError(RuntimeError):
+    """A :class:`RemoteFinder`'s child process ended before making its finder."""
+
+
+class RemoteFinder:
+    """A finger finder (``AUTO_FINDER`` by default) run in a child process.
+
+    Called like the finder itself (``finder(frame) -> detection | None``),
+    and its other public methods (``take_start``, ``reset``, ...) are
+    forwarded too, so a :class:`fingermouse.tracker.FingerTracker` uses it
+    as it would the finder: one finder, called in the same order, gives the
+    same answers in either process. Calls are served one at a time.
+
+    The child (``python -m fingermouse.doubt``, so that nothing of the
+    caller's main module runs again there) is started at once and loads the
+    models while the caller goes on; ``nice`` is added to its niceness, and
+    it ends when its pipe closes, with this process at the latest. When it
+    dies, the call in progress answers None (a warning is logged) and the
+    next call starts a new one; the new finder has lost the old one's state
+    (a start needs agreeing detections again).
+
+    Parameters
+    ----------
+    factory : str
+        ``module:callable`` making the finder in the child.
+    nice : int
+        Added to the child's niceness.
+    """
+
+    def __init__(self, factory: str = AUTO_FINDER, nice: int = 5) -> None:
+        self.factory = factory
+        self.nice = nice
+        self._lock = threading.Lock()
+        self._proc: Any = None
+        self._conn: Any = None
+        self._methods: list[str] | None = None
+        self._start()
+
+    def _start(self) -> None:
+        to_child, child_in = os.pipe()[::-1]  # (write end, read end)
+        child_out, from_child = os.pipe()[::-1]
+        cmd = [sys.executable, "-m", "fingermouse.doubt", "--factory", self.factory,
+               "--nice", str(self.nice), "--fds", str(child_in), str(child_out)]  # fmt: skip
+        try:
+            self._proc = subprocess.Popen(
+                cmd, pass_fds=(child_in, child_out), stdin=subprocess.DEVNULL
+            )
+        finally:
+            os.close(child_in)
+            os.close(child_out)
+        self._conn = _Duplex(
+            Connection(from_child, writable=False), Connection(to_child, readable=False)
+        )
+        self._methods = None
+        # a finder dropped without close() still ends its child
+        weakref.finalize(self, _end_child, self._proc, self._conn)
+
+    def _hello(self) -> list[str]:
+        if self._methods is None:
+            try:
+                kind, methods = self._conn.recv()
+            except (EOFError, OSError):
+                self._discard()
+                raise FinderStartError(
+                    f"the finder process ({self.factory}) ended before it was ready"
+                ) from None
+            self._methods = list(methods)
+        return self._methods
+
+    def _request(self, method: str, *args: Any) -> Any:
+        with self._lock:
+            try:
+                if self._conn is None:
+                    self._start()
+                self._hello()
+                self._conn.send((method, args))
+                kind, value = self._conn.recv()
+            except (EOFError, OSError) as exc:
+                log.warning("the finder process failed (%s); starting a new one", exc)
+                self._discard()
+                return None
+        if kind == "error":
+            raise RuntimeError(f"finder: {value}")
+        return value
+
+    def __call__(self, frame: np.ndarray) -> Any:
+        return self._request("__call__", np.ascontiguousarray(frame))
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        with self._lock:
+            try:
+                if self._conn is None:
+                    self._start()
+                methods = self._hello()
+            except (EOFError, OSError):
+                self._discard()
+                methods = []
+        if name not in methods:
+            raise AttributeError(f"the finder has no method {name!r}")
+        return lambda *args: self._request(name, *args)
+
+    def _discard(self) -> None:
+        """Forget a failed child (killed if still alive); the next call starts one."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if self._proc is not None:
+            if self._proc.poll() is None:
+                self._proc.kill()
+            self._proc.wait(timeout=5)
+            self._proc = None
+
+    def close(self) -> None:
+        """End the child process (idempotent)."""
+        with self._lock:
+            if self._conn is not None:
+                try:
+                    self._conn.send(None)
+                except OSError:
+                    pass
+            if self._proc is not None:
+                try:
+                    self._proc.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    pass  # (killed below)
+            self._discard()
+
+    def __enter__(self) -> RemoteFinder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _end_child(proc: subprocess.Popen[bytes], conn: _Duplex) -> None:
+    conn.close()  # (the child's recv ends)
+    try:
+        proc.wait(timeout=2)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+class _Duplex:
+    """Two one-way connections (the child's two pipes) as one."""
+
+    def __init__(self, reader: Connection, writer: Connection) -> None:
+        self.reader, self.writer = reader, writer
+
+    def send(self, obj: Any) -> None:
+        self.writer.send(obj)
+
+    def recv(self) -> Any:
+        return self.reader.recv()
+
+    def close(self) -> None:
+        self.reader.close()
+        self.writer.close()
+
+
+def _main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m fingermouse.doubt", description=RemoteFinder.__doc__
+    )
+    parser.add_argument("--factory", default=AUTO_FINDER)
+    parser.add_argument("--nice", type=int, default=0)
+    parser.add_argument("--fds", type=int, nargs=2, required=True, metavar=("IN", "OUT"))
+    args = parser.parse_args(argv)
+    conn = _Duplex(Connection(args.fds[0], writable=False), Connection(args.fds[1], readable=False))
+    _serve(conn, args.factory, args.nice)  # type: ignore[arg-type]
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main())
+
+
+__all__ = ["AUTO_FINDER", "FinderStartError", "Question", "RemoteFinder"]

@@ -220,8 +220,10 @@ class RecoveryParams:
 
 
 #: the doubt check's delay in a real-time service (s): the detector takes
-#: 50-100 ms of CPU, so at 60 fps it is answered 6 frames after it is asked
-REALTIME_DOUBT_DELAY_S = 0.1
+#: 75-190 ms of wall time a call on the idle 2-core machine (its CPU, and a
+#: core shared with the frame source), and a frame whose answer is not ready
+#: waits for it; at 60 fps it is answered 15 frames after it is asked
+REALTIME_DOUBT_DELAY_S = 0.25
 
 #: the groups of :class:`TrackerParams`, by field name
 GROUPS: dict[str, type] = {

@@ -24,13 +24,15 @@ truth), so that start-up does not depend on the detector and no detector
 runs. ``--init auto`` starts the worker with ``--init auto`` instead: the
 detector (``fingermouse.autoinit.auto_finder``) finds the finger at start-up
 on the frame path (the frames of that search are dropped, and counted), and
-the doubt check runs it now and then on its thread while tracking (the
-worker's ``TrackerParams.realtime()``).
+the doubt check runs it now and then while tracking, answered 0.25 s
+later (the worker's ``TrackerParams.realtime()``), in the worker's finder
+process (``fingermouse.doubt.RemoteFinder``; ``--detector-in-thread``
+runs it on a thread of the worker instead, as before session 10).
 
 ``worker_cpu_ms`` is the worker process's CPU time (user + system, from
 ``/proc``, in clock ticks of 10 ms) from its first finger event to its last
 sample, per finger event after the first: the figure a loaded machine
-distorts least (the detector's thread included, the start-up not).
+distorts least (the finder's process included, the start-up not).
 
 Dropped frames are the worker's ``frames_skipped`` from its final ``status``
 (``ended``) event; when that event is not seen, the sum of the finger events'
@@ -77,6 +79,8 @@ class Result:
     frames: int
     #: the worker's start: "truth" (INIT.json) or "auto" (the detector)
     init: str = "truth"
+    #: with --init auto, where the worker's finder runs: "process" or "thread"
+    detector: str = ""
     latencies: list[float] = field(default_factory=list)
     #: the worker's own figures per finger event: tracking time, and capture
     #: to the moment the event is built (so transport = total - this)
@@ -125,7 +129,8 @@ class Result:
         mx = float(lat.max()) * 1000.0 if lat is not None else math.nan
         s = (
             f"transport={self.transport} fps={self.fps} frames={self.frames} "
-            f"received={self.received} dropped={self.dropped} "
+            + (f"detector={self.detector} " if self.detector else "")
+            + f"received={self.received} dropped={self.dropped} "
             f"first_seq={self.first_seq} dropped_tracking={self.dropped_tracking} "
             f"p50_ms={self.pct_ms(50):.2f} p99_ms={self.pct_ms(99):.2f} max_ms={mx:.2f}"
         )
@@ -155,12 +160,16 @@ class Result:
 
 
 def _cpu_seconds(pid: int) -> float | None:
-    """User + system CPU time (s) of process ``pid`` so far (None when gone)."""
+    """User + system CPU time (s) of process ``pid`` and its live children
+    so far (the worker's finder process, ``fingermouse.doubt.RemoteFinder``);
+    None when ``pid`` is gone."""
     try:
         fields_ = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
     except (OSError, IndexError):
         return None
-    return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
+    own = (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
+    return own + sum(_cpu_seconds(int(c)) or 0.0 for c in children)
 
 
 def _free_port() -> int:
@@ -217,17 +226,22 @@ def run_one(
     workdir: Path,
     ctx: zmq.Context[Any],
     init_mode: str = "truth",
+    detector_in_thread: bool = False,
 ) -> Result:
     video, init, n_frames = make_clip(cache, fps, seconds)
     tag = f"{transport}{fps}"
     frames_ep, events_ep = _endpoints(transport, workdir, tag)
     res = Result(transport, fps, n_frames, init_mode)
+    if init_mode == "auto":
+        res.detector = "thread" if detector_in_thread else "process"
     py = [sys.executable, "-m"]
     worker_cmd = [
         *py, "services.tracker_worker", "--frames", frames_ep, "--events", events_ep,
         "--mode", "newest", "--init", "auto" if init_mode == "auto" else str(init),
         "--wait-subscriber", "10", "--exit-with-parent",
     ]  # fmt: skip
+    if detector_in_thread:
+        worker_cmd.append("--no-detector-process")
     source_cmd = [
         *py, "services.source", str(video), "--frames", frames_ep, "--mode", "newest",
         "--wait", "15", "--exit-with-parent",
@@ -327,6 +341,12 @@ def main(argv: list[str] | None = None) -> int:
         help="the worker's start: frame 0's true pose (default; no detector runs) or "
         "--init auto (the detector at start-up and in the doubt check)",
     )
+    parser.add_argument(
+        "--detector-in-thread",
+        action="store_true",
+        help="with --init auto: the worker's finder on a thread of the worker "
+        "(--no-detector-process) instead of its own process",
+    )
     args = parser.parse_args(argv)
     if args.seconds <= 0 or any(f <= 0 for f in args.fps):
         parser.error("--seconds and --fps must be positive")
@@ -342,7 +362,10 @@ def main(argv: list[str] | None = None) -> int:
             make_clip(cache, fps, args.seconds)
         for transport in args.transport:
             for fps in args.fps:
-                r = run_one(transport, fps, args.seconds, cache, workdir, ctx, args.init)
+                r = run_one(
+                    transport, fps, args.seconds, cache, workdir, ctx, args.init,
+                    args.detector_in_thread,
+                )  # fmt: skip
                 results.append(r)
                 print(r.line(), flush=True)
         print(verdict(results), flush=True)

@@ -138,6 +138,10 @@ class WorkerConfig:
         Before binding the events endpoint, track a tiny generated clip so
         that the numba kernels are loaded (or compiled, on a fresh install)
         and the first real frames are not late.
+    detector_process : bool
+        With ``init`` ``"auto"``, the finder in a child process (the doubt
+        check's, off the frame path, then holds no lock the tracker needs):
+        :class:`fingermouse.doubt.RemoteFinder`. Same finder, same answers.
     """
 
     frames: str
@@ -159,19 +163,25 @@ class WorkerConfig:
     events_hwm: int = bus.EVENTS_SNDHWM
     wait_subscriber: float = 0.0
     warm_up: bool = True
+    detector_process: bool = True
 
 
 Detector = Callable[[np.ndarray], Any]
 
 
-def load_auto_detector() -> Detector:
+def load_auto_detector(process: bool = False) -> Detector:
     """``fingermouse.autoinit.auto_finder()`` (the learned hand detector, then
-    ``find_finger``), or a clear :class:`WorkerError`."""
+    ``find_finger``), in a child process with ``process``
+    (:class:`fingermouse.doubt.RemoteFinder`), or a clear :class:`WorkerError`."""
     if importlib.util.find_spec("fingermouse.autoinit") is None:
         raise WorkerError(
             "--init auto needs fingermouse.autoinit.find_finger, which this installation "
             "does not have; pass --init INIT.json with frame 0's mcp, pip, dip and tip"
         )
+    if process:
+        from fingermouse.doubt import RemoteFinder
+
+        return RemoteFinder()
     try:
         module = importlib.import_module("fingermouse.autoinit")
         finder: Detector = module.auto_finder()  # learned detector, find_finger as fallback
@@ -290,7 +300,9 @@ class TrackerWorker:
             if value is not None:
                 check_interval(name, value, 0.0)
         self.init_points = resolve_init(config.init)
-        self.detector: Detector | None = load_auto_detector() if self.init_points is None else None
+        self.detector: Detector | None = (
+            load_auto_detector(config.detector_process) if self.init_points is None else None
+        )
         self.params = TrackerParams(
             method=config.method, n_samples=config.samples, seed=config.seed
         ).realtime()  # (the doubt check's detector off the frame path)
@@ -693,6 +705,9 @@ class TrackerWorker:
                 auth.stop()
             if own_context:
                 ctx.term()
+            close = getattr(self.detector, "close", None)
+            if close is not None:  # (a finder's child process)
+                close()
         return code
 
     def _wait_for_subscriber(self) -> None:
@@ -924,6 +939,8 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         help="load the tracker's kernels on a tiny generated clip before taking frames "
         "(default: yes)",
     )
+    add("--detector-process", action=argparse.BooleanOptionalAction, default=none,
+        help="with --init auto, the finder in a child process (default: yes)")  # fmt: skip
     add("--curve-secret", default=none, metavar="SERVER.key_secret")
     add("--curve-clients", default=none, metavar="DIR")
     add("--exit-with-parent", action="store_true", help=argparse.SUPPRESS)

@@ -339,10 +339,7 @@ def test_the_doubt_check_runs_on_a_thread_and_is_answered_later_on_its_frame():
     truth, frames = _plain_clip(12)
     detector = FrameOracle(truth, frames)
     flat = {"doubt_confidence": 1.01, "doubt_frames": 3, "lost_confidence": 0.0}
-    params = TrackerParams.from_flat(
-        flat | {"research_confidence": 0.0}
-    ).realtime()  # (as the tracker worker runs it)
-    assert params.recovery.doubt_delay_s == pytest.approx(0.1)
+    params = TrackerParams.from_flat(flat | {"research_confidence": 0.0, "doubt_delay_s": 0.1})
     tracker = FingerTracker(params, detector=detector)
     tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
     off = np.r_[0, 0, 0, 0, ShiftedDetector.shift]
