@@ -426,6 +426,47 @@ def test_limbs_are_held_to_their_length_times_the_torso_scale(short_clip):
     np.testing.assert_allclose(got, want)
 
 
+def test_the_limb_search_also_tries_the_first_frame_lengths(short_clip):
+    """``RefindParams.first_lengths``: when the torso's length (and with it
+    every limb's expected length) is off, the search also builds its
+    candidates at the limbs' first-frame lengths and keeps the better."""
+    from dataclasses import replace
+
+    from walker.body_tracking import _kernels
+    from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    ch = next(c for c in limb_chains(model) if model.names[c.upper] == "upper_arm_near")
+    first = (float(model.lengths[ch.upper]), float(model.lengths[ch.lower]))
+    assert tracker._chain_lengths(ch) == [pytest.approx(first)]  # the same: searched once
+    states = model.states0.copy()
+    states[model.index["torso"], :4] *= 1.1  # the torso's estimate 10 % too long
+    tracker._follow_torso_scale(states)
+    options = tracker._chain_lengths(ch)
+    assert options == [pytest.approx((1.1 * first[0], 1.1 * first[1])), pytest.approx(first)]
+    feats = compute_features(frames[0])
+    tracker._set_depth(feats, model.states0, (ch.upper, ch.lower))
+    prm = RefindParams(margin=-np.inf, only_lost=False)
+    new, _ = refind_chain(
+        model,
+        ch,
+        model.states0,
+        lambda i, x: tracker.cues[i].log_likelihood(x, feats),
+        prm,
+        lengths=options,
+    )
+    assert new is not None
+    got = [float(np.hypot(new[i, 0], new[i, 2])) for i in (ch.upper, ch.lower)]
+    np.testing.assert_allclose(got, first)  # the true lengths fit frame 0 better
+    assert tracker.cues[ch.upper].params[_kernels.P_LENGTH] == pytest.approx(1.1 * first[0])
+    off = replace(tracker.params, refind=replace(prm, first_lengths=None))
+    tracker.params = off
+    assert len(tracker._chain_lengths(ch)) == 1
+
+
 def test_shoulders_and_hips_per_side_for_a_body_seen_from_the_front():
     """Given both sides' shoulder and hip points (a body facing the camera),
     each arm and leg hangs from its own; without them, from the one point."""

@@ -91,6 +91,11 @@ class RefindParams:
     #: a torso candidate's score includes the change of the scores of the
     #: parts hanging from it (head, upper arms, thighs) where it puts them
     torso_children: bool = True
+    #: also search a limb at its first-frame lengths when these differ from
+    #: the torso-scaled ones by more than this fraction (the torso's length
+    #: is the least certain of the scales: its hip end slides along the
+    #: thighs); None: the torso-scaled lengths only
+    first_lengths: float | None = 0.03
 
 
 @dataclass(frozen=True)
@@ -197,7 +202,7 @@ def refind_chain(
     params: RefindParams,
     hidden: Sequence[float] | NDArray[np.float64] | None = None,
     looks: Callable[[int, NDArray[np.float64]], NDArray[np.float64]] | None = None,
-    lengths: tuple[float, float] | None = None,
+    lengths: tuple[float, float] | Sequence[tuple[float, float]] | None = None,
     reference: float | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search ``chain``'s configurations around the parent's joint point.
@@ -211,6 +216,7 @@ def refind_chain(
     better than a hidden part is assumed to (a strong edge of the background
     alone does not make a limb). ``lengths`` (upper, lower) are the parts'
     lengths of the candidates (default: those of their estimates);
+    several (upper, lower) pairs: the grid is searched at each;
     ``reference`` the log phi of a well-seen lower part (with
     ``params.weak_drop``, a limb scoring that much below it is searched too).
     Returns (the new states of every part, the gain) when the best
@@ -225,6 +231,7 @@ def refind_chain(
             float(np.hypot(states[chain.upper, 0], states[chain.upper, 2])),
             float(np.hypot(states[chain.lower, 0], states[chain.lower, 2])),
         )
+    options = [lengths] if np.ndim(lengths) == 1 else list(lengths)
     lo_rng = params.elbow_range if chain.kind == "arm" else params.knee_range
     current = float(
         score(chain.upper, states[chain.upper][None])[0]
@@ -242,7 +249,9 @@ def refind_chain(
     h_up, h_lo = _hang(states[chain.upper], sgn), _hang(states[chain.lower], sgn)
     inv2 = 0.5 / np.radians(params.angle_sigma) ** 2
 
-    def best_of(hang: NDArray[np.float64], bend: NDArray[np.float64]) -> tuple[float, float, float]:
+    def best_of(
+        hang: NDArray[np.float64], bend: NDArray[np.float64], lengths: tuple[float, float]
+    ) -> tuple[float, float, float]:
         hh, bb = np.meshgrid(hang, bend, indexing="ij")
         up, lo = chain_states(joint, hh.ravel(), bb.ravel(), lengths, sgn, chain.kind)
         # the upper part's score depends on its angle only
@@ -265,17 +274,21 @@ def refind_chain(
     lim = np.pi if params.hang_limit is None else np.radians(params.hang_limit)
     hang = hang[np.abs(hang) <= lim + 1e-9]
     bend = np.radians(np.arange(lo_rng[0], lo_rng[1] + 1e-9, params.bend_step))
-    best, h0, b0 = best_of(hang, bend)
-    if params.refine > 0:
-        r = np.arange(-params.refine, params.refine + 1) / (2.0 * params.refine)
-        b_lo, b_hi = np.radians(lo_rng[0]), np.radians(lo_rng[1])
-        best, h0, b0 = best_of(
-            np.clip(h0 + r * step_u, -lim, lim), np.clip(b0 + r * step_b, b_lo, b_hi)
-        )
+    found = []
+    for ln in options:
+        best, h0, b0 = best_of(hang, bend, ln)
+        if params.refine > 0:
+            r = np.arange(-params.refine, params.refine + 1) / (2.0 * params.refine)
+            b_lo, b_hi = np.radians(lo_rng[0]), np.radians(lo_rng[1])
+            best, h0, b0 = best_of(
+                np.clip(h0 + r * step_u, -lim, lim), np.clip(b0 + r * step_b, b_lo, b_hi), ln
+            )
+        found.append((best, h0, b0, ln))
+    best, h0, b0, ln = max(found, key=lambda f: f[0])
     gain = best - current
     if not (np.isfinite(best) and gain > params.margin):
         return None, gain
-    up, lo = chain_states(joint, np.array([h0]), np.array([b0]), lengths, sgn, chain.kind)
+    up, lo = chain_states(joint, np.array([h0]), np.array([b0]), ln, sgn, chain.kind)
     out = np.array(states, dtype=float, copy=True)
     for i in chain.descendants:
         out[i] = _rigid(states[chain.lower], lo[0], states[i])

@@ -629,16 +629,25 @@ class BodyTracker:
                 ref = max(ref, float(self._ll0[self.model.index[other]]))
         return ref
 
-    def _chain_lengths(self, chain) -> tuple[float, float] | None:
+    def _chain_lengths(self, chain) -> list[tuple[float, float]] | None:
         """The lengths the limb search gives a chain's parts: their expected
         lengths (first frame's times the torso's scale change) when limbs are
-        held to them, else None (their estimates')."""
+        held to them, and their first-frame lengths too when these differ by
+        more than ``RefindParams.first_lengths``; else None (their estimates')."""
         if self.params.limb_scale_sigma is None:
             return None
-        return (
-            float(self.cues[chain.upper].params[_kernels.P_LENGTH]),
-            float(self.cues[chain.lower].params[_kernels.P_LENGTH]),
-        )
+        assert self.model is not None and self.params.refind is not None
+        out = [
+            (
+                float(self.cues[chain.upper].params[_kernels.P_LENGTH]),
+                float(self.cues[chain.lower].params[_kernels.P_LENGTH]),
+            )
+        ]
+        tol = self.params.refind.first_lengths
+        first = (float(self.model.lengths[chain.upper]), float(self.model.lengths[chain.lower]))
+        if tol is not None and abs(out[0][0] / first[0] - 1.0) > tol:
+            out.append(first)
+        return out
 
     def _roi(self, states: NDArray[np.float64]) -> tuple[int, int, int, int] | None:
         """The region the likelihoods can look at: the parts' bounding box
