@@ -574,6 +574,12 @@ START_MARGIN = 0.25
 #: a press, and a third lands in the press: tracked 0.813 -> 0.746 (both
 #: with autoinit_measure.PROPORTION_TRIED on; desk_0001, 0003, 0012 lost)
 FALLBACK_START_FRAMES = 2
+#: while the learned detector's last answer was not a confident pointing
+#: finger, it is asked on one call in this many (the fallback answers the
+#: others): on our rendered hands it never fires and cost 74-135 ms of CPU a
+#: call on top of the fallback's 25-54; once it answers confidently it is
+#: asked on every call again (so two consecutive calls can agree)
+LEARNED_EVERY = 4
 
 
 class StableFinder:
@@ -591,6 +597,10 @@ class StableFinder:
         detector finds no confident pointing finger (e.g. the model-based
         ``fingermouse.autoinit`` search: the learned detector does not fire
         on our rendered hands), and always where it cannot run.
+    learned_every : int
+        While the learned detector's last answer was not confident, it is
+        asked on one call in this many only (the first call always); after
+        a confident answer, on every call (:data:`LEARNED_EVERY`; 1: always).
 
     Notes
     -----
@@ -613,8 +623,14 @@ class StableFinder:
         agree_shift: float = 1.0,
         fallback: Callable[[np.ndarray], Any] | None = None,
         fallback_frames: int = FALLBACK_START_FRAMES,
+        learned_every: int = LEARNED_EVERY,
     ) -> None:
         self.min_score = min_score
+        self.learned_every = max(1, int(learned_every))
+        #: calls since the learned detector was last asked, and whether its
+        #: last answer was confident
+        self._since_learned = self.learned_every - 1
+        self._learned_hot = False
         self.agree = agree
         self.agree_shift = agree_shift
         self.fallback = fallback
@@ -635,7 +651,7 @@ class StableFinder:
     def __call__(self, frame: np.ndarray) -> Any:
         if self.learned is None:
             self.learned = available()
-        det = find_finger(frame) if self.learned else None
+        det = self._ask_learned(frame)
         if det is None or det.score < self.min_score:
             self._last = None
             return self._returned(self._fall_back(frame), frame)
@@ -649,6 +665,19 @@ class StableFinder:
             self.started = True
             return self._returned(det, frame)
         return None
+
+    def _ask_learned(self, frame: np.ndarray) -> HandDetection | None:
+        """The learned detector's answer, when it is asked on this call
+        (``learned_every``), else None."""
+        if not self.learned:
+            return None
+        self._since_learned += 1
+        if not self._learned_hot and self._since_learned < self.learned_every:
+            return None
+        self._since_learned = 0
+        det = find_finger(frame)
+        self._learned_hot = det is not None and det.score >= self.min_score
+        return det
 
     def _returned(self, found: Any, frame: np.ndarray) -> Any:
         """``found``, after telling the fallback (its ``reset()``, if it has

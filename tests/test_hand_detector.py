@@ -228,7 +228,7 @@ def test_stable_finder_waits_for_two_agreeing_detections_at_start_up(monkeypatch
         asked.append(1)
         return _Found(base, score=0.5)  # below min_score: not returned
 
-    finder = hd.StableFinder(min_score=0.6, fallback=fallback)
+    finder = hd.StableFinder(min_score=0.6, fallback=fallback, learned_every=1)
     finder.learned = True
     frame = np.zeros((8, 8, 3), np.uint8)
     assert finder(frame) is None and len(asked) == 1 and not finder.started
@@ -237,6 +237,35 @@ def test_stable_finder_waits_for_two_agreeing_detections_at_start_up(monkeypatch
     assert np.allclose(finder(frame).points, base + [1, 0]) and finder.started
     assert np.allclose(finder(frame).points, base + [40, 0])
     assert finder(frame) is None and len(asked) == 2
+
+
+def test_stable_finder_asks_a_learned_detector_that_does_not_fire_less_often(monkeypatch):
+    """``learned_every=3``: the learned detector is asked on the first call,
+    then, while its last answer was not confident, on one call in three (the
+    fallback answers every call it is not confident on); after a confident
+    answer on every call, so that two consecutive ones can agree."""
+    base = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    answers = iter([None, hd.HandDetection(base, 1, 0.3), hd.HandDetection(base, 1, 0.9),
+                    hd.HandDetection(base + [1, 0], 1, 0.9), None, None])  # fmt: skip
+    asked = []
+
+    def learned(frame):
+        asked.append(calls[0])
+        return next(answers)
+
+    monkeypatch.setattr(hd, "find_finger", learned)
+    finder = hd.StableFinder(min_score=0.6, fallback=lambda frame: None, learned_every=3)
+    finder.learned = True
+    frame = np.zeros((8, 8, 3), np.uint8)
+    calls = [0]
+    out = []
+    for calls[0] in range(12):
+        out.append(finder(frame))
+    # asked on call 0 (nothing), 3 (score 0.3), 6 (confident), then 7 (agrees:
+    # the track starts), 8 (nothing), and again from 11
+    assert asked == [0, 3, 6, 7, 8, 11]
+    assert [i for i, o in enumerate(out) if o is not None] == [7]
+    assert np.allclose(out[7].points, base + [1, 0]) and finder.started
 
 
 def test_stable_finder_falls_back_where_the_learned_detector_cannot_run():
