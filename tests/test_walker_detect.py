@@ -422,6 +422,45 @@ def test_candidates_and_foreground_on_a_box_equal_the_whole_frame():
         assert np.array_equal(got_fg, want_fg)
 
 
+def test_candidates_labels_equal_the_default_algorithm_on_speckled_masks():
+    """walker_candidates labels with BBDT: the default algorithm's labels, stats, centroids."""
+    rng = np.random.default_rng(23)
+    for trial in range(20):
+        shape = (int(rng.integers(30, 130)), int(rng.integers(30, 170)))  # odd sizes too
+        mask = rng.random(shape) < rng.choice([0.02, 0.2, 0.5])
+        mask[rng.integers(0, shape[0]) :, rng.integers(0, shape[1]) :][::3] = True
+        motion = rng.random(shape) < 0.5
+        got, labels = walker_candidates(mask, motion=motion, min_area=3)
+        want, want_labels = _candidates_whole_frame(mask, motion, 3)
+        assert [(c.label, c.bbox, c.centroid, c.area, c.motion) for c in got] == want
+        assert np.array_equal(labels, want_labels)
+
+
+def test_motion_on_a_rectangle_is_the_whole_frames_there():
+    """detect_walker computes the motion mask only on the rectangles it reads."""
+    from walker.detect import _LazyMotion, _motion_in
+
+    rng = np.random.default_rng(29)
+    frames = [texture(rng, (90, 130)) for _ in range(3)]
+    frames = [np.dstack([f, f[::-1], f[:, ::-1]]) for f in frames]
+    pan = np.array([[1.01, 0.004, -3.3], [-0.002, 0.995, 1.7], [2e-5, -1e-5, 1.0]])
+    for g in (np.eye(3), pan):
+        nbrs = [(frames[0], g), (frames[2], np.linalg.inv(g))]
+        whole = motion_mask(frames[1], nbrs)
+        lazy = _LazyMotion(frames[1], nbrs, 15.0)
+        for _ in range(6):
+            x, y = int(rng.integers(0, 120)), int(rng.integers(0, 80))
+            rect = (x, y, int(rng.integers(1, 131 - x)), int(rng.integers(1, 91 - y)))
+            got = _motion_in(frames[1], nbrs, 15.0, rect)
+            assert np.array_equal(got, whole[y : y + rect[3], x : x + rect[2]])
+            mask = lazy.cover(rect)
+            x0, y0, w, h = lazy.done
+            assert np.array_equal(mask[y0 : y0 + h, x0 : x0 + w], whole[y0 : y0 + h, x0 : x0 + w])
+            outside = np.ones(mask.shape, bool)
+            outside[y0 : y0 + h, x0 : x0 + w] = False
+            assert not mask[outside].any()
+
+
 def test_background_image_in_frame_is_in_frames_image():
     rng = np.random.default_rng(5)
     image = rng.integers(0, 256, (50, 70, 3), dtype=np.uint8)

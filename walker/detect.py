@@ -162,8 +162,12 @@ class Detection:
 # --------------------------------------------------------------------------- helpers
 
 
+_EYE3 = np.eye(3)
+
+
 def _is_identity(m: np.ndarray, tol: float = 1e-9) -> bool:
-    return bool(np.allclose(m / m[2, 2], np.eye(3), atol=tol, rtol=0.0))
+    # np.allclose(m / m[2, 2], eye, atol=tol, rtol=0) without its overhead (NaN: False)
+    return bool((np.abs(m / m[2, 2] - _EYE3) <= tol).all())
 
 
 def _check_frames(frames: Sequence[np.ndarray] | np.ndarray) -> tuple[int, tuple[int, ...]]:
@@ -369,17 +373,69 @@ def motion_mask(
         True where the frame differs from at least one neighbour.
     """
     rows, cols = frame.shape[:2]
-    out = np.zeros((rows, cols), bool)
+    return _motion_in(frame, neighbours, threshold, (0, 0, cols, rows))
+
+
+def _motion_in(
+    frame: np.ndarray,
+    neighbours: Sequence[tuple[np.ndarray, np.ndarray]],
+    threshold: float,
+    rect: tuple[int, int, int, int],
+) -> np.ndarray:
+    """:func:`motion_mask` on the rectangle ``(x, y, w, h)`` of the frame only, ``(h, w)``.
+
+    A neighbour is warped onto the rectangle alone (its homography composed
+    with the rectangle's offset): the pixels of the whole frame's warp, but
+    for a coordinate rounded the other way where it falls within float noise
+    of OpenCV's 1/32-pixel grid. A still camera's are the whole frame's.
+    """
+    x, y, w, h = rect
+    out = np.zeros((h, w), bool)
+    if w <= 0 or h <= 0:
+        return out
+    patch = frame[y : y + h, x : x + w]
+    offset = np.array([[1.0, 0.0, x], [0.0, 1.0, y], [0.0, 0.0, 1.0]])
     for other, g in neighbours:
         g = np.asarray(g, dtype=float)
         if _is_identity(g, 1e-6):
-            warped = other
+            warped = other[y : y + h, x : x + w]
         else:
             warped = cv2.warpPerspective(
-                other, g, (cols, rows), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+                other, g @ offset, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
             )
-        out |= _absdiff_max(frame, warped) > threshold
+        out |= _absdiff_max(patch, warped) > threshold
     return out
+
+
+class _LazyMotion:
+    """A frame's motion mask (:func:`motion_mask`), computed only on the rectangles asked
+    for: where the background is unobserved and on the foreground's box (all that
+    :func:`foreground_mask` and :func:`walker_candidates` read of it)."""
+
+    def __init__(
+        self,
+        frame: np.ndarray,
+        neighbours: Sequence[tuple[np.ndarray, np.ndarray]],
+        threshold: float,
+    ) -> None:
+        self.frame, self.neighbours, self.threshold = frame, neighbours, threshold
+        self.mask = np.zeros(frame.shape[:2], bool)  # False outside the rectangles done
+        self.done: tuple[int, int, int, int] | None = None  # their bounding rectangle
+
+    def cover(self, rect: Sequence[int]) -> np.ndarray:
+        """Compute the mask on ``rect`` ``(x, y, w, h)`` (with what was done before: their
+        bounding rectangle, recomputed as one); the whole-frame mask, False elsewhere."""
+        if rect[2] <= 0 or rect[3] <= 0:
+            return self.mask
+        if self.done is not None:
+            rect = _union(rect, self.done)
+            if rect == self.done:
+                return self.mask
+        x, y, w, h = (int(v) for v in rect)
+        motion = _motion_in(self.frame, self.neighbours, self.threshold, (x, y, w, h))
+        self.mask[y : y + h, x : x + w] = motion
+        self.done = (x, y, w, h)
+        return self.mask
 
 
 def foreground_mask(
@@ -434,6 +490,48 @@ def foreground_mask(
     (M, N) ndarray of bool
         Cleaned foreground, with holes filled.
     """
+    lazy = None if motion is None else _Given(np.asarray(motion, dtype=bool))
+    return _foreground(
+        frame, homography, background, threshold, k_sigma, hysteresis, gain_compensation,
+        lazy, open_size, close_size,
+    )  # fmt: skip
+
+
+class _Given:
+    """A motion mask given whole, with the interface of :class:`_LazyMotion`."""
+
+    def __init__(self, mask: np.ndarray) -> None:
+        self.mask = mask
+
+    def cover(self, rect: Sequence[int]) -> np.ndarray:
+        return self.mask
+
+
+def _union(a: Sequence[int], b: Sequence[int]) -> tuple[int, int, int, int]:
+    """Bounding rectangle ``(x, y, w, h)`` of two (an empty one, w or h 0, is ignored)."""
+    if a[2] <= 0 or a[3] <= 0:
+        return (b[0], b[1], b[2], b[3])
+    if b[2] <= 0 or b[3] <= 0:
+        return (a[0], a[1], a[2], a[3])
+    x0, y0 = min(a[0], b[0]), min(a[1], b[1])
+    x1, y1 = max(a[0] + a[2], b[0] + b[2]), max(a[1] + a[3], b[1] + b[3])
+    return (x0, y0, x1 - x0, y1 - y0)
+
+
+def _foreground(
+    frame: np.ndarray,
+    homography: np.ndarray,
+    background: Background,
+    threshold: float,
+    k_sigma: float,
+    hysteresis: float,
+    gain_compensation: bool,
+    motion: _LazyMotion | _Given | None,
+    open_size: int,
+    close_size: tuple[int, int] | None,
+) -> np.ndarray:
+    """:func:`foreground_mask`, reading the motion mask only where the background is
+    unobserved (a :class:`_LazyMotion` computes it there alone)."""
     rows, cols = frame.shape[:2]
     bg, spread, valid = background.in_frame(homography, (rows, cols))
     if bg.shape != frame.shape:
@@ -444,13 +542,19 @@ def foreground_mask(
     thr = np.maximum(np.float32(threshold), np.float32(k_sigma) * spread)
     fg = valid & (diff > thr)
     weak = valid & (diff > np.float32(hysteresis) * thr) if hysteresis > 0 else fg
-    extra = ~valid & motion if motion is not None else None
+    extra = None  # where the background is unobserved, the motion counts
+    if motion is not None:
+        unseen = ~valid
+        rect = cv2.boundingRect(unseen.view(np.uint8))
+        if rect[2] > 0:  # else no pixel: as an all-False extra
+            extra = unseen & motion.cover(rect)
     if close_size is None:
         close_size = (max(3, rows // 80) | 1, max(5, rows // 30) | 1)
     # the rest runs on the box around the candidate pixels, with a margin that the
     # closing and opening cannot cross: the same result as on the whole frame
-    box = weak if extra is None else weak | extra
-    x, y, w, h = cv2.boundingRect(box.view(np.uint8))
+    x, y, w, h = cv2.boundingRect(weak.view(np.uint8))
+    if extra is not None:
+        x, y, w, h = _union((x, y, w, h), cv2.boundingRect(extra.view(np.uint8)))
     out = np.zeros((rows, cols), bool)
     if w == 0 or h == 0:
         return out
@@ -517,8 +621,10 @@ def walker_candidates(
         return [], np.zeros(mask.shape, np.int32)
     x1, y1 = x0 + bw, y0 + bh
     x0, y0 = x0 - x0 % 2, y0 - y0 % 2
-    n, crop, stats, cents = cv2.connectedComponentsWithStats(
-        mask8[y0:y1, x0:x1], connectivity=8, ltype=cv2.CV_32S
+    # Grana's BBDT: the labels, stats and centroids of the default algorithm
+    # (Spaghetti, also on 2x2 blocks), about 3x faster with one thread
+    n, crop, stats, cents = cv2.connectedComponentsWithStatsWithAlgorithm(
+        mask8[y0:y1, x0:x1], 8, cv2.CV_32S, cv2.CCL_BBDT
     )
     labels = np.zeros(mask.shape, np.int32)
     labels[y0:y1, x0:x1] = crop
@@ -919,14 +1025,17 @@ def detect_walker(
         if frame.shape != shape:
             raise ValueError(f"frames[{i}] has shape {frame.shape}, expected {shape}")
         nbrs = [(np.asarray(frames[j]), inv[j] @ hs[i]) for j in (i - 1, i + 1) if 0 <= j < n]
-        moving = motion_mask(frame, nbrs, threshold=motion_threshold)
-        fg = foreground_mask(
-            frame, hs[i], background, threshold=threshold, k_sigma=k_sigma, motion=moving
-        )
+        # the motion mask only where it is read: the unobserved background, the foreground
+        lazy = _LazyMotion(frame, nbrs, motion_threshold)
+        fg = _foreground(
+            frame, hs[i], background, threshold, k_sigma, hysteresis=0.5,
+            gain_compensation=True, motion=lazy, open_size=3, close_size=None,
+        )  # fmt: skip
         if np.count_nonzero(fg) > max_foreground * fg.size:
             cand_lists.append(None)  # the background model failed on this frame
             crops.append([])
             continue
+        moving = lazy.cover(cv2.boundingRect(fg.view(np.uint8)))
         cands, labels = walker_candidates(
             fg, motion=moving, min_area=min_area, min_aspect=min_aspect
         )
