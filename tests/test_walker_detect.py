@@ -425,7 +425,7 @@ def test_candidates_and_foreground_on_a_box_equal_the_whole_frame():
 def test_candidates_labels_equal_the_default_algorithm_on_speckled_masks():
     """walker_candidates labels with BBDT: the default algorithm's labels, stats, centroids."""
     rng = np.random.default_rng(23)
-    for trial in range(20):
+    for _ in range(20):
         shape = (int(rng.integers(30, 130)), int(rng.integers(30, 170)))  # odd sizes too
         mask = rng.random(shape) < rng.choice([0.02, 0.2, 0.5])
         mask[rng.integers(0, shape[0]) :, rng.integers(0, shape[1]) :][::3] = True
