@@ -454,11 +454,31 @@ def test_motion_on_a_rectangle_is_the_whole_frames_there():
             got = _motion_in(frames[1], nbrs, 15.0, rect)
             assert np.array_equal(got, whole[y : y + rect[3], x : x + rect[2]])
             mask = lazy.cover(rect)
-            x0, y0, w, h = lazy.done
-            assert np.array_equal(mask[y0 : y0 + h, x0 : x0 + w], whole[y0 : y0 + h, x0 : x0 + w])
             outside = np.ones(mask.shape, bool)
-            outside[y0 : y0 + h, x0 : x0 + w] = False
+            for x0, y0, w, h in lazy.done:
+                assert np.array_equal(
+                    mask[y0 : y0 + h, x0 : x0 + w], whole[y0 : y0 + h, x0 : x0 + w]
+                )
+                outside[y0 : y0 + h, x0 : x0 + w] = False
             assert not mask[outside].any()
+
+
+def test_bands_cover_the_pixels():
+    from walker.detect import _bands
+
+    rng = np.random.default_rng(31)
+    for _ in range(30):
+        mask = np.zeros((int(rng.integers(5, 60)), int(rng.integers(5, 60))), bool)
+        for _ in range(int(rng.integers(1, 4))):
+            x, y = int(rng.integers(0, mask.shape[1])), int(rng.integers(0, mask.shape[0]))
+            mask[y : y + int(rng.integers(1, 20)), x : x + int(rng.integers(1, 20))] = True
+        covered = np.zeros(mask.shape, bool)
+        for x, y, w, h in _bands(mask):
+            covered[y : y + h, x : x + w] = True
+        assert covered[mask].all()
+    strips = np.zeros((40, 60), bool)
+    strips[:, :3] = strips[5:, -4:] = True  # a panned frame's unobserved sides
+    assert sorted(_bands(strips)) == [(0, 0, 3, 40), (56, 5, 4, 35)]
 
 
 def test_background_image_in_frame_is_in_frames_image():

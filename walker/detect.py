@@ -409,7 +409,7 @@ def _motion_in(
 
 class _LazyMotion:
     """A frame's motion mask (:func:`motion_mask`), computed only on the rectangles asked
-    for: where the background is unobserved and on the foreground's box (all that
+    for: where the background is unobserved and on the candidates' boxes (all that
     :func:`foreground_mask` and :func:`walker_candidates` read of it)."""
 
     def __init__(
@@ -420,22 +420,42 @@ class _LazyMotion:
     ) -> None:
         self.frame, self.neighbours, self.threshold = frame, neighbours, threshold
         self.mask = np.zeros(frame.shape[:2], bool)  # False outside the rectangles done
-        self.done: tuple[int, int, int, int] | None = None  # their bounding rectangle
+        self.done: list[tuple[int, int, int, int]] = []
 
     def cover(self, rect: Sequence[int]) -> np.ndarray:
-        """Compute the mask on ``rect`` ``(x, y, w, h)`` (with what was done before: their
-        bounding rectangle, recomputed as one); the whole-frame mask, False elsewhere."""
-        if rect[2] <= 0 or rect[3] <= 0:
-            return self.mask
-        if self.done is not None:
-            rect = _union(rect, self.done)
-            if rect == self.done:
-                return self.mask
+        """Compute the mask on ``rect`` ``(x, y, w, h)``, unless a rectangle done before
+        holds it; the whole-frame mask, False outside the rectangles done."""
         x, y, w, h = (int(v) for v in rect)
+        if w <= 0 or h <= 0:
+            return self.mask
+        for a, b, c, d in self.done:
+            if a <= x and b <= y and x + w <= a + c and y + h <= b + d:
+                return self.mask
         motion = _motion_in(self.frame, self.neighbours, self.threshold, (x, y, w, h))
         self.mask[y : y + h, x : x + w] = motion
-        self.done = (x, y, w, h)
+        self.done.append((x, y, w, h))
         return self.mask
+
+
+def _bands(mask: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """Rectangles ``(x, y, w, h)`` covering every True pixel of ``mask``: one per run of
+    columns holding some (each as tall as its pixels), or per run of rows if fewer
+    pixels; an unobserved strip at each side of a panned frame is two thin rectangles,
+    not the whole frame."""
+    best: list[tuple[int, int, int, int]] = []
+    best_area = -1
+    for axis in (0, 1):  # runs of columns, then of rows
+        used = mask.any(axis=axis)
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], used.view(np.int8), [0]))))
+        rects = []
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            strip = mask[:, a:b] if axis == 0 else mask[a:b]
+            x, y, w, h = cv2.boundingRect(np.ascontiguousarray(strip).view(np.uint8))
+            rects.append((a + x, y, w, h) if axis == 0 else (x, a + y, w, h))
+        area = sum(r[2] * r[3] for r in rects)
+        if best_area < 0 or area < best_area:
+            best, best_area = rects, area
+    return best
 
 
 def foreground_mask(
@@ -545,9 +565,11 @@ def _foreground(
     extra = None  # where the background is unobserved, the motion counts
     if motion is not None:
         unseen = ~valid
-        rect = cv2.boundingRect(unseen.view(np.uint8))
-        if rect[2] > 0:  # else no pixel: as an all-False extra
-            extra = unseen & motion.cover(rect)
+        rects = _bands(unseen) if unseen.any() else []
+        for rect in rects:
+            moving = motion.cover(rect)
+        if rects:  # else no pixel: as an all-False extra
+            extra = unseen & moving
     if close_size is None:
         close_size = (max(3, rows // 80) | 1, max(5, rows // 30) | 1)
     # the rest runs on the box around the candidate pixels, with a margin that the
@@ -612,6 +634,19 @@ def walker_candidates(
     labels : (M, N) ndarray of int32
         Label image (``Candidate.label`` indexes it).
     """
+    given = None if motion is None else _Given(np.asarray(motion, dtype=bool))
+    return _candidates(mask, given, min_area, min_aspect, max_candidates)
+
+
+def _candidates(
+    mask: np.ndarray,
+    motion: _LazyMotion | _Given | None,
+    min_area: int,
+    min_aspect: float,
+    max_candidates: int,
+) -> tuple[list[Candidate], np.ndarray]:
+    """:func:`walker_candidates`, reading the motion mask only on the boxes of the
+    candidates kept (a :class:`_LazyMotion` computes it there alone)."""
     mask = np.asarray(mask, dtype=bool)
     mask8 = mask.view(np.uint8)
     # label only the box around the foreground (its origin on even pixels: OpenCV
@@ -630,21 +665,24 @@ def walker_candidates(
     labels[y0:y1, x0:x1] = crop
     if n <= 1:
         return [], labels
-    moving = None
-    if motion is not None:
-        moving = np.bincount(crop[np.asarray(motion, dtype=bool)[y0:y1, x0:x1]], minlength=n)
-    out = []
+    kept = []
     for lab in range(1, n):
         x, y, w, h, area = (int(v) for v in stats[lab])
         if area < min_area or h < min_aspect * w:
             continue
-        frac = 1.0 if moving is None else float(moving[lab]) / area
         # the centroid as OpenCV computes it on the whole frame: integer sums / area
         sx, sy = (round(float(v) * area) for v in cents[lab])
         cx, cy = (sx + x0 * area) / area, (sy + y0 * area) / area
-        out.append(Candidate(lab, (x + x0, y + y0, w, h), (cx, cy), area, frac))
-    out.sort(key=lambda c: -c.area)
-    return out[:max_candidates], labels
+        kept.append((lab, (x + x0, y + y0, w, h), (cx, cy), area))
+    kept.sort(key=lambda c: -c[3])
+    out = []
+    for lab, (x, y, w, h), centroid, area in kept[:max_candidates]:
+        frac = 1.0  # the moving fraction of its pixels
+        if motion is not None:
+            moving = motion.cover((x, y, w, h))[y : y + h, x : x + w]
+            frac = float(np.count_nonzero(moving & (labels[y : y + h, x : x + w] == lab))) / area
+        out.append(Candidate(lab, (x, y, w, h), centroid, area, frac))
+    return out, labels
 
 
 # --------------------------------------------------------------------------- track selection
@@ -1025,7 +1063,7 @@ def detect_walker(
         if frame.shape != shape:
             raise ValueError(f"frames[{i}] has shape {frame.shape}, expected {shape}")
         nbrs = [(np.asarray(frames[j]), inv[j] @ hs[i]) for j in (i - 1, i + 1) if 0 <= j < n]
-        # the motion mask only where it is read: the unobserved background, the foreground
+        # the motion mask only where it is read: the unobserved background, the candidates
         lazy = _LazyMotion(frame, nbrs, motion_threshold)
         fg = _foreground(
             frame, hs[i], background, threshold, k_sigma, hysteresis=0.5,
@@ -1035,10 +1073,7 @@ def detect_walker(
             cand_lists.append(None)  # the background model failed on this frame
             crops.append([])
             continue
-        moving = lazy.cover(cv2.boundingRect(fg.view(np.uint8)))
-        cands, labels = walker_candidates(
-            fg, motion=moving, min_area=min_area, min_aspect=min_aspect
-        )
+        cands, labels = _candidates(fg, lazy, min_area, min_aspect, max_candidates=6)
         cand_lists.append(cands)
         crops.append(
             [
