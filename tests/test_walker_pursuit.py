@@ -288,3 +288,31 @@ def test_silhouette_images_equal_the_whole_frame_blur():
         for d, img in zip(dets, silhouette_images(dets, shape, sigma), strict=True):
             full = np.zeros(shape, np.uint8) if d is None else d.mask.view(np.uint8) * np.uint8(255)
             assert np.array_equal(img, cv2.GaussianBlur(full, (0, 0), sigma))
+
+
+@pytest.mark.parametrize("case", ["plain", "masked", "few", "flat"])
+def test_lk_normal_equations_kernel_matches_numpy(case):
+    """register's per-iteration statistics: the kernel against its NumPy twin."""
+    from walker._kernels import lk_normal_equations, lk_normal_equations_ref
+
+    rng = np.random.default_rng(37)
+    n = 600
+    warped = rng.integers(0, 256, n).astype(np.uint8)
+    tvec = 0.6 * warped + rng.normal(0.0, 9.0, n) + 20.0
+    w = np.ones(n)
+    if case == "masked":
+        w[rng.random(n) < 0.4] = 0.0
+    elif case == "few":
+        w[11:] = 0.0
+    elif case == "flat":
+        warped[:] = 77
+    sd = rng.normal(0.0, 3.0, (n, 4))
+    got = lk_normal_equations(warped, w, tvec, sd, 1.345, h1 := np.empty((4, 4)), r1 := np.empty(4))
+    want = lk_normal_equations_ref(
+        warped, w, tvec, sd, 1.345, h2 := np.empty((4, 4)), r2 := np.empty(4)
+    )
+    assert got[0] == want[0] == {"plain": 0, "masked": 0, "few": 1, "flat": 2}[case]
+    np.testing.assert_allclose(got[1:], want[1:], rtol=1e-12, atol=1e-12)
+    if got[0] == 0:
+        np.testing.assert_allclose(h1, h2, rtol=1e-11)
+        np.testing.assert_allclose(r1, r2, rtol=1e-11, atol=1e-9)

@@ -979,3 +979,101 @@ def blend_part(out, x0, y0, alpha, light, colour, sample, textured):
 
 
 __all__ += ["part_shading", "blend_part"]
+
+
+# --------------------------------------------------------------------------- pursuit
+# (:meth:`walker.pursuit._Template.register`) One inverse-compositional iteration's
+# statistics of the similarity fit: the patch normalised to the template's mean and
+# contrast, its Huber weights, and the Gauss-Newton system ``hess @ step = rhs``.
+
+
+@nb.njit(cache=True, fastmath=False)
+def lk_normal_equations(warped, w, tvec, sd, huber, hess, rhs):
+    """The patch ``warped`` (P,) against the template ``tvec`` (P,) with weights ``w``
+    (P,) and steepest-descent images ``sd`` (P, 4): fills ``hess`` (4, 4) and ``rhs``
+    (4,) and returns ``(status, wsum, ncc, var_t, var_e)``.
+
+    ``status`` 1: the weights sum to less than 12; 2: the patch or the template is
+    flat (variance below 1e-6); nothing else is meaningful then (0: all is). With
+    ``wsum = sum w``, means and variances weighted by ``w``, ``err = (warped - mu_i)
+    sqrt(var_t / var_i) - (tvec - mu_t)``, ``sigma = 1.2533 mean_w |err| + 1e-6`` and
+    Huber weights ``wr = w min(1, huber sigma / |err|)``: ``hess = sd' diag(wr) sd``,
+    ``rhs = sd' diag(wr) err``, ``var_e = sum wr err^2 / max(sum wr, 1e-12)``.
+    """
+    n = warped.shape[0]
+    wsum = 0.0
+    si = 0.0
+    st = 0.0
+    for k in range(n):
+        wsum += w[k]
+        si += w[k] * float(warped[k])
+        st += w[k] * tvec[k]
+    if wsum < 12:
+        return 1, wsum, -1.0, 0.0, 0.0
+    mu_i = si / wsum
+    mu_t = st / wsum
+    vi = 0.0
+    vt = 0.0
+    cr = 0.0
+    for k in range(n):
+        di = float(warped[k]) - mu_i
+        dt = tvec[k] - mu_t
+        vi += w[k] * (di * di)
+        vt += w[k] * (dt * dt)
+        cr += w[k] * (di * dt)
+    var_i = vi / wsum
+    var_t = vt / wsum
+    if var_i < 1e-6 or var_t < 1e-6:
+        return 2, wsum, -1.0, var_t, 0.0
+    ncc = cr / wsum / np.sqrt(var_i * var_t)
+    gain = np.sqrt(var_t / var_i)
+    sa = 0.0
+    for k in range(n):
+        e = (float(warped[k]) - mu_i) * gain - (tvec[k] - mu_t)
+        sa += w[k] * abs(e)
+    sigma = 1.2533 * sa / wsum + 1e-6
+    hess[:] = 0.0
+    rhs[:] = 0.0
+    wrs = 0.0
+    we2 = 0.0
+    for k in range(n):
+        if w[k] == 0.0:
+            continue
+        e = (float(warped[k]) - mu_i) * gain - (tvec[k] - mu_t)
+        wr = w[k] * min(1.0, huber * sigma / max(abs(e), 1e-12))
+        wrs += wr
+        we2 += wr * (e * e)
+        for a in range(4):
+            sa_k = sd[k, a] * wr
+            rhs[a] += sa_k * e
+            for b in range(4):
+                hess[a, b] += sa_k * sd[k, b]
+    return 0, wsum, ncc, var_t, we2 / max(wrs, 1e-12)
+
+
+def lk_normal_equations_ref(warped, w, tvec, sd, huber, hess, rhs):
+    """NumPy twin of :func:`lk_normal_equations` (the expressions of ``register``)."""
+    wsum = float(w.sum())
+    if wsum < 12:
+        return 1, wsum, -1.0, 0.0, 0.0
+    mu_i = np.dot(w, warped) / wsum
+    mu_t = np.dot(w, tvec) / wsum
+    di = warped - mu_i
+    dtv = tvec - mu_t
+    var_i = np.dot(w, di * di) / wsum
+    var_t = np.dot(w, dtv * dtv) / wsum
+    if var_i < 1e-6 or var_t < 1e-6:
+        return 2, wsum, -1.0, var_t, 0.0
+    ncc = float(np.dot(w, di * dtv) / wsum / np.sqrt(var_i * var_t))
+    err = di * np.sqrt(var_t / var_i) - dtv
+    abs_err = np.abs(err)
+    sigma = 1.2533 * np.dot(w, abs_err) / wsum + 1e-6
+    wr = w * np.minimum(1.0, huber * sigma / np.maximum(abs_err, 1e-12))
+    sdw = sd * wr[:, None]
+    hess[:] = sdw.T @ sd
+    rhs[:] = sdw.T @ err
+    wrs = max(float(wr.sum()), 1e-12)
+    return 0, wsum, ncc, var_t, float(np.dot(wr, err * err)) / wrs
+
+
+__all__ += ["lk_normal_equations", "lk_normal_equations_ref"]

@@ -43,6 +43,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from walker._kernels import lk_normal_equations
 from walker.detect import Detection
 from walker.pursuit_images import silhouette_images, trunk_mask
 from walker.stabilize import to_gray
@@ -367,7 +368,8 @@ class _Template:
             cen[:2, 2] = t.ucentre
             uncen = np.eye(3)
             uncen[:2, 2] = -t.ucentre
-            tvec, full_wsum, full_mu_t, full_dtv, full_var_t, radius = _level_stats(t)
+            tvec, full_wsum, _, _, _, radius = _level_stats(t)
+            hess, rhs = np.empty((4, 4)), np.empty(4)
             # template pixel (this level) -> current-frame pixel (this level)
             a = d @ g @ d_inv @ shift
             img = pyr[lev]
@@ -400,29 +402,17 @@ class _Template:
                         & (pts[:, 1] <= rows - 1)
                     )
                     w = t.weight * inside
-                full = w is t.weight  # the template's own statistics, computed once
-                wsum = full_wsum if full else float(w.sum())
+                # photometric normalisation of the patch to the template's mean and
+                # contrast, Huber reweighting (residual scale from the mean absolute
+                # residual) and the normal equations, in one kernel (NumPy twin:
+                # walker._kernels.lk_normal_equations_ref)
+                status, wsum, fit_ncc, var_t, var_e = lk_normal_equations(
+                    warped, w, tvec, t.sd, huber, hess, rhs
+                )
                 coverage = wsum / wtot
-                if wsum < 12:
+                if status != 0:  # too few pixels, or a flat patch or template
                     break
-                # photometric normalisation of the patch to the template's mean and contrast
-                mu_i = np.dot(w, warped) / wsum
-                mu_t = full_mu_t if full else np.dot(w, tvec) / wsum
-                di = warped - mu_i
-                dtv = full_dtv if full else tvec - mu_t
-                var_i = np.dot(w, di * di) / wsum
-                var_t = full_var_t if full else np.dot(w, dtv * dtv) / wsum
-                if var_i < 1e-6 or var_t < 1e-6:
-                    break
-                ncc = float(np.dot(w, di * dtv) / wsum / np.sqrt(var_i * var_t))
-                err = di * np.sqrt(var_t / var_i) - dtv
-                # Huber reweighting; residual scale from the mean absolute residual
-                abs_err = np.abs(err)
-                sigma = 1.2533 * np.dot(w, abs_err) / wsum + 1e-6
-                wr = w * np.minimum(1.0, huber * sigma / np.maximum(abs_err, 1e-12))
-                sdw = t.sd * wr[:, None]
-                hess = sdw.T @ t.sd
-                rhs = sdw.T @ err
+                ncc = fit_ncc
                 if use_prior:
                     # after a <- a @ inc^-1 the linear part (a, b) moves by -m @ (da, db)
                     ca = 0.5 * (a[0, 0] + a[1, 1]) - 1.0
@@ -430,8 +420,7 @@ class _Template:
                     m = np.array([[1.0 + ca, -cb], [cb, 1.0 + ca]])
                     # prior precision in units of the data term: the residual
                     # variance, at least (NOISE_FLOOR x template contrast)^2
-                    wrs = max(float(wr.sum()), 1e-12)
-                    var_e = max(float(np.dot(wr, err * err)) / wrs, NOISE_FLOOR**2 * var_t)
+                    var_e = max(var_e, NOISE_FLOOR**2 * var_t)
                     mtl = m.T * (lam * var_e * PRIOR_CORRELATION_AREA)[None, :]
                     hess[:2, :2] += mtl @ m
                     rhs[:2] += mtl @ np.array([ca - pa, cb - pb])
