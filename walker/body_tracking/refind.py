@@ -69,7 +69,7 @@ class RefindParams:
     #: one's (the better first-frame log phi of that part and of the other
     #: side's): a limb partly on clutter is not "lost" by the rule above but
     #: may still be in the wrong place; None: only the rule above
-    weak_drop: float | None = 6.0
+    weak_drop: float | None = 3.0
     #: the upper part's hang angle searched only within +-this of straight
     #: down (deg; the capture of a walk: arms and thighs swing within about
     #: 40 deg); None: the full circle
