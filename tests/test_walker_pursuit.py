@@ -316,3 +316,61 @@ def test_lk_normal_equations_kernel_matches_numpy(case):
     if got[0] == 0:
         np.testing.assert_allclose(h1, h2, rtol=1e-11)
         np.testing.assert_allclose(r1, r2, rtol=1e-11, atol=1e-9)
+
+
+@pytest.mark.parametrize("case", ["inside", "leaving", "no_prior", "flat"])
+def test_lk_iteration_kernel_matches_numpy(case):
+    """register's iteration after the warp: the kernel against its NumPy twin."""
+    from walker._kernels import lk_iteration, lk_iteration_ref
+
+    rng = np.random.default_rng(41)
+    th, tw = 20, 14
+    n = th * tw
+    jj, ii = np.meshgrid(np.arange(tw, dtype=float), np.arange(th, dtype=float))
+    coords = np.stack([jj.ravel(), ii.ravel(), np.ones(n)], axis=1)
+    corners = np.array([[0, 0, 1], [tw - 1, 0, 1], [tw - 1, th - 1, 1], [0, th - 1, 1.0]])
+    warped = rng.integers(0, 256, n).astype(np.uint8)
+    if case == "flat":
+        warped[:] = 9
+    tvec = 0.8 * warped + rng.normal(0.0, 6.0, n)
+    weight = (rng.random(n) < 0.9).astype(float)
+    sd = rng.normal(0.0, 4.0, (n, 4))
+    ang, s = 0.03, 1.02
+    a0 = np.array(
+        [
+            [s * np.cos(ang), -s * np.sin(ang), 5.3],
+            [s * np.sin(ang), s * np.cos(ang), 2.1],
+            [0, 0, 1.0],
+        ]
+    )
+    if case == "leaving":
+        a0[0, 2] = -4.0  # the patch's left columns fall outside the frame
+    use = 0.0 if case == "no_prior" else 1.0
+    prior = np.array([use, 1 / 0.02**2, 1 / 0.05**2, 0.01, -0.02, 0.01, 25.0])
+    geom = np.array([(tw - 1) / 2, (th - 1) / 2, 12.0, 0.03])
+    a1, a2 = a0.copy(), a0.copy()
+    got = lk_iteration(
+        warped,
+        a1,
+        weight,
+        coords,
+        corners,
+        tvec,
+        sd,
+        1.345,
+        (60, 40),
+        prior,
+        geom,
+        np.empty(n + 24),
+    )
+    want = lk_iteration_ref(
+        warped, a2, weight, coords, corners, tvec, sd, 1.345, (60, 40), prior, geom, None
+    )
+    assert got[0] == want[0] == (4 if case == "flat" else 0)
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-12)
+    if got[0] <= 2:
+        np.testing.assert_allclose(got[2], want[2], rtol=1e-12)
+        np.testing.assert_allclose(a1, a2, rtol=1e-10, atol=1e-12)
+        assert not np.array_equal(a1, a0)
+    if case == "leaving":
+        assert got[1] < weight.sum()

@@ -43,7 +43,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from walker._kernels import lk_normal_equations
+from walker._kernels import lk_iteration
 from walker.detect import Detection
 from walker.pursuit_images import silhouette_images, trunk_mask
 from walker.stabilize import to_gray
@@ -353,6 +353,9 @@ class _Template:
         if use_prior:
             pa = 0.5 * (prior[0, 0] + prior[1, 1]) - 1.0
             pb = 0.5 * (prior[1, 0] - prior[0, 1])
+        prior_terms = np.array(
+            [float(use_prior), lam[0], lam[1], pa, pb, NOISE_FLOOR**2, PRIOR_CORRELATION_AREA]
+        )
         g = np.asarray(init, dtype=float).copy()
         its = 0
         ncc, coverage = -1.0, 0.0
@@ -364,12 +367,8 @@ class _Template:
             shift[:2, 2] = t.origin
             unshift = np.eye(3)
             unshift[:2, 2] = -t.origin
-            cen = np.eye(3)
-            cen[:2, 2] = t.ucentre
-            uncen = np.eye(3)
-            uncen[:2, 2] = -t.ucentre
             tvec, full_wsum, _, _, _, radius = _level_stats(t)
-            hess, rhs = np.empty((4, 4)), np.empty(4)
+            work = np.empty(tvec.shape[0] + 24)
             # template pixel (this level) -> current-frame pixel (this level)
             a = d @ g @ d_inv @ shift
             img = pyr[lev]
@@ -377,6 +376,13 @@ class _Template:
             th, tw = t.image.shape
             corners = np.array([[0, 0, 1], [tw - 1, 0, 1], [tw - 1, th - 1, 1], [0, th - 1, 1.0]])
             wtot = max(full_wsum, 1e-12)
+            # after the warp, the rest of each iteration in one kernel (NumPy twin:
+            # walker._kernels.lk_iteration_ref): the pixels left outside the frame
+            # dropped, the photometric normalisation of the patch to the template's
+            # mean and contrast, Huber reweighting (residual scale from the mean
+            # absolute residual), the prior, the step, a <- a (cen inc cen^-1)^-1
+            geom = np.array([t.ucentre[0], t.ucentre[1], radius, tol])
+            a = np.ascontiguousarray(a)
             for _ in range(max_iter):
                 its += 1
                 warped = cv2.warpAffine(
@@ -386,52 +392,14 @@ class _Template:
                     flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                     borderMode=cv2.BORDER_REPLICATE,
                 ).ravel()
-                cq = corners @ a[:2].T
-                if (
-                    cq[:, 0].min() >= 0
-                    and cq[:, 1].min() >= 0
-                    and (cq[:, 0].max() <= cols - 1 and cq[:, 1].max() <= rows - 1)
-                ):
-                    w = t.weight
-                else:  # the patch leaves the frame: drop the pixels outside
-                    pts = t.coords @ a[:2].T
-                    inside = (
-                        (pts[:, 0] >= 0)
-                        & (pts[:, 0] <= cols - 1)
-                        & (pts[:, 1] >= 0)
-                        & (pts[:, 1] <= rows - 1)
-                    )
-                    w = t.weight * inside
-                # photometric normalisation of the patch to the template's mean and
-                # contrast, Huber reweighting (residual scale from the mean absolute
-                # residual) and the normal equations, in one kernel (NumPy twin:
-                # walker._kernels.lk_normal_equations_ref)
-                status, wsum, fit_ncc, var_t, var_e = lk_normal_equations(
-                    warped, w, tvec, t.sd, huber, hess, rhs
-                )
+                status, wsum, fit_ncc = lk_iteration(
+                    warped, a, t.weight, t.coords, corners, tvec, t.sd, huber, (cols, rows),
+                    prior_terms, geom, work,
+                )  # fmt: skip
                 coverage = wsum / wtot
-                if status != 0:  # too few pixels, or a flat patch or template
-                    break
-                ncc = fit_ncc
-                if use_prior:
-                    # after a <- a @ inc^-1 the linear part (a, b) moves by -m @ (da, db)
-                    ca = 0.5 * (a[0, 0] + a[1, 1]) - 1.0
-                    cb = 0.5 * (a[1, 0] - a[0, 1])
-                    m = np.array([[1.0 + ca, -cb], [cb, 1.0 + ca]])
-                    # prior precision in units of the data term: the residual
-                    # variance, at least (NOISE_FLOOR x template contrast)^2
-                    var_e = max(var_e, NOISE_FLOOR**2 * var_t)
-                    mtl = m.T * (lam * var_e * PRIOR_CORRELATION_AREA)[None, :]
-                    hess[:2, :2] += mtl @ m
-                    rhs[:2] += mtl @ np.array([ca - pa, cb - pb])
-                try:
-                    da, db, dtx, dty = np.linalg.solve(hess, rhs)
-                except np.linalg.LinAlgError:
-                    break
-                inc = np.array([[1.0 + da, -db, dtx], [db, 1.0 + da, dty], [0.0, 0.0, 1.0]])
-                # a <- a @ (cen @ inc @ cen^-1)^-1
-                a = a @ cen @ _inv_similarity(inc) @ uncen
-                if abs(dtx) + abs(dty) + radius * (abs(da) + abs(db)) < tol:
+                if status <= 2:  # 3: too few pixels, 4: a flat patch or template
+                    ncc = fit_ncc
+                if status != 0:  # converged, or no step
                     break
             g = d_inv @ a @ unshift @ d
         params = similarity_params(g, self.centre)
