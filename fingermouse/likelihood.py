@@ -394,21 +394,24 @@ def turned_shifted(
 
 def search_turned_shifted(
     scorers: list, states: np.ndarray, centre: np.ndarray, ref_scores: np.ndarray,
-    step: float, n: int,
+    step: float, n: int, starts: int = 1,
 ) -> tuple[np.ndarray, float]:  # fmt: skip
     """The best of a finger's part states (n_parts, 6) turned about ``centre``
     by -45..45 deg (15 deg steps) and shifted over a (2n + 1)^2 grid of
-    ``step`` px, then around the best by +-5 deg and a grid a third as fine:
-    the highest summed score (``scorers[i](states (K, 6)) -> (K,)``). Returns
-    those states and their confidence, each part's score over its
-    ``ref_scores`` at the lowest."""
-    best = (0.0, 0.0, 0.0)  # (turn rad, dx, dy)
-    best_states, best_conf = np.asarray(states, dtype=float), -np.inf
+    ``step`` px, then around each of the ``starts`` best by +-5 deg and a
+    grid a third as fine, and around the best of those by +-2.5 deg and a
+    grid a ninth as fine (with ``starts`` > 1; 1: the two first passes around
+    the one best): the highest summed score (``scorers[i](states (K, 6)) ->
+    (K,)``). Returns those states and their confidence, each part's score
+    over its ``ref_scores`` at the lowest."""
+    states = np.asarray(states, dtype=float)
     coarse = (np.radians(np.arange(-45.0, 46.0, 15.0)), np.arange(-n, n + 1) * step)
     fine = (np.radians([-5.0, 0.0, 5.0]), np.arange(-3, 4) * step / 3)
-    for turns, grid in (coarse, fine):
+    finer = (np.radians([-2.5, 0.0, 2.5]), np.arange(-1, 2) * step / 9)
+
+    def grid(turns, shifts, at):
         phi, dx, dy = (
-            a.ravel() for a in np.meshgrid(turns + best[0], grid + best[1], grid + best[2])
+            a.ravel() for a in np.meshgrid(turns + at[0], shifts + at[1], shifts + at[2])
         )
         cand = turned_shifted(states, centre, phi, dx, dy)
         conf = np.full(len(phi), np.inf)
@@ -417,9 +420,24 @@ def search_turned_shifted(
             score = score_of(np.ascontiguousarray(cand[:, i]))
             total += score
             conf = np.minimum(conf, score / max(float(ref_scores[i]), 1e-6))
-        k = int(np.argmax(np.where(np.isfinite(total), total, -np.inf)))
-        best, best_states, best_conf = (phi[k], dx[k], dy[k]), cand[k], float(conf[k])
-    return best_states, best_conf
+        total = np.where(np.isfinite(total), total, -np.inf)
+        return np.stack([phi, dx, dy], axis=1), cand, conf, total
+
+    at, cand, conf, total = grid(*coarse, (0.0, 0.0, 0.0))
+    # the coarse grid's best few (a wrong place can win it by a hair)
+    tops = np.argsort(-total, kind="stable")[: max(int(starts), 1)]
+    best: tuple = (-np.inf, None, None, None)
+    for k in tops:
+        at_f, cand_f, conf_f, total_f = grid(*fine, at[k])
+        j = int(np.argmax(total_f))
+        if best[1] is None or total_f[j] > best[0]:
+            best = (total_f[j], at_f[j], cand_f[j], float(conf_f[j]))
+    if starts > 1:
+        at_f, cand_f, conf_f, total_f = grid(*finer, best[1])
+        j = int(np.argmax(total_f))
+        if total_f[j] > best[0]:
+            best = (total_f[j], at_f[j], cand_f[j], float(conf_f[j]))
+    return best[2], best[3]
 
 
 def search_bends(

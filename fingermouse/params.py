@@ -217,6 +217,14 @@ class RecoveryParams:
     research_bend_accept: float = 0.8
     research_range: float = 1.5
     research_step: float = 0.25
+    #: the turned and shifted search refines this many of its coarse grid's
+    #: best (1: the best only), then the best of them once more, finer: the
+    #: coarse grid's best is often a wrong place that wins it by a hair (a
+    #: finger sliding away at 25-45 px a frame). Measured (session 10, scene
+    #: families' tuning seeds, 90 frames, true start; 1 -> 6): desk 0.905 ->
+    #: 0.948, skin_surfaces 0.957 -> 0.958, clutter 0.931 -> 0.936, camera
+    #: 0.749 -> 0.807; 4, 8 or 12 give the same but for desk_0003, which flips
+    research_starts: int = 6
 
 
 #: the doubt check's delay in a real-time service (s): the detector takes

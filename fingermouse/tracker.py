@@ -32,6 +32,7 @@ from fingermouse.model import (
 )
 from fingermouse.params import METHODS as METHODS  # (re-exported)
 from fingermouse.params import TrackerParams as TrackerParams  # (re-exported)
+from fingermouse.research import research
 from svmap.inference import MFMC, SVMAP, MiCT
 from svmap.model import (
     ConstantVelocity,
@@ -490,52 +491,20 @@ class FingerTracker:
         return self._gate_key(state)
 
     def _research(self, frame: np.ndarray, state: FingerState) -> FingerState:
-        """Search a low-confidence frame again (``RecoveryParams.research_*``):
-        the last confident frame's shape, centred on the track, turned and
-        shifted over a coarse grid, then a fine one around the best; restart
-        the track at the best pose when each part there scores
-        ``research_accept`` of its reference or more and the finger's
-        confidence beats the track's; failing that, the tracked finger with
-        its PIP and DIP bent otherwise (``research_bend_accept``). The key gate is left as it
+        """Search a low-confidence frame again (:func:`fingermouse.research.research`)
+        and restart the track where it finds the finger. The key gate is left as it
         is: the finger was doubtful, not lost (a restart in the middle of a
         press would otherwise hold its key up to the end of it)."""
-        assert self.model is not None and self.engine is not None and self.image_shape
-        rec = self.params.recovery
-        length = self.finger_length * self.hand_scale
-        # the finger's shape of the last confident frame, centred on the track
-        # (a lost track is often bent out of shape: moving it would not fit)
-        good = np.array(self._good_states)
-        joints = self.model.joint_points(list(self.states))
-        states = good.copy()
-        states[:, 4:6] += joints.mean(axis=0) - self.model.joint_points(list(good)).mean(axis=0)
-        reach = rec.research_range * length
-        roi = lk.roi_around(joints, reach + self.params.likelihood.roi_margin * length,
-                            self.image_shape)  # fmt: skip
-        feats = lk.compute_features(frame, roi, self.skin)
-        step = rec.research_step * length
-        n = max(int(round(rec.research_range / rec.research_step)), 1)
-        scorers = [self._likelihood_callback(i) for i in range(3)]
-        moved, best_conf = lk.search_turned_shifted(
-            [lambda x, f=f: f(x, feats) for f in scorers], states, joints.mean(axis=0),
-            self.ref_score, step, n,
-        )  # fmt: skip
-        if best_conf < rec.research_accept or best_conf <= state.confidence:
-            # a press or release that left the distal parts behind: the
-            # tracked finger with its PIP and DIP bent otherwise
-            moved, best_conf = lk.search_bends(
-                [lambda x, f=f: f(x, feats) for f in scorers], np.array(self.states),
-                self.ref_score,
-            )  # fmt: skip
-            if best_conf < rec.research_bend_accept or best_conf <= state.confidence:
-                return state
-        self.engine.initialize(
-            list(moved), [self._initial_spread(p.length) for p in self.model.parts]
-        )
-        confidence = min(best_conf, 1.0)
+        assert self.model is not None and self.engine is not None
+        found = research(self, frame, state)
+        if found is None:
+            return state
+        moved, confidence, feats = list(found.states), found.confidence, found.features
+        self.engine.initialize(moved, [self._initial_spread(p.length) for p in self.model.parts])
         pending = self._pending
         assert pending is not None
-        self._pending = (frame, pending[1], feats, list(moved), confidence)
-        return self._state(list(moved), state.t, confidence)
+        self._pending = (frame, pending[1], feats, moved, confidence)
+        return self._state(moved, state.t, confidence)
 
     def _gate_key(self, state: FingerState) -> FingerState:
         """The key as reported: up while the finger is lost, and after a loss

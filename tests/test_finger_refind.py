@@ -425,6 +425,30 @@ def test_the_bend_search_turns_the_distal_parts_about_their_joints():
     assert np.allclose(found, want, atol=1e-9)
 
 
+def test_the_turned_and_shifted_search_refines_its_best_few():
+    """``likelihood.search_turned_shifted`` with a planted answer: a part whose
+    score has a low peak on a coarse grid node (8, 8) and a high, sharp one
+    between nodes at (-6, -2) (turns cost score). The coarse grid's best is
+    the low peak; refined alone (``starts=1``) it stays there, while the grid's
+    six best include the nodes around the high peak, whose refinement finds it."""
+    from fingermouse.likelihood import search_turned_shifted
+
+    part = np.array([[10.0, 0.0, 0.0, 10.0, 0.0, 0.0]])
+
+    def score(x):
+        turn = np.abs(np.arctan2(x[:, 2], x[:, 0]))
+        low = np.sum((x[:, 4:6] - [8.0, 8.0]) ** 2, axis=1)
+        high = np.sum((x[:, 4:6] - [-6.0, -2.0]) ** 2, axis=1)
+        return 5 * np.exp(-low / 4.5) + 10 * np.exp(-high / 8) - 3 * turn
+
+    for starts, want in ((1, [8.0, 8.0]), (6, [-6.0, -2.0])):
+        found, conf = search_turned_shifted([score], part, np.zeros(2), np.array([10.0]), 4.0, 3,
+                                            starts)  # fmt: skip
+        assert np.linalg.norm(found[0, 4:6] - want) < 0.5, (starts, found)
+        assert abs(np.arctan2(found[0, 2], found[0, 0])) < 1e-9  # not turned
+    assert conf > 0.95
+
+
 @pytest.mark.parametrize("cut", [5, 12, 45, 100])
 def test_a_hand_gone_at_once_gives_no_press(leave_return, cut):
     """The hand vanishes between two frames (cut from the clip's first ``cut``
