@@ -547,3 +547,18 @@ def test_track_follows_a_walker_who_turns_round_beside_someone_walking_on():
         cands.append([_person(xb, 85, 1500), _person(xa, 100, 2000)])
     path = _walking_track(cands, **TRACK_KW)
     assert all(j == 1 for j in path)
+
+
+def test_integer_median_mad_equals_the_selection():
+    """gain_fit's first round (8-bit samples: integer residuals) takes the median and MAD
+    from a histogram: the values of median_mad and np.median."""
+    from walker import _kernels as k
+
+    rng = np.random.default_rng(43)
+    for t in range(60):
+        n = int(rng.integers(1, 400))
+        res = rng.integers(-255, 256, n).astype(float)
+        if t % 2:
+            res = np.round(rng.normal(0.0, rng.uniform(0.5, 30.0), n)).clip(-255, 255)
+        got = k._int_median_mad(res, -256.0)
+        assert got == k.median_mad(res) == tuple(k.median_mad_ref(res))

@@ -567,6 +567,46 @@ def percentiles_ref(x, qs):
 
 
 @nb.njit(cache=True, fastmath=False)
+def _int_median_mad(res, lo_val):
+    """:func:`median_mad` of integer-valued ``res`` in ``[lo_val, lo_val + 511]`` from a
+    histogram (the same order statistics, so the same values)."""
+    n = res.shape[0]
+    hist = np.zeros(512, np.int64)
+    for i in range(n):
+        hist[int(res[i] - lo_val)] += 1
+    r_lo = (n - 1) // 2  # np.median: the mean of the order statistics r_lo and r_hi
+    r_hi = n // 2
+    acc = 0
+    v_lo = -1
+    v_hi = -1
+    for v in range(512):
+        acc += hist[v]
+        if v_lo < 0 and acc > r_lo:
+            v_lo = v
+        if acc > r_hi:
+            v_hi = v
+            break
+    med = (float(v_lo + lo_val) + float(v_hi + lo_val)) / 2.0
+    # the deviations |v - med| in increasing order, twice over (integers): from the median out
+    m2 = v_lo + v_hi  # 2 (med - lo_val)
+    dev = np.zeros(1024, np.int64)
+    for v in range(512):
+        if hist[v]:
+            dev[abs(2 * v - m2)] += hist[v]
+    acc = 0
+    d_lo = -1
+    d_hi = -1
+    for d in range(1024):
+        acc += dev[d]
+        if d_lo < 0 and acc > r_lo:
+            d_lo = d
+        if acc > r_hi:
+            d_hi = d
+            break
+    return med, (d_lo / 2.0 + d_hi / 2.0) / 2.0
+
+
+@nb.njit(cache=True, fastmath=False)
 def gain_fit(x, y):
     """Robust line ``y ~ gain x + offset``: 3 rounds of least squares on the points within
     3 robust sigmas (1.4826 MAD, at least 2) of the median residual, from the identity;
@@ -576,10 +616,15 @@ def gain_fit(x, y):
     offset = 0.0
     res = np.empty(n)
     keep = np.empty(n, np.bool_)
-    for _ in range(3):
+    for it in range(3):
+        whole = True  # 8-bit samples: the first residuals are integers in [-255, 255]
         for i in range(n):
             res[i] = y[i] - (gain * x[i] + offset)
-        med, mad = median_mad(res)
+            whole = whole and res[i] == math.floor(res[i]) and abs(res[i]) <= 255.0
+        if it == 0 and whole:
+            med, mad = _int_median_mad(res, -256.0)
+        else:
+            med, mad = median_mad(res)
         scale = max(1.4826 * mad, 2.0)
         m = 0
         sx = 0.0
