@@ -634,3 +634,43 @@ def test_bench_keeps_each_frames_least_time():
     b = np.array([4.0, 1.0, 1.0, 1.0])  # another frame hit
     assert least_per_frame([a, b]) == pytest.approx(1.0)
     assert min(a.mean(), b.mean()) == pytest.approx(1.75)  # the least whole run keeps a hit
+
+
+def test_the_limb_search_scores_the_hand_it_carries(short_clip):
+    """``RefindParams.score_descendants``: with 14 parts the arm's search also
+    scores the hand where each candidate puts it (moved rigidly with the
+    forearm, as :func:`refind._rigid` does one at a time); ``stats`` counts
+    the searches made."""
+    from walker.body_tracking.refind import (
+        RefindParams,
+        _rigid,
+        _rigid_many,
+        limb_chains,
+        refind_chain,
+    )
+
+    rng = np.random.default_rng(0)
+    old, x, new = rng.normal(size=6), rng.normal(size=6), rng.normal(size=(5, 6))
+    np.testing.assert_allclose(_rigid_many(old, new, x), [_rigid(old, n, x) for n in new])
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(n_parts=14), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    ch = next(c for c in limb_chains(model) if model.names[c.upper] == "upper_arm_near")
+    assert [model.names[d] for d in ch.descendants] == ["hand_near"]
+    feats = compute_features(frames[0])
+    tracker._set_depth(feats, model.states0, (ch.upper, ch.lower, *ch.descendants))
+    calls: list[int] = []
+
+    def score(i, xs):
+        calls.append(i)
+        return tracker.cues[i].log_likelihood(xs, feats)
+
+    stats: dict[str, int] = {}
+    prm = RefindParams(margin=-np.inf, only_lost=False)
+    refind_chain(model, ch, model.states0, score, prm, stats=stats)
+    assert ch.descendants[0] in calls and stats == {"limb_searches": 1}
+    calls.clear()
+    off = RefindParams(margin=-np.inf, only_lost=False, score_descendants=False)
+    refind_chain(model, ch, model.states0, score, off, stats=stats)
+    assert ch.descendants[0] not in calls and stats == {"limb_searches": 2}

@@ -22,10 +22,23 @@ whole-run time of R runs (also printed) keeps whenever every run was hit
 somewhere. The cost per part of a size is its whole frame's cost over its
 number of parts, so a fixed per-frame cost (the feature maps, the depth map,
 Python around the kernel call) weighs more on 6 parts than on 14: the bench
-also prints a straight-line fit, fixed + slope x parts. The limb
-re-finding's cost depends on how many limbs are searched in a frame (lost or
-weak ones), not on the number of parts; ``--sizes-norefind`` times the sizes
-without it. Variants of a
+also prints a straight-line fit, fixed + slope x parts.
+
+**The spread** is max / min over the sizes of (a size's whole-frame CPU cost
+/ its number of parts), the cost being the mean over the timed frames of
+each frame's least CPU time over the repeats; 1.0 is a cost proportional to
+the parts, and a fixed per-frame cost a with a per-part cost b gives
+(a/6 + b) / (a/14 + b) for 6 and 14 parts. The same is printed for the
+inference step alone, for the least whole-run time, and for each round of
+the sizes (6, 10, 14 run back to back within seconds, the order reversed
+every other round): under a load that drifts over minutes, the rounds'
+median is the steadier figure, since the sizes of one round share the
+host's load of those seconds. The limb re-finding's cost depends on how
+many limbs are searched in a frame (lost or weak ones: the count per frame
+is printed per size); a search scores every part it moves (a hand or foot
+with its limb), so its work grows with the parts of the limb, but a 6-part
+body has 2 limbs and 10- and 14-part bodies 4. ``--sizes-norefind`` times
+the sizes without it. Variants of a
 method: ``svmap:general`` (svmap's general annealing loop calling the
 likelihoods instead of the fused kernel) and ``METHOD:norefind`` (no limb
 re-finding).
@@ -45,12 +58,13 @@ __all__ = ["time_tracker", "main"]
 
 
 def frame_cpu_times(
-    frames, truth, params, warmup: int = 5, seed: int = 0
+    frames, truth, params, warmup: int = 5, seed: int = 0, stats: dict[str, int] | None = None
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """CPU seconds of this process for each timed frame (the whole update)
     and of its inference step alone, over ``frames[1 + warmup:]``. CPU time,
     not wall time: the machine may be shared, and with one thread the
-    process's CPU time is the time the tracker needs."""
+    process's CPU time is the time the tracker needs. ``stats`` gets the
+    timed frames' count of limb searches (``limb_searches``) and ``frames``."""
     from walker.body_tracking.tracker import BodyTracker
 
     tracker = BodyTracker(params, np.random.default_rng(seed))
@@ -59,6 +73,7 @@ def frame_cpu_times(
     )
     for f in frames[1 : 1 + warmup]:
         tracker.update(f)
+    tracker.search_stats.clear()
     timed = frames[1 + warmup :]
     whole, step = np.zeros(len(timed)), np.zeros(len(timed))
     for k, f in enumerate(timed):
@@ -66,6 +81,9 @@ def frame_cpu_times(
         tracker.update(f)
         whole[k] = time.process_time() - t0
         step[k] = tracker.step_cpu_seconds
+    if stats is not None:
+        stats["limb_searches"] = tracker.search_stats.get("limb_searches", 0)
+        stats["frames"] = len(timed)
     return whole, step
 
 
@@ -150,12 +168,15 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[int, list[tuple[NDArray[np.float64], NDArray[np.float64]]]] = {
         k: [] for k in args.parts
     }
+    searched: dict[int, dict[str, int]] = {k: {} for k in args.parts}
     for rep in range(max(args.repeats, 1) + 1):  # interleaved: the host's load hits all alike
-        for k in args.parts:
+        # the order reversed every other round, so that a load rising or
+        # falling over a round does not always favour the same size
+        for k in args.parts if rep % 2 == 0 else args.parts[::-1]:
             prm = TrackerParams(method="svmap", n_samples=args.samples, n_parts=k)
             if args.sizes_norefind:
                 prm = replace(prm, refind=None)
-            whole, step = frame_cpu_times(frames, truth, prm, args.warmup)
+            whole, step = frame_cpu_times(frames, truth, prm, args.warmup, stats=searched[k])
             if rep > 0:  # the first pass of each configuration is a warm-up
                 runs[k].append((whole, step))
     per_part, per_part_step, per_part_run = [], [], []
@@ -167,9 +188,10 @@ def main(argv: list[str] | None = None) -> int:
         per_part_step.append(st / k)
         per_part_run.append(run_min / k)
         label = "svmap:norefind" if args.sizes_norefind else "svmap"
+        n_searched = searched[k].get("limb_searches", 0) / max(searched[k].get("frames", 1), 1)
         print(
             f"{label:15s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f} "
-            f"{1e3 * st / k:13.2f}",
+            f"{1e3 * st / k:13.2f}  (limb searches per frame {n_searched:.2f})",
             flush=True,
         )
 
@@ -186,6 +208,15 @@ def main(argv: list[str] | None = None) -> int:
             f"per part (largest residual {100 * worst:.1f} % of a size's cost)"
         )
 
+    rounds = [
+        spread([float(np.mean(runs[k][r][0])) / k for k in args.parts])
+        for r in range(len(runs[args.parts[0]]))
+    ]
+    if len(args.parts) >= 2 and rounds:
+        print(
+            "spread of each round (the sizes' whole-frame costs run back to back, within "
+            f"seconds): {', '.join(f'{x:.3f}' for x in rounds)}; median {np.median(rounds):.3f}"
+        )
     print(
         f"cost per part over {args.parts} parts, spread (max/min), per-frame least CPU time of "
         f"{max(args.repeats, 1)} interleaved runs: whole frame {spread(per_part):.3f}, "

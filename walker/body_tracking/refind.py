@@ -50,6 +50,10 @@ class RefindParams:
     """Grid and acceptance of the limb search (angles in degrees)."""
 
     upper_step: float = 15.0  # grid of the upper part's hang angle (full circle)
+    #: a candidate's score includes the parts carried with its lower part
+    #: (hand, foot) where the candidate puts them: the search then weighs
+    #: every part it moves, and its work grows with the parts of the chain
+    score_descendants: bool = True
     bend_step: float = 10.0
     elbow_range: tuple[float, float] = (0.0, 140.0)  # elbow flexion (forearm forward)
     knee_range: tuple[float, float] = (0.0, 140.0)  # knee flexion (shank back)
@@ -194,6 +198,18 @@ def _rigid(
     return np.array([mx[0, 0], mx[0, 1], mx[1, 0], mx[1, 1], t[0], t[1]])
 
 
+def _rigid_many(
+    old: NDArray[np.float64], new: NDArray[np.float64], x: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """:func:`_rigid` for K new states ``new`` (K, 6) at once -> (K, 6)."""
+    mo = np.array([[old[0], old[1]], [old[2], old[3]]])
+    r = new[:, :4].reshape(-1, 2, 2) @ np.linalg.inv(mo)
+    out = np.empty((len(new), 6))
+    out[:, :4] = (r @ x[:4].reshape(2, 2)).reshape(-1, 4)
+    out[:, 4:6] = r @ (x[4:6] - old[4:6]) + new[:, 4:6]
+    return out
+
+
 def refind_chain(
     model: BodyModel,
     chain: Chain,
@@ -204,6 +220,7 @@ def refind_chain(
     looks: Callable[[int, NDArray[np.float64]], NDArray[np.float64]] | None = None,
     lengths: tuple[float, float] | Sequence[tuple[float, float]] | None = None,
     reference: float | None = None,
+    stats: dict[str, int] | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search ``chain``'s configurations around the parent's joint point.
 
@@ -219,7 +236,8 @@ def refind_chain(
     several (upper, lower) pairs: the grid is searched at each;
     ``reference`` the log phi of a well-seen lower part (with
     ``params.weak_drop``, a limb scoring that much below it is searched too).
-    Returns (the new states of every part, the gain) when the best
+    ``stats["limb_searches"]`` counts the searches made (limbs not left
+    alone by the lost / weak rule). Returns (the new states of every part, the gain) when the best
     configuration beats the current estimate by ``params.margin``, else
     (None, gain).
     """
@@ -237,6 +255,7 @@ def refind_chain(
         score(chain.upper, states[chain.upper][None])[0]
         + score(chain.lower, states[chain.lower][None])[0]
     )
+    below = chain.descendants if params.score_descendants else ()
     if hidden is not None and params.only_lost:
         lo_now = float(score(chain.lower, states[chain.lower][None])[0])
         weak = (
@@ -246,6 +265,8 @@ def refind_chain(
         )
         if lo_now >= hidden[chain.lower] + params.min_evidence and not weak:
             return None, 0.0  # the lower part is seen where it is: not lost
+    if stats is not None:
+        stats["limb_searches"] = stats.get("limb_searches", 0) + 1
     h_up, h_lo = _hang(states[chain.upper], sgn), _hang(states[chain.lower], sgn)
     inv2 = 0.5 / np.radians(params.angle_sigma) ** 2
 
@@ -260,6 +281,8 @@ def refind_chain(
         hl = hh + bb if chain.kind == "arm" else hh - bb
         prior = inv2 * (_wrap(hh - h_up) ** 2 + _wrap(hl - h_lo) ** 2).ravel()
         total = np.repeat(s_up, bend.size) + s_lo - prior
+        for d in below:  # a hand or foot, carried rigidly with the lower part
+            total += score(d, _rigid_many(states[chain.lower], lo, states[d]))
         ok = np.isfinite(total)
         if hidden is not None:
             ok &= s_lo >= hidden[chain.lower] + params.min_evidence
@@ -274,6 +297,8 @@ def refind_chain(
     lim = np.pi if params.hang_limit is None else np.radians(params.hang_limit)
     hang = hang[np.abs(hang) <= lim + 1e-9]
     bend = np.radians(np.arange(lo_rng[0], lo_rng[1] + 1e-9, params.bend_step))
+    if below:  # the gain is against the whole chain's current score
+        current += sum(float(score(d, states[d][None])[0]) for d in below)
     found = []
     for ln in options:
         best, h0, b0 = best_of(hang, bend, ln)

@@ -319,6 +319,8 @@ class BodyTracker:
         )
         #: limbs replaced by the search: (frame, upper part, log-likelihood gain)
         self.refound: list[tuple[int, str, float]] = []
+        #: how many limb searches were made (``limb_searches``; the bench)
+        self.search_stats: dict[str, int] = {}
         return self._state(states, self._ll0, 0.0)
 
     def _shaped(
@@ -609,6 +611,7 @@ class BodyTracker:
                 lambda i, x: self._looks(i, x, feats),
                 self._chain_lengths(chain),
                 self._seen_reference(chain.lower),
+                self.search_stats,
             )
             if new is None:
                 continue
