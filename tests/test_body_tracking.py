@@ -674,3 +674,27 @@ def test_the_limb_search_scores_the_hand_it_carries(short_clip):
     off = RefindParams(margin=-np.inf, only_lost=False, score_descendants=False)
     refind_chain(model, ch, model.states0, score, off, stats=stats)
     assert ch.descendants[0] not in calls and stats == {"limb_searches": 2}
+
+
+def test_track_body_auto_start_uses_the_walk_hang_limit():
+    """``walker track-body``: ``--init auto`` (a walker) keeps the limb search
+    within ``AUTO_HANG_LIMIT`` of straight down; an INIT.json start searches
+    the full circle; ``--hang-limit`` overrides both, ``none`` the full circle."""
+    import argparse
+
+    from walker.body_tracking.track import AUTO_HANG_LIMIT, add_cli_arguments, params_from_args
+
+    ap = argparse.ArgumentParser()
+    add_cli_arguments(ap)
+
+    def limit(*argv: str):
+        prm = params_from_args(ap.parse_args(["v.mp4", *argv]))
+        return "off" if prm.refind is None else prm.refind.hang_limit
+
+    assert limit() == AUTO_HANG_LIMIT == 60.0
+    assert limit("--init", "start.json") is None
+    assert limit("--hang-limit", "none") is None
+    assert limit("--init", "start.json", "--hang-limit", "45") == 45.0
+    assert limit("--no-refind") == "off"
+    with pytest.raises(SystemExit):
+        ap.parse_args(["v.mp4", "--hang-limit", "-5"])

@@ -38,7 +38,14 @@ from walker.body_tracking.init import BodyInit, auto_init, load_init
 from walker.body_tracking.overlay import draw_body
 from walker.body_tracking.tracker import METHODS, BodyState, BodyTracker, TrackerParams
 
-__all__ = ["read_video", "track_frames", "add_cli_arguments", "run_cli"]
+__all__ = [
+    "AUTO_HANG_LIMIT",
+    "read_video",
+    "track_frames",
+    "add_cli_arguments",
+    "params_from_args",
+    "run_cli",
+]
 
 
 def read_video(
@@ -109,6 +116,23 @@ def track_frames(
     return records, states, tracker
 
 
+#: ``--init auto``'s limb search keeps arms and thighs within this of straight
+#: down (deg): the automatic start needs a walker (the pipeline's detection
+#: requires travel), and a walk swings them within about 40 deg (the
+#: capture's ``CAPTURE_HANG_LIMIT``). On the Sports2D walker the full circle
+#: threw the far arm forward and the far leg onto the fence (docs/benchmarks.md)
+AUTO_HANG_LIMIT = 60.0
+
+
+def _hang_limit(text: str) -> float | str:
+    if text.strip().lower() == "none":
+        return "none"
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError("the hang limit must be > 0 degrees or 'none'")
+    return value
+
+
 def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("video", help="input video file")
     parser.add_argument("--method", choices=METHODS, default="svmap")
@@ -129,11 +153,12 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--hang-limit",
-        type=float,
+        type=_hang_limit,
         default=None,
         metavar="DEG",
-        help="the limb search keeps arms and thighs within DEG of straight down "
-        "(e.g. 60 for a walk; default: the full circle)",
+        help="the limb search keeps arms and thighs within DEG of straight down; 'none': "
+        f"the full circle (default: {AUTO_HANG_LIMIT:g} with --init auto, which starts only on "
+        "a walker, else the full circle)",
     )
     parser.add_argument(
         "--max-height",
@@ -141,6 +166,21 @@ def add_cli_arguments(parser: argparse.ArgumentParser) -> None:
         default=540,
         help="track on frames downscaled to this height (output in original pixels; default 540)",
     )
+
+
+def params_from_args(args: argparse.Namespace) -> TrackerParams:
+    """The tracker's settings for the command's arguments (the hang limit:
+    ``AUTO_HANG_LIMIT`` with ``--init auto`` unless ``--hang-limit`` says)."""
+    params = TrackerParams(method=args.method, n_samples=args.samples, n_parts=args.parts)
+    if args.no_refind:
+        return replace(params, refind=None)
+    limit = args.hang_limit
+    if limit is None and args.init == "auto":
+        limit = AUTO_HANG_LIMIT
+    if limit is None or params.refind is None:
+        return params
+    limit = None if limit == "none" else float(limit)
+    return replace(params, refind=replace(params.refind, hang_limit=limit))
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -160,11 +200,7 @@ def run_cli(args: argparse.Namespace) -> int:
     except (OSError, ValueError, RuntimeError) as exc:
         print(f"walker track-body: no start pose: {exc}", file=sys.stderr)
         return 2
-    params = TrackerParams(method=args.method, n_samples=args.samples, n_parts=args.parts)
-    if args.no_refind:
-        params = replace(params, refind=None)
-    elif args.hang_limit is not None and params.refind is not None:
-        params = replace(params, refind=replace(params.refind, hang_limit=args.hang_limit))
+    params = params_from_args(args)
     t0 = time.perf_counter()
     try:
         records, states, tracker = track_frames(
