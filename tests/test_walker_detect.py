@@ -364,7 +364,7 @@ def _candidates_whole_frame(mask, motion, min_area):
 
 def _foreground_whole_frame(frame, bg, thr_img, motion, valid, close_size, open_size=3):
     """foreground_mask's cleaning as it was: hysteresis, closing, opening, filling, whole frame."""
-    from walker.detect import _ellipse
+    from walker.detect_masks import _ellipse
 
     diff = cv2.absdiff(frame, bg).astype(np.float32)
     fg = valid & (diff > thr_img)
@@ -438,7 +438,7 @@ def test_candidates_labels_equal_the_default_algorithm_on_speckled_masks():
 
 def test_motion_on_a_rectangle_is_the_whole_frames_there():
     """detect_walker computes the motion mask only on the rectangles it reads."""
-    from walker.detect import _LazyMotion, _motion_in
+    from walker.detect_masks import _LazyMotion, _motion_in
 
     rng = np.random.default_rng(29)
     frames = [texture(rng, (90, 130)) for _ in range(3)]
@@ -464,7 +464,7 @@ def test_motion_on_a_rectangle_is_the_whole_frames_there():
 
 
 def test_bands_cover_the_pixels():
-    from walker.detect import _bands
+    from walker.detect_masks import _bands
 
     rng = np.random.default_rng(31)
     for _ in range(30):

@@ -54,7 +54,7 @@ _OFF = frozenset({"off", "0", "none", "no", "false"})
 #: the edge features and the bank builders. Other names: the whole package.
 BANK_SOURCES: dict[str, tuple[str, ...]] = {
     "model_banks": (
-        "_kernels.py",  # the forward kinematics and capsule outlines of body.py, render.py
+        "_kernels/*.py",  # the forward kinematics and capsule outlines of body.py, render.py
         "body.py",
         "gait.py",
         "render.py",
