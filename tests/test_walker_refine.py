@@ -91,6 +91,21 @@ def test_refine_leaves_a_walker_on_the_prior_and_finds_the_height(planted):
     assert np.sqrt(np.mean((res.angles - prior) ** 2)) < 1.5
 
 
+def test_refine_finds_a_torso_placed_too_high(planted):
+    """Given the torso 1 px above the walker's (1.07 canonical px), the model is moved
+    down by part of it (the scales take the rest: a model up to 2 % taller), and the
+    angles stay near the prior."""
+    pose, prior, _, _ = planted
+    frames = _frames(prior)
+    n = len(frames)
+    st = RefineSettings(frame_step=1, scale_frame_stride=1, harmonics=1)
+    high = (_CENTRE[0], _CENTRE[1] - 1.0)
+    res = refine_angles(frames, [high] * n, _H, 1, prior, np.zeros((n, 2)), pose, settings=st)
+    assert 0.15 < res.vertical_shift < 1.5, res.vertical_shift
+    assert 1.0 <= res.scale <= 1.021
+    assert np.sqrt(np.mean((res.angles - prior) ** 2)) < 1.5
+
+
 def test_outline_samples_the_straight_sides_of_each_capsule():
     """With ``side_spacing`` each capsule also has points on its two tangent sides, at
     its radius from the axis (a straight part: equal radii) with normals across it."""
@@ -140,7 +155,9 @@ def test_far_arm_points_clear_of_the_other_parts():
     dropped = fo.xy[arm & fo.visible & ~clear]
     assert kept.shape[0] > 0 and dropped.shape[0] > 0
     d_kept = np.min(np.hypot(*(kept[:, None, ::-1] - others[None]).transpose(2, 0, 1)), axis=1)
-    d_dropped = np.min(np.hypot(*(dropped[:, None, ::-1] - others[None]).transpose(2, 0, 1)), axis=1)
+    d_dropped = np.min(
+        np.hypot(*(dropped[:, None, ::-1] - others[None]).transpose(2, 0, 1)), axis=1
+    )
     assert np.all(d_kept >= 2.0) and np.all(d_dropped <= 3.5)
 
 

@@ -169,6 +169,15 @@ class RefineSettings:
         elbow was pulled about 3 degrees towards extension).
     far_arm_shrink : float
         ``shrink`` of the far arm's pooled corrections (few frames show it).
+    vertical_shifts : tuple of float
+        Downward shifts of the whole model (canonical pixels) tried after the
+        scales, on the same frames, scored by the legs and the trunk; the best
+        (a parabola through the best three) moves every frame's model, and the
+        scales are searched again there. Empty: none. The placed torso sits
+        0.5-2 px too high on the generated scenes (measured against their
+        truth) and the scales alone make up for part of it with a taller
+        model; this finds about half of the shift (searched jointly with the
+        scales, the standard scenes got worse: 1.27 -> 1.58 degrees).
     """
 
     canonical_height: float = 96.0
@@ -183,7 +192,7 @@ class RefineSettings:
     ridge: float = 1.0
     huber_deg: float = 4.0
     max_correction_deg: float = 15.0
-    frame_step: int = 4
+    frame_step: int = 2
     shrink: float = 4.0
     scales: tuple[float, ...] = (0.96, 0.99, 1.02)
     scale_frame_stride: int = 3
@@ -192,6 +201,7 @@ class RefineSettings:
     later_leg_steps: tuple[tuple[float, int], ...] = ()
     far_arm_clearance: float = 3.0
     far_arm_shrink: float = 8.0
+    vertical_shifts: tuple[float, ...] = (-2.0, 0.0, 2.0)
 
 
 @dataclass(frozen=True)
@@ -212,6 +222,9 @@ class EdgeRefinement:
         best over the given heights (1: as given).
     scale_costs : tuple of float
         The summed leg cost at each of ``RefineSettings.scales``.
+    vertical_shift : float
+        The downward shift of the model the searches used, canonical pixels
+        (``RefineSettings.vertical_shifts``).
     """
 
     angles: NDArray[np.float64]
@@ -219,6 +232,7 @@ class EdgeRefinement:
     correction: NDArray[np.float64]
     scale: float = 1.0
     scale_costs: tuple[float, ...] = ()
+    vertical_shift: float = 0.0
 
 
 class _Outline:
@@ -600,8 +614,11 @@ def refine_angles(
 
     st_search = st  # the later passes' grids may differ
 
-    def search(scale: float, ts: Sequence[int], record: bool) -> dict[tuple[int, str], float]:
-        """Per-frame chain searches with the model scaled by ``scale``; (frame, leg) -> cost."""
+    def search(
+        scale: float, ts: Sequence[int], record: bool, dy: float = 0.0, trunk: bool = False
+    ) -> dict[tuple[int, str], float]:
+        """Per-frame chain searches with the model scaled by ``scale`` and lowered by ``dy``
+        canonical pixels; (frame, leg) -> cost (and (frame, "trunk") with ``trunk``)."""
         shape = BodyShape(geo.body_height * scale, proportions)
         # the same outline points at every scale (a smooth cost over the scales)
         base_shape = BodyShape(geo.body_height, proportions)
@@ -611,11 +628,12 @@ def refine_angles(
         for t in ts:
             q = states[t]
             fo = _FrameOutline(
-                out, Pose(geo.centre[0] + q[0], geo.centre[1] + q[1], q[2:]), geo.size
+                out, Pose(geo.centre[0] + q[0], geo.centre[1] + q[1] + dy, q[2:]), geo.size
             )
             shift = np.zeros(2)
             shift_arm = np.zeros(2)
-            for chain in chains if record else [c for c in chains if c.startswith("leg")]:
+            scored = [c for c in chains if c.startswith("leg") or (trunk and c == "trunk")]
+            for chain in chains if record else scored:
                 moved = shift_arm if chain.startswith("arm") else shift
                 # the scales are scored by the whole legs searched at once
                 found = _chain_departure(fo, chain, feats[t], st_search, moved)
@@ -628,7 +646,7 @@ def refine_angles(
                     shift = _rotate(hip[None], fo.joint("centre"), rot)[0, 0] - hip
                     sh = fo.joint("shoulder")
                     shift_arm = _rotate(sh[None], fo.joint("centre"), rot)[0, 0] - sh
-                elif chain.startswith("leg"):
+                if chain in scored:
                     total[(t, chain)] = cost
                 if record:
                     dep[t, [_IDX[nm] for nm in CHAINS[chain][0]]] = best
@@ -638,16 +656,32 @@ def refine_angles(
     ts_all = sorted(feats)
     scale = 1.0
     c = np.zeros(0)
-    if st.scales and ts_all:
-        scales = np.asarray(st.scales, dtype=float)
-        ts_scale = ts_all[:: max(int(st.scale_frame_stride), 1)]
-        per = [search(float(f), ts_scale, False) for f in scales]
-        # only the legs seen well enough at every scale (a leg hidden at one scale
-        # would add a jump to that scale's sum)
+    ts_scale = ts_all[:: max(int(st.scale_frame_stride), 1)]
+
+    def best(grid: Sequence[float], run: Any, at: float) -> tuple[float, NDArray[np.float64]]:
+        """The grid value of least summed cost (parabola through the best three), its costs."""
+        per = [run(float(g)) for g in grid]
+        # only the chains seen well enough at every grid value (one hidden at one
+        # value would add a jump to that value's sum)
         common = sorted(set.intersection(*(set(p) for p in per)) if per else set())
-        if common:
-            c = np.array([sum(p[key] for key in common) for p in per])
-            scale = float(_parabola_min(scales, c[:, None])[0])
+        if not common:
+            return at, np.zeros(0)
+        cost = np.array([sum(p[key] for key in common) for p in per])
+        return float(_parabola_min(np.asarray(grid, dtype=float), cost[:, None])[0]), cost
+
+    dy = 0.0
+    if st.scales and ts_all:
+        scale, c = best(st.scales, lambda f: search(f, ts_scale, False), scale)
+    if st.vertical_shifts and ts_all:
+        # the placed torso's height bias (the flow cannot see it), with the
+        # trunk's outline scored too (the legs alone trade it for the scale),
+        # then the scale again at that height
+        at = scale
+        dy, _ = best(st.vertical_shifts, lambda v: search(at, ts_scale, False, v, True), dy)
+        if st.scales:
+            low = dy
+            scale, c = best(st.scales, lambda f: search(f, ts_scale, False, low), scale)
+        states = {t: q + np.r_[0.0, dy, np.zeros(q.size - 2)] for t, q in states.items()}
     corr = np.zeros_like(ang)
     st_far = replace(st, shrink=st.far_arm_shrink)
     searched = sorted({_IDX[nm] for c in chains for nm in CHAINS[c][0]})
@@ -670,4 +704,4 @@ def refine_angles(
                 step[:, _IDX[name]] += step[:, _IDX["torso"]]
         dep = dep + corr  # departures from the input angles
         corr = np.clip(corr + step, -st.max_correction_deg, st.max_correction_deg)
-    return EdgeRefinement(ang + corr, dep, corr, scale, tuple(float(x) for x in c))
+    return EdgeRefinement(ang + corr, dep, corr, scale, tuple(float(x) for x in c), dy)
