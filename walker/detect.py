@@ -6,7 +6,9 @@ and their per-pixel temporal median is the background; the walker is what
 differs from the background warped back into each frame, confirmed by
 frame-difference motion, cleaned by morphology, and picked among the
 connected components by a Viterbi search for the track that is tall, large,
-moving, continuous over time, and walks (travels sideways).
+moving, continuous over time, and walks (travels sideways). The per-frame masks
+and candidates are in :mod:`walker.detect_masks` (re-exported here); the
+background mosaic, the track selection and :func:`detect_walker` are here.
 
 Conventions
 -----------
