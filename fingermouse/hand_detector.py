@@ -580,6 +580,11 @@ FALLBACK_START_FRAMES = 2
 #: call on top of the fallback's 25-54; once it answers confidently it is
 #: asked on every call again (so two consecutive calls can agree)
 LEARNED_EVERY = 4
+#: at start-up, two consecutive fallback detections not found by their
+#: motion also agree when they have the same shape (every joint within
+#: ``agree`` once both are centred) and moved by at most this many proximal
+#: lengths
+STILL_SHIFT = 0.15
 
 
 class StableFinder:
@@ -601,6 +606,11 @@ class StableFinder:
         While the learned detector's last answer was not confident, it is
         asked on one call in this many only (the first call always); after
         a confident answer, on every call (:data:`LEARNED_EVERY`; 1: always).
+    still_shift : float
+        At start-up, two consecutive fallback detections not found by their
+        motion agree also when they have the same shape and moved by at most
+        this many proximal lengths (:data:`STILL_SHIFT`; found by motion:
+        ``agree_shift``). See :meth:`_agree`.
 
     Notes
     -----
@@ -624,8 +634,10 @@ class StableFinder:
         fallback: Callable[[np.ndarray], Any] | None = None,
         fallback_frames: int = FALLBACK_START_FRAMES,
         learned_every: int = LEARNED_EVERY,
+        still_shift: float = STILL_SHIFT,
     ) -> None:
         self.min_score = min_score
+        self.still_shift = still_shift
         self.learned_every = max(1, int(learned_every))
         #: calls since the learned detector was last asked, and whether its
         #: last answer was confident
@@ -765,18 +777,21 @@ class StableFinder:
         motion is moving: desk_0003 of the scene families, cut to 90 frames,
         is found right on frames 8 and 9, 0.3 proximal lengths apart, and
         the track started from two agreeing wrong detections at 12-13 when
-        they had to stand still. Elsewhere a start waits for a still finger
-        (camera_0017, 90 frames: started on a moving finger it drifts, 0.867
-        -> 0.567 tracked)."""
+        they had to stand still. Elsewhere the same shape may move by at most
+        ``still_shift`` proximal lengths (:data:`STILL_SHIFT`): on
+        skin_surfaces_0011 (90 frames) the finger is found right by colour
+        on frames 19 and 20 only, 0.14 L apart, and the track started wrong
+        at frame 27 (0.000 -> 0.778 tracked); allowing ``agree_shift``
+        (1 L) there too started camera_0017 on a finger moving 0.17-0.26 L
+        a frame, which drifts (0.811 -> 0.567)."""
         p, q = np.asarray(points, float), np.asarray(last, float)
         length = float(np.linalg.norm(p[1] - p[0]))
         if np.all(np.linalg.norm(p - q, axis=1) <= self.agree * length):
             return True
-        if not moving:
-            return False
         shift = p.mean(0) - q.mean(0)
         same = np.all(np.linalg.norm((p - q) - shift, axis=1) <= self.agree * length)
-        return bool(same and np.hypot(*shift) <= self.agree_shift * length)
+        allowed = self.agree_shift if moving else self.still_shift
+        return bool(same and np.hypot(*shift) <= allowed * length)
 
 
 __all__ = [

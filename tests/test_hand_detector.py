@@ -326,6 +326,26 @@ def test_stable_finder_lets_a_finger_found_by_its_motion_move_between_the_two():
     assert finder.take_start(pts + [0, 40]) is None  # moved: starts on the confirming frame
 
 
+def test_stable_finder_lets_a_finger_found_by_colour_move_a_little_between_the_two():
+    """Detections not found by their motion agree when every joint is within
+    ``agree`` proximal lengths, or when the same shape moved by at most
+    ``still_shift`` proximal lengths (here 0.25 L: every joint 0.25 L off)."""
+    pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    seq = iter([_Found(pts), _Found(pts + [0, 10]), _Found(pts + [0, 15])])
+    finder = hd.StableFinder(fallback=lambda frame: next(seq), still_shift=0.3)
+    finder.learned = False
+    frame = np.zeros((8, 8, 3), np.uint8)
+    assert finder(frame) is None  # first: remembered
+    assert finder(frame) is None  # moved 0.5 L
+    assert np.allclose(finder(frame).points, pts + [0, 15]) and finder.started
+    assert finder.take_start(pts + [0, 15]) is None  # moved: starts on the confirming frame
+    seq = iter([_Found(pts), _Found(pts + [0, 5])])
+    finder = hd.StableFinder(fallback=lambda frame: next(seq), still_shift=0.15)
+    finder.learned = False
+    assert finder(frame) is None
+    assert finder(frame) is None and not finder.started  # 0.25 L > 0.15 L
+
+
 def test_stable_finder_gives_the_earlier_frame_of_a_fallback_start_once():
     """``take_start``: after two agreeing fallback detections, the earlier
     frame and its detection, for the confirming detection's points only, once."""
