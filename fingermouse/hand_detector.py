@@ -576,9 +576,10 @@ START_MARGIN = 0.25
 FALLBACK_START_FRAMES = 2
 #: while the learned detector's last answer was not a confident pointing
 #: finger, it is asked on one call in this many (the fallback answers the
-#: others): on our rendered hands it never fires and cost 74-135 ms of CPU a
-#: call on top of the fallback's 25-54; once it answers confidently it is
-#: asked on every call again (so two consecutive calls can agree)
+#: others): on our rendered hands it never gives a confident finger (its palm
+#: model does fire) and cost 74-135 ms of CPU a call on top of the
+#: fallback's 25-54; once it answers confidently it is asked on every call
+#: again (so two consecutive calls can agree)
 LEARNED_EVERY = 4
 #: at start-up, two consecutive fallback detections not found by their
 #: motion also agree when they have the same shape (every joint within
