@@ -352,39 +352,3 @@ def test_recognize_poses_checks_inputs(cgm23):
     res = recognize_poses([frame], [[40, 30]], 50.0, 1, bank=bank, settings=MatchSettings())
     assert res.n_edges[0] == 0 and res.confidence[0] == 0.0
     assert np.all(res.similarity == 0)
-
-
-def test_template_edges_lie_on_the_true_outline():
-    """The templates' edge pixels straddle the model's outline (median signed distance
-    about 0); the edges of the unbiased-area masks lie inside it (a quarter of a pixel
-    in median, half a pixel on a straight row or column), which made recognition
-    match a model about 1.5 % too tall (session 10)."""
-    from walker.body import forward_kinematics
-    from walker.recognize.templates import outline_edges
-    from walker.render import edges_from_labels, render_part_masks
-
-    rng = np.random.default_rng(5)
-    shape = BodyShape(96.0)
-    radii = shape.radii()
-    bias_new, bias_old = [], []
-    for _ in range(3):
-        pose = Pose(60.3 + rng.random(), 70.6 + rng.random(), rng.normal(0.0, 10.0, 12))
-        fk = forward_kinematics(shape, pose, 1)
-        for edges, out in (
-            (outline_edges(shape, pose, 1, (120, 170)), bias_new),
-            (edges_from_labels(render_part_masks(shape, pose, 1, (120, 170))), bias_old),
-        ):
-            ys, xs = np.nonzero(edges)
-            pts = np.stack([xs, ys], axis=1).astype(float)
-            # signed distance (negative: inside) from the nearest part's outline
-            best = np.full(pts.shape[0], np.inf)
-            for i, name in enumerate(PART_NAMES):
-                p0, p1 = (np.asarray(v, float) for v in fk.parts[name])
-                d = p1 - p0
-                u = np.clip((pts - p0) @ d / max(d @ d, 1e-9), 0.0, 1.0)
-                r = radii[i, 0] + (radii[i, 1] - radii[i, 0]) * u
-                sd = np.linalg.norm(pts - (p0 + u[:, None] * d), axis=1) - r
-                best = np.where(np.abs(sd) < np.abs(best), sd, best)
-            out.append(float(np.median(best)))
-    assert abs(np.mean(bias_new)) < 0.1, bias_new
-    assert np.mean(bias_old) < -0.2, bias_old

@@ -7,7 +7,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -16,52 +15,13 @@ from walker.body import PART_NAMES, WINTER, BodyShape, Pose, Proportions
 from walker.gait import WalkingModel
 from walker.recognize.features import distance_phase_maps, edge_orientation
 from walker.recognize.geometry import CanonicalFrame
-from walker.render import (
-    _DRAW_INDEX,
-    _SHIFT,
-    _fixed_parts,
-    _polygon_array,
-    edges_from_labels,
-    render_part_masks,
-)
+from walker.render import edges_from_labels, render_part_masks
 
 __all__ = [
     "BANK_CACHE_SIZE",
-    "EDGE_INSET",
     "ModelBank",
     "model_bank",
-    "outline_edges",
 ]
-
-#: Radius inset (pixels) of the part outlines the templates' edges are taken from.
-#: An edge pixel is a boundary pixel *inside* its part. The masks of
-#: :func:`walker.render.render_part_masks` are drawn from outlines inset by half
-#: a pixel (``cv2.fillPoly`` adds about that much) so that their area is
-#: unbiased, which left their edge pixels inside the true outline (half a pixel
-#: on a straight row or column), while a frame's Canny edges lie on it: the
-#: templates matched a model too tall (on ``static_cam`` at the true height and
-#: torso, recognition's scale was 1.014; from these edges, 1.003). Drawn without
-#: the inset, the edge pixels straddle the true outline. (The anchor search of
-#: :mod:`walker.hwta.anchors` keeps the old edges: with these its event times
-#: came out about 0.3 frames early on ``static_cam``.)
-EDGE_INSET = 0.0
-
-
-def outline_edges(
-    shape: BodyShape, pose: Pose, direction: int, size: tuple[int, int]
-) -> NDArray[np.uint8]:
-    """Occluding contours (255) of the model walker, centred on its true outline.
-
-    As ``edges_from_labels(render_part_masks(...))``, from part masks drawn
-    with outlines inset by :data:`EDGE_INSET` instead of half a pixel.
-    """
-    w, h = int(size[0]), int(size[1])
-    fixed = _fixed_parts(_polygon_array(shape, pose, direction, EDGE_INSET))
-    labels = np.zeros((h, w), dtype=np.uint8)
-    for i in _DRAW_INDEX:
-        cv2.fillPoly(labels, [fixed[i]], i + 1, cv2.LINE_8, shift=_SHIFT)
-    return edges_from_labels(labels)
-
 
 # --------------------------------------------------------------------------- model bank
 
@@ -196,7 +156,7 @@ class ModelBank:
             shape = BodyShape(geo.body_height * float(s), proportions)
             for j in range(n_poses):
                 lab = render_part_masks(shape, Pose(cx, cy, angles[j]), direction, geo.size)
-                edges = outline_edges(shape, Pose(cx, cy, angles[j]), direction, geo.size)
+                edges = edges_from_labels(lab)
                 orient = edge_orientation(edges)
                 dist[si, j], phase[si, j] = distance_phase_maps(edges, orient)
                 labels[si, j] = lab
