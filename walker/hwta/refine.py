@@ -176,8 +176,8 @@ class RefineSettings:
         scales are searched again there. Empty: none. The placed torso sits
         0.5-2 px too high on the generated scenes (measured against their
         truth) and the scales alone make up for part of it with a taller
-        model; this finds about half of the shift (searched jointly with the
-        scales, the standard scenes got worse: 1.27 -> 1.58 degrees).
+        model; this finds about half of the shift (tried: searched jointly
+        with the scales, on a 3 x 3 grid; the standard scenes got worse).
     """
 
     canonical_height: float = 96.0
