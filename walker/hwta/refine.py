@@ -538,6 +538,40 @@ def _pooled_fit(
     return np.asarray(np.clip(out, -st.max_correction_deg, st.max_correction_deg), dtype=float)
 
 
+def _grid_best(grid: Sequence[float], run: Any, at: float) -> tuple[float, NDArray[np.float64]]:
+    """The value of ``grid`` whose ``run(value)`` costs (a dict of chain costs) sum
+    least, moved to the parabola through the best three, and the sums; ``at`` and no
+    sums when no chain was seen at every value."""
+    per = [run(float(g)) for g in grid]
+    # only the chains seen well enough at every grid value (one hidden at one
+    # value would add a jump to that value's sum)
+    common = sorted(set.intersection(*(set(p) for p in per)) if per else set())
+    if not common:
+        return at, np.zeros(0)
+    cost = np.array([sum(p[key] for key in common) for p in per])
+    return float(_parabola_min(np.asarray(grid, dtype=float), cost[:, None])[0]), cost
+
+
+def _pooled_step(
+    pose: NDArray[np.float64],
+    dep: NDArray[np.float64],
+    searched: Sequence[int],
+    trunk: bool,
+    st: RefineSettings,
+    st_far: RefineSettings,
+) -> NDArray[np.float64]:
+    """One pass's pooled correction of the searched angles (:func:`_pooled_fit`)."""
+    step = np.zeros((pose.shape[0], dep.shape[1]))
+    for j in searched:
+        # the far arm's few visible points: a correction must be surer to count
+        st_j = st_far if ANGLE_NAMES[j] in CHAINS["arm_far"][0] else st
+        step[:, j] = _pooled_fit(pose, dep[:, j], st_j)
+    if trunk:  # the limbs keep their absolute angles
+        for name in _ON_TRUNK:
+            step[:, _IDX[name]] += step[:, _IDX["torso"]]
+    return step
+
+
 def refine_angles(
     frames: Sequence[NDArray[np.uint8]] | NDArray[np.uint8],
     torso: ArrayLike,
@@ -658,29 +692,18 @@ def refine_angles(
     c = np.zeros(0)
     ts_scale = ts_all[:: max(int(st.scale_frame_stride), 1)]
 
-    def best(grid: Sequence[float], run: Any, at: float) -> tuple[float, NDArray[np.float64]]:
-        """The grid value of least summed cost (parabola through the best three), its costs."""
-        per = [run(float(g)) for g in grid]
-        # only the chains seen well enough at every grid value (one hidden at one
-        # value would add a jump to that value's sum)
-        common = sorted(set.intersection(*(set(p) for p in per)) if per else set())
-        if not common:
-            return at, np.zeros(0)
-        cost = np.array([sum(p[key] for key in common) for p in per])
-        return float(_parabola_min(np.asarray(grid, dtype=float), cost[:, None])[0]), cost
-
     dy = 0.0
     if st.scales and ts_all:
-        scale, c = best(st.scales, lambda f: search(f, ts_scale, False), scale)
+        scale, c = _grid_best(st.scales, lambda f: search(f, ts_scale, False), scale)
     if st.vertical_shifts and ts_all:
         # the placed torso's height bias (the flow cannot see it), with the
         # trunk's outline scored too (the legs alone trade it for the scale),
         # then the scale again at that height
         at = scale
-        dy, _ = best(st.vertical_shifts, lambda v: search(at, ts_scale, False, v, True), dy)
+        dy, _ = _grid_best(st.vertical_shifts, lambda v: search(at, ts_scale, False, v, True), dy)
         if st.scales:
             low = dy
-            scale, c = best(st.scales, lambda f: search(f, ts_scale, False, low), scale)
+            scale, c = _grid_best(st.scales, lambda f: search(f, ts_scale, False, low), scale)
         states = {t: q + np.r_[0.0, dy, np.zeros(q.size - 2)] for t, q in states.items()}
     corr = np.zeros_like(ang)
     st_far = replace(st, shrink=st.far_arm_shrink)
@@ -694,14 +717,7 @@ def refine_angles(
             if st.later_leg_steps:
                 st_search = replace(st, leg_steps=st.later_leg_steps)
         search(scale, ts_all, True)
-        step = np.zeros_like(ang)
-        for j in searched:
-            # the far arm's few visible points: a correction must be surer to count
-            st_j = st_far if ANGLE_NAMES[j] in CHAINS["arm_far"][0] else st
-            step[:, j] = _pooled_fit(ps, dep[:, j], st_j)
-        if "trunk" in chains:  # the limbs keep their absolute angles
-            for name in _ON_TRUNK:
-                step[:, _IDX[name]] += step[:, _IDX["torso"]]
+        step = _pooled_step(ps, dep, searched, "trunk" in chains, st, st_far)
         dep = dep + corr  # departures from the input angles
         corr = np.clip(corr + step, -st.max_correction_deg, st.max_correction_deg)
     return EdgeRefinement(ang + corr, dep, corr, scale, tuple(float(x) for x in c), dy)
