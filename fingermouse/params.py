@@ -223,7 +223,9 @@ class RecoveryParams:
     #: finger sliding away at 25-45 px a frame). Measured (session 10, scene
     #: families' tuning seeds, 90 frames, true start; 1 -> 6): desk 0.905 ->
     #: 0.948, skin_surfaces 0.957 -> 0.958, clutter 0.931 -> 0.936, camera
-    #: 0.749 -> 0.807; 4, 8 or 12 give the same but for desk_0003, which flips
+    #: 0.749 -> 0.807; 4, 8 or 12 give the same but for desk_0003, which flips.
+    #: Held-out seeds: unchanged on average (0.930 =, 0.829 -> 0.814, 0.957 ->
+    #: 0.960, 0.743 -> 0.742; 7 clips better, 3 worse), click F1 up on three
     research_starts: int = 6
 
 
