@@ -707,6 +707,23 @@ def auto_finder(min_score: float = CONFIDENT_SCORE) -> Callable[[np.ndarray], An
     return StableFinder(min_score, fallback=ModelFinder(min_score))
 
 
+def warm_up_finder(n_frames: int = 3) -> float:
+    """Run a spare :func:`auto_finder` on the first frames of a generated
+    clip, so that numba's cache of the search's kernels and the learned
+    detector's networks are loaded: a service's first search (frames queue
+    behind it) is then not late by 0.3 s. No finder's state is touched.
+    Returns the seconds it took."""
+    import time
+
+    from fingermouse.synth import quick_scene, render_frames
+
+    started = time.perf_counter()
+    spare = auto_finder()
+    for frame in render_frames(quick_scene("plain", n_frames=n_frames)):
+        spare(frame)
+    return time.perf_counter() - started
+
+
 class ModelFinder:
     """The model-based search for one video: :func:`find_finger` with the
     motion cue (:class:`fingermouse.motion_cue.MotionCue`) of the frames it
@@ -770,6 +787,7 @@ __all__ = [
     "MIN_SCORE",
     "ModelFinder",
     "auto_finder",
+    "warm_up_finder",
     "find_finger",
     "find_finger_in_video",
     "skin_mask",

@@ -28,6 +28,7 @@ import argparse
 import importlib
 import logging
 import os
+import pickle
 import subprocess
 import sys
 import threading
@@ -40,8 +41,10 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-#: the finder :class:`RemoteFinder` runs by default (``module:callable``)
+#: the finder :class:`RemoteFinder` runs by default (``module:callable``),
+#: and what its child runs first, so that the first call is not late
 AUTO_FINDER = "fingermouse.autoinit:auto_finder"
+AUTO_WARM_UP = "fingermouse.autoinit:warm_up_finder"
 
 
 class Question:
@@ -105,10 +108,11 @@ class Question:
         return not self._thread.is_alive()
 
 
-def _serve(conn: Any, factory: str, nice: int) -> None:
-    """The child process of a :class:`RemoteFinder`: make the finder, say
-    which public methods it has, then answer ``(name, args)`` requests in
-    order until the pipe closes (the parent has gone) or ``None`` comes."""
+def _serve(conn: Any, factory: str, nice: int, warm: str = "") -> None:
+    """The child process of a :class:`RemoteFinder`: make the finder, run
+    ``warm`` (``module:callable``, if given), say which public methods it
+    has, then answer ``(name, args)`` requests in order until the pipe
+    closes (the parent has gone) or ``None`` comes."""
     try:
         os.nice(nice)  # the tracker's frames come first on a busy machine
     except OSError:
@@ -118,6 +122,9 @@ def _serve(conn: Any, factory: str, nice: int) -> None:
     cv2.setNumThreads(1)  # one core: the tracker has the other
     module, _, name = factory.partition(":")
     finder = getattr(importlib.import_module(module), name)()
+    if warm:  # (before saying hello: the first call is not late by it)
+        module, _, name = warm.partition(":")
+        getattr(importlib.import_module(module), name)()
     methods = [m for m in dir(finder) if not m.startswith("_") and callable(getattr(finder, m))]
     conn.send(("hello", methods))
     while True:
@@ -162,11 +169,20 @@ class RemoteFinder:
         ``module:callable`` making the finder in the child.
     nice : int
         Added to the child's niceness.
+    warm_up : str, optional
+        ``module:callable`` the child runs before it serves (default:
+        :data:`AUTO_WARM_UP` for the default finder, else nothing).
     """
 
-    def __init__(self, factory: str = AUTO_FINDER, nice: int = 5) -> None:
+    def __init__(
+        self, factory: str = AUTO_FINDER, nice: int = 5, warm_up: str | None = None
+    ) -> None:
         self.factory = factory
         self.nice = nice
+        #: run in the child before it serves (default: AUTO_WARM_UP for AUTO_FINDER)
+        self.warm = (
+            warm_up if warm_up is not None else (AUTO_WARM_UP if factory == AUTO_FINDER else "")
+        )
         self._lock = threading.Lock()
         self._proc: Any = None
         self._conn: Any = None
@@ -176,8 +192,11 @@ class RemoteFinder:
     def _start(self) -> None:
         to_child, child_in = os.pipe()[::-1]  # (write end, read end)
         child_out, from_child = os.pipe()[::-1]
-        cmd = [sys.executable, "-m", "fingermouse.doubt", "--factory", self.factory,
-               "--nice", str(self.nice), "--fds", str(child_in), str(child_out)]  # fmt: skip
+        cmd = [
+            sys.executable, "-m", "fingermouse.doubt", "--factory", self.factory,
+            "--nice", str(self.nice), "--fds", str(child_in), str(child_out),
+            "--warm-up", self.warm,
+        ]  # fmt: skip
         try:
             self._proc = subprocess.Popen(
                 cmd, pass_fds=(child_in, child_out), stdin=subprocess.DEVNULL
@@ -222,6 +241,16 @@ class RemoteFinder:
 
     def __call__(self, frame: np.ndarray) -> Any:
         return self._request("__call__", np.ascontiguousarray(frame))
+
+    def warm_up(self) -> None:
+        """Import the finder's module here too (its answers' classes: else the
+        first answer imports it, 0.3 s on a frame's path), and wait until the
+        child is ready: its finder made, its warm-up run."""
+        importlib.import_module(self.factory.partition(":")[0])
+        with self._lock:
+            if self._conn is None:
+                self._start()
+            self._hello()
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
@@ -281,16 +310,20 @@ def _end_child(proc: subprocess.Popen[bytes], conn: _Duplex) -> None:
 
 
 class _Duplex:
-    """Two one-way connections (the child's two pipes) as one."""
+    """Two one-way connections (the child's two pipes) as one.
+
+    Objects are pickled with protocol 4: protocol 5 gives arrays backed by
+    the received bytes, read-only, and a numba kernel called with a read-only
+    array compiles another version of itself (0.3 s, on a frame's path)."""
 
     def __init__(self, reader: Connection, writer: Connection) -> None:
         self.reader, self.writer = reader, writer
 
     def send(self, obj: Any) -> None:
-        self.writer.send(obj)
+        self.writer.send_bytes(pickle.dumps(obj, protocol=4))
 
     def recv(self) -> Any:
-        return self.reader.recv()
+        return pickle.loads(self.reader.recv_bytes())
 
     def close(self) -> None:
         self.reader.close()
@@ -303,10 +336,11 @@ def _main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--factory", default=AUTO_FINDER)
     parser.add_argument("--nice", type=int, default=0)
+    parser.add_argument("--warm-up", default="")
     parser.add_argument("--fds", type=int, nargs=2, required=True, metavar=("IN", "OUT"))
     args = parser.parse_args(argv)
     conn = _Duplex(Connection(args.fds[0], writable=False), Connection(args.fds[1], readable=False))
-    _serve(conn, args.factory, args.nice)  # type: ignore[arg-type]
+    _serve(conn, args.factory, args.nice, args.warm_up)  # type: ignore[arg-type]
     return 0
 
 

@@ -56,6 +56,7 @@ import zmq
 from services import bus, schemas
 from services.stream_guard import CONFIRM_FRAMES, GuardError, check_init_points, judge_frame
 from services.stream_guard import check_interval as _check_interval
+from services.worker_rates import Rates
 
 log = logging.getLogger("fingermouse.tracker_worker")
 
@@ -190,6 +191,15 @@ def load_auto_detector(process: bool = False) -> Detector:
     return finder
 
 
+def _warm_up_finder(finder: Detector) -> None:
+    """A RemoteFinder: wait until its child is ready (warmed up there); in
+    this process: ``fingermouse.autoinit.warm_up_finder()``."""
+    ready = getattr(finder, "warm_up", None)
+    if ready is None:
+        ready = importlib.import_module("fingermouse.autoinit").warm_up_finder
+    ready()
+
+
 def resolve_init(init: str | Mapping[str, Any]) -> dict[str, Any] | None:
     """The INIT mapping (None for ``auto``); :class:`WorkerError` when unusable."""
     if isinstance(init, Mapping):
@@ -222,43 +232,6 @@ def check_interval(name: str, value: Any, minimum: float) -> float:
         return _check_interval(name, value, minimum)
     except GuardError as exc:
         raise WorkerError(str(exc)) from None
-
-
-class _Rates:
-    """Counters and their rates over the last heartbeat interval."""
-
-    def __init__(self) -> None:
-        self.received = 0
-        self.processed = 0
-        self.skipped = 0
-        self.invalid = 0
-        self._mark = (0, 0, 0)
-        self._latency: list[float] = []
-        self._processing: list[float] = []
-
-    def frame_done(self, latency_s: float, processing_s: float) -> None:
-        self.processed += 1
-        self._latency.append(latency_s)
-        self._processing.append(processing_s)
-
-    def interval(self, elapsed: float) -> dict[str, Any]:
-        r0, p0, s0 = self._mark
-        self._mark = (self.received, self.processed, self.skipped)
-        e = max(elapsed, 1e-9)
-        out: dict[str, Any] = {
-            "frames_received": self.received,
-            "frames_processed": self.processed,
-            "frames_skipped": self.skipped,
-            "messages_invalid": self.invalid,
-            "fps_received": (self.received - r0) / e,
-            "fps_processed": (self.processed - p0) / e,
-            "fps_skipped": (self.skipped - s0) / e,
-            "latency_s": float(np.mean(self._latency)) if self._latency else None,
-            "processing_s": float(np.mean(self._processing)) if self._processing else None,
-        }
-        self._latency.clear()
-        self._processing.clear()
-        return out
 
 
 class TrackerWorker:
@@ -317,7 +290,7 @@ class TrackerWorker:
         #: the context to use; None: :meth:`run` makes its own and terminates it
         self.context: zmq.Context[Any] | None = context
         self.stop = stop if stop is not None else threading.Event()
-        self.rates = _Rates()
+        self.rates = Rates()
         self._started = self._last_beat = time.monotonic()
         self.events_endpoint: str | None = None
         self._pub: zmq.Socket[Any] | None = None
@@ -674,6 +647,8 @@ class TrackerWorker:
                 from fingermouse.tracker import warm_up
 
                 log.info("kernels ready in %.2f s", warm_up(self.params))
+                if self.detector is not None:  # the first search is not late either
+                    _warm_up_finder(self.detector)
             # what start-up made lives as long as the process: keep it out of
             # the collector's full passes, which would otherwise stall a frame
             gc.freeze()
