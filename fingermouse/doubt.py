@@ -28,7 +28,6 @@ import argparse
 import importlib
 import logging
 import os
-import pickle
 import subprocess
 import sys
 import threading
@@ -310,20 +309,16 @@ def _end_child(proc: subprocess.Popen[bytes], conn: _Duplex) -> None:
 
 
 class _Duplex:
-    """Two one-way connections (the child's two pipes) as one.
-
-    Objects are pickled with protocol 4: protocol 5 gives arrays backed by
-    the received bytes, read-only, and a numba kernel called with a read-only
-    array compiles another version of itself (0.3 s, on a frame's path)."""
+    """Two one-way connections (the child's two pipes) as one."""
 
     def __init__(self, reader: Connection, writer: Connection) -> None:
         self.reader, self.writer = reader, writer
 
     def send(self, obj: Any) -> None:
-        self.writer.send_bytes(pickle.dumps(obj, protocol=4))
+        self.writer.send(obj)
 
     def recv(self) -> Any:
-        return pickle.loads(self.reader.recv_bytes())
+        return self.reader.recv()
 
     def close(self) -> None:
         self.reader.close()
