@@ -210,6 +210,13 @@ class RemoteFinder:
         # a finder dropped without close() still ends its child
         weakref.finalize(self, _end_child, self._proc, self._conn)
 
+    def _ready(self) -> list[str]:
+        """The child's methods, starting a child first if there is none
+        (call with the lock held)."""
+        if self._conn is None:
+            self._start()
+        return self._hello()
+
     def _hello(self) -> list[str]:
         if self._methods is None:
             try:
@@ -225,9 +232,7 @@ class RemoteFinder:
     def _request(self, method: str, *args: Any) -> Any:
         with self._lock:
             try:
-                if self._conn is None:
-                    self._start()
-                self._hello()
+                self._ready()
                 self._conn.send((method, args))
                 kind, value = self._conn.recv()
             except (EOFError, OSError) as exc:
@@ -247,18 +252,14 @@ class RemoteFinder:
         child is ready: its finder made, its warm-up run."""
         importlib.import_module(self.factory.partition(":")[0])
         with self._lock:
-            if self._conn is None:
-                self._start()
-            self._hello()
+            self._ready()
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
             raise AttributeError(name)
         with self._lock:
             try:
-                if self._conn is None:
-                    self._start()
-                methods = self._hello()
+                methods = self._ready()
             except (EOFError, OSError):
                 self._discard()
                 methods = []
