@@ -192,6 +192,12 @@ class RecoveryParams:
     #: asked one (``fingermouse.doubt``: off the frame path, deterministic;
     #: :meth:`TrackerParams.realtime` sets :data:`REALTIME_DOUBT_DELAY_S`)
     doubt_delay_s: float = 0.0
+    #: 0: a frame due to take the answer waits for the detector if it is
+    #: not done (deterministic). More (a real-time service): the answer is
+    #: taken at the first frame on which the detector is done, at most this
+    #: many seconds past ``doubt_delay_s``, and dropped after that; no frame
+    #: waits for the detector, and none is asked while a dropped call runs
+    doubt_patience_s: float = 0.0
     #: a frame tracked below this confidence is searched again (0 turns it
     #: off): the finger's shape of the last confident frame, centred on the
     #: track, turned by -45..45 deg in 15 deg steps and shifted over a grid of
@@ -234,6 +240,10 @@ class RecoveryParams:
 #: core shared with the frame source), and a frame whose answer is not ready
 #: waits for it; at 60 fps it is answered 15 frames after it is asked
 REALTIME_DOUBT_DELAY_S = 0.25
+#: how much later than that a real-time service still takes the answer (s):
+#: waiting for a detector slowed by a busy machine held up the frame that was
+#: due to take it, and the frames behind it (latency bench: 81-156 ms)
+REALTIME_DOUBT_PATIENCE_S = 0.5
 
 #: the groups of :class:`TrackerParams`, by field name
 GROUPS: dict[str, type] = {
@@ -315,11 +325,18 @@ class TrackerParams:
 
     def realtime(self) -> TrackerParams:
         """These settings for a real-time service: the doubt check's detector
-        off the frame path (``doubt_delay_s`` :data:`REALTIME_DOUBT_DELAY_S`,
-        unless set already), so that a frame never waits for it."""
-        if self.recovery.doubt_delay_s > 0:
-            return self
-        return replace(self, recovery=replace(self.recovery, doubt_delay_s=REALTIME_DOUBT_DELAY_S))
+        off the frame path (``doubt_delay_s`` :data:`REALTIME_DOUBT_DELAY_S`
+        and ``doubt_patience_s`` :data:`REALTIME_DOUBT_PATIENCE_S`, unless
+        set already), so that a frame never waits for it."""
+        rec = self.recovery
+        return replace(
+            self,
+            recovery=replace(
+                rec,
+                doubt_delay_s=rec.doubt_delay_s or REALTIME_DOUBT_DELAY_S,
+                doubt_patience_s=rec.doubt_patience_s or REALTIME_DOUBT_PATIENCE_S,
+            ),
+        )
 
     def to_flat(self) -> dict[str, Any]:
         """The settings as one flat mapping that :meth:`from_flat` reads back."""

@@ -141,6 +141,8 @@ class FingerTracker:
         self._checked = -(10**9)
         self._pending: tuple | None = None
         self._question: Question | None = None
+        #: a doubt check given up on while its detector call still runs
+        self._dropped: Question | None = None
         self._lost_gray: np.ndarray | None = None
         self._last_pose: tuple[list[np.ndarray], np.ndarray, float, float] | None = None
         if self.params.method not in METHODS:
@@ -546,7 +548,12 @@ class FingerTracker:
         )
         question = self._question
         if question is not None:
-            if state.t < question.t + prm.recovery.doubt_delay_s - 1e-9:
+            due = question.t + prm.recovery.doubt_delay_s - 1e-9
+            patience = prm.recovery.doubt_patience_s
+            if state.t < due or (patience > 0 and not question.done()):
+                if state.t >= due + patience:  # too slow: go on without it
+                    self._question, self._dropped = None, question
+                    return state
                 question.keep(frame, state.t)
                 return state
             self._question = None
@@ -554,8 +561,10 @@ class FingerTracker:
         if (
             self._doubt_frames < prm.recovery.doubt_frames
             or self.frame_index - self._checked < prm.recovery.doubt_every
+            or (self._dropped is not None and not self._dropped.done())
         ):
             return state
+        self._dropped = None
         self._checked = self.frame_index
         assert self.detector is not None
         if prm.recovery.doubt_delay_s > 0:

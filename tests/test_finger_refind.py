@@ -1,5 +1,6 @@
 """Losing the finger and finding it again (with an injected detector)."""
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -362,13 +363,96 @@ def test_the_doubt_check_runs_on_a_thread_and_is_answered_later_on_its_frame():
 
 
 def test_realtime_settings_take_the_doubt_check_off_the_frame_path():
-    from fingermouse.params import REALTIME_DOUBT_DELAY_S
+    from fingermouse.params import REALTIME_DOUBT_DELAY_S, REALTIME_DOUBT_PATIENCE_S
 
     p = TrackerParams()
     assert p.recovery.doubt_delay_s == 0.0  # offline: answered on the frame
     assert p.realtime().recovery.doubt_delay_s == REALTIME_DOUBT_DELAY_S
-    own = TrackerParams.from_flat({"doubt_delay_s": 0.25})
-    assert own.realtime() is own  # a delay already set is kept
+    assert p.realtime().recovery.doubt_patience_s == REALTIME_DOUBT_PATIENCE_S
+    own = TrackerParams.from_flat({"doubt_delay_s": 0.5, "doubt_patience_s": 2.0})
+    assert own.realtime() == own  # settings of one's own are kept
+
+
+class GatedOracle(FrameOracle):
+    """A :class:`FrameOracle` that answers only once ``gate`` is set: a
+    detector slowed by a busy machine. It notes whether it gave up waiting
+    (which only happens if the tracker waited for it)."""
+
+    def __init__(self, truth, frames):
+        super().__init__(truth, frames)
+        self.gate = threading.Event()
+        self.timed_out = False
+
+    def __call__(self, frame):
+        i = self.index[frame.tobytes()]
+        self.asked.append(i)
+        self.timed_out |= not self.gate.wait(20.0)
+        row = self.truth[i]
+        return _Learned(np.array([row[k] for k in JOINT_NAMES]), row["flex_sign"], 0.9)
+
+
+def _slipping_tracker(truth, frames, flat):
+    """A tracker whose track slips off the finger just before frame 3's
+    doubt check (as in the test above), with a :class:`GatedOracle`."""
+    detector = GatedOracle(truth, frames)
+    base = {"doubt_confidence": 1.01, "doubt_frames": 3, "lost_confidence": 0.0}
+    params = TrackerParams.from_flat(base | {"research_confidence": 0.0} | flat)
+    tracker = FingerTracker(params, detector=detector)
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    off = np.r_[0, 0, 0, 0, ShiftedDetector.shift]
+    states = {}
+    for i in (1, 2, 3):
+        if i == 3:
+            for b in tracker.engine.beliefs:
+                b.estimate, b.previous_estimate = b.estimate + off, b.estimate + off
+                b.particles = b.particles + off
+        states[i] = tracker.update(frames[i], truth[i]["t"])
+    return tracker, detector, states
+
+
+def test_with_patience_a_slow_doubt_answer_is_taken_when_ready_without_waiting():
+    """Real-time settings: a frame due to take the answer (from frame 6, 0.1 s
+    on) does not wait for a detector that is not done; the answer is taken
+    at the first frame after it is, and the frames since frame 3 are tracked
+    again from it."""
+    truth, frames = _plain_clip(12)
+    tracker, detector, states = _slipping_tracker(
+        truth, frames, {"doubt_delay_s": 0.1, "doubt_patience_s": 1.0}
+    )
+    for i in range(4, 9):
+        states[i] = tracker.update(frames[i], truth[i]["t"])
+        assert tracker._question is not None  # still waiting, not waited for
+    detector.gate.set()
+    tracker._question._thread.join()
+    states[9] = tracker.update(frames[9], truth[9]["t"])
+    assert not detector.timed_out and detector.asked == [3]
+    assert tracker._question is None
+    tip = np.array(truth[9]["tip"])
+    assert np.linalg.norm(states[8].points[3] - np.array(truth[8]["tip"])) > 20  # still off
+    assert np.abs(states[9].points[3] - tip).max() < 5.0  # restarted from frame 3's answer
+
+
+def test_with_patience_a_doubt_answer_too_late_is_dropped_and_no_check_asked_meanwhile():
+    """Not done within ``doubt_patience_s`` past the delay (frame 9 here), the
+    answer is given up on and the track goes on; no check is asked while the
+    dropped call still runs (the detector answers one call at a time), and
+    the next one is asked once it is done."""
+    truth, frames = _plain_clip(12)
+    tracker, detector, states = _slipping_tracker(
+        truth, frames, {"doubt_delay_s": 0.1, "doubt_patience_s": 0.1, "doubt_every": 1}
+    )
+    for i in range(4, 11):
+        states[i] = tracker.update(frames[i], truth[i]["t"])
+        assert (tracker._question is None) == (i >= 9)
+    dropped = tracker._dropped
+    assert dropped is not None and detector.asked == [3]  # none asked at 9 or 10
+    detector.gate.set()
+    dropped._thread.join()
+    states[11] = tracker.update(frames[11], truth[11]["t"])
+    assert not detector.timed_out
+    assert tracker._question is not None and tracker._question.frame_index == 11
+    # frame 3's answer was never used: the track is still off the finger
+    assert np.linalg.norm(states[11].points[3] - np.array(truth[11]["tip"])) > 20
 
 
 def test_a_track_left_behind_in_the_blur_is_found_by_the_re_search():
