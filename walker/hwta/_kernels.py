@@ -346,6 +346,16 @@ def chain_grid_cost(
         start[seg[p] + 1] += 1
     for k in range(n_ang):
         start[k + 1] += start[k]
+    # each point relative to its segment's pivot, and its orientation, in segment order
+    rx = np.empty(n_pts)
+    ry = np.empty(n_pts)
+    ro = np.empty(n_pts)
+    for r in range(n_pts):
+        p = order[r]
+        rx[r] = xy[p, 0] - pivots[seg[p], 0]
+        ry[r] = xy[p, 1] - pivots[seg[p], 1]
+        ro[r] = orient[p]
+    pi = math.pi
     idx = np.zeros(n_ang, np.int64)
     turn = np.zeros(n_ang)
     jx = np.zeros(n_ang)
@@ -376,20 +386,24 @@ def chain_grid_cost(
                     jx[i] = jx[i - 1] + cs[i - 1] * dx - sn[i - 1] * dy
                     jy[i] = jy[i - 1] + sn[i - 1] * dx + cs[i - 1] * dy
             c = 0.0
+            ck, sk, jxk, jyk, tk = cs[k], sn[k], jx[k], jy[k], turn[k]
             for r in range(start[k], start[k + 1]):
-                p = order[r]
-                dx = xy[p, 0] - pivots[k, 0]
-                dy = xy[p, 1] - pivots[k, 1]
-                x = jx[k] + cs[k] * dx - sn[k] * dy
-                y = jy[k] + sn[k] * dx + cs[k] * dy
+                x = jxk + ck * rx[r] - sk * ry[r]
+                y = jyk + sk * rx[r] + ck * ry[r]
                 xi = int(np.rint(x))
                 yi = int(np.rint(y))
                 if xi < 0 or xi >= w or yi < 0 or yi >= h:
                     c += t2
                     continue
-                o = (orient[p] + turn[k]) % math.pi
+                # (orient + turn) mod pi: within one period of [0, pi) one subtraction or
+                # addition gives it exactly (as fmod and Python's sign rule do)
+                o = ro[r] + tk
+                if o >= pi:
+                    o = o - pi if o < 2.0 * pi else o % pi
+                elif o < 0.0:
+                    o = o + pi if o > -pi else o % pi
                 dphi = abs(float(phase[yi, xi]) - o)
-                dphi = min(dphi, math.pi - dphi)
+                dphi = min(dphi, pi - dphi)
                 if dphi > tol:
                     c += t2
                 else:
@@ -438,3 +452,86 @@ def chain_grid_cost_ref(
 
 
 __all__ += ["chain_grid_cost", "chain_grid_cost_ref"]
+
+
+@nb.njit(cache=True, fastmath=False)
+def _deg_grid(axes_deg, counts):
+    """Radians of a padded (K, G) grid of degrees, zeros past each row's count."""
+    g = np.zeros(axes_deg.shape)
+    for k in range(counts.shape[0]):
+        for j in range(counts[k]):
+            g[k, j] = axes_deg[k, j] * (math.pi / 180.0)  # as np.deg2rad
+    return g
+
+
+@nb.njit(cache=True, fastmath=False)
+def _grid_argmin(c, axes_deg, counts, best):
+    """The first smallest of the flat grid costs ``c``: its cost, its angles into ``best``."""
+    i = 0
+    for g in range(1, c.shape[0]):
+        if c[g] < c[i]:
+            i = g
+    rem = i
+    for k in range(counts.shape[0] - 1, -1, -1):
+        best[k] = axes_deg[k, rem % counts[k]]
+        rem //= counts[k]
+    return c[i]
+
+
+@nb.njit(cache=True, fastmath=False)
+def chain_grid_search(
+    xy, orient, seg, pivots, signs, turn_sign, axes_deg, counts, fine_step, dist, phase,
+    truncate, tol,
+):  # fmt: skip
+    """The best point of a chain's grid of departures, then of ``(-1, 0, 1) * fine_step``
+    around it on every angle (``fine_step`` 0: none): its angles (K,) in degrees and cost.
+
+    ``axes_deg`` (K, G) degrees padded, the rest as :func:`chain_grid_cost`; ties go to
+    the first point in row-major order (as ``np.argmin``).
+    """
+    n_ang = counts.shape[0]
+    best = np.zeros(n_ang)
+    c = chain_grid_cost(
+        xy, orient, seg, pivots, signs, turn_sign, _deg_grid(axes_deg, counts), counts,
+        dist, phase, truncate, tol,
+    )  # fmt: skip
+    cbest = _grid_argmin(c, axes_deg, counts, best)
+    if fine_step > 0:
+        fine = np.zeros((n_ang, 3))
+        for k in range(n_ang):
+            for j in range(3):
+                fine[k, j] = best[k] + fine_step * (j - 1.0)
+        three = np.full(n_ang, 3, np.int64)
+        c = chain_grid_cost(
+            xy, orient, seg, pivots, signs, turn_sign, _deg_grid(fine, three), three,
+            dist, phase, truncate, tol,
+        )  # fmt: skip
+        cbest = _grid_argmin(c, fine, three, best)
+    return best, cbest
+
+
+def chain_grid_search_ref(
+    xy, orient, seg, pivots, signs, turn_sign, axes_deg, counts, fine_step, dist, phase,
+    truncate, tol,
+):  # fmt: skip
+    """NumPy twin of :func:`chain_grid_search` (on :func:`chain_grid_cost_ref`)."""
+    axes = [axes_deg[k, : counts[k]] for k in range(counts.shape[0])]
+
+    def best_of(axes):
+        cnt = np.array([a.size for a in axes], dtype=np.int64)
+        grid = np.zeros((len(axes), int(cnt.max())))
+        for k, a in enumerate(axes):
+            grid[k, : a.size] = np.deg2rad(a)
+        c = chain_grid_cost_ref(
+            xy, orient, seg, pivots, signs, turn_sign, grid, cnt, dist, phase, truncate, tol
+        ).reshape([int(x) for x in cnt])
+        i = np.unravel_index(int(np.argmin(c)), c.shape)
+        return np.array([a[k] for a, k in zip(axes, i, strict=True)]), float(c[i])
+
+    best, cbest = best_of(axes)
+    if fine_step > 0:
+        best, cbest = best_of([b + fine_step * np.arange(-1.0, 2.0) for b in best])
+    return best, cbest
+
+
+__all__ += ["chain_grid_search", "chain_grid_search_ref"]

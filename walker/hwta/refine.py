@@ -43,6 +43,7 @@ angles in degrees).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -261,14 +262,36 @@ class _Outline:
         else:
             self.side_counts = np.zeros(len(PART_NAMES), dtype=np.int64)
 
+    def _layout(self, parts: tuple[str, ...]) -> tuple[Any, ...]:
+        """Per ``parts``: their indices, each arc point's part, the side point counts, each
+        side point's position in ``parts`` and along its side, and its part (cached)."""
+        cache = self.__dict__.setdefault("_layouts", {})
+        if parts not in cache:
+            idx = [PART_NAMES.index(p) for p in parts]
+            part = np.repeat(np.asarray(idx, dtype=np.int64), 2 * self.n_arc)
+            counts = self.side_counts[idx]
+            # the straight sides: from the arc around p0's end to the arc around p1's
+            # start (side A) and from p1's arc end to p0's arc start (side B), ``counts``
+            # points each
+            j = np.repeat(np.arange(len(idx)), counts)  # each side point's position in parts
+            first = np.cumsum(counts) - counts
+            u = (np.arange(j.size) - first[j] + 0.5) / counts[j]
+            cache[parts] = (idx, part, counts, j, u, np.asarray(idx, dtype=np.int64)[j])
+            for a in cache[parts][1:]:
+                a.flags.writeable = False
+        return tuple(cache[parts])
+
     def points_of(
         self, pts: Any, parts: Sequence[str]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
         """Vertices ``(B, P, 2)``, their normal orientation ``(B, P)`` in [0, pi) and part
         index (P,), from the forward kinematics ``pts`` (:class:`walker.body.BodyPoints`)."""
-        idx = [PART_NAMES.index(p) for p in parts]
-        p0 = np.stack([np.atleast_2d(pts.parts[p][0]) for p in parts], axis=1)  # (B, K, 2)
-        p1 = np.stack([np.atleast_2d(pts.parts[p][1]) for p in parts], axis=1)
+        idx, part, counts, j, u, side_part = self._layout(tuple(parts))
+        if pts.part_ends is not None and tuple(parts) == PART_NAMES:  # one pose, every part
+            p0, p1 = pts.part_ends[0][None], pts.part_ends[1][None]  # (1, K, 2)
+        else:
+            p0 = np.stack([np.atleast_2d(pts.parts[p][0]) for p in parts], axis=1)  # (B, K, 2)
+            p1 = np.stack([np.atleast_2d(pts.parts[p][1]) for p in parts], axis=1)
         b, k = p0.shape[:2]
         r0 = np.broadcast_to(self.radii[idx, 0], (b, k)).ravel()
         r1 = np.broadcast_to(self.radii[idx, 1], (b, k)).ravel()
@@ -283,23 +306,15 @@ class _Outline:
         )
         nrm = poly - centres
         orient = np.mod(np.arctan2(nrm[..., 1], nrm[..., 0]), np.pi)
-        part = np.repeat(np.asarray(idx, dtype=np.int64), m)
         xy_all = poly.reshape(b, k, m, 2)
-        counts = self.side_counts[idx]
         if not counts.any():
             return poly.reshape(b, k * m, 2), orient.reshape(b, k * m), part
-        # the straight sides: from the arc around p0's end to the arc around p1's start
-        # (side A) and from p1's arc end to p0's arc start (side B), ``counts`` points each
-        j = np.repeat(np.arange(k), counts)  # each side point's part (position in ``parts``)
-        first = np.cumsum(counts) - counts
-        u = (np.arange(j.size) - first[j] + 0.5) / counts[j]
         sides = []
         for s0, s1 in ((m - 1, 0), (self.n_arc - 1, self.n_arc)):
             a, z = xy_all[:, j, s0], xy_all[:, j, s1]  # (B, S, 2)
             d = z - a
             nrm = np.mod(np.arctan2(d[..., 1], d[..., 0]) + 0.5 * np.pi, np.pi)
             sides.append((a + d * u[None, :, None], nrm))
-        side_part = np.asarray(idx, dtype=np.int64)[j]
         return (
             np.concatenate([poly.reshape(b, k * m, 2), sides[0][0], sides[1][0]], axis=1),
             np.concatenate([orient.reshape(b, k * m), sides[0][1], sides[1][1]], axis=1),
@@ -408,6 +423,39 @@ def _rotate(
     return np.stack([pivot[0] + c * dx - s * dy, pivot[1] + s * dx + c * dy], axis=-1)
 
 
+@functools.lru_cache(maxsize=64)
+def _coarse_grid(steps: tuple[tuple[float, int], ...]) -> tuple[Any, Any]:
+    """The grid ``step * (-half..half)`` of each angle (degrees), padded to (K, G), and
+    the counts (K,) (:func:`walker.hwta._kernels.chain_grid_search`)."""
+    axes = [step * np.arange(-half, half + 1, dtype=float) for step, half in steps]
+    counts = np.array([a.size for a in axes], dtype=np.int64)
+    grid = np.zeros((len(axes), int(counts.max())))
+    for k, a in enumerate(axes):
+        grid[k, : a.size] = a
+    grid.flags.writeable = False
+    counts.flags.writeable = False
+    return grid, counts
+
+
+@functools.lru_cache(maxsize=64)
+def _chain_consts(chain: str, n_segments: int | None) -> tuple[Any, ...]:
+    """One chain's parts and pivots, its angle count, which parts it scores (a bool per
+    part index), each part's segment and the angles' signs (:func:`_chain_departure`)."""
+    spec = CHAINS[chain]
+    names, parts, pivots = spec[0][:n_segments], spec[1][:n_segments], spec[2][:n_segments]
+    n_ang = len(names)
+    pidx = [PART_NAMES.index(p) for p in parts]
+    sel = np.zeros(len(PART_NAMES), dtype=bool)
+    sel[pidx] = True
+    lut = np.full(len(PART_NAMES), -1, dtype=np.int64)
+    # each part is a segment; parts past the last angle (the trunk's head) turn with it
+    lut[pidx] = np.minimum(np.arange(len(pidx)), n_ang - 1)
+    sg = np.asarray(spec[3][:n_segments], dtype=np.float64)
+    for a in (sel, lut, sg):
+        a.flags.writeable = False
+    return parts, pivots, n_ang, sel, lut, sg
+
+
 def _chain_departure(
     fo: _FrameOutline,
     chain: str,
@@ -424,13 +472,9 @@ def _chain_departure(
     before, the leg keeping its absolute angles). ``n_segments`` keeps only
     the chain's first segments (and their angles).
     """
-    spec = CHAINS[chain]
-    names, parts, pivots = spec[0][:n_segments], spec[1][:n_segments], spec[2][:n_segments]
-    signs = spec[3][:n_segments]
-    n_ang = len(names)
+    parts, pivots, n_ang, sel, lut, sg = _chain_consts(chain, n_segments)
     steps = [st.trunk_step] if chain == "trunk" else list(st.leg_steps[:n_ang])
-    pidx = [PART_NAMES.index(p) for p in parts]
-    keep = fo.visible & np.isin(fo.part, pidx)
+    keep = fo.visible & sel[fo.part]
     if chain == "arm_far" and st.far_arm_clearance > 0:
         keep &= fo.clear_of_others(parts, st.far_arm_clearance)
     if int(keep.sum()) < st.min_points:
@@ -441,45 +485,22 @@ def _chain_departure(
     sgn = float(fo.out.direction)
     piv0 = [fo.joint(j) + (0.0 if chain == "trunk" else d0) for j in pivots]
 
-    lut = np.full(len(PART_NAMES), -1, dtype=np.int64)
-    # each part is a segment; parts past the last angle (the trunk's head) turn with it
-    lut[pidx] = np.minimum(np.arange(len(pidx)), n_ang - 1)
     seg = np.ascontiguousarray(lut[part])  # each point's segment in the chain
     piv_xy = np.ascontiguousarray(np.stack(piv0), dtype=np.float64)
-    sg = np.asarray(signs, dtype=np.float64)
     turn_sign = sgn if chain == "trunk" else -sgn  # the trunk turns the other way round
     xy_c = np.ascontiguousarray(xy0, dtype=np.float64)
     or_c = np.ascontiguousarray(or0, dtype=np.float64)
 
-    def costs(axes: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
-        """Cost on the grid ``axes[0] x axes[1] x ...`` (degrees), shape (len(a0), len(a1), ...).
-
-        Segment k's absolute angle changes by ``sum_{i <= k} sign_i * d_i``; a change
-        ``dphi`` turns it by ``-direction * dphi`` in the image (the trunk's lean by
-        ``+direction * dphi``) (:func:`walker.hwta._kernels.chain_grid_cost`).
-        """
-        counts = np.array([a.size for a in axes], dtype=np.int64)
-        grid = np.zeros((len(axes), int(counts.max())))
-        for k, a in enumerate(axes):
-            grid[k, : a.size] = np.deg2rad(a)
-        c = _kernels.chain_grid_cost(
-            xy_c, or_c, seg, piv_xy, sg, float(turn_sign), grid, counts,
-            feats.dist, feats.phase, float(st.truncate), float(tol),
-        )  # fmt: skip
-        return np.asarray(c, dtype=float).reshape([int(x) for x in counts])
-
-    axes = [step * np.arange(-half, half + 1, dtype=float) for step, half in steps]
-    c = costs(axes)
-    i = np.unravel_index(int(np.argmin(c)), c.shape)
-    best = np.array([a[k] for a, k in zip(axes, i, strict=True)])
-    cbest = float(c[i])
-    if st.fine_step > 0:
-        axes = [b + st.fine_step * np.arange(-1.0, 2.0) for b in best]
-        cf = costs(axes)
-        i = np.unravel_index(int(np.argmin(cf)), cf.shape)
-        best = np.array([a[k] for a, k in zip(axes, i, strict=True)])
-        cbest = float(cf[i])
-    return best, cbest
+    # segment k's absolute angle changes by ``sum_{i <= k} sign_i * d_i``; a change
+    # ``dphi`` turns it by ``-direction * dphi`` in the image (the trunk's lean by
+    # ``+direction * dphi``); the coarse grid, then the fine one around its best
+    # (:func:`walker.hwta._kernels.chain_grid_search`)
+    axes, counts = _coarse_grid(tuple(steps))
+    best, cbest = _kernels.chain_grid_search(
+        xy_c, or_c, seg, piv_xy, sg, float(turn_sign), axes, counts, float(st.fine_step),
+        feats.dist, feats.phase, float(st.truncate), float(tol),
+    )  # fmt: skip
+    return best, float(cbest)
 
 
 def _parabola_min(x: NDArray[np.float64], c: NDArray[np.float64]) -> NDArray[np.float64]:
