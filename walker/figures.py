@@ -154,13 +154,16 @@ def draw_dashed_polyline(
     dash, gap : float
         Lengths in pixels of the drawn and skipped pieces.
     """
-    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    pts = np.asarray(points, dtype=float).reshape(-1, 2).tolist()  # Python floats: fast
     period = dash + gap
     s = 0.0
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+    for (ax, ay), (bx, by) in zip(pts[:-1], pts[1:], strict=True):
+        if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(bx)):
             continue
-        seg = float(np.hypot(*(b - a)))
+        if not math.isfinite(by):
+            continue
+        dx, dy = bx - ax, by - ay
+        seg = float(np.hypot(dx, dy))
         if seg < 1e-9:
             continue
         pos = 0.0
@@ -168,9 +171,10 @@ def draw_dashed_polyline(
             phase = (s + pos) % period
             if phase < dash:
                 end = min(seg, pos + dash - phase)
-                p = a + (b - a) * (pos / seg)
-                q = a + (b - a) * (end / seg)
-                cv2.line(image, _px(p), _px(q), colour, thickness, _LINE, shift=4)
+                u, v = pos / seg, end / seg
+                p = (round((ax + dx * u) * 16), round((ay + dy * u) * 16))
+                q = (round((ax + dx * v) * 16), round((ay + dy * v) * 16))
+                cv2.line(image, p, q, colour, thickness, _LINE, shift=4)
             else:
                 end = min(seg, pos + period - phase)
             pos = end

@@ -365,7 +365,8 @@ def _solve_step(
             scale = max(1.4826 * float(np.median(np.abs(rv))), float(st.noise_floor))
             res = float(np.sqrt(np.mean(rv * rv)))
             thr = st.huber * scale
-            wt = np.where(np.abs(r) <= thr, 1.0, thr / np.maximum(np.abs(r), 1e-12)) * vis
+            ar = np.abs(r)
+            wt = np.where(ar <= thr, 1.0, thr / np.maximum(ar, 1e-12)) * vis
             jw = jac * (wt / (scale * scale * c))[:, None]
             info = jw.T @ jac
             grad = jw.T @ r
@@ -569,6 +570,11 @@ class _Passes:
         self.q_inv = np.diag(1.0 / ((1.0 - self.rho**2) * sd**2))
         self.p0 = np.diag(sd**2)
         self._levels: dict[int, list[Any]] = {}
+        # the filter's constant terms, once (the same values as per frame)
+        f = np.diag(self.rho)
+        self._q = np.linalg.inv(self.q_inv)
+        self._fqf = f @ self.q_inv @ f
+        self._fq = -f @ self.q_inv
 
     def levels(self, t: int) -> list[Any]:
         lv = self._levels.get(t)
@@ -588,7 +594,7 @@ class _Passes:
             q_prev = self.prior_q[t_prev] + x
             # prediction of x_t from the past alone (regularises the solve)
             m = self.rho * x
-            p_pred = f @ p @ f + np.linalg.inv(self.q_inv)
+            p_pred = f @ p @ f + self._q
             reg = np.linalg.inv(p_pred)
             q_pred = self.prior_q[t] + m
             step, lab = _solve_step(
@@ -606,8 +612,8 @@ class _Passes:
             # the flow measures the increment: z = x_t - x_{t-1} + noise, info A
             az = a @ step.state - step.gradient - a @ (self.prior_q[t] + x)
             p_inv = np.linalg.inv(p)
-            l11 = p_inv + f @ self.q_inv @ f + a
-            l12 = -f @ self.q_inv - a
+            l11 = p_inv + self._fqf + a
+            l12 = self._fq - a
             l22 = self.q_inv + a
             eta1 = p_inv @ x - az
             gain = np.linalg.solve(l11, l12).T  # L21 L11^-1
