@@ -212,14 +212,15 @@ def part_log_likelihood(
     points: PartSamplePoints,
     app_ref: np.ndarray,
     features: Features,
-    g_half: float,
+    g_half: float | np.ndarray,
     ref_length: float,
     params: LikelihoodParams,
     limits: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Log-likelihood (K,) of part states ``samples`` (K, 6) in this frame;
     with ``limits`` (this part's ``ref`` (2, 2), ``on`` (2,) and ``prm`` (4,)
-    of :class:`JointLimits`), plus the joint limits' log prior."""
+    of :class:`JointLimits`), plus the joint limits' log prior. ``g_half``:
+    the edge cue's half-saturation, one for all edge points or one each."""
     samples = np.ascontiguousarray(samples, dtype=float)
     out = _kernels.part_log_likelihood(
         samples,
@@ -233,7 +234,7 @@ def part_log_likelihood(
         features.maps,
         float(features.x0),
         float(features.y0),
-        float(g_half),
+        edge_half_saturation(g_half, len(points.edge_q)),
         params.w_edge,
         params.w_colour,
         params.w_app,
@@ -244,6 +245,17 @@ def part_log_likelihood(
     )
     if limits is not None:
         out = out + _kernels.joint_limits_log(samples, *limits)
+    return out
+
+
+def edge_half_saturation(g_half: float | np.ndarray, n: int) -> np.ndarray:
+    """The edge cue's half-saturation at each of ``n`` edge points, (n,)
+    float64, from one value for all or one each."""
+    if np.ndim(g_half) == 0:
+        return np.full(n, float(g_half))
+    out = np.ascontiguousarray(g_half, dtype=float)
+    if out.shape != (n,):
+        raise ValueError(f"g_half has shape {out.shape}, the part has {n} edge points")
     return out
 
 
@@ -335,7 +347,7 @@ def anneal_parts(
     features: Features,
     parts: PackedParts,
     network_arrays: tuple,
-    g_half: float,
+    g_half: float | np.ndarray,
     ref_lengths: np.ndarray,
     params: LikelihoodParams,
     kernel=_kernels.anneal_parts,
@@ -345,7 +357,8 @@ def anneal_parts(
     parts in one kernel call, and step 2 too when the problem carries the
     particles; returns an ``svmap.AnnealingResult``. ``network_arrays`` is
     ``(edges, forest)``: ``MarkovNetwork.gaussian_edge_arrays()`` and
-    ``MarkovNetwork.forest_order()``.
+    ``MarkovNetwork.forest_order()``. ``g_half``: the edge cue's
+    half-saturation, one value or one per edge point of ``parts``.
     ``kernel=fingermouse._kernels.anneal_parts_ref`` runs the NumPy twin;
     ``limits`` (:class:`JointLimits`, default off) adds the joint limits."""
     from svmap.inference import AnnealingResult
@@ -361,7 +374,8 @@ def anneal_parts(
         particles, int(p.unconstrained_iterations),
     )  # fmt: skip
     image = (
-        features.maps, float(features.x0), float(features.y0), float(g_half),
+        features.maps, float(features.x0), float(features.y0),
+        edge_half_saturation(g_half, len(parts.edge_q)),
         (params.w_edge, params.w_colour, params.w_app, params.w_tip),
         np.asarray(params.shape_sigma, dtype=float), np.asarray(ref_lengths, dtype=float),
     )  # fmt: skip

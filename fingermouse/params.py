@@ -58,6 +58,12 @@ class LikelihoodParams:
     #: real cam0 (seeds 0/1/2) from 0.923/0.969/0.959 to 0.744/0.703/0.944
     joint_limits_deg: tuple[float, float] = (-15.0, 110.0)
     joint_limit_sigma_deg: float = 0.0
+    #: motion blur (``fingermouse.motion_blur``): the share of a frame the
+    #: shutter is taken to be open (0 turns it off); a frame is scored
+    #: against the finger blurred by the parts' own last motion when some
+    #: edge of it blurs ``blur_min_px`` or more
+    blur_exposure: float = 0.0
+    blur_min_px: float = 2.0
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from fingermouse import _kernels
+from fingermouse import _kernels, motion_blur
 from fingermouse import likelihood as lk
 from fingermouse.doubt import Question
 from fingermouse.geometry import JOINT_NAMES, key_is_down
@@ -250,6 +250,13 @@ class FingerTracker:
             )
             for i in range(3)
         ]
+        #: the templates a frame is scored with: these, or blurred by the motion
+        self._sharp = self._look = motion_blur.Look.sharp(
+            self.sample_points, self.app_ref, self.g_half
+        )
+        self._blur_source = motion_blur.Source(
+            feats.lum.copy(), feats.x0, feats.y0, np.array(states)
+        )
         self.engine = self._make_engine()
         self._lk = self._lk_args()
         self._good_states = list(states)
@@ -423,10 +430,10 @@ class FingerTracker:
             limits = self._limits if limits is None else limits
             return lk.part_log_likelihood(
                 samples,
-                self.sample_points[i],
-                self.app_ref[i],
+                self._look.points[i],
+                self._look.app_ref[i],
                 feats,
-                self.g_half,
+                self._look.g_half[i],
                 self.model.parts[i].length * self._prior_scale(),
                 self.params.likelihood,
                 limits.part(i),
@@ -437,13 +444,14 @@ class FingerTracker:
     def _fused_annealer(self, net: MarkovNetwork):
         """SV-MAP's annealing stage in one kernel call (``svmap.SVMAP(annealer=)``)."""
         arrays = (net.gaussian_edge_arrays(), net.forest_order())
-        parts = lk.PackedParts.pack(self.sample_points, self.app_ref)
 
         def anneal(problem, feats: lk.Features):
             assert self.model is not None
             lengths = self._part_lengths * self._prior_scale()
+            look = self._look
             return lk.anneal_parts(
-                problem, feats, parts, arrays, self.g_half, lengths, self.params.likelihood,
+                problem, feats, look.packed, arrays, look.packed_g_half, lengths,
+                self.params.likelihood,
                 limits=self._limits,
             )  # fmt: skip
 
@@ -711,6 +719,10 @@ class FingerTracker:
         self._next_noise = self._noise_factors(estimates)
         if self.params.engine.structured_t_max and isinstance(self.engine, SVMAP):
             self.engine.set_t_max_all(self._t_max(estimates))
+        self._look = motion_blur.look_for(
+            self._sharp, self.g_half, self._blur_source, estimates, estimates - previous,
+            lp.blur_exposure, lp.blur_min_px,
+        )  # fmt: skip
 
     def _track(self, frame: np.ndarray, t: float) -> FingerState:
         roi = self._next_roi
