@@ -62,6 +62,19 @@ def test_likelihood_kernel_matches_numpy_twin():
     assert not np.allclose(_kernels.part_log_likelihood(*a)[1:], fast[1:])
 
 
+def test_likelihood_looks_kernel_matches_numpy_twin():
+    """log phi and its appearance + shape terms from one pass: the first
+    output is ``part_log_likelihood``'s (to rounding), both match the twin."""
+    args = _kernel_args(np.random.default_rng(0))
+    ll, looks = _kernels.part_log_likelihood_looks(*args)
+    ll_ref, looks_ref = _kernels.part_log_likelihood_looks_ref(*args)
+    np.testing.assert_allclose(ll, _kernels.part_log_likelihood(*args), rtol=1e-12)
+    assert np.isneginf(looks[0]) and np.isneginf(looks_ref[0])
+    np.testing.assert_allclose(ll[1:], ll_ref[1:], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(looks[1:], looks_ref[1:], rtol=1e-5, atol=1e-5)
+    assert not np.allclose(ll[1:], looks[1:])  # the edge term is in one only
+
+
 def test_sample_colours_matches_numpy_twin():
     rng = np.random.default_rng(1)
     feats = compute_features(_frame(rng))
@@ -344,6 +357,53 @@ def test_refind_puts_a_lost_forearm_back(short_clip):
     ends_new, ends_true = model.part_ends(new), model.part_ends(good)
     for i, length in zip((ch.upper, ch.lower), lengths, strict=True):
         assert np.max(np.linalg.norm(ends_new[i] - ends_true[i], axis=1)) < 0.2 * length
+
+
+@pytest.mark.parametrize("arm", [True, False])
+def test_limb_grid_kernel_matches_numpy_twin_and_the_callback_search(short_clip, arm):
+    """``_kernels.chain_grid_best`` (with a hand or foot carried along) gives
+    its twin's best configuration, and the tracker's search through it the
+    same result as through the part likelihoods (``refind_chain`` without
+    ``grid``)."""
+    from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(n_parts=14), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    ch = [c for c in limb_chains(model) if (c.kind == "arm") == arm][0]
+    assert ch.descendants
+    feats = compute_features(frames[3])
+    bad = model.states0.copy()
+    moved = (ch.upper, ch.lower, *ch.descendants)
+    bad[list(moved), 4] += 9.0  # the limb shifted off its place
+    tracker._set_depth(feats, bad, moved)
+    packed = tracker._packed()
+    grid = tracker._grid_search(packed, feats, arm)
+    hang, bend = np.radians(np.arange(-180.0, 180.0, 15.0)), np.radians(np.arange(0.0, 141, 10))
+    joint = bad[ch.upper, 4:6]
+    lengths = tuple(model.lengths[[ch.upper, ch.lower]])
+    floor = float(tracker._hidden[ch.lower]) + 2.0
+    args = (hang, bend, lengths, joint, (0.1, 0.3), 0.8, floor, moved, bad)
+    fast = grid(*args)
+    tracker.grid_kernel = _kernels.chain_grid_best_ref
+    ref = tracker._grid_search(packed, feats, arm)(*args)
+    assert np.isfinite(fast[0])
+    np.testing.assert_allclose(fast, ref, rtol=1e-6, atol=1e-6)
+    tracker.grid_kernel = _kernels.chain_grid_best
+
+    def score(i, x):
+        return tracker.cues[i].log_likelihood(x, feats)
+
+    def looks(i, x):
+        return tracker._looks(i, x, feats)
+
+    common = (model, ch, bad, score, RefindParams(only_lost=False), tracker._hidden, looks)
+    by_kernel = refind_chain(*common, grid=grid)
+    by_calls = refind_chain(*common)
+    assert by_kernel[0] is not None and by_calls[0] is not None
+    np.testing.assert_allclose(by_kernel[0], by_calls[0], rtol=1e-9, atol=1e-9)
+    assert by_kernel[1] == pytest.approx(by_calls[1], abs=1e-9)
 
 
 def test_a_weak_limb_is_searched_though_not_lost(short_clip):

@@ -142,6 +142,20 @@ def _state_log_likelihood(
     """log phi of one part at one state (6,) whose translation is moved by
     (-ox, -oy) into the maps' pixels (:func:`part_log_likelihood`); g (2,)
     and col (C,) are scratch."""
+    edge, app, shape = _state_terms(
+        state, ox, oy, edge_q, edge_t, app_q, app_ref, app_w, grad, colour, depth, rank, params,
+        g, col,
+    )  # fmt: skip
+    return edge - app - shape
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST, error_model="numpy")
+def _state_terms(
+    state, ox, oy, edge_q, edge_t, app_q, app_ref, app_w, grad, colour, depth, rank, params, g, col
+):
+    """The three terms of :func:`_state_log_likelihood` (log phi = edge -
+    appearance - shape): (w_e mean_e s/(s+c), w_a mean_a rho, shape / 2);
+    (-inf, 0, 0) for a mirrored quadrangle."""
     n_e = edge_q.shape[0]
     n_a = app_q.shape[0]
     inv_w = 1.0 / n_a if n_a > 0 else 0.0
@@ -154,7 +168,7 @@ def _state_log_likelihood(
     ty = state[5] - oy
     det = a11 * a22 - a12 * a21
     if not det > 0.0:
-        return -np.inf
+        return -np.inf, 0.0, 0.0
     # edge cue
     e_sum = 0.0
     for p in range(n_e):
@@ -200,7 +214,40 @@ def _state_log_likelihood(
     shape = (aniso * aniso + cos * cos) * params[P_INV_ANISO2] + scale * scale * params[
         P_INV_SCALE2
     ]
-    return params[P_W_EDGE] * e_sum / n_e - params[P_W_APP] * a_sum * inv_w - 0.5 * shape
+    return params[P_W_EDGE] * e_sum / n_e, params[P_W_APP] * a_sum * inv_w, 0.5 * shape
+
+
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST, error_model="numpy")
+def part_log_likelihood_looks(
+    states, edge_q, edge_t, app_q, app_ref, app_w, grad, colour, depth, rank, params
+):
+    """:func:`part_log_likelihood` and, from the same pass over the points,
+    its appearance and shape terms alone (log phi with a zero edge weight:
+    ``- w_a mean_a rho - shape``, ``-inf`` for a mirrored quadrangle) ->
+    two (K,) arrays (the limb search's gate on a candidate's colours)."""
+    k_n = states.shape[0]
+    out = np.empty(k_n)
+    looks = np.empty(k_n)
+    g = np.empty(2)
+    col = np.empty(colour.shape[2])
+    for k in range(k_n):
+        edge, app, shape = _state_terms(
+            states[k], 0.0, 0.0, edge_q, edge_t, app_q, app_ref, app_w, grad, colour, depth,
+            rank, params, g, col,
+        )  # fmt: skip
+        out[k] = edge - app - shape
+        looks[k] = -app - shape if edge > -np.inf else -np.inf
+    return out, looks
+
+
+def part_log_likelihood_looks_ref(
+    states, edge_q, edge_t, app_q, app_ref, app_w, grad, colour, depth, rank, params
+):
+    """NumPy twin of :func:`part_log_likelihood_looks`."""
+    args = (states, edge_q, edge_t, app_q, app_ref, app_w, grad, colour, depth, rank)
+    no_edge = np.array(params, dtype=float, copy=True)
+    no_edge[P_W_EDGE] = 0.0
+    return part_log_likelihood_ref(*args, params), part_log_likelihood_ref(*args, no_edge)
 
 
 def _sample_ref(img: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -423,3 +470,156 @@ def anneal_body_ref(problem, edges, forest, parts, image):
         return np.where(np.isnan(out), -np.inf, out)
 
     return sk.fused_anneal_ref(score, problem, edges, forest)
+
+
+# ---------------------------------------------------------------------------
+# The limb search's grid (walker.body_tracking.refind.refind_chain)
+# ---------------------------------------------------------------------------
+
+
+@nb.njit(cache=True, inline="always")
+def _wrap(a):
+    """Angle (rad) in [-pi, pi)."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@nb.njit(cache=True, inline="always")
+def _segment(x, start_x, start_y, hang, length, sgn):
+    """``refind._segment_states`` of one part into ``x`` (6,)."""
+    dx = sgn * math.sin(hang) * length
+    dy = math.cos(hang) * length
+    x[0] = dx
+    x[1] = -dy
+    x[2] = dy
+    x[3] = dx
+    x[4] = start_x
+    x[5] = start_y
+
+
+@nb.njit(cache=True, boundscheck=False, fastmath=_FAST, error_model="numpy")
+def chain_grid_best(
+    joint, hang, bend, lengths, sgn, arm, angles, inv2, floor, looks_offset, chain, states,
+    parts, image,
+):  # fmt: skip
+    """The best configuration of a limb on a grid of its two angles.
+
+    The upper part ``chain[0]`` hangs from ``joint`` (2,) at each angle of
+    ``hang`` (rad, 0 straight down, positive forward for ``sgn`` = +1), the
+    lower part ``chain[1]`` from its end, bent by each of ``bend`` (rad:
+    forward for an ``arm``, back for a leg); ``lengths`` (2,) px. A
+    configuration competes when its lower part's log phi is finite and >=
+    ``floor``, and (unless ``looks_offset`` is NaN) its appearance and shape
+    terms plus ``looks_offset`` are >= 0. Its score is log phi_upper + log
+    phi_lower - inv2 (wrap(hang - angles[0])^2 + wrap(hang_lower -
+    angles[1])^2) plus the log phi of every further part ``chain[2:]`` (a
+    hand, a foot) moved rigidly with the lower part from its state in
+    ``states`` (n, 6). ``parts``, ``image``: as :func:`_score_part`.
+
+    Returns (best score, its hang, its bend): the first best in the order
+    hang-major; (-inf, hang[0], bend[0]) when none competes.
+    """
+    edge_q, edge_t, app_q, app_ref, app_w, ranks, params = parts
+    grad, colour, depth, ox, oy = image
+    g = np.empty(2)
+    col = np.empty(colour.shape[2])
+    up = np.empty(6)
+    lo = np.empty(6)
+    xd = np.empty(6)
+    gate_looks = not math.isnan(looks_offset)
+    iu, il = chain[0], chain[1]
+    old = states[il]
+    det = old[0] * old[3] - old[1] * old[2]
+    best, best_h, best_b = -np.inf, hang[0], bend[0]
+    for a in range(hang.shape[0]):
+        h = hang[a]
+        _segment(up, joint[0], joint[1], h, lengths[0], sgn)
+        s_up = np.nan  # scored when a configuration at this angle first competes
+        du = _wrap(h - angles[0])
+        for b in range(bend.shape[0]):
+            hl = h + bend[b] if arm else h - bend[b]
+            _segment(lo, joint[0] + up[0], joint[1] + up[2], hl, lengths[1], sgn)
+            edge, app, shape = _state_terms(
+                lo, ox, oy, edge_q[il], edge_t[il], app_q[il], app_ref[il], app_w[il], grad,
+                colour, depth, ranks[il], params[il], g, col,
+            )  # fmt: skip
+            s_lo = edge - app - shape
+            if not (s_lo > -np.inf and s_lo < np.inf and s_lo >= floor):
+                continue
+            if gate_looks and not (-app - shape + looks_offset >= 0.0):
+                continue
+            if math.isnan(s_up):
+                s_up = _state_log_likelihood(
+                    up, ox, oy, edge_q[iu], edge_t[iu], app_q[iu], app_ref[iu], app_w[iu], grad,
+                    colour, depth, ranks[iu], params[iu], g, col,
+                )  # fmt: skip
+            dl = _wrap(hl - angles[1])
+            total = s_up + s_lo - inv2 * (du * du + dl * dl)
+            if chain.shape[0] > 2:
+                # r = M_lo M_old^-1 carries a part below rigidly with the lower part
+                r00 = (lo[0] * old[3] - lo[1] * old[2]) / det
+                r01 = (lo[1] * old[0] - lo[0] * old[1]) / det
+                r10 = (lo[2] * old[3] - lo[3] * old[2]) / det
+                r11 = (lo[3] * old[0] - lo[2] * old[1]) / det
+                for c in range(2, chain.shape[0]):
+                    x = states[chain[c]]
+                    xd[0] = r00 * x[0] + r01 * x[2]
+                    xd[1] = r00 * x[1] + r01 * x[3]
+                    xd[2] = r10 * x[0] + r11 * x[2]
+                    xd[3] = r10 * x[1] + r11 * x[3]
+                    tx, ty = x[4] - old[4], x[5] - old[5]
+                    xd[4] = r00 * tx + r01 * ty + lo[4]
+                    xd[5] = r10 * tx + r11 * ty + lo[5]
+                    d = chain[c]
+                    total += _state_log_likelihood(
+                        xd, ox, oy, edge_q[d], edge_t[d], app_q[d], app_ref[d], app_w[d], grad,
+                        colour, depth, ranks[d], params[d], g, col,
+                    )  # fmt: skip
+            if total > best:
+                best, best_h, best_b = total, h, bend[b]
+    return best, best_h, best_b
+
+
+def chain_grid_best_ref(
+    joint, hang, bend, lengths, sgn, arm, angles, inv2, floor, looks_offset, chain, states,
+    parts, image,
+):  # fmt: skip
+    """NumPy twin of :func:`chain_grid_best`."""
+    edge_q, edge_t, app_q, app_ref, app_w, ranks, params = parts
+    grad, colour, depth, ox, oy = image
+
+    def scores(i, x):
+        local = np.array(x, dtype=float, ndmin=2)
+        local[:, 4] -= ox
+        local[:, 5] -= oy
+        args = (local, edge_q[i], edge_t[i], app_q[i], app_ref[i], app_w[i], grad, colour, depth)
+        return part_log_likelihood_looks_ref(*args, int(ranks[i]), params[i])
+
+    def segment(start, h, length):
+        dx, dy = sgn * np.sin(h) * length, np.cos(h) * length
+        return np.stack([dx, -dy, dy, dx, start[:, 0], start[:, 1]], axis=1)
+
+    hh, bb = (a.ravel() for a in np.meshgrid(hang, bend, indexing="ij"))
+    hl = hh + bb if arm else hh - bb
+    up = segment(np.broadcast_to(joint, (hh.size, 2)), hh, lengths[0])
+    lo = segment(up[:, 4:6] + up[:, [0, 2]], hl, lengths[1])
+    s_lo, look = scores(chain[1], lo)
+    ok = np.isfinite(s_lo) & (s_lo >= floor)
+    if not np.isnan(looks_offset):
+        ok &= look + looks_offset >= 0.0
+    total = scores(chain[0], up)[0] + s_lo - inv2 * (_wrap_ref(hh - angles[0]) ** 2
+                                                      + _wrap_ref(hl - angles[1]) ** 2)  # fmt: skip
+    old = states[chain[1]]
+    r = lo[:, :4].reshape(-1, 2, 2) @ np.linalg.inv(old[:4].reshape(2, 2))
+    for c in chain[2:]:
+        x = states[c]
+        moved = np.empty((hh.size, 6))
+        moved[:, :4] = (r @ x[:4].reshape(2, 2)).reshape(-1, 4)
+        moved[:, 4:6] = r @ (x[4:6] - old[4:6]) + lo[:, 4:6]
+        total = total + scores(c, moved)[0]
+    total = np.where(ok & np.isfinite(total), total, -np.inf)
+    k = int(np.argmax(total))
+    return float(total[k]), float(hh[k]), float(bb[k])
+
+
+def _wrap_ref(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi

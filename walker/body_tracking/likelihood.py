@@ -228,16 +228,17 @@ class PartCue:
 
     def log_likelihood(self, states: NDArray[np.float64], feats: Features) -> NDArray[np.float64]:
         """log phi at K states (K, 6) -> (K,)."""
-        return _kernels.part_log_likelihood(
-            feats.local(states),
-            self.edge_q,
-            self.edge_t,
-            self.app_q,
-            self.app_ref,
-            self.app_w,
-            feats.grad,
-            feats.colour,
-            feats.depth,
-            self.rank,
-            self.params,
-        )
+        return _kernels.part_log_likelihood(*self._args(states, feats))
+
+    def log_likelihood_looks(
+        self, states: NDArray[np.float64], feats: Features
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(log phi, its appearance and shape terms alone: log phi with a
+        zero edge weight) at K states (K, 6), from one pass over the points."""
+        return _kernels.part_log_likelihood_looks(*self._args(states, feats))
+
+    def _args(self, states: NDArray[np.float64], feats: Features) -> tuple:
+        return (
+            feats.local(states), self.edge_q, self.edge_t, self.app_q, self.app_ref, self.app_w,
+            feats.grad, feats.colour, feats.depth, self.rank, self.params,
+        )  # fmt: skip

@@ -341,6 +341,8 @@ class BodyModel:
             if s.parent is not None and s.joint is not None
         )
         self.lengths = np.array([t.length for t in self.templates])
+        #: (n, 4, 2) every part's template corners (:meth:`quads`)
+        self._corners = np.stack([t.corners() for t in self.templates])
 
     def _template_point(self, i: int, p: NDArray[np.float64]) -> tuple[float, float]:
         x = self.states0[i]
@@ -355,9 +357,12 @@ class BodyModel:
 
     def quads(self, states: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n, 4, 2) image corners of every part's quadrangle."""
-        return np.array(
-            [apply_state(x, t.corners()) for x, t in zip(states, self.templates, strict=True)]
-        )
+        s = np.asarray(states, dtype=float)
+        c = self._corners
+        out = np.empty(c.shape)
+        out[..., 0] = c[..., 0] * s[:, 0, None] + c[..., 1] * s[:, 1, None] + s[:, 4, None]
+        out[..., 1] = c[..., 0] * s[:, 2, None] + c[..., 1] * s[:, 3, None] + s[:, 5, None]
+        return out
 
     def part_ends(self, states: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n, 2, 2) each part's own proximal and distal joint points."""

@@ -210,6 +210,13 @@ def _rigid_many(
     return out
 
 
+#: ``grid(hang, bend, lengths, joint, (hang_upper, hang_lower), inv2, floor,
+#: parts, states)``: the best (score, hang, bend) of a limb's grid (the
+#: search's ``best_of``; ``parts`` the upper, lower and carried part
+#: indices, carried from their ``states``), as ``_kernels.chain_grid_best``
+GridSearch = Callable[..., tuple[float, float, float]]
+
+
 def refind_chain(
     model: BodyModel,
     chain: Chain,
@@ -221,6 +228,9 @@ def refind_chain(
     lengths: tuple[float, float] | Sequence[tuple[float, float]] | None = None,
     reference: float | None = None,
     stats: dict[str, int] | None = None,
+    terms: Callable[[int, NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]]
+    | None = None,
+    grid: GridSearch | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search ``chain``'s configurations around the parent's joint point.
 
@@ -237,9 +247,16 @@ def refind_chain(
     ``reference`` the log phi of a well-seen lower part (with
     ``params.weak_drop``, a limb scoring that much below it is searched too).
     ``stats["limb_searches"]`` counts the searches made (limbs not left
-    alone by the lost / weak rule). Returns (the new states of every part, the gain) when the best
-    configuration beats the current estimate by ``params.margin``, else
-    (None, gain).
+    alone by the lost / weak rule). ``terms(i, X)``, when given, is
+    ``(score(i, X), looks(i, X))`` from one pass over the points (the lower
+    part's candidates are then scored once). The upper part is scored once
+    per hang angle, and a hand or foot carried along only where the lower
+    part passed the gates. ``grid``, when given, scores each grid in one
+    call (:data:`GridSearch`; the tracker's is the numba kernel
+    ``_kernels.chain_grid_best``) instead of ``score`` / ``terms`` / ``looks``.
+    Returns (the new states of every part, the gain)
+    when the best configuration beats the current estimate by
+    ``params.margin``, else (None, gain).
     """
     sgn = model.direction
     tmpl = model.templates[chain.parent]
@@ -251,13 +268,11 @@ def refind_chain(
         )
     options = [lengths] if np.ndim(lengths) == 1 else list(lengths)
     lo_rng = params.elbow_range if chain.kind == "arm" else params.knee_range
-    current = float(
-        score(chain.upper, states[chain.upper][None])[0]
-        + score(chain.lower, states[chain.lower][None])[0]
-    )
+    s_lower = score(chain.lower, states[chain.lower][None])
+    current = float(score(chain.upper, states[chain.upper][None])[0] + s_lower[0])
     below = chain.descendants if params.score_descendants else ()
     if hidden is not None and params.only_lost:
-        lo_now = float(score(chain.lower, states[chain.lower][None])[0])
+        lo_now = float(s_lower[0])
         weak = (
             params.weak_drop is not None
             and reference is not None
@@ -270,25 +285,36 @@ def refind_chain(
     h_up, h_lo = _hang(states[chain.upper], sgn), _hang(states[chain.lower], sgn)
     inv2 = 0.5 / np.radians(params.angle_sigma) ** 2
 
+    floor = -np.inf if hidden is None else float(hidden[chain.lower]) + params.min_evidence
+
     def best_of(
         hang: NDArray[np.float64], bend: NDArray[np.float64], lengths: tuple[float, float]
     ) -> tuple[float, float, float]:
+        if grid is not None:
+            parts = (chain.upper, chain.lower, *below)
+            return grid(hang, bend, lengths, joint, (h_up, h_lo), inv2, floor, parts, states)
         hh, bb = np.meshgrid(hang, bend, indexing="ij")
         up, lo = chain_states(joint, hh.ravel(), bb.ravel(), lengths, sgn, chain.kind)
+        if terms is not None:
+            s_lo, look = terms(chain.lower, lo)
+        else:
+            s_lo = score(chain.lower, lo)
+            look = None if looks is None else looks(chain.lower, lo)
+        ok = np.isfinite(s_lo) & (s_lo >= floor)
+        if look is not None:
+            ok &= look >= 0.0
+        if not ok.any():
+            return -np.inf, float(hh.ravel()[0]), float(bb.ravel()[0])
         # the upper part's score depends on its angle only
         s_up = score(chain.upper, up[:: bend.size])
-        s_lo = score(chain.lower, lo)
         hl = hh + bb if chain.kind == "arm" else hh - bb
         prior = inv2 * (_wrap(hh - h_up) ** 2 + _wrap(hl - h_lo) ** 2).ravel()
         total = np.repeat(s_up, bend.size) + s_lo - prior
-        for d in below:  # a hand or foot, carried rigidly with the lower part
-            total += score(d, _rigid_many(states[chain.lower], lo, states[d]))
-        ok = np.isfinite(total)
-        if hidden is not None:
-            ok &= s_lo >= hidden[chain.lower] + params.min_evidence
-        if looks is not None:
-            ok &= looks(chain.lower, lo) >= 0.0
-        total = np.where(ok, total, -np.inf)
+        if below:  # a hand or foot, carried rigidly with the lower part
+            idx = np.flatnonzero(ok)
+            for d in below:
+                total[idx] += score(d, _rigid_many(states[chain.lower], lo[idx], states[d]))
+        total = np.where(ok & np.isfinite(total), total, -np.inf)
         k = int(np.argmax(total))
         return float(total[k]), float(hh.ravel()[k]), float(bb.ravel()[k])
 

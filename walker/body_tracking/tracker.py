@@ -208,6 +208,8 @@ class BodyTracker:
         self._ll0 = np.zeros(0)
         #: the fused annealer's kernel (``_kernels.anneal_body_ref`` for the twin)
         self.kernel = _kernels.anneal_body
+        #: the limb search's grid kernel (``_kernels.chain_grid_best_ref``: the twin)
+        self.grid_kernel = _kernels.chain_grid_best
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -229,6 +231,7 @@ class BodyTracker:
         model = BodyModel(joints, direction, body_height, prm.n_parts, prm.width_scale)
         self.model = model
         self.ranks = depth_ranks(model.names)
+        self._back_to_front = [int(i) for i in np.argsort(self.ranks, kind="stable")]
         scale = model.body_height / prm.reference_height
         self._scale = scale
         feats = compute_features(frame, prm.likelihood)
@@ -455,15 +458,15 @@ class BodyTracker:
         border = 2 * int(round(self.params.occlusion_border * self._scale)) + 1
         if self.params.occlusion:
             quads = self.model.quads(states) - np.asarray(feats.origin, float)
-            for i in np.argsort(self.ranks, kind="stable"):
-                if i in exclude:
+            finite = np.all(np.isfinite(quads), axis=(1, 2))
+            pts = np.round(np.where(finite[:, None, None], quads, 0.0) * 16).astype(np.int32)
+            for i in self._back_to_front:
+                if i in exclude or not finite[i]:
                     continue
-                q = quads[i]
-                if np.all(np.isfinite(q)):
-                    pts = np.round(q * 16).astype(np.int32)
-                    cv2.fillConvexPoly(depth, pts, int(self.ranks[i]), cv2.LINE_8, 4)
-                    if border > 0:  # the part's outline (its edges) is its own too
-                        cv2.polylines(depth, [pts], True, int(self.ranks[i]), border, cv2.LINE_8, 4)
+                rank = int(self.ranks[i])
+                cv2.fillConvexPoly(depth, pts[i], rank, cv2.LINE_8, 4)
+                if border > 0:  # the part's outline (its edges) is its own too
+                    cv2.polylines(depth, [pts[i]], True, rank, border, cv2.LINE_8, 4)
         feats.depth = depth
 
     def _visible(
@@ -498,13 +501,14 @@ class BodyTracker:
         self._follow_torso_scale(predicted)
         feats = compute_features(frame, self.params.likelihood, self._roi(predicted))
         self._set_depth(feats, predicted)
-        # a part hidden behind others explores wider (nothing in the image holds it)
-        self._boost = 1.0 + self.params.hidden_boost * np.array(
-            [
-                1.0 - float(np.mean(self._visible(i, c, predicted, feats)))
-                for i, c in enumerate(self.cues)
-            ]
-        )
+        if self.params.hidden_boost != 0.0:
+            # a part hidden behind others explores wider (nothing in the image holds it)
+            self._boost = 1.0 + self.params.hidden_boost * np.array(
+                [
+                    1.0 - float(np.mean(self._visible(i, c, predicted, feats)))
+                    for i, c in enumerate(self.cues)
+                ]
+            )
         # noise and annealing shaped along each part's rotation about its joint
         dynamics = [self._dynamics(i, predicted[i], predicted) for i in range(len(predicted))]
         if isinstance(self.engine, SVMAP):
@@ -555,11 +559,15 @@ class BodyTracker:
         """Part i's appearance term (and shape term) at ``states``, minus that
         of a wholly hidden part: >= 0 where its colours match better than a
         hidden point's fixed cost."""
+        return self._terms(i, states, feats)[1]
+
+    def _terms(
+        self, i: int, states: NDArray[np.float64], feats: Features
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(Part i's log phi, :meth:`_looks`) at ``states`` in one pass."""
         cue = self.cues[i]
-        p = cue.params.copy()
-        p[_kernels.P_W_EDGE] = 0.0
-        app = replace(cue, params=p).log_likelihood(states, feats)
-        return app + p[_kernels.P_W_APP] * self.params.likelihood.occluded_appearance
+        ll, app = cue.log_likelihood_looks(states, feats)
+        return ll, app + cue.params[_kernels.P_W_APP] * self.params.likelihood.occluded_appearance
 
     def _move_beliefs(self, new, old, parts, feats: Features, ll) -> None:
         """Move the beliefs of ``parts`` onto their ``new`` estimates: particles
@@ -598,6 +606,7 @@ class BodyTracker:
                 )
                 states = new
                 self.refound.append((self.frame_index + 1, "torso", gain))
+        packed = self._packed()
         for chain in self._chains:
             moved = (chain.upper, chain.lower, *chain.descendants)
             self._set_depth(feats, states, moved)
@@ -612,6 +621,8 @@ class BodyTracker:
                 self._chain_lengths(chain),
                 self._seen_reference(chain.lower),
                 self.search_stats,
+                lambda i, x: self._terms(i, x, feats),
+                self._grid_search(packed, feats, chain.kind == "arm"),
             )
             if new is None:
                 continue
@@ -619,6 +630,27 @@ class BodyTracker:
             states = new
             self.refound.append((self.frame_index + 1, self.model.names[chain.upper], gain))
         return states
+
+    def _grid_search(self, packed: tuple[Any, ...], feats: Features, arm: bool):
+        """The limb search's grid scored by ``_kernels.chain_grid_best`` on
+        ``feats`` (its depth map as it is now) with the colour gate of
+        :meth:`_looks` (``refind.GridSearch``)."""
+        assert self.model is not None
+        image = (feats.grad, feats.colour, feats.depth, float(feats.origin[0]),
+                 float(feats.origin[1]))  # fmt: skip
+        sgn, occ = float(self.model.direction), self.params.likelihood.occluded_appearance
+
+        def grid(hang, bend, lengths, joint, angles, inv2, floor, parts, states):
+            offset = float(self.cues[parts[1]].params[_kernels.P_W_APP]) * occ
+            return self.grid_kernel(
+                np.asarray(joint, float), np.ascontiguousarray(hang, dtype=float),
+                np.ascontiguousarray(bend, dtype=float), np.asarray(lengths, float), sgn, arm,
+                np.asarray(angles, float), float(inv2), float(floor), offset,
+                np.array(parts, dtype=np.int64), np.ascontiguousarray(states, dtype=float),
+                packed, image,
+            )  # fmt: skip
+
+        return grid
 
     def _seen_reference(self, i: int) -> float:
         """How well part i scores where it is well seen: the better of its
