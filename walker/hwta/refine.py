@@ -353,8 +353,9 @@ class _FrameOutline:
 
     def clear_of_others(self, parts: Sequence[str], clearance: float) -> NDArray[np.bool_]:
         """Outline points at least ``clearance`` pixels from every part not in ``parts``."""
-        own = np.isin(self.labels, [PART_NAMES.index(p) + 1 for p in parts])
-        free = ((self.labels == 0) | own).astype(np.uint8)
+        free_label = np.zeros(256, dtype=np.uint8)  # the background and ``parts``
+        free_label[[0] + [PART_NAMES.index(p) + 1 for p in parts]] = 1
+        free = free_label[self.labels]
         dist = cv2.distanceTransform(free, cv2.DIST_L2, 3)
         h, w = dist.shape
         xi = np.clip(np.rint(self.xy[:, 0]).astype(np.int64), 0, w - 1)
