@@ -44,6 +44,13 @@ MIN_SPAN_FRAMES = 12
 REGISTERED_STATUS = frozenset({"template", "tracked", "relative", "reinit"})
 #: Registered frames fitted for the constant-velocity torso at the span ends.
 END_FIT_FRAMES = 15
+#: A registration fitting worse than this times the span's 90th-percentile NCC is
+#: doubtful, and dropped (interpolated over) when its torso also jumps more than
+#: :data:`PURSUIT_JUMP_HEIGHTS` standing heights from the interpolation across the
+#: doubtful frames (a silhouette fit locked 12 px low on spread-leg frames, NCC
+#: 0.62-0.80 against 0.93-0.99: ``room_turn_d44``).
+PURSUIT_DOUBT_NCC = 0.9
+PURSUIT_JUMP_HEIGHTS = 0.05
 #: ``model`` value of :func:`capture` that chooses the walking prior by recognition score.
 AUTO_MODEL = "auto"
 #: Prior used when no choice is asked for, and for frames outside any choice.
@@ -195,7 +202,8 @@ def _placement(
     registered frames on either side, and at the ends of the span (a walker
     coming out from behind something, or half out of the frame) continued at
     the velocity of the first or last :data:`END_FIT_FRAMES` registered
-    frames. Heights come from the boxes that do
+    frames. A registration that fits poorly and jumps away from its neighbours
+    counts as failed (:func:`_pursuit_jumps`). Heights come from the boxes that do
     not touch the frame border, as a running median over
     :data:`HEIGHT_WINDOW` frames, interpolated elsewhere.
     """
@@ -220,8 +228,9 @@ def _placement(
     heights = interp_missing(smooth, ok)
     torso = np.asarray(pursuit.torso, dtype=float).copy()
     registered = np.array([st in REGISTERED_STATUS for st in pursuit.status])
-    reg = np.flatnonzero(registered)
     t = np.arange(n)
+    registered &= ~_pursuit_jumps(torso, np.asarray(pursuit.ncc, float), registered, heights)
+    reg = np.flatnonzero(registered)
     if reg.size >= 2:
         inner = ~registered & (t > reg[0]) & (t < reg[-1])
         for j in range(2):
@@ -236,6 +245,28 @@ def _placement(
                     slope, icpt = np.polyfit(fitted.astype(float), torso[fitted, j], 1)
                     torso[outside, j] = icpt + slope * t[outside]
     return torso, heights
+
+
+def _pursuit_jumps(
+    torso: NDArray[np.float64],
+    ncc: NDArray[np.float64],
+    registered: NDArray[np.bool_],
+    heights: NDArray[np.float64],
+) -> NDArray[np.bool_]:
+    """Registered frames whose fit is doubtful and whose torso jumps away from the
+    interpolation across the doubtful frames (:data:`PURSUIT_DOUBT_NCC`), between
+    the first and the last good registration (the span's ends are left as they are)."""
+    out = np.zeros(torso.shape[0], dtype=bool)
+    if not registered.any():
+        return out
+    doubt = registered & (ncc < PURSUIT_DOUBT_NCC * float(np.percentile(ncc[registered], 90)))
+    good = np.flatnonzero(registered & ~doubt)
+    if not doubt.any() or good.size < 2:
+        return out
+    across = np.stack([interp_missing(torso[:, j], registered & ~doubt) for j in range(2)], 1)
+    t = np.arange(torso.shape[0])
+    jump = np.hypot(*(torso - across).T) > PURSUIT_JUMP_HEIGHTS * heights
+    return np.asarray(doubt & jump & (t > good[0]) & (t < good[-1]), dtype=bool)
 
 
 def scale_correction(walk: WalkRecognition, window: float | None = None) -> NDArray[np.float64]:
