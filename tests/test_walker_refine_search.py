@@ -65,3 +65,15 @@ def test_chain_grid_cost_beyond_one_period():
         np.testing.assert_allclose(
             k.chain_grid_cost(*args), k.chain_grid_cost_ref(*args), atol=1e-9
         )
+
+
+def test_limb_median_is_numpys():
+    from walker.hwta.limbs import _median
+
+    rng = np.random.default_rng(2)
+    for n in [*range(1, 40), 1499, 1500]:
+        a = np.abs(rng.standard_t(3, n))
+        if n % 3 == 0:
+            a = np.round(a, 1)  # ties
+        assert _median(a) == float(np.median(a))
+    assert np.isnan(_median(np.array([1.0, np.nan, 2.0])))

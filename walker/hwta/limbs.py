@@ -306,6 +306,16 @@ def _gradients(img: NDArray[np.float32]) -> tuple[Any, Any]:
     return gx, gy
 
 
+def _median(a: NDArray[np.float64]) -> float:
+    """``np.median`` of a non-empty 1-D array, the same value, from one partition."""
+    n = a.size
+    h = n // 2
+    p = np.partition(a, (h - 1, h, n - 1) if n % 2 == 0 else (h, n - 1))
+    if np.isnan(p[-1]):  # as np.median: nan (the largest after the partition)
+        return float(np.median(a))
+    return float(p[h] if n % 2 else (p[h - 1] + p[h]) / 2.0)
+
+
 def _solve_step(
     kin: _Kinematics,
     levels0: Sequence[NDArray[np.float32]],
@@ -362,7 +372,7 @@ def _solve_step(
                 info, grad, dq = np.zeros((N_STATE, N_STATE)), np.zeros(N_STATE), np.zeros(N_STATE)
                 break
             rv = r[vis]
-            scale = max(1.4826 * float(np.median(np.abs(rv))), float(st.noise_floor))
+            scale = max(1.4826 * _median(np.abs(rv)), float(st.noise_floor))
             res = float(np.sqrt(np.mean(rv * rv)))
             thr = st.huber * scale
             ar = np.abs(r)
