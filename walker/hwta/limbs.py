@@ -4,6 +4,7 @@ information filter in passes between the anchors (:mod:`walker.hwta`)."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -221,14 +222,14 @@ class _Kinematics:
         lt, l_sh, l_neck, l_head, l_th, l_sk, l_ua, l_fa, h_heel, h_toe, hb, tf = self._len
         cx, cy = self.geometry.centre
         ux, uy = cx + float(q[0]), cy + float(q[1])
-        t = np.deg2rad(float(q[2]))
-        upx, upy = s * np.sin(t), -np.cos(t)
+        t = math.radians(float(q[2]))
+        upx, upy = s * math.sin(t), -math.cos(t)
         hip = (ux - upx * lt / 2, uy - upy * lt / 2)
         top = (ux + upx * lt / 2, uy + upy * lt / 2)
         shoulder = (hip[0] + upx * l_sh, hip[1] + upy * l_sh)
         neck = (hip[0] + upx * l_neck, hip[1] + upy * l_neck)
-        hl = t + np.deg2rad(float(q[3]))
-        head_end = (neck[0] + s * np.sin(hl) * l_head, neck[1] - np.cos(hl) * l_head)
+        hl = t + math.radians(float(q[3]))
+        head_end = (neck[0] + s * math.sin(hl) * l_head, neck[1] - math.cos(hl) * l_head)
         origins = np.empty((len(PART_NAMES), 2))
         ends = np.empty((len(PART_NAMES), 2))
         pivots = np.empty((len(ANGLE_NAMES), 2))
@@ -243,14 +244,14 @@ class _Kinematics:
             foot = shank + np.pi / 2 + a[6 + side]
             arm = a[8 + side] - t
             fore = arm + a[10 + side]
-            knee = (hip[0] + s * np.sin(thigh) * l_th, hip[1] + np.cos(thigh) * l_th)
-            ankle = (knee[0] + s * np.sin(shank) * l_sk, knee[1] + np.cos(shank) * l_sk)
-            dfx, dfy = s * np.sin(foot), np.cos(foot)
-            nfx, nfy = s * np.sin(foot - np.pi / 2), np.cos(foot - np.pi / 2)
+            knee = (hip[0] + s * math.sin(thigh) * l_th, hip[1] + math.cos(thigh) * l_th)
+            ankle = (knee[0] + s * math.sin(shank) * l_sk, knee[1] + math.cos(shank) * l_sk)
+            dfx, dfy = s * math.sin(foot), math.cos(foot)
+            nfx, nfy = s * math.sin(foot - np.pi / 2), math.cos(foot - np.pi / 2)
             heel = (ankle[0] + nfx * h_heel - dfx * hb, ankle[1] + nfy * h_heel - dfy * hb)
             toe = (ankle[0] + nfx * h_toe + dfx * tf, ankle[1] + nfy * h_toe + dfy * tf)
-            elbow = (shoulder[0] + s * np.sin(arm) * l_ua, shoulder[1] + np.cos(arm) * l_ua)
-            hand = (elbow[0] + s * np.sin(fore) * l_fa, elbow[1] + np.cos(fore) * l_fa)
+            elbow = (shoulder[0] + s * math.sin(arm) * l_ua, shoulder[1] + math.cos(arm) * l_ua)
+            hand = (elbow[0] + s * math.sin(fore) * l_fa, elbow[1] + math.cos(fore) * l_fa)
             origins[ua], ends[ua] = shoulder, elbow
             origins[fa], ends[fa] = elbow, hand
             origins[th], ends[th] = hip, knee
