@@ -75,6 +75,16 @@ def test_likelihood_looks_kernel_matches_numpy_twin():
     assert not np.allclose(ll[1:], looks[1:])  # the edge term is in one only
 
 
+def test_appearance_map_matches_numpy_twin():
+    rng = np.random.default_rng(2)
+    blurred = cv2.GaussianBlur(rng.uniform(0, 255, (30, 40, 3)).astype(np.float32), (0, 0), 1.2)
+    fast = _kernels.appearance_map(blurred, 1 / 0.035, 30.0, 1 / 0.45)
+    assert fast.dtype == np.float32 and fast.shape == blurred.shape
+    np.testing.assert_array_equal(
+        fast, _kernels.appearance_map_ref(blurred, 1 / 0.035, 30.0, 1 / 0.45)
+    )
+
+
 def test_sample_colours_matches_numpy_twin():
     rng = np.random.default_rng(1)
     feats = compute_features(_frame(rng))

@@ -314,6 +314,61 @@ def part_log_likelihood_ref(
     return out
 
 
+def appearance_map(blurred, inv_chroma, floor, inv_brightness):
+    """The appearance map of a smoothed BGR image ``blurred`` (H, W, 3)
+    float32: per pixel, with s = b + g + r + ``floor``, (b / s, g / s) times
+    ``inv_chroma`` and log s times ``inv_brightness`` -> (H, W, 3) float32
+    (``likelihood.compute_features``; float32 throughout). The sums and the
+    map in numba (:func:`_brightness_sum`, :func:`_chroma_map`), the log by
+    NumPy: numba's float32 log rounds differently by an ulp on about 1 % of
+    the pixels, and the tracker amplifies such differences."""
+    total = _brightness_sum(blurred, floor)
+    log_s = np.log(total)
+    log_s *= np.float32(inv_brightness)
+    return _chroma_map(blurred, total, log_s, inv_chroma)
+
+
+@nb.njit(cache=True, boundscheck=False)
+def _brightness_sum(blurred, floor):
+    """b + g + r + ``floor`` per pixel of ``blurred`` (H, W, 3) float32."""
+    h, w, _ = blurred.shape
+    out = np.empty((h, w), dtype=np.float32)
+    fl = np.float32(floor)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = blurred[y, x, 0] + blurred[y, x, 1] + blurred[y, x, 2] + fl
+    return out
+
+
+@nb.njit(cache=True, boundscheck=False)
+def _chroma_map(blurred, total, log_s, inv_chroma):
+    """(b / s, g / s) times ``inv_chroma`` and ``log_s`` per pixel -> (H, W, 3)."""
+    h, w, _ = blurred.shape
+    out = np.empty((h, w, 3), dtype=np.float32)
+    k = np.float32(inv_chroma)
+    for y in range(h):
+        for x in range(w):
+            q = k / total[y, x]
+            out[y, x, 0] = blurred[y, x, 0] * q
+            out[y, x, 1] = blurred[y, x, 1] * q
+            out[y, x, 2] = log_s[y, x]
+    return out
+
+
+def appearance_map_ref(blurred, inv_chroma, floor, inv_brightness):
+    """NumPy twin of :func:`appearance_map`."""
+    c = np.asarray(blurred, dtype=np.float32)
+    total = c[..., 0] + c[..., 1] + c[..., 2] + np.float32(floor)
+    k = np.float32(inv_chroma)
+    return np.dstack(
+        [
+            c[..., 0] * (k / total),
+            c[..., 1] * (k / total),
+            np.log(total) * np.float32(inv_brightness),
+        ]
+    )
+
+
 @nb.njit(cache=True, boundscheck=False)
 def sample_colours(states, app_q, colour):
     """Colours (Na, C) float32 at template points ``app_q`` under one state (6,)

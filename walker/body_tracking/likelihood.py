@@ -127,18 +127,12 @@ def compute_features(
     gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
     gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
     colour = cv2.GaussianBlur(img.astype(np.float32), (0, 0), prm.colour_blur)
-    total = colour[..., 0] + colour[..., 1] + colour[..., 2] + np.float32(prm.brightness_floor)
-    k = np.float32(1.0 / prm.chroma_sigma)
-    colour = np.dstack(
-        [
-            colour[..., 0] * (k / total),
-            colour[..., 1] * (k / total),
-            np.log(total) * np.float32(1.0 / prm.brightness_sigma),
-        ]
+    colour = _kernels.appearance_map(
+        colour, 1.0 / prm.chroma_sigma, prm.brightness_floor, 1.0 / prm.brightness_sigma
     )
     return Features(
-        np.ascontiguousarray(np.dstack([gx, gy])),
-        np.ascontiguousarray(colour),
+        np.ascontiguousarray(cv2.merge([gx, gy])),
+        colour,
         np.zeros(grey.shape, np.uint8),
         origin,
     )

@@ -392,7 +392,7 @@ def refind_torso(
     if params.torso_children:  # the parts hanging from the torso, where the move puts them
         for j, xs in moved.items():
             if model.specs[j].parent == "torso":
-                ll = ll + score(j, xs) - float(score(j, states[j][None])[0])
+                ll = ll + _score_unique(score, j, xs) - float(score(j, states[j][None])[0])
     k = int(np.argmax(np.where(np.isfinite(ll), ll, -np.inf)))
     gain = float(ll[k]) - current
     if not gain > params.torso_margin:
@@ -402,6 +402,20 @@ def refind_torso(
     for j, xs in moved.items():
         out[j] = xs[k]
     return out, gain
+
+
+def _score_unique(
+    score: Callable[[int, NDArray[np.float64]], NDArray[np.float64]],
+    i: int,
+    xs: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``score(i, xs)``, each distinct state scored once (the head moves with
+    the neck, which a rotation about the neck leaves in place: its states
+    differ only by the shifts)."""
+    uniq, inverse = np.unique(xs, axis=0, return_inverse=True)
+    if len(uniq) == len(xs):
+        return score(i, xs)
+    return score(i, uniq)[inverse.ravel()]
 
 
 def _torso_children(

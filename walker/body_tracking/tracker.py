@@ -367,9 +367,16 @@ class BodyTracker:
     def _dynamics(
         self, i: int, state: NDArray[np.float64], states: NDArray[np.float64] | None = None
     ) -> ConstantVelocity:
+        cov = self._noise_cov(i, state, states)
+        return ConstantVelocity(cov=cov, damping=self.params.damping)
+
+    def _noise_cov(
+        self, i: int, state: NDArray[np.float64], states: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        """Part i's process-noise covariance (6, 6) at ``state``."""
         prm = self.params
         pivot, rp = self._pivot(i, states)
-        cov = self._shaped(
+        return self._shaped(
             i,
             state,
             self._rot[i] * self._boost[i],
@@ -379,7 +386,6 @@ class BodyTracker:
             pivot,
             prm.pivot_factor * rp,
         )
-        return ConstantVelocity(cov=cov, damping=prm.damping)
 
     def _t_max(
         self, i: int, state: NDArray[np.float64], states: NDArray[np.float64] | None = None
@@ -510,7 +516,11 @@ class BodyTracker:
                 ]
             )
         # noise and annealing shaped along each part's rotation about its joint
-        dynamics = [self._dynamics(i, predicted[i], predicted) for i in range(len(predicted))]
+        # (one batched Cholesky factorisation of the process noises)
+        noise = np.linalg.cholesky(
+            np.stack([self._noise_cov(i, predicted[i], predicted) for i in range(len(predicted))])
+        )
+        dynamics = [ConstantVelocity(factor=f, damping=self.params.damping) for f in noise]
         if isinstance(self.engine, SVMAP):
             self.engine.set_t_max_all(
                 np.stack([self._t_max(i, predicted[i], predicted) for i in range(len(predicted))])
