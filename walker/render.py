@@ -221,13 +221,13 @@ def _polygon_array(
 
 def _fixed(poly: NDArray[np.float64], offset: tuple[float, float] = (0.0, 0.0)) -> NDArray:
     q = (poly - np.asarray(offset, dtype=float)) * _SCALE
-    return np.round(q).astype(np.int32).reshape(-1, 1, 2)
+    return np.rint(q).astype(np.int32)  # np.round's values (rint), (M, 2) for fillPoly
 
 
-def _fixed_parts(polys: NDArray[np.float64]) -> list[NDArray[np.int32]]:
-    """:func:`_fixed` of each part of a ``(12, M, 2)`` outline array, PART_NAMES order."""
-    q = np.round(polys * _SCALE).astype(np.int32)
-    return [p.reshape(-1, 1, 2) for p in q]
+def _fixed_parts(polys: NDArray[np.float64]) -> NDArray[np.int32]:
+    """:func:`_fixed` of each part of a ``(12, M, 2)`` outline array, PART_NAMES order
+    (index it by part: ``(M, 2)`` each)."""
+    return np.rint(polys * _SCALE).astype(np.int32)
 
 
 #: Part indices in drawing order, and their labels.
