@@ -128,8 +128,7 @@ def _likelihood_batch(
     """Log-likelihood ``out[:k_n]`` of the K part states ``st`` (6, K), rows
     a11, a12, a21, a22, tx, ty with the translation relative to the ROI; see
     :func:`part_log_likelihood`. One template point at a time for all states,
-    so that the coordinate arithmetic vectorises. ``g_half`` (Ne,) is the
-    edge cue's half-saturation at each edge point. ``ws`` (_WS_ROWS + 2 S, K)
+    so that the coordinate arithmetic vectorises. ``ws`` (_WS_ROWS + 2 S, K)
     float64 and ``idx`` (K,) uint64 are scratch space."""
     h = maps.shape[0]
     w = maps.shape[1]
@@ -162,13 +161,12 @@ def _likelihood_batch(
         nx, ny = ws[_WS_ROWS + 2 * side], ws[_WS_ROWS + 2 * side + 1]
         is_cap = 1.0 if side == 2 else 0.0
         n_cap += side == 2
-        g_j = g_half[j]
         for k in range(k_n):
             i = idx[k]
             gx = _lerp(mf, i, row, four, fx[k], fy[k])
             gy = _lerp(mf, i + np.uint64(1), row, four, fx[k], fy[k])
             e = abs(gx * nx[k] + gy * ny[k]) * ins[k]
-            sat = e / (e + g_j)
+            sat = e / (e + g_half)
             edge[k] += sat
             cap[k] += sat * is_cap
     for j in range(in_q.shape[0]):
@@ -251,8 +249,6 @@ def part_log_likelihood(
     maps : (H, W, 4) float32 channels gx, gy, skin, luminance of the ROI.
     edge_q : (Ne, 2) template points on the sides; edge_side (Ne,) int the
         index of each point's side in side_t (S, 2), the sides' template tangents.
-    g_half : (Ne,) the edge cue's half-saturation at each edge point (lower
-        where motion blur spreads the edge, ``fingermouse.motion_blur``).
     in_q, out_q : (Ni, 2), (No, 2) template points inside / just outside.
     app_q, app_ref : (Na, 2) template points and their reference luminance,
         zero-mean and unit-norm.
@@ -447,7 +443,7 @@ def _score_part(i, x, k_n, parts, image, scratch, out):
         st[5, k] -= y0
     _likelihood_batch(
         st, k_n, edge_q[e0:e1], edge_side[e0:e1], side_t[s0:s1], in_q[i0:i1], out_q[o0:o1],
-        app_q[a0:a1], app_ref[a0:a1], maps, g_half[e0:e1], weights[0], weights[1], weights[2],
+        app_q[a0:a1], app_ref[a0:a1], maps, g_half[i], weights[0], weights[1], weights[2],
         weights[3], n_beyond[i], ref_length[i], shape_sigma, ws, idx, out,
     )  # fmt: skip
     lim_ref, lim_on, lim_prm = image[7], image[8], image[9]
@@ -549,8 +545,7 @@ def anneal_parts(problem, edges, forest, parts, image):
     parts : tuple
         The packed templates (``fingermouse.likelihood.PackedParts.as_tuple()``).
     image : tuple
-        (maps (H, W, 4) float32, x0, y0, g_half (the parts' edge points,
-        concatenated), (w_edge, w_colour, w_app,
+        (maps (H, W, 4) float32, x0, y0, g_half (n,) per part, (w_edge, w_colour, w_app,
         w_tip), shape_sigma (3,), ref_length (n,), lim_ref (n, 2, 2), lim_on
         (n, 2), lim_prm (4,)): the frame's features, the likelihood's settings
         and the joint limits (:func:`_joint_limits`, per part).
@@ -638,7 +633,7 @@ def anneal_parts_ref(problem, edges, forest, parts, image):
         rows = [slice(offsets[i, c], offsets[i + 1, c]) for c in range(5)]
         out = part_log_likelihood_ref(
             x, edge_q[rows[0]], edge_side[rows[0]], side_t[rows[1]], in_q[rows[2]],
-            out_q[rows[3]], app_q[rows[4]], app_ref[rows[4]], maps, x0, y0, g_half[rows[0]],
+            out_q[rows[3]], app_q[rows[4]], app_ref[rows[4]], maps, x0, y0, g_half[i],
             *weights, n_beyond[i], ref_length[i], shape_sigma,
         )  # fmt: skip
         out = out + joint_limits_log_ref(x, lim_ref[i], lim_on[i], lim_prm)

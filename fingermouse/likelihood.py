@@ -212,15 +212,14 @@ def part_log_likelihood(
     points: PartSamplePoints,
     app_ref: np.ndarray,
     features: Features,
-    g_half: float | np.ndarray,
+    g_half: float,
     ref_length: float,
     params: LikelihoodParams,
     limits: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Log-likelihood (K,) of part states ``samples`` (K, 6) in this frame;
     with ``limits`` (this part's ``ref`` (2, 2), ``on`` (2,) and ``prm`` (4,)
-    of :class:`JointLimits`), plus the joint limits' log prior. ``g_half``:
-    the edge cue's half-saturation, one for all edge points or one each."""
+    of :class:`JointLimits`), plus the joint limits' log prior."""
     samples = np.ascontiguousarray(samples, dtype=float)
     out = _kernels.part_log_likelihood(
         samples,
@@ -234,7 +233,7 @@ def part_log_likelihood(
         features.maps,
         float(features.x0),
         float(features.y0),
-        edge_half_saturation(g_half, len(points.edge_q)),
+        float(g_half),
         params.w_edge,
         params.w_colour,
         params.w_app,
@@ -249,13 +248,13 @@ def part_log_likelihood(
 
 
 def edge_half_saturation(g_half: float | np.ndarray, n: int) -> np.ndarray:
-    """The edge cue's half-saturation at each of ``n`` edge points, (n,)
-    float64, from one value for all or one each."""
+    """The edge cue's half-saturation of each of ``n`` parts, (n,) float64,
+    from one value for all or one each."""
     if np.ndim(g_half) == 0:
         return np.full(n, float(g_half))
     out = np.ascontiguousarray(g_half, dtype=float)
     if out.shape != (n,):
-        raise ValueError(f"g_half has shape {out.shape}, the part has {n} edge points")
+        raise ValueError(f"g_half has shape {out.shape}, not one per part ({n})")
     return out
 
 
@@ -358,7 +357,7 @@ def anneal_parts(
     particles; returns an ``svmap.AnnealingResult``. ``network_arrays`` is
     ``(edges, forest)``: ``MarkovNetwork.gaussian_edge_arrays()`` and
     ``MarkovNetwork.forest_order()``. ``g_half``: the edge cue's
-    half-saturation, one value or one per edge point of ``parts``.
+    half-saturation, one value or one per part.
     ``kernel=fingermouse._kernels.anneal_parts_ref`` runs the NumPy twin;
     ``limits`` (:class:`JointLimits`, default off) adds the joint limits."""
     from svmap.inference import AnnealingResult
@@ -375,7 +374,7 @@ def anneal_parts(
     )  # fmt: skip
     image = (
         features.maps, float(features.x0), float(features.y0),
-        edge_half_saturation(g_half, len(parts.edge_q)),
+        edge_half_saturation(g_half, len(parts.n_beyond)),
         (params.w_edge, params.w_colour, params.w_app, params.w_tip),
         np.asarray(params.shape_sigma, dtype=float), np.asarray(ref_lengths, dtype=float),
     )  # fmt: skip

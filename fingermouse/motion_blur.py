@@ -10,9 +10,11 @@ frame against the finger as it should look there, not as it looked still:
 * **edges**: an edge spread over b pixels along its normal has its gradient
   spread too, about ``S / sqrt(S^2 + b^2)`` of a sharp edge's peak (``S``:
   the sharp edge's own width under the 3x3 Sobel, :data:`SHARP_WIDTH_PX`);
-  the edge cue's half-saturation at that point is lowered by the same
-  factor, so a blurred edge in the right place scores as a sharp one did
-  (not below :data:`MIN_EDGE_FACTOR` of it: noise is not blurred);
+  the part's edge cue's half-saturation is lowered by the mean of that
+  factor over its sides' points, so a blurred edge in the right place scores
+  about as a sharp one did (not below :data:`MIN_EDGE_FACTOR` of it: noise
+  is not blurred). One value per part, not per point: the kernels' edge
+  loop stays as it is, and a sharp frame is scored bit for bit as before;
 * **colour outside**: the smear reaches ``b / 2`` beyond the outline, so the
   points that sample the background just outside move out by that much;
 * **appearance**: the reference luminance is sampled again from the frame
@@ -46,14 +48,14 @@ APPEARANCE_TAPS = 7
 @dataclass(frozen=True)
 class Look:
     """The part templates a frame is scored with: per part its sample
-    points, appearance reference and edge half-saturations (one per edge
-    point), and all of them packed for the fused kernel."""
+    points, appearance reference and edge half-saturation, and all of them
+    packed for the fused kernel."""
 
     points: tuple[lk.PartSamplePoints, ...]
     app_ref: tuple[np.ndarray, ...]
-    g_half: tuple[np.ndarray, ...]
+    g_half: tuple[float, ...]
     packed: lk.PackedParts
-    packed_g_half: np.ndarray
+    packed_g_half: np.ndarray  # (n,)
     #: the largest blur (px) along any edge's normal it was made for (0: sharp)
     blur_px: float = 0.0
 
@@ -62,21 +64,21 @@ class Look:
         cls,
         points: Sequence[lk.PartSamplePoints],
         app_ref: Sequence[np.ndarray],
-        g_half: Sequence[np.ndarray],
+        g_half: Sequence[float],
         blur_px: float = 0.0,
     ) -> Look:
-        g = tuple(np.ascontiguousarray(a, dtype=float) for a in g_half)
+        g = tuple(float(v) for v in g_half)
         return cls(
             tuple(points), tuple(app_ref), g, lk.PackedParts.pack(list(points), list(app_ref)),
-            np.ascontiguousarray(np.concatenate(g)), float(blur_px),
+            np.array(g, dtype=float), float(blur_px),
         )  # fmt: skip
 
     @classmethod
     def sharp(
         cls, points: Sequence[lk.PartSamplePoints], app_ref: Sequence[np.ndarray], g_half: float
     ) -> Look:
-        """The look of a still finger: one half-saturation for every edge point."""
-        return cls.make(points, app_ref, [np.full(len(p.edge_q), float(g_half)) for p in points])
+        """The look of a still finger: one half-saturation for every part."""
+        return cls.make(points, app_ref, [float(g_half)] * len(points))
 
 
 @dataclass(frozen=True)
@@ -184,5 +186,7 @@ def look_for(sharp: Look, g_half: float, source: Source | None, states: np.ndarr
             sharp.app_ref[i] if source is None
             else blurred_reference(source, i, s, v, p.app_q, exposure)
         )  # fmt: skip
-    g = [g_half * f for f, _ in per_part]
+    # the sides' points (a tip's cap, across the axis, blurs otherwise)
+    g = [g_half * float(np.mean(f[p.edge_side != 2])) for (f, _), p in zip(per_part, sharp.points,
+                                                                          strict=True)]  # fmt: skip
     return Look.make(points, refs, g, blur_px)

@@ -47,19 +47,19 @@ def test_a_still_or_slow_finger_keeps_the_sharp_look():
                              (np.r_[0, 0, 0, 0, 0, 40.0], 0.0)):  # fmt: skip
         look = mb.look_for(sharp, 10.0, source, state[None], motion[None], exposure, 2.0)
         assert look is sharp
-    assert_allclose(sharp.packed_g_half, np.full(len(pts.edge_q), 10.0))
+    assert_allclose(sharp.packed_g_half, [10.0])
 
 
 def test_the_blurred_look_spreads_edges_along_the_motion_only():
     """A part moving 12 px a frame across its axis, exposure 0.5: its sides
-    blur by 6 px (the edge cue's half-saturation falls to 2/sqrt(40) of the
+    blur by 6 px (the part's edge half-saturation falls to 2/sqrt(40) of the
     sharp one), the outside points move out by 3 px, a faster one no lower
     than MIN_EDGE_FACTOR, and a motion along the axis leaves the sides sharp."""
     pts, state, sharp, source = _setup()
     across = np.r_[0, 0, 0, 0, 0, 12.0]
     look = mb.look_for(sharp, 10.0, source, state[None], across[None], 0.5, 2.0)
     assert look is not sharp and look.blur_px == pytest.approx(6.0)
-    assert_allclose(look.g_half[0], 10.0 * 2.0 / np.sqrt(4.0 + 36.0))
+    assert look.g_half[0] == pytest.approx(10.0 * 2.0 / np.sqrt(4.0 + 36.0))
     moved = (look.points[0].out_q - pts.out_q)[:, 1] * LENGTH
     assert_allclose(np.abs(moved), 3.0)
     fast, _ = mb.edge_factors(state, 4 * across, pts, 0.5)
