@@ -521,15 +521,13 @@ def forward_kinematics(shape: BodyShape, pose: Pose, direction: int = 1) -> Body
     n = 1 if single else int(np.prod(batch, dtype=np.int64))
     pts = np.empty((len(_FK_POINTS), n, 2))
     absd = np.empty((len(_FK_ABSOLUTE), n))
-    body_points(  # fresh, writable copies: one kernel signature
-        np.array(np.broadcast_to(u, batch), dtype=np.float64).reshape(n),
-        np.array(np.broadcast_to(v, batch), dtype=np.float64).reshape(n),
-        np.array(ang if single else np.broadcast_to(ang, (*batch, 12)), np.float64).reshape(n, 12),
-        float(direction),
-        _fk_constants(shape),
-        pts,
-        absd,
-    )
+    if single:  # fresh, writable copies: one kernel signature
+        uu, vv, aa = np.array([float(u)]), np.array([float(v)]), np.array(ang, np.float64)
+    else:
+        uu = np.array(np.broadcast_to(u, batch), dtype=np.float64).reshape(n)
+        vv = np.array(np.broadcast_to(v, batch), dtype=np.float64).reshape(n)
+        aa = np.array(np.broadcast_to(ang, (*batch, 12)), np.float64)
+    body_points(uu, vv, aa.reshape(n, 12), float(direction), _fk_constants(shape), pts, absd)
     ends = None
     if single:  # (2,) views and float64 scalars
         rows, angles = list(pts[:, 0]), list(absd[:, 0])
