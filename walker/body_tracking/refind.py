@@ -85,6 +85,10 @@ class RefindParams:
     torso_shift: float = 8.0
     torso_shift_step: float = 4.0
     torso_margin: float = 3.0
+    #: the torso's grid searched coarse to fine: every this-th value of each
+    #: axis (rotation, x and y shift) from the middle one, then the full
+    #: grid's neighbours of the best (72 of 275 candidates); 1: the full grid
+    torso_coarse: int = 2
     #: search the torso only when its log phi fell this much below its first
     #: frame's
     torso_drop: float = 6.0
@@ -370,12 +374,52 @@ def refind_torso(
     current = float(score(i, x[None])[0])
     if first is not None and current >= first - params.torso_drop:
         return None, 0.0
-    neck = x[4:6] + x[[0, 2]]
     rot = np.radians(
         np.arange(-params.torso_rotation, params.torso_rotation + 1e-9, params.torso_rotation_step)
     )
     sh = scale * np.arange(-params.torso_shift, params.torso_shift + 1e-9, params.torso_shift_step)
-    rr, sx, sy = (a.ravel() for a in np.meshgrid(rot, sh, sh, indexing="ij"))
+    f = max(int(params.torso_coarse), 1)
+    # the coarse grid: every f-th value of each axis, counted from the middle one
+    axes = [np.arange(rot.size)] + [
+        np.flatnonzero((np.arange(v.size) - v.size // 2) % f == 0) for v in (sh, sh)
+    ]
+    found = [_torso_grid(model, states, score, params, rot, sh, axes)]
+    if f > 1:  # the full grid's neighbours of the coarse best
+        best = found[0][3]
+        axes = [
+            np.arange(max(b - 1, 0), min(b + 2, v.size))
+            for b, v in zip(best, (rot, sh, sh), strict=True)
+        ]
+        found.append(_torso_grid(model, states, score, params, rot, sh, axes))
+    ll_best, cand, moved, _ = max(found, key=lambda r: r[0])
+    gain = ll_best - current
+    if not gain > params.torso_margin:
+        return None, gain
+    out = np.array(states, dtype=float, copy=True)
+    out[i] = cand
+    for j, xs in moved.items():
+        out[j] = xs
+    return out, gain
+
+
+def _torso_grid(
+    model: BodyModel,
+    states: NDArray[np.float64],
+    score: Callable[[int, NDArray[np.float64]], NDArray[np.float64]],
+    params: RefindParams,
+    rot: NDArray[np.float64],
+    sh: NDArray[np.float64],
+    axes: list[NDArray[np.int64]],
+) -> tuple[float, NDArray[np.float64], dict[int, NDArray[np.float64]], tuple[int, int, int]]:
+    """The torso candidates of the rotations ``rot[axes[0]]`` about the neck
+    and the shifts ``sh[axes[1]]``, ``sh[axes[2]]`` (x, y), scored as in
+    :func:`refind_torso`: (the best score, its torso state, the states of
+    the parts moved with it, its indices into ``rot``, ``sh``, ``sh``)."""
+    i = model.index["torso"]
+    x = states[i]
+    neck = x[4:6] + x[[0, 2]]
+    ir, ix, iy = (a.ravel() for a in np.meshgrid(*axes, indexing="ij"))
+    rr, sx, sy = rot[ir], sh[ix], sh[iy]
     c, s = np.cos(rr), np.sin(rr)
     m = np.array([[x[0], x[1]], [x[2], x[3]]])
     cand = np.empty((rr.size, 6))
@@ -392,30 +436,14 @@ def refind_torso(
     if params.torso_children:  # the parts hanging from the torso, where the move puts them
         for j, xs in moved.items():
             if model.specs[j].parent == "torso":
-                ll = ll + _score_unique(score, j, xs) - float(score(j, states[j][None])[0])
+                ll = ll + score(j, xs) - float(score(j, states[j][None])[0])
     k = int(np.argmax(np.where(np.isfinite(ll), ll, -np.inf)))
-    gain = float(ll[k]) - current
-    if not gain > params.torso_margin:
-        return None, gain
-    out = np.array(states, dtype=float, copy=True)
-    out[i] = cand[k]
-    for j, xs in moved.items():
-        out[j] = xs[k]
-    return out, gain
-
-
-def _score_unique(
-    score: Callable[[int, NDArray[np.float64]], NDArray[np.float64]],
-    i: int,
-    xs: NDArray[np.float64],
-) -> NDArray[np.float64]:
-    """``score(i, xs)``, each distinct state scored once (the head moves with
-    the neck, which a rotation about the neck leaves in place: its states
-    differ only by the shifts)."""
-    uniq, inverse = np.unique(xs, axis=0, return_inverse=True)
-    if len(uniq) == len(xs):
-        return score(i, xs)
-    return score(i, uniq)[inverse.ravel()]
+    return (
+        float(ll[k]),
+        cand[k],
+        {j: xs[k] for j, xs in moved.items()},
+        (int(ir[k]), int(ix[k]), int(iy[k])),
+    )
 
 
 def _torso_children(
