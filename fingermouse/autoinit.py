@@ -698,7 +698,7 @@ def auto_finder(min_score: float = CONFIDENT_SCORE) -> Callable[[np.ndarray], An
     hand-landmark models in OpenCV's DNN; at start-up two consecutive
     detections must agree). :func:`find_finger`, the model-based search of
     this module, is the fallback where the learned one finds no confident
-    pointing finger or cannot run (our rendered hands, for one). Only
+    pointing finger or cannot run (often so on our rendered hands). Only
     detections scoring at least ``min_score`` are returned, else None.
     Measured in docs/hand_detector.md and docs/benchmarks.md.
     """

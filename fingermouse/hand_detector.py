@@ -52,6 +52,19 @@ NMS_IOU = 0.3
 #: the hand rectangle from a palm (MediaPipe's RectTransformationCalculator)
 RECT_SCALE = 2.6
 RECT_SHIFT_Y = -0.5
+#: where the palm's usual crop gives no pointing index scoring WIDE_BELOW,
+#: the landmarks are looked for again on that crop widened to this scale
+#: (then on the crop made from those landmarks). Our rendered hands' palms are
+#: small beside the finger: the palm box is 0.6-0.7 of the index's MCP -> tip
+#: length, so the 2.6x crop cuts the finger off and the landmarks are wrong
+#: (the index right on 1 of 300 frames of the skin_surfaces tuning seeds,
+#: frames 0-44, every 3rd, though a palm is found on 202); on crops placed
+#: from the true finger (centred at its MCP, 2.2-3 of its length) they are
+#: right on 75 of 75 key-up frames. Measured single-frame (find_finger,
+#: confident, those frames): skin_surfaces right 0 -> 21, wrong 1 -> 1;
+#: desk (same frames) right 2 -> 21, wrong 0 -> 0
+WIDE_RECT_SCALE = 4.5
+WIDE_BELOW = 0.6
 #: MediaPipe's TensorsToLandmarksCalculator divides z by this (normalize_z)
 LANDMARK_Z_SCALE = 0.4
 #: a hand whose landmark model's presence score is below this is dropped
@@ -435,6 +448,13 @@ def detect_hands(
     list of Hand
         Those with presence >= :data:`MIN_PRESENCE`, in palm-score order.
     """
+    return _hands(frame, max_hands, min_score, wide=False)
+
+
+def _hands(frame: np.ndarray, max_hands: int, min_score: float, wide: bool) -> list[Hand]:
+    """:func:`detect_hands`; with ``wide``, a palm whose usual crop gives no
+    pointing index scoring :data:`WIDE_BELOW` is tried again on a wider crop
+    (:func:`_wide_hand`)."""
     frame = np.asarray(frame)
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
         raise ValueError(f"frame must be (H, W, 3) uint8 BGR, got {frame.shape} {frame.dtype}")
@@ -442,9 +462,30 @@ def detect_hands(
     for palm in detect_palms(frame, min_score)[:max_hands]:
         rect = rect_from_palm(palm)
         lms, presence, handed = hand_landmarks(frame, rect)
-        if presence >= MIN_PRESENCE:
-            hands.append(Hand(lms, presence, handed, palm, rect))
+        hand = Hand(lms, presence, handed, palm, rect) if presence >= MIN_PRESENCE else None
+        if wide and (hand is None or finger_from_landmarks(lms, presence).score < WIDE_BELOW):
+            hand = _wide_hand(frame, palm, rect, hand)
+        if hand is not None:
+            hands.append(hand)
     return hands
+
+
+def _wide_hand(frame: np.ndarray, palm: Palm, rect: HandRect, hand: Hand | None) -> Hand | None:
+    """The landmarks on the palm's rectangle widened to :data:`WIDE_RECT_SCALE`
+    and then on the rectangle made from those landmarks (MediaPipe's own next
+    crop), when that hand's index scores higher as a pointing finger than
+    ``hand``'s (the palm's usual crop; None when its presence was too low)."""
+    k = WIDE_RECT_SCALE / RECT_SCALE
+    lms, _, _ = hand_landmarks(frame, replace(rect, width=rect.width * k, height=rect.height * k))
+    again = rect_from_landmarks(lms)
+    lms, presence, handed = hand_landmarks(frame, again)
+    if presence < MIN_PRESENCE:
+        return hand
+    if hand is not None:
+        before = finger_from_landmarks(hand.landmarks, hand.presence).score
+        if finger_from_landmarks(lms, presence).score <= before:
+            return hand
+    return Hand(lms, presence, handed, palm, again)
 
 
 # ---------------------------------------------------------------------------
@@ -525,7 +566,9 @@ def finger_from_landmarks(lms: np.ndarray, presence: float = 1.0) -> HandDetecti
     return HandDetection(p, flex, _combine(cues), WIDTH_FRACTION * float(lens[0]), cues)
 
 
-def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | None:
+def find_finger(
+    frame: np.ndarray, *, max_hands: int = 2, wide: bool = True
+) -> HandDetection | None:
     """The best pointing index finger in a BGR frame by the learned detector.
 
     Parameters
@@ -534,6 +577,9 @@ def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | Non
         BGR image.
     max_hands : int
         Palms whose landmarks are computed (best palm scores first).
+    wide : bool
+        Where a palm's usual crop gives no pointing index, try a wider crop
+        (:data:`WIDE_RECT_SCALE`).
 
     Returns
     -------
@@ -542,7 +588,7 @@ def find_finger(frame: np.ndarray, *, max_hands: int = 2) -> HandDetection | Non
         found (or the score is 0).
     """
     best: HandDetection | None = None
-    for hand in detect_hands(frame, max_hands):
+    for hand in _hands(frame, max_hands, PALM_MIN_SCORE, wide):
         det = finger_from_landmarks(hand.landmarks, hand.presence)
         if det.score > 0:
             # settled: the landmarks again on the rectangle made from them
@@ -576,8 +622,9 @@ START_MARGIN = 0.25
 FALLBACK_START_FRAMES = 2
 #: while the learned detector's last answer was not a confident pointing
 #: finger, it is asked on one call in this many (the fallback answers the
-#: others): on our rendered hands it never gives a confident finger (its palm
-#: model does fire) and cost 74-135 ms of CPU a call on top of the
+#: others): on our rendered hands it gave no confident finger (its palm
+#: model does fire; until session 11's wider crop, WIDE_RECT_SCALE, the
+#: landmarks were wrong) and cost 74-135 ms of CPU a call on top of the
 #: fallback's 25-54; once it answers confidently it is asked on every call
 #: again (so two consecutive calls can agree)
 LEARNED_EVERY = 4
@@ -601,7 +648,7 @@ class StableFinder:
     fallback : callable, optional
         ``fallback(frame) -> detection | None``, asked where the learned
         detector finds no confident pointing finger (e.g. the model-based
-        ``fingermouse.autoinit`` search: the learned detector does not fire
+        ``fingermouse.autoinit`` search: the learned detector often does not fire
         on our rendered hands), and always where it cannot run.
     learned_every : int
         While the learned detector's last answer was not confident, it is
@@ -688,7 +735,10 @@ class StableFinder:
         if not self._learned_hot and self._since_learned < self.learned_every:
             return None
         self._since_learned = 0
-        det = find_finger(frame)
+        # the wider crop at start-up only: after a start, on the ASL clip its
+        # answers on curled hands restarted the track (key agreement 0.696 ->
+        # 0.594; curled frames 0.661 -> 0.483)
+        det = find_finger(frame, wide=not self.started)
         self._learned_hot = det is not None and det.score >= self.min_score
         return det
 

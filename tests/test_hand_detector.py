@@ -221,7 +221,7 @@ def test_stable_finder_waits_for_two_agreeing_detections_at_start_up(monkeypatch
             hd.HandDetection(base, 1, 0.3),  # not confident: the fallback
         ]
     )
-    monkeypatch.setattr(hd, "find_finger", lambda frame: next(seq))
+    monkeypatch.setattr(hd, "find_finger", lambda frame, **kw: next(seq))
     asked = []
 
     def fallback(frame):
@@ -249,7 +249,7 @@ def test_stable_finder_asks_a_learned_detector_that_does_not_fire_less_often(mon
                     hd.HandDetection(base + [1, 0], 1, 0.9), None, None])  # fmt: skip
     asked = []
 
-    def learned(frame):
+    def learned(frame, **kw):
         asked.append(calls[0])
         return next(answers)
 
@@ -386,3 +386,40 @@ def test_auto_finder_falls_back_to_the_model_based_search_on_a_rendered_hand():
     assert isinstance(found, autoinit.Detection) and found.score >= 0.6
     length = np.linalg.norm(np.subtract(truth[0]["pip"], truth[0]["mcp"]))
     assert np.linalg.norm(found.points[3] - np.asarray(truth[0]["tip"])) < 0.35 * length
+
+
+def test_a_wider_crop_finds_the_index_of_a_rendered_hand_whose_palm_is_small():
+    """hand_detector.WIDE_RECT_SCALE: on desk_0013 (2 frames) the palm is
+    found, but its usual 2.6x crop cuts off the finger; find_finger's wider
+    crop gives the right index, and detect_hands (MediaPipe's graph) stays as
+    it was."""
+    from fingermouse import synth
+    from fingermouse.family_eval import _good
+
+    spec = synth.family_scene("desk", 13, n_frames=2)
+    truth = synth.generate_truth(spec)
+    frame = next(iter(synth.render_frames(spec, truth)))
+    assert hd.detect_palms(frame)
+    usual = [hd.finger_from_landmarks(h.landmarks, h.presence) for h in hd.detect_hands(frame)]
+    assert not any(d.score >= 0.6 and _good(d.to_init(), truth[0]) for d in usual)
+    found = hd.find_finger(frame)
+    assert found is not None and found.score >= 0.6
+    assert _good(found.to_init(), truth[0]) and found.flex_sign == truth[0]["flex_sign"]
+
+
+def test_stable_finder_asks_for_the_wider_crop_before_the_first_start_only(monkeypatch):
+    base = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    wide = []
+
+    def learned(frame, **kw):
+        wide.append(kw["wide"])
+        return hd.HandDetection(base, 1, 0.9)
+
+    monkeypatch.setattr(hd, "find_finger", learned)
+    finder = hd.StableFinder(min_score=0.6, fallback=lambda frame: None)
+    finder.learned = True
+    frame = np.zeros((8, 8, 3), np.uint8)
+    assert finder(frame) is None  # start-up: waits for a second agreeing answer
+    assert finder(frame) is not None and finder.started
+    finder(frame)
+    assert wide == [True, True, False]
