@@ -134,18 +134,24 @@ def capsule_polygons(
 def _tangents(p0: ArrayLike, p1: ArrayLike, r0: ArrayLike, r1: ArrayLike) -> tuple[Any, ...]:
     """The capsules as float arrays, each axis's angle and that of its external tangent
     points (from the axis)."""
-    p0 = np.atleast_2d(np.asarray(p0, dtype=float))
-    p1 = np.atleast_2d(np.asarray(p1, dtype=float))
-    r0 = np.atleast_1d(np.asarray(r0, dtype=float))
-    r1 = np.atleast_1d(np.asarray(r1, dtype=float))
+    p0, p1 = _as_float(p0, 2), _as_float(p1, 2)
+    r0, r1 = _as_float(r0, 1), _as_float(r1, 1)
     d = p1 - p0
     length = np.hypot(d[:, 0], d[:, 1])
     theta = np.arctan2(d[:, 1], d[:, 0])
     dr = r0 - r1
     # dr / length, or +-1 where the discs coincide
     ratio = np.divide(dr, length, out=np.where(dr >= 0, 1.0, -1.0), where=length > 1e-9)
-    beta = np.arccos(np.clip(ratio, -1.0, 1.0))
+    beta = np.arccos(np.minimum(np.maximum(ratio, -1.0), 1.0))  # np.clip's values, faster
     return p0, p1, r0, r1, theta, beta
+
+
+def _as_float(x: ArrayLike, ndim: int) -> NDArray[np.float64]:
+    """``x`` as a float64 array of at least ``ndim`` (1 or 2) dimensions (as is if it is one)."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64 and x.ndim >= ndim:
+        return x
+    a = np.asarray(x, dtype=float)
+    return np.atleast_2d(a) if ndim == 2 else np.atleast_1d(a)
 
 
 @functools.lru_cache(maxsize=64)
