@@ -24,6 +24,10 @@ frame against the finger as it should look there, not as it looked still:
 A frame whose parts all blur less than ``blur_min_px`` is scored with the
 sharp look itself (the same arrays), so still and slow frames are scored
 exactly as without this module, and pay only for the check.
+
+Off by default (``LikelihoodParams.blur_exposure`` 0): it tracks more of
+the generated blurred clips, but an exposure assumed, not measured, made the
+real webcam clips worse (docs/benchmarks.md, issue 14, session 11).
 """
 
 from __future__ import annotations

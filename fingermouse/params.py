@@ -61,7 +61,10 @@ class LikelihoodParams:
     #: motion blur (``fingermouse.motion_blur``): the share of a frame the
     #: shutter is taken to be open (0 turns it off); a frame is scored
     #: against the finger blurred by the parts' own last motion when some
-    #: edge of it blurs ``blur_min_px`` or more
+    #: edge of it blurs ``blur_min_px`` or more. Off: 0.5 raised the tuning
+    #: families (true start, 3 tracker seeds) camera 0.799 -> 0.826 and desk
+    #: 0.878 -> 0.915, but real cam0 fell 0.923/0.969/0.959 -> 0.600/0.846/0.713
+    #: and 15 fps fast_blur 0.792 -> 0.726 (docs/benchmarks.md, session 11)
     blur_exposure: float = 0.0
     blur_min_px: float = 2.0
 
