@@ -86,6 +86,7 @@ class Result:
     #: to the moment the event is built (so transport = total - this)
     processing: list[float] = field(default_factory=list)
     at_worker: list[float] = field(default_factory=list)
+    seqs: list[int] = field(default_factory=list)
     skipped_sum: int = 0
     last_seq: int | None = None
     #: the first finger event's seq: with --init auto, the frames before it
@@ -123,6 +124,18 @@ class Result:
         if not self.latencies:
             return math.nan
         return float(np.percentile(np.asarray(self.latencies), q)) * 1000.0
+
+    def dump(self, path: Path) -> None:
+        """Every finger event's seq, latency, time to the worker and tracking
+        time (ms), a JSON line each: where the slow frames are."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("w") as f:
+            for seq, lat, at, proc in zip(
+                self.seqs, self.latencies, self.at_worker, self.processing, strict=True
+            ):
+                row = {"seq": seq, "latency_ms": 1e3 * lat, "to_worker_ms": 1e3 * (at - proc),
+                       "tracking_ms": 1e3 * proc}  # fmt: skip
+                f.write(json.dumps({k: round(v, 3) for k, v in row.items()}) + "\n")
 
     def line(self) -> str:
         lat = np.asarray(self.latencies) if self.latencies else None
@@ -287,6 +300,7 @@ def run_one(
                     res.at_worker.append(float(ev.get("latency_s") or 0.0))
                     res.skipped_sum += int(ev.get("skipped", 0))
                     res.last_seq = int(ev["seq"])
+                    res.seqs.append(res.last_seq)
                     if first_frame_at is None:
                         first_frame_at = time.monotonic()
                         res.first_seq = int(ev["seq"])
@@ -347,6 +361,12 @@ def main(argv: list[str] | None = None) -> int:
         help="with --init auto: the worker's finder on a thread of the worker "
         "(--no-detector-process) instead of its own process",
     )
+    parser.add_argument(
+        "--dump",
+        type=Path,
+        metavar="DIR",
+        help="write every finger event's seq and times (ms) to DIR/TRANSPORT_FPS.jsonl",
+    )
     args = parser.parse_args(argv)
     if args.seconds <= 0 or any(f <= 0 for f in args.fps):
         parser.error("--seconds and --fps must be positive")
@@ -368,6 +388,8 @@ def main(argv: list[str] | None = None) -> int:
                 )  # fmt: skip
                 results.append(r)
                 print(r.line(), flush=True)
+                if args.dump is not None:
+                    r.dump(args.dump / f"{transport}_{fps}.jsonl")
         print(verdict(results), flush=True)
     finally:
         ctx.term()

@@ -47,6 +47,7 @@ import time
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +58,7 @@ from services import bus, schemas
 from services.stream_guard import CONFIRM_FRAMES, GuardError, check_init_points, judge_frame
 from services.stream_guard import check_interval as _check_interval
 from services.worker_rates import Rates
+from services.worker_start import BackgroundStart, search_start
 
 log = logging.getLogger("fingermouse.tracker_worker")
 
@@ -279,6 +281,10 @@ class TrackerWorker:
         self.params = TrackerParams(
             method=config.method, n_samples=config.samples, seed=config.seed
         ).realtime()  # (the doubt check's detector off the frame path)
+        if config.mode == "lossless":  # every frame tracked: doubt answers on fixed frames
+            rec = replace(self.params.recovery, doubt_patience_s=0.0)
+            self.params = replace(self.params, recovery=rec)
+        self._start: BackgroundStart | None = None
         self.curve = (
             bus.load_curve_server(config.curve_secret, config.curve_clients)
             if config.curve_secret
@@ -340,7 +346,12 @@ class TrackerWorker:
         from fingermouse.tracker import FingerTracker
 
         self._release_owed("stream reset")
+        if self._start is not None:
+            self._start.cancel()  # (its search initialises the tracker replaced here)
         self.tracker = FingerTracker(self.params, detector=self.detector)
+        if self.detector is not None and self.config.mode == "newest":  # (services.worker_start)
+            score = self.params.recovery.refind_score
+            self._start = BackgroundStart(partial(search_start, self.detector, self.tracker, score))
         self.mouse = self._make_mouse()
         self.initialized = False
         self.stream: str = self.config.name
@@ -494,10 +505,13 @@ class TrackerWorker:
                 self._error("init", f"frame seq {header.seq}: initial pose: {exc}", header.seq)
                 self._init_error_sent = True
             return None
+        self._started_tracking()
+        return state
+
+    def _started_tracking(self) -> None:
         self._release_owed("tracking restarts")  # a loop restart mid-press
         self.mouse.reset()
         self.initialized = True
-        return state
 
     def _fallback_detector(self) -> Detector | None:
         if self._fallback is None:
@@ -516,7 +530,17 @@ class TrackerWorker:
             return
         start = time.perf_counter()
         try:
-            if not self.initialized or h.frame == 0:  # a clip's frame 0 (re)starts tracking
+            if not self.initialized and self._start is not None:
+                outcome = self._start.step(px, h)  # the search off the frame path
+                if outcome is None or outcome[0] == "bad":
+                    if outcome is not None and not self._init_error_sent:
+                        self._error("init", f"frame seq {outcome[2].seq}: initial pose: "
+                                    f"{outcome[1]}", outcome[2].seq)  # fmt: skip
+                        self._init_error_sent = True
+                    return  # no finger yet: this frame is skipped
+                self._started_tracking()
+                state = self.tracker.update(px, h.t)  # from the start on an earlier frame
+            elif not self.initialized or h.frame == 0:  # a clip's frame 0 (re)starts tracking
                 state = self._initialize(px, h)
                 if state is None and not self.initialized:
                     return  # no finger yet (auto) or a bad initial pose: wait
