@@ -44,6 +44,8 @@ log = logging.getLogger(__name__)
 #: and what its child runs first, so that the first call is not late
 AUTO_FINDER = "fingermouse.autoinit:auto_finder"
 AUTO_WARM_UP = "fingermouse.autoinit:warm_up_finder"
+#: the request a :class:`RemoteFinder`'s child serves at the lowest CPU priority
+BACKGROUND = "call_in_background"
 
 
 class Question:
@@ -81,8 +83,10 @@ class Question:
         self.kept: list[tuple[np.ndarray, float]] = []
         self._found: Any = None
         self._error: BaseException | None = None
+        # a finder in a child process answers it at the lowest CPU priority
+        call = getattr(detector, BACKGROUND, detector)
         self._thread = threading.Thread(
-            target=self._run, args=(detector,), name="fingermouse-doubt", daemon=True
+            target=self._run, args=(call,), name="fingermouse-doubt", daemon=True
         )
         self._thread.start()
 
@@ -135,10 +139,39 @@ def _serve(conn: Any, factory: str, nice: int, warm: str = "") -> None:
             return
         method, args = request
         try:
+            if method == BACKGROUND:
+                conn.send(("ok", _on_an_idle_thread(finder, *args)))
+                continue
             call = finder if method == "__call__" else getattr(finder, method)
             conn.send(("ok", call(*args)))
         except Exception as exc:  # reported to the caller, the child goes on
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+def _on_an_idle_thread(call: Callable[..., Any], *args: Any) -> Any:
+    """``call(*args)`` on a thread of policy SCHED_IDLE (Linux; elsewhere
+    just a thread): it runs only on a core no other process wants, and a
+    tracker's thread waking up takes the core from it at once. Niceness
+    alone (5 or 15) still let the finder delay the worker's frames by a few
+    ms: the scheduler lets a running task finish its slice first."""
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))  # this thread only
+        except (AttributeError, OSError):
+            pass
+        try:
+            box["value"] = call(*args)
+        except Exception as exc:  # raised on the serving thread below
+            box["error"] = exc
+
+    thread = threading.Thread(target=run, name="fingermouse-finder-idle", daemon=True)
+    thread.start()
+    thread.join()
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
 
 
 class FinderStartError(RuntimeError):
@@ -245,6 +278,13 @@ class RemoteFinder:
 
     def __call__(self, frame: np.ndarray) -> Any:
         return self._request("__call__", np.ascontiguousarray(frame))
+
+    def call_in_background(self, frame: np.ndarray) -> Any:
+        """The same call, served by the child at the lowest CPU priority
+        (``SCHED_IDLE``): the doubt check's (:class:`Question`), which must
+        never take a core the tracker wants. On a machine kept busy by other
+        work it may not be answered in time (the tracker then drops it)."""
+        return self._request(BACKGROUND, np.ascontiguousarray(frame))
 
     def warm_up(self) -> None:
         """Import the finder's module here too (its answers' classes: else the

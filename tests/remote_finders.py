@@ -3,6 +3,8 @@ process of a ``fingermouse.doubt.RemoteFinder`` (not a test module)."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 
@@ -24,3 +26,10 @@ class Counter:
 
 def broken() -> Counter:
     raise ImportError("this finder cannot be made")
+
+
+class Policy:
+    """Answers the scheduling policy of the thread it is called on."""
+
+    def __call__(self, frame: np.ndarray) -> int:
+        return os.sched_getscheduler(0)

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 import pytest
 from helpers import gone
 
 from fingermouse.autoinit import auto_finder
-from fingermouse.doubt import FinderStartError, RemoteFinder
+from fingermouse.doubt import FinderStartError, Question, RemoteFinder
 from fingermouse.synth import quick_scene, render_frames
 
 COUNTER = "tests.remote_finders:Counter"
@@ -74,3 +75,17 @@ def test_a_finder_that_cannot_be_made_is_a_clear_error():
     with pytest.raises(FinderStartError, match="ended before it was ready"):
         finder(np.zeros((2, 2, 3), np.uint8))
     finder.close()
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_the_doubt_check_is_answered_at_the_lowest_cpu_priority():
+    """A :class:`Question` (the doubt check) asks the child at SCHED_IDLE,
+    so that the finder never takes a core the tracker wants; the start-up and
+    re-finding calls keep the child's normal policy."""
+    frame = np.zeros((2, 2, 3), np.uint8)
+    with RemoteFinder("tests.remote_finders:Policy") as finder:
+        assert finder(frame) == os.SCHED_OTHER
+        assert finder.call_in_background(frame) == os.SCHED_IDLE
+        question = Question(finder, frame, 3, 0.1, np.zeros((4, 2)), [])
+        assert question.answer() == os.SCHED_IDLE
+        assert finder(frame) == os.SCHED_OTHER  # (the idle thread's policy stays its own)
