@@ -73,13 +73,21 @@ def _worker_address() -> str:
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host still runs. A zombie does not:
+    a killed worker stays one until its parent reaps it, and one whose
+    parent died with it (a killed service's cluster) may stay one for good
+    where PID 1 reaps nobody (a container)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True  # (no /proc: alive, as far as we can tell)
+    return stat[stat.rfind(")") + 2 :].split(" ", 1)[0] != "Z"
 
 
 def part_dir(final: Path, run_id: str) -> Path:
@@ -214,6 +222,7 @@ def _run(
     t0 = time.monotonic()
     final = Path(out)
     if result_is_complete(final, key):
+        clean_dead_parts(final)  # (an attempt killed after another one finished)
         return {"status": "done", "out": str(final), "reused": True, **result_summary(final)}
     if final.exists():
         return {
@@ -254,6 +263,7 @@ def _run(
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+    clean_dead_parts(final)  # (an attempt that died while this one ran)
     return {
         "status": "done",
         "out": str(final),

@@ -229,6 +229,14 @@ def clip(tmp_path_factory):
 SETTINGS = {"model": "cgm23", "resynth": False, "overlay": False}
 
 
+def _proc_state(pid: int) -> str:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return ""
+    return stat[stat.rfind(")") + 2 :].split(" ", 1)[0]
+
+
 def test_run_capture_writes_then_renames_and_reuses(clip, tmp_path):
     from services.walker_task import run_capture
 
@@ -247,10 +255,19 @@ def test_run_capture_writes_then_renames_and_reuses(clip, tmp_path):
     assert meta["frames"] == 40
     marker = json.loads((final / RESULT_MARKER).read_text())
     assert marker["key"] == KEY and marker["job_id"] == JOB and marker["settings"] == SETTINGS
-    # a rerun (Dask retried a job whose result was already in place) runs nothing
+    # a rerun (Dask retried a job whose result was already in place) runs
+    # nothing, and still removes what a dead attempt left: here a zombie's
+    # (killed, not yet reaped: a killed worker, or one whose parent died too)
+    zombie = subprocess.Popen([sys.executable, "-c", "pass"])
+    while Path(f"/proc/{zombie.pid}").exists() and "Z" not in _proc_state(zombie.pid):
+        time.sleep(0.01)
+    stale = final.parent / f".walk.part-{socket.gethostname()}-{zombie.pid}-0001"
+    stale.mkdir()
     t = time.perf_counter()
     again = run_capture(JOB, KEY, str(clip), str(final), SETTINGS)
     assert again["reused"] and again["frames"] == 40 and time.perf_counter() - t < 1.0
+    assert sorted(p.name for p in final.parent.iterdir()) == ["walk"]
+    zombie.wait()
     # a directory in the way that is not this job's result is never overwritten
     other = run_capture("fedcba9876543210", "cd" * 32, str(clip), str(final), SETTINGS)
     assert other["status"] == "failed" and other["code"] == "internal"

@@ -29,8 +29,11 @@ from services import schemas
 ROOT = Path(__file__).resolve().parents[1]
 C_EXAMPLE = ROOT / "docs" / "examples" / "walker_follow.c"
 
-#: the clips: static camera, 40 frames of 160x120, five seeds (different content)
+#: the clips: static camera, CLIP_FRAMES frames of 160x120, five seeds (different
+#: content); long enough that jobs are still pending when the service is killed
+#: (40 frames were not, once the capture got faster)
 SEEDS = (1, 2, 3, 4, 5)
+CLIP_FRAMES = 90
 SETTINGS = ["--model", "cgm23", "--no-resynth", "--no-overlay"]
 
 #: meta.json fields of the contract (../shared/DESIGN.md, "Walker conventions")
@@ -224,7 +227,8 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     videos = []
     for seed in SEEDS:
         out = tmp / f"clips{seed}"
-        args = ["synth", str(out), "--scene", "static_cam", "--frames", "40", "--size", "160x120"]
+        args = ["synth", str(out), "--scene", "static_cam", "--frames", str(CLIP_FRAMES)]
+        args += ["--size", "160x120"]
         assert walker_main([*args, "--seed", str(seed)]) == 0
         video = tmp / f"walk{seed}.mp4"
         (out / "static_cam.mp4").rename(video)
@@ -374,7 +378,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
         for name in META_FIELDS:
             assert name in meta, name
         n = meta["frames"]
-        assert n == 40 and len(meta["pose"]) == n and len(meta["torso"]) == n
+        assert n == CLIP_FRAMES and len(meta["pose"]) == n and len(meta["torso"]) == n
         assert all(len(p) == 2 for p in meta["torso"])
         assert all(len(v) == n for v in meta["angles_deg"].values())
         assert all(len(v) == n for v in meta["recognition_angles_deg"].values())
