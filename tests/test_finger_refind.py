@@ -428,7 +428,8 @@ def test_with_patience_a_slow_doubt_answer_is_taken_when_ready_without_waiting()
     assert not detector.timed_out and detector.asked == [3]
     assert tracker._question is None
     tip = np.array(truth[9]["tip"])
-    assert np.linalg.norm(states[8].points[3] - np.array(truth[8]["tip"])) > 20  # still off
+    for i in (4, 5):  # off the finger while the detector has not answered
+        assert np.linalg.norm(states[i].points[3] - np.array(truth[i]["tip"])) > 20
     assert np.abs(states[9].points[3] - tip).max() < 5.0  # restarted from frame 3's answer
 
 
