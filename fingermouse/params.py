@@ -189,6 +189,11 @@ class RecoveryParams:
     doubt_confidence: float = 0.8
     doubt_frames: int = 4
     doubt_every: int = 15
+    #: and at most every this many seconds (0: frames only, the offline
+    #: default); :meth:`TrackerParams.realtime` sets
+    #: :data:`REALTIME_DOUBT_EVERY_S`, so that a faster camera is not asked
+    #: about more often
+    doubt_every_s: float = 0.0
     #: at a doubt check, a learned detection (MediaPipe's landmarks, with a
     #: ``hand``) whose PIP or tip is ``doubt_distance`` proximal lengths or
     #: more from the track's restarts it as it is; a model-based one only when
@@ -253,6 +258,12 @@ REALTIME_DOUBT_DELAY_S = 0.25
 #: waiting for a detector slowed by a busy machine held up the frame that was
 #: due to take it, and the frames behind it (latency bench: 81-156 ms)
 REALTIME_DOUBT_PATIENCE_S = 0.5
+#: a real-time service's least time between two doubt checks (s): 15 frames
+#: at 30 fps, as offline; at 60 fps the checks counted in frames came twice
+#: as often, and the frames tracked while the finder ran were the slowest
+#: (latency bench, 60 fps, --init auto: p99 11.8-16.5 ms with checks every
+#: 15 frames, 9.5-10.0 ms every 30)
+REALTIME_DOUBT_EVERY_S = 0.5
 
 #: the groups of :class:`TrackerParams`, by field name
 GROUPS: dict[str, type] = {
@@ -336,7 +347,8 @@ class TrackerParams:
         """These settings for a real-time service: the doubt check's detector
         off the frame path (``doubt_delay_s`` :data:`REALTIME_DOUBT_DELAY_S`
         and ``doubt_patience_s`` :data:`REALTIME_DOUBT_PATIENCE_S`, unless
-        set already), so that a frame never waits for it."""
+        set already), so that a frame never waits for it, and asked at most
+        every :data:`REALTIME_DOUBT_EVERY_S` (``doubt_every_s``)."""
         rec = self.recovery
         return replace(
             self,
@@ -344,6 +356,7 @@ class TrackerParams:
                 rec,
                 doubt_delay_s=rec.doubt_delay_s or REALTIME_DOUBT_DELAY_S,
                 doubt_patience_s=rec.doubt_patience_s or REALTIME_DOUBT_PATIENCE_S,
+                doubt_every_s=rec.doubt_every_s or REALTIME_DOUBT_EVERY_S,
             ),
         )
 

@@ -139,6 +139,7 @@ class FingerTracker:
         self._frame_dt = REFERENCE_DT
         self._doubt_frames = 0
         self._checked = -(10**9)
+        self._checked_t = -math.inf
         self._pending: tuple | None = None
         self._question: Question | None = None
         #: a doubt check given up on while its detector call still runs
@@ -569,11 +570,12 @@ class FingerTracker:
         if (
             self._doubt_frames < prm.recovery.doubt_frames
             or self.frame_index - self._checked < prm.recovery.doubt_every
+            or state.t - self._checked_t < prm.recovery.doubt_every_s - 1e-9
             or (self._dropped is not None and not self._dropped.done())
         ):
             return state
         self._dropped = None
-        self._checked = self.frame_index
+        self._checked, self._checked_t = self.frame_index, state.t
         assert self.detector is not None
         if prm.recovery.doubt_delay_s > 0:
             self._question = Question(

@@ -363,14 +363,37 @@ def test_the_doubt_check_runs_on_a_thread_and_is_answered_later_on_its_frame():
 
 
 def test_realtime_settings_take_the_doubt_check_off_the_frame_path():
-    from fingermouse.params import REALTIME_DOUBT_DELAY_S, REALTIME_DOUBT_PATIENCE_S
+    from fingermouse.params import (
+        REALTIME_DOUBT_DELAY_S,
+        REALTIME_DOUBT_EVERY_S,
+        REALTIME_DOUBT_PATIENCE_S,
+    )
 
     p = TrackerParams()
     assert p.recovery.doubt_delay_s == 0.0  # offline: answered on the frame
     assert p.realtime().recovery.doubt_delay_s == REALTIME_DOUBT_DELAY_S
     assert p.realtime().recovery.doubt_patience_s == REALTIME_DOUBT_PATIENCE_S
-    own = TrackerParams.from_flat({"doubt_delay_s": 0.5, "doubt_patience_s": 2.0})
+    assert p.recovery.doubt_every_s == 0.0  # offline: counted in frames only
+    assert p.realtime().recovery.doubt_every_s == REALTIME_DOUBT_EVERY_S
+    own = TrackerParams.from_flat(
+        {"doubt_delay_s": 0.5, "doubt_patience_s": 2.0, "doubt_every_s": 1.0}
+    )
     assert own.realtime() == own  # settings of one's own are kept
+
+
+@pytest.mark.parametrize("every_s, asked", [(0.0, list(range(1, 12))), (0.2, [1, 7])])
+def test_doubt_checks_are_spaced_in_seconds_when_asked_to(every_s, asked):
+    """``doubt_every_s``: at 30 fps, checks due on every frame (``doubt_every``
+    1) are asked 0.2 s apart, 6 frames; without it, on every frame."""
+    truth, frames = _plain_clip(12)
+    detector = FrameOracle(truth, frames)
+    flat = {"doubt_confidence": 1.01, "doubt_frames": 1, "doubt_every": 1, "lost_confidence": 0.0}
+    params = TrackerParams.from_flat(flat | {"research_confidence": 0.0, "doubt_every_s": every_s})
+    tracker = FingerTracker(params, detector=detector)
+    tracker.initialize(frames[0], {k: truth[0][k] for k in JOINT_NAMES}, truth[0]["flex_sign"])
+    for i in range(1, 12):
+        tracker.update(frames[i], truth[i]["t"])
+    assert detector.asked == asked
 
 
 class GatedOracle(FrameOracle):
