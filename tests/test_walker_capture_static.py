@@ -109,3 +109,34 @@ def test_capture_turn_two_passes():
     s0, s1 = cap.passes[0]["start"], cap.passes[-1]["end"]
     rmse = float(np.sqrt(np.mean((cap.angles[s0:s1] - want[s0:s1]) ** 2)))
     assert rmse < 4.5
+
+
+def test_capture_underexposed_room():
+    """A video at 15 % of the exposure: with fixed grey-level thresholds no walker
+    was found; brightened by one gain (steps.brighten_underexposed) it is captured."""
+    spec = replace(GENERALITY_SCENES["room_static"], motion="model", n_frames=120)
+    truth = generate_truth(spec)
+    frames = [(f * 0.15).astype(np.uint8) for f in render_frames(spec, truth)]
+    cap = analyze_walk(frames, fps=spec.fps)
+    assert 4.0 < cap.detection_info["input_gain"] <= 6.0
+    assert cap.detected.mean() > 0.9
+    assert abs(cap.period_frames / truth.scene["period_frames"] - 1) < 0.02
+    rmse = float(np.sqrt(np.mean((cap.angles - truth.arrays["angles"]) ** 2)))
+    assert rmse < 4.0
+
+
+def test_brighten_underexposed_leaves_a_normal_video_alone():
+    from walker.capture.steps import MAX_INPUT_GAIN, brighten_underexposed
+
+    rng = np.random.default_rng(0)
+    normal = [rng.integers(0, 220, (30, 40, 3), dtype=np.uint8) for _ in range(5)]
+    out, gain = brighten_underexposed(normal)
+    assert gain == 1.0
+    assert all(np.array_equal(a, b) for a, b in zip(out, normal, strict=True))
+    dark = [f // 4 for f in normal]
+    out, gain = brighten_underexposed(dark)
+    assert 3.0 < gain < 3.5
+    assert np.percentile(np.stack(out).max(axis=-1), 98) == pytest.approx(170, abs=4)
+    black = [np.zeros((30, 40), np.uint8)]
+    out, gain = brighten_underexposed(black)
+    assert gain == MAX_INPUT_GAIN and not out[0].any()

@@ -23,7 +23,7 @@ from walker.capture.outputs import (
 )
 from walker.capture.pipeline import WalkCapture, _analyze
 from walker.capture.progress import ProgressCallback, _Stages
-from walker.capture.steps import AUTO_MODEL
+from walker.capture.steps import AUTO_MODEL, brighten_underexposed
 from walker.capture.video import (
     DEFAULT_MAX_HEIGHT,
     MIN_FRAME_SIDE,
@@ -224,7 +224,8 @@ def capture(
         if not rate > 0:
             raise ValueError("fps must be positive")
         out.mkdir(parents=True, exist_ok=True)
-        cap = _analyze(frames, rate, model, wm, direction, stages, tracker)
+        frames, gain = brighten_underexposed(frames)  # a dark video, as auto-gain would
+        cap = _analyze(frames, rate, model, wm, direction, stages, tracker, gain)
         files = write_files(cap, frames, out, stages, overlay=overlay, resynth=resynth)
         seconds = dict(stages.seconds)
         seconds["total"] = time.perf_counter() - t_start

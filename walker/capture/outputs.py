@@ -322,6 +322,7 @@ def build_meta(
         "camera_moves": bool(cap.detection_info["camera_moves"]),
         "walker_travel_heights": float(cap.detection_info["travel_heights"]),
         "walking_test": cap.detection_info["walking_test"],
+        "input_gain": float(cap.detection_info.get("input_gain", 1.0)),
         "camera_static_test": cap.detection_info.get("static_test"),
         "passes": cap.passes,
         "walker_speed_px_per_frame": float(cap.speed * sx),

@@ -34,6 +34,7 @@ from walker.capture.steps import (
     _extrapolate_torso,
     _passes,
     _placement,
+    brighten_underexposed,
     scale_correction,
 )
 from walker.capture.video import CaptureError, _check_work_size, _to_bgr
@@ -328,9 +329,11 @@ def _analyze(
     direction: int | None,
     stages: _Stages,
     tracker: str = "hwta",
+    input_gain: float = 1.0,
 ) -> WalkCapture:
     """:func:`analyze_walk` on checked frames (``wm``: the prior loaded, None for
-    ``"auto"``), reporting to ``stages``.
+    ``"auto"``), reporting to ``stages``; ``input_gain`` is what
+    :func:`brighten_underexposed` did to them (recorded only).
 
     Each pass of the walker (:func:`walker.capture.steps._passes`: she may turn
     round and walk back) gets its own pursuit, prior, recognition and
@@ -341,6 +344,7 @@ def _analyze(
     """
     n = len(frames)
     pre = _preprocess(frames, stages)
+    pre.info["input_gain"] = float(input_gain)
     runs_at = _passes(pre.dets, pre.stab.homographies)
     if len(runs_at) == 1:
         s0, s1 = pre.span
@@ -482,8 +486,9 @@ def analyze_walk(
     if not float(fps) > 0:
         raise ValueError("fps must be positive")
     wm = None if model == AUTO_MODEL else WalkingModel.load(model)
+    seq, gain = brighten_underexposed(seq)
     stages = _Stages(len(seq), progress)
     try:
-        return _analyze(seq, float(fps), model, wm, direction, stages, tracker)
+        return _analyze(seq, float(fps), model, wm, direction, stages, tracker, gain)
     finally:
         stages.close()

@@ -40,6 +40,12 @@ HEIGHT_WINDOW = 15
 MIN_TRAVEL_HEIGHTS = 0.5
 #: Fewest frames in the walker span that recognition and tracking can use.
 MIN_SPAN_FRAMES = 12
+#: Brightness (98th percentile of the brightest channel) a well-exposed video
+#: reaches; an underexposed one is brightened to it (:func:`brighten_underexposed`).
+FULL_EXPOSURE_LEVEL = 170.0
+#: Smallest gain applied (a video nearly at full exposure is left as it is) and largest.
+MIN_INPUT_GAIN = 1.25
+MAX_INPUT_GAIN = 6.0
 #: Pursuit statuses whose torso comes from a successful registration.
 REGISTERED_STATUS = frozenset({"template", "tracked", "relative", "reinit"})
 #: Registered frames fitted for the constant-velocity torso at the span ends.
@@ -127,6 +133,33 @@ def _detect(
     if relaxed and travel < MIN_TRAVEL_HEIGHTS:
         dets = [None] * len(dets)
     return dets, mosaic, info
+
+
+def brighten_underexposed(
+    frames: Sequence[NDArray[np.uint8]],
+) -> tuple[list[NDArray[np.uint8]], float]:
+    """The frames of an underexposed video brightened by one gain, and the gain.
+
+    Detection, recognition and the edge cues use grey-level thresholds (30
+    and 15 levels for the foreground, edge strengths) that suit a normally
+    exposed video; in a dark one every contrast shrinks with the brightness,
+    and at a quarter of it no walker was found in the real Sports2D clip. A
+    camera's automatic gain would have brightened it: so does this, once for
+    the whole clip (``gain = FULL_EXPOSURE_LEVEL / level``, at most
+    ``MAX_INPUT_GAIN``; 1, the frames untouched, when the gain would be
+    under ``MIN_INPUT_GAIN``). Every output is of the brightened video.
+    """
+    if not frames:
+        return list(frames), 1.0
+    step = max(1, len(frames) // 20)
+    sample = np.stack([np.asarray(f)[::4, ::4] for f in frames[::step]])
+    bright = sample.max(axis=-1) if sample.ndim == 4 else sample
+    level = float(np.percentile(bright, 98))
+    gain = min(FULL_EXPOSURE_LEVEL / max(level, 1.0), MAX_INPUT_GAIN)
+    if gain < MIN_INPUT_GAIN:
+        return list(frames), 1.0
+    lut = np.clip(np.arange(256) * gain + 0.5, 0, 255).astype(np.uint8)
+    return [cv2.LUT(np.asarray(f), lut) for f in frames], float(gain)
 
 
 def _direction(dets: Sequence[Detection | None], hs: NDArray[np.float64]) -> tuple[int, float]:
