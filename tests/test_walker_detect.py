@@ -299,6 +299,55 @@ def test_background_median_kernel_matches_numpy(channels):
         assert np.array_equal(spread, spread_ref)
 
 
+def test_hysteresis_keep_kernel_matches_numpy():
+    from walker._kernels.detection import hysteresis_keep, hysteresis_keep_ref
+
+    rng = np.random.default_rng(9)
+    for shape in ((1, 1), (7, 5), (40, 57)):
+        weak = rng.random(shape) < 0.45
+        sure = weak & (rng.random(shape) < 0.1)
+        extra = rng.random(shape) < 0.05
+        n, labels = cv2.connectedComponents(weak.view(np.uint8), connectivity=8)
+        for ex in (None, extra):
+            out = np.full(shape, 7, np.uint8)
+            got = hysteresis_keep(labels, n, sure, extra if ex is None else ex, ex is not None, out)
+            assert got is out
+            np.testing.assert_array_equal(out, hysteresis_keep_ref(labels, n, sure, ex))
+        assert set(np.unique(out)) <= {0, 255}
+
+
+def test_fill_holes_and_warp_into_give_the_old_pixels():
+    """The cheaper hole filling and Canvas.warp_into: the pixels of the expressions
+    they replaced (a ring with a hole, a mask at the border; colour and grey warps)."""
+    from walker.detect_masks import _fill_holes
+
+    rng = np.random.default_rng(10)
+    mask = np.zeros((30, 40), np.uint8)
+    cv2.circle(mask, (20, 15), 9, 255, 2)
+    mask[:3, :6] = 255
+    mask[rng.random(mask.shape) < 0.05] = 255
+    padded = np.zeros((32, 42), np.uint8)
+    padded[1:-1, 1:-1] = mask
+    cv2.floodFill(padded, np.zeros((34, 44), np.uint8), (0, 0), 255)
+    old = mask.copy()
+    old[padded[1:-1, 1:-1] == 0] = 255
+    np.testing.assert_array_equal(_fill_holes(mask), old)
+
+    canvas = Canvas((50, 90), (-10.0, -5.0))
+    h = np.array([[1.02, 0.01, 3.2], [0.0, 0.98, -1.5], [1e-4, 0.0, 1.0]])
+    for frame in (
+        rng.integers(0, 256, (40, 60, 3), np.uint8),
+        rng.integers(0, 256, (40, 60), np.uint8),
+    ):
+        image, valid = canvas.warp(frame, h)
+        stack = np.zeros((2, 50, 90, 1 if frame.ndim == 2 else 3), np.uint8)
+        observed = np.zeros((2, 50, 90), bool)
+        canvas.warp_into(frame, h, stack[1], observed[1])
+        np.testing.assert_array_equal(stack[1].reshape(image.shape), image)
+        np.testing.assert_array_equal(observed[1], valid)
+        assert not stack[0].any() and not observed[0].any()
+
+
 def test_robust_statistics_kernels_match_numpy():
     from walker import _kernels as k
 

@@ -154,20 +154,20 @@ def build_background(
     idx = np.unique(np.linspace(0, n - 1, min(n, max_samples)).round().astype(int))
     rows, cols = canvas.shape
     channels = 1 if len(shape) == 2 else shape[2]
-    stack = np.zeros((len(idx), rows, cols, channels), np.uint8)
-    observed = np.zeros((len(idx), rows, cols), bool)
+    stack = np.empty((len(idx), rows, cols, channels), np.uint8)
+    observed = np.empty((len(idx), rows, cols), bool)
     for j, i in enumerate(idx):
         frame = np.asarray(frames[i])
         if frame.shape != shape:
             raise ValueError(f"frames[{i}] has shape {frame.shape}, expected {shape}")
-        image, valid = canvas.warp(frame, hs[i])
+        # each sample warped straight into its slot of the stack (Canvas.warp's pixels)
+        canvas.warp_into(frame, hs[i], stack[j], observed[j])
         if exclude_masks is not None and exclude_masks[i] is not None:
             ex = np.asarray(exclude_masks[i], dtype=bool).view(np.uint8)
             ex_c, _ = canvas.warp(ex, hs[i], interpolation=cv2.INTER_NEAREST)
-            valid &= ex_c == 0
-        stack[j] = image.reshape(rows, cols, channels)
-        observed[j] = valid
-    count = observed.sum(axis=0)
+            observed[j] &= ex_c == 0
+    # observed samples per pixel (at most max_samples: 8 bits do when it is < 256)
+    count = observed.view(np.uint8).sum(axis=0, dtype=np.uint16 if len(idx) < 256 else np.int64)
     # per pixel: median, and 1.4826 x median absolute deviation (largest over channels)
     image, spread = background_median(stack, observed)
     valid = count >= min_observations

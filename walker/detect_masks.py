@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from walker._kernels import gain_fit, gain_fit_channels, percentiles
+from walker._kernels.detection import hysteresis_keep
 from walker.stabilize import Canvas
 
 __all__ = [
@@ -147,14 +148,11 @@ def _ellipse(w: int, h: int) -> np.ndarray:
 def _fill_holes(mask8: np.ndarray) -> np.ndarray:
     """Fill holes of a 0/255 mask (pixels not reachable from the border)."""
     rows, cols = mask8.shape
-    padded = np.zeros((rows + 2, cols + 2), np.uint8)
-    padded[1:-1, 1:-1] = mask8
+    padded = cv2.copyMakeBorder(mask8, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     ff_mask = np.zeros((rows + 4, cols + 4), np.uint8)
     cv2.floodFill(padded, ff_mask, (0, 0), 255)
-    holes = padded[1:-1, 1:-1] == 0
-    out = mask8.copy()
-    out[holes] = 255
-    return out
+    # the holes are 0 after the fill (not reached), the mask's pixels 255: set both
+    return cv2.bitwise_or(mask8, cv2.bitwise_not(padded[1:-1, 1:-1]))
 
 
 def _compensate_gain(frame: np.ndarray, bg: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -454,13 +452,16 @@ def _foreground(
         n, labels = cv2.connectedComponents(
             np.ascontiguousarray(weak[roi]).view(np.uint8), connectivity=8
         )
-        keep = np.zeros(n, bool)
-        keep[labels[fg_roi]] = True
-        keep[0] = False
-        fg_roi = keep[labels]
-    if extra is not None:
-        fg_roi = fg_roi | extra[roi]
-    fg8 = np.ascontiguousarray(fg_roi).view(np.uint8) * np.uint8(255)
+        # the components holding a sure pixel, or the moving unobserved pixels, as 0/255
+        # (NumPy twin: hysteresis_keep_ref, the expressions it replaced)
+        fg8 = np.empty(labels.shape, np.uint8)
+        sure = np.ascontiguousarray(fg_roi)  # C arrays: one kernel signature
+        ex = sure if extra is None else np.ascontiguousarray(extra[roi])
+        hysteresis_keep(labels, n, sure, ex, extra is not None, fg8)
+    else:
+        if extra is not None:
+            fg_roi = fg_roi | extra[roi]
+        fg8 = np.ascontiguousarray(fg_roi).view(np.uint8) * np.uint8(255)
     fg8 = cv2.morphologyEx(fg8, cv2.MORPH_CLOSE, _ellipse(*close_size))
     if open_size > 1:
         fg8 = cv2.morphologyEx(fg8, cv2.MORPH_OPEN, np.ones((open_size, open_size), np.uint8))

@@ -167,6 +167,47 @@ class Canvas:
         )
         return image, reach == 255
 
+    def warp_into(
+        self,
+        frame: np.ndarray,
+        homography: np.ndarray,
+        image: np.ndarray,
+        valid: np.ndarray,
+        *,
+        interpolation: int = cv2.INTER_LINEAR,
+    ) -> None:
+        """:meth:`warp` into arrays given (the same pixels, no new arrays).
+
+        Parameters
+        ----------
+        frame : (M, N) or (M, N, C) ndarray
+        homography : (3, 3) array_like
+            Frame -> reference homography.
+        image : (R, S), (R, S, 1) or (R, S, C) ndarray, C-contiguous, ``frame``'s dtype
+            Receives the warped frame (an ``(R, S, 1)`` array for a grey frame).
+        valid : (R, S) ndarray of bool
+            Receives the valid canvas pixels.
+        """
+        rows, cols = self.shape
+        dst = image.reshape(rows, cols) if frame.ndim == 2 else image  # a view
+        if not (dst.flags.c_contiguous and dst.dtype == frame.dtype):
+            raise ValueError("image must be C-contiguous, of the frame's dtype")
+        m = self.frame_to_canvas(homography)
+        if frame.shape[:2] == (rows, cols) and np.array_equal(m, np.eye(3)):
+            dst[...] = frame
+            valid[...] = True
+            return
+        out = cv2.warpPerspective(
+            frame, m, (cols, rows), dst=dst, flags=interpolation, borderMode=cv2.BORDER_CONSTANT
+        )
+        if out is not dst and not np.shares_memory(out, dst):  # OpenCV reallocated it
+            dst[...] = out
+        reach = cv2.warpPerspective(
+            _full_255(frame.shape[:2]), m, (cols, rows), flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+        )  # fmt: skip
+        np.equal(reach, 255, out=valid)
+
     @classmethod
     def covering(
         cls,
@@ -203,6 +244,20 @@ class Canvas:
         x0, y0 = np.floor(lo + 0.5)
         x1, y1 = np.ceil(hi - 0.5)
         return cls(shape=(int(y1 - y0) + 1, int(x1 - x0) + 1), offset=(float(x0), float(y0)))
+
+
+_FULL: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _full_255(shape: tuple[int, int]) -> np.ndarray:
+    """A read-only ``(M, N)`` uint8 image of 255s (the frame whose warp is the valid
+    region of :meth:`Canvas.warp`), one per shape."""
+    if shape not in _FULL:
+        ones = np.full(shape, 255, np.uint8)
+        ones.flags.writeable = False
+        _FULL.clear()  # one frame size per clip
+        _FULL[shape] = ones
+    return _FULL[shape]
 
 
 @dataclass(frozen=True)
@@ -278,6 +333,15 @@ def transform_points(homography: np.ndarray, points: np.ndarray) -> np.ndarray:
         return q[:, :2] / q[:, 2:3]
 
 
+def _area_shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``cv2.resize(image, size, interpolation=cv2.INTER_AREA)``, bit for bit
+    (:func:`walker.capture.video.area_shrink`: a numba kernel for shrinks by a factor
+    in (1, 2), such as the 480x360 -> 320x240 of a 640x480 video's work image)."""
+    from walker.capture.video import area_shrink
+
+    return area_shrink(image, size)
+
+
 def _scale_matrix(f: float) -> np.ndarray:
     return np.diag([f, f, 1.0])
 
@@ -292,24 +356,28 @@ def _work_factor(shape: tuple[int, ...], work_size: int | None) -> float:
     return min(1.0, float(work_size) / max(shape[0], shape[1]))
 
 
+_NEXT = np.array([1, 2, 3, 0])
+
+
 def _well_conditioned(h: np.ndarray, shape: tuple[int, int]) -> bool:
     """True when ``h`` maps the frame to a plausible (convex, not folded) quad."""
-    if not np.all(np.isfinite(h)):
+    if not np.isfinite(h).all():
         return False
     rows, cols = shape
-    corners = np.array([[0, 0], [cols, 0], [cols, rows], [0, rows]], dtype=float)
-    q = np.c_[corners, np.ones(4)] @ h.T
-    if np.any(q[:, 2] <= 1e-6 * np.abs(q[:, 2]).max()):
+    corners = np.array([[0, 0, 1], [cols, 0, 1], [cols, rows, 1], [0, rows, 1]], dtype=float)
+    q = corners @ h.T
+    if (q[:, 2] <= 1e-6 * np.abs(q[:, 2]).max()).any():
         return False
     p = q[:, :2] / q[:, 2:3]
-    area = 0.5 * (np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1)))
+    # x[_NEXT] is np.roll(x, -1) along the first axis (the next corner), without its overhead
+    area = 0.5 * (np.dot(p[:, 0], p[_NEXT, 1]) - np.dot(p[:, 1], p[_NEXT, 0]))
     ratio = area / (rows * cols)
     if not 0.2 < ratio < 5.0:
         return False
     # convexity: all cross products of consecutive edges have the same sign
-    e = np.roll(p, -1, axis=0) - p
-    cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
-    return bool(np.all(cross > 0) or np.all(cross < 0))
+    e = p[_NEXT] - p
+    cross = e[:, 0] * e[_NEXT, 1] - e[:, 1] * e[_NEXT, 0]
+    return bool((cross > 0).all() or (cross < 0).all())
 
 
 class _Prepared:
@@ -326,7 +394,7 @@ class _Prepared:
         rows, cols = gray.shape
         if factor < 1.0:
             size = (max(1, round(cols * factor)), max(1, round(rows * factor)))
-            small = cv2.resize(gray, size, interpolation=cv2.INTER_AREA)
+            small = _area_shrink(gray, size)
         else:
             small = gray
         # full -> work pixel map; resize keeps pixel centres: x_s = sx (x + 1/2) - 1/2
@@ -341,7 +409,7 @@ class _Prepared:
                 raise ValueError(f"mask shape {ex.shape} does not match image {gray.shape}")
             ex8 = ex.view(np.uint8) * np.uint8(255)
             if factor < 1.0:
-                ex8 = cv2.resize(ex8, small.shape[::-1], interpolation=cv2.INTER_AREA)
+                ex8 = _area_shrink(ex8, small.shape[::-1])
             self.exclude_small: np.ndarray | None = ex8 > 0
         else:
             self.exclude_small = None

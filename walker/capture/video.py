@@ -15,6 +15,7 @@ __all__ = [
     "DEFAULT_MAX_HEIGHT",
     "MIN_FRAME_SIDE",
     "CaptureError",
+    "area_shrink",
     "read_video",
 ]
 
@@ -61,6 +62,24 @@ def _to_bgr(frame: NDArray[Any]) -> NDArray[np.uint8]:
     raise CaptureError(f"frames must be (M, N) or (M, N, 3), got {img.shape}")
 
 
+def _open_capture(path: Path) -> cv2.VideoCapture:
+    """A ``cv2.VideoCapture`` whose decoder keeps to OpenCV's thread setting.
+
+    FFmpeg's decoder starts threads of its own (two on this 2-core machine), which
+    ``cv2.setNumThreads`` does not reach. With OpenCV set to one thread (the one-core
+    figures of :mod:`walker.capture_bench`, ``walker eval --threads 1``) the decoder
+    gets one too: the same frames, and 640x480 mp4 decoding 1.5 -> 1.1 ms of CPU a
+    frame (the threads' hand-overs cost CPU). A backend that does not take the
+    property opens the file as before.
+    """
+    if cv2.getNumThreads() == 1:
+        cap = cv2.VideoCapture(str(path), cv2.CAP_ANY, [cv2.CAP_PROP_N_THREADS, 1])
+        if cap.isOpened():
+            return cap
+        cap.release()
+    return cv2.VideoCapture(str(path))
+
+
 def _iter_video(
     path: Path, max_frames: int | None
 ) -> tuple[Iterator[NDArray[np.uint8]], float, int]:
@@ -68,7 +87,7 @@ def _iter_video(
         raise CaptureError(f"video not found: {path}")
     if not path.is_file():
         raise CaptureError(f"not a video file: {path}")
-    cap = cv2.VideoCapture(str(path))
+    cap = _open_capture(path)
     if not cap.isOpened():
         cap.release()
         raise CaptureError(f"cannot open {path} as a video (unknown format or corrupt file)")
@@ -143,15 +162,38 @@ def _resize(frame: NDArray[np.uint8], work: tuple[int, int]) -> NDArray[np.uint8
     img = _to_bgr(frame)
     if (img.shape[1], img.shape[0]) == work:
         return img
-    tables = _area_tables((img.shape[1], img.shape[0]), work)
-    if tables is None:
-        return cv2.resize(img, work, interpolation=cv2.INTER_AREA)
+    return area_shrink(img, work)
+
+
+def area_shrink(img: NDArray[np.uint8], size: tuple[int, int]) -> NDArray[np.uint8]:
+    """``cv2.resize(img, size, interpolation=cv2.INTER_AREA)``, bit for bit.
+
+    Parameters
+    ----------
+    img : (M, N) or (M, N, C) ndarray of uint8
+    size : (int, int)
+        ``(width, height)`` of the result.
+
+    Returns
+    -------
+    (height, width) or (height, width, C) ndarray of uint8
+
+    Notes
+    -----
+    A shrink by a factor in (1, 2) on both axes runs in
+    :func:`walker._kernels.area_resize_2tap` (OpenCV's area tables and float32
+    sums in its order, tested equal); any other size goes to ``cv2.resize``.
+    """
+    tables = _area_tables((img.shape[1], img.shape[0]), size)
+    if tables is None or img.dtype != np.uint8 or img.ndim not in (2, 3):
+        return cv2.resize(img, size, interpolation=cv2.INTER_AREA)
     from walker._kernels import area_resize_2tap
 
     kernel: Any = area_resize_2tap
-    out: NDArray[np.uint8] = np.empty((work[1], work[0], 3), np.uint8)
-    kernel(np.ascontiguousarray(img), *tables, out)
-    return out
+    src = np.ascontiguousarray(img if img.ndim == 3 else img[:, :, None])
+    out: NDArray[np.uint8] = np.empty((size[1], size[0], src.shape[2]), np.uint8)
+    kernel(src, *tables, out)
+    return out if img.ndim == 3 else out[:, :, 0]
 
 
 _AREA_TABLES: dict[tuple[int, int, int, int], Any] = {}
