@@ -91,6 +91,39 @@ def test_refine_leaves_a_walker_on_the_prior_and_finds_the_height(planted):
     assert np.sqrt(np.mean((res.angles - prior) ** 2)) < 1.5
 
 
+def test_refine_extends_the_scales_past_their_end(planted):
+    """Given heights 6 % too large, the best of the scales 0.96 / 0.99 / 1.02 is the
+    lowest: the grid is extended below it and the scale found (about 1 / 1.06 = 0.943);
+    without the extension it stays at 0.96, and the legs' cost is higher there."""
+    from walker.hwta.refine import _grid_best
+
+    pose, prior, _, _ = planted
+    frames = _frames(prior)
+    n = len(frames)
+    args = (frames, [_CENTRE] * n, _H * 1.06, 1, prior, np.zeros((n, 2)), pose)
+    st = RefineSettings(frame_step=2, scale_frame_stride=1, harmonics=1, vertical_shifts=())
+    res = refine_angles(*args, settings=st)
+    assert res.scale == pytest.approx(1 / 1.06, abs=0.012)
+    k = int(np.argmin(res.scale_costs))
+    assert len(res.scale_costs) in (4, 5) and 0 < k < len(res.scale_costs) - 1
+    fixed = refine_angles(*args, settings=RefineSettings(**{**st.__dict__, "scale_extend": 0}))
+    assert fixed.scale == pytest.approx(0.96)
+    assert len(fixed.scale_costs) == 3
+    # the grid grows only at the end where the least cost is, at most ``extend`` times
+    calls = []
+
+    def run(x):
+        calls.append(x)
+        return {"leg": (x - 0.8) ** 2}
+
+    best, cost = _grid_best((0.96, 0.99, 1.02), run, 1.0, extend=2)
+    assert calls == pytest.approx([0.96, 0.99, 1.02, 0.93, 0.90])
+    assert best == pytest.approx(0.90) and cost.shape == (5,)
+    calls.clear()
+    best, _ = _grid_best((0.96, 0.99, 1.02), run, 1.0, extend=0)
+    assert best == pytest.approx(0.96) and len(calls) == 3
+
+
 def test_refine_finds_a_torso_placed_too_high(planted):
     """Given the torso 1 px above the walker's (1.07 canonical px), the model is moved
     down by part of it (the scales take the rest: a model up to 2 % taller), and the

@@ -150,6 +150,13 @@ class RefineSettings:
         parabola through the best three) is used for the searches. Empty:
         the given heights.
     scale_frame_stride : int
+    scale_extend : int
+        While the best scale is at an end of ``scales``, one more scale beyond
+        it is tried (the ends' spacing), up to this many times, so that the
+        parabola has a point on each side. On the real Sports2D clip the best
+        of the three was the lowest, 0.96, and was used as it was; with 0.93
+        tried too the parabola puts it at 0.973. Of the 17 generated scenes
+        it moved two (``room_textured_d43``, ``room_turn_d44``).
     side_spacing : float
         Outline points along each capsule's two straight sides, about this many
         canonical pixels apart (0: the end arcs only). The arcs sample a part's
@@ -197,6 +204,7 @@ class RefineSettings:
     shrink: float = 4.0
     scales: tuple[float, ...] = (0.96, 0.99, 1.02)
     scale_frame_stride: int = 3
+    scale_extend: int = 2
     side_spacing: float = 1.5
     iterations: int = 3
     later_leg_steps: tuple[tuple[float, int], ...] = ()
@@ -222,7 +230,8 @@ class EdgeRefinement:
         Model scale the searches used: the body height that fits the edges
         best over the given heights (1: as given).
     scale_costs : tuple of float
-        The summed leg cost at each of ``RefineSettings.scales``.
+        The summed leg cost at each scale tried: ``RefineSettings.scales``, and
+        the ones beyond its ends (``RefineSettings.scale_extend``), in order.
     vertical_shift : float
         The downward shift of the model the searches used, canonical pixels
         (``RefineSettings.vertical_shifts``).
@@ -560,18 +569,45 @@ def _pooled_fit(
     return np.asarray(np.clip(out, -st.max_correction_deg, st.max_correction_deg), dtype=float)
 
 
-def _grid_best(grid: Sequence[float], run: Any, at: float) -> tuple[float, NDArray[np.float64]]:
+def _grid_best(
+    grid: Sequence[float], run: Any, at: float, extend: int = 0
+) -> tuple[float, NDArray[np.float64]]:
     """The value of ``grid`` whose ``run(value)`` costs (a dict of chain costs) sum
     least, moved to the parabola through the best three, and the sums; ``at`` and no
-    sums when no chain was seen at every value."""
-    per = [run(float(g)) for g in grid]
-    # only the chains seen well enough at every grid value (one hidden at one
-    # value would add a jump to that value's sum)
-    common = sorted(set.intersection(*(set(p) for p in per)) if per else set())
-    if not common:
+    sums when no chain was seen at every value.
+
+    While the least sum is at an end of the grid (the minimum may lie beyond it),
+    the grid grows by one more value at that end, spaced as the end's neighbours,
+    up to ``extend`` times; the sums returned are those of the grown grid, in order.
+    """
+    xs = [float(g) for g in grid]
+    per = [run(g) for g in xs]
+
+    def sums() -> NDArray[np.float64] | None:
+        # only the chains seen well enough at every grid value (one hidden at one
+        # value would add a jump to that value's sum)
+        common = sorted(set.intersection(*(set(p) for p in per)) if per else set())
+        if not common:
+            return None
+        return np.array([sum(p[key] for key in common) for p in per])
+
+    cost = sums()
+    for _ in range(max(int(extend), 0) if len(xs) >= 2 else 0):
+        if cost is None:
+            break
+        k = int(np.argmin(cost))
+        if k == 0:
+            xs.insert(0, 2 * xs[0] - xs[1])
+            per.insert(0, run(xs[0]))
+        elif k == len(xs) - 1:
+            xs.append(2 * xs[-1] - xs[-2])
+            per.append(run(xs[-1]))
+        else:
+            break
+        cost = sums()
+    if cost is None:
         return at, np.zeros(0)
-    cost = np.array([sum(p[key] for key in common) for p in per])
-    return float(_parabola_min(np.asarray(grid, dtype=float), cost[:, None])[0]), cost
+    return float(_parabola_min(np.asarray(xs, dtype=float), cost[:, None])[0]), cost
 
 
 def _pooled_step(
@@ -714,9 +750,9 @@ def refine_angles(
     c = np.zeros(0)
     ts_scale = ts_all[:: max(int(st.scale_frame_stride), 1)]
 
-    dy = 0.0
+    dy, ext = 0.0, st.scale_extend
     if st.scales and ts_all:
-        scale, c = _grid_best(st.scales, lambda f: search(f, ts_scale, False), scale)
+        scale, c = _grid_best(st.scales, lambda f: search(f, ts_scale, False), scale, ext)
     if st.vertical_shifts and ts_all:
         # the placed torso's height bias (the flow cannot see it), with the
         # trunk's outline scored too (the legs alone trade it for the scale),
@@ -725,7 +761,7 @@ def refine_angles(
         dy, _ = _grid_best(st.vertical_shifts, lambda v: search(at, ts_scale, False, v, True), dy)
         if st.scales:
             low = dy
-            scale, c = _grid_best(st.scales, lambda f: search(f, ts_scale, False, low), scale)
+            scale, c = _grid_best(st.scales, lambda f: search(f, ts_scale, False, low), scale, ext)
         states = {t: q + np.r_[0.0, dy, np.zeros(q.size - 2)] for t, q in states.items()}
     corr = np.zeros_like(ang)
     st_far = replace(st, shrink=st.far_arm_shrink)
