@@ -470,11 +470,14 @@ def search_bends(
     zeros = np.zeros(len(b1))
     pip = st[1, 4:6]
     mid = turned_shifted(st[1:2], pip, b1, zeros, zeros)[:, 0]
-    # the distal part turned with the middle one, then about the DIP joint
+    # the distal part turned with the middle one, then about the DIP joint,
+    # its own base: a turn about a part's base changes its matrix only (the
+    # arithmetic of turned_shifted, for all the turns at once)
     dist = turned_shifted(st[2:3], pip, b1, zeros, zeros)[:, 0]
-    for k in range(len(b2)):
-        dist[k] = turned_shifted(dist[k : k + 1], dist[k, 4:6], b2[k : k + 1], zeros[:1],
-                                 zeros[:1])[0, 0]  # fmt: skip
+    c, s = np.cos(b2)[:, None], np.sin(b2)[:, None]
+    m = dist[:, 0:4].copy()
+    dist[:, 0:2] = c * m[:, 0:2] - s * m[:, 2:4]
+    dist[:, 2:4] = s * m[:, 0:2] + c * m[:, 2:4]
     base = scorers[0](st[0:1])[0]
     s1, s2 = scorers[1](np.ascontiguousarray(mid)), scorers[2](np.ascontiguousarray(dist))
     total = np.where(np.isfinite(s1 + s2), s1 + s2, -np.inf)

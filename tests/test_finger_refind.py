@@ -581,3 +581,33 @@ def test_a_hand_gone_at_once_gives_no_press(leave_return, cut):
         kinds += [e.kind for e in mouse.update(state) if i >= cut]
     assert "down" not in keys[cut - 1 :]
     assert not {"down", "click", "double_click"} & set(kinds)
+
+
+def test_the_bend_search_turns_every_distal_part_as_one_turn_at_a_time_would():
+    """The bend grid's distal parts, turned about their DIP joints all at once,
+    are bit for bit those of ``turned_shifted`` applied one turn at a time
+    (the loop this replaced): the same arithmetic, the search's result unchanged."""
+    from fingermouse.likelihood import search_bends, turned_shifted
+
+    rng = np.random.default_rng(3)
+    states = np.array(
+        [[40.0, 3, -2, 41, 100, 80], [25.0, 1, 0, 24, 140, 82], [20.0, 2, -1, 19, 165, 81]]
+    )
+    states += rng.normal(0, 0.5, states.shape)
+    seen = []
+
+    def distal(x):
+        seen.append(x.copy())
+        return -np.abs(x[:, 0] - 15.0)
+
+    scorers = [lambda x: np.zeros(len(x)), lambda x: np.zeros(len(x)), distal]
+    search_bends(scorers, states, np.ones(3))
+    turns = np.radians(np.arange(-60.0, 60.0 + 1e-9, 10.0))
+    b1, b2 = (a.ravel() for a in np.meshgrid(turns, turns))
+    zeros = np.zeros(len(b1))
+    want = turned_shifted(states[2:3], states[1, 4:6], b1, zeros, zeros)[:, 0]
+    for k in range(len(b2)):
+        want[k] = turned_shifted(
+            want[k : k + 1], want[k, 4:6], b2[k : k + 1], zeros[:1], zeros[:1]
+        )[0, 0]
+    assert np.array_equal(seen[0], want)
