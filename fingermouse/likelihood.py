@@ -276,9 +276,12 @@ class JointLimits:
 
     @classmethod
     def of_states(
-        cls, states: np.ndarray, flex_sign: int, lo_hi_deg: tuple[float, float], sigma_deg: float
-    ) -> JointLimits:
-        """Limits about the parts' states ``states`` (n, 6) (their axes)."""
+        cls, states: np.ndarray, flex_sign: int, lo_hi_deg: tuple[float, float], sigma_deg: float,
+        first_joint: int = 0,
+    ) -> JointLimits:  # fmt: skip
+        """Limits about the parts' states ``states`` (n, 6) (their axes), on the
+        joints from ``first_joint`` on (joint j lies between parts j and j + 1:
+        0 limits the PIP and the DIP, 1 the DIP only)."""
         n = len(states)
         if sigma_deg <= 0:
             return cls.off(n)
@@ -287,6 +290,8 @@ class JointLimits:
         on = np.zeros((n, 2))
         ref[1:, 0], on[1:, 0] = axes[:-1], 1.0
         ref[:-1, 1], on[:-1, 1] = axes[1:], 1.0
+        on[1 : first_joint + 1, 0] = 0.0
+        on[:first_joint, 1] = 0.0
         lo, hi = np.radians(lo_hi_deg)
         return cls(ref, on, np.array([float(flex_sign), lo, hi, 1.0 / np.radians(sigma_deg)]))
 

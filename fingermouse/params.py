@@ -58,6 +58,12 @@ class LikelihoodParams:
     #: real cam0 (seeds 0/1/2) from 0.923/0.969/0.959 to 0.744/0.703/0.944
     joint_limits_deg: tuple[float, float] = (-15.0, 110.0)
     joint_limit_sigma_deg: float = 0.0
+    #: the limits on the joints from this one on: 0 the PIP and the DIP, 1 the
+    #: DIP only. The DIP alone (std 4, session 12) is not better: tuning
+    #: families over tracker seeds 0-2 skin_surfaces 0.921 -> 0.962, clutter
+    #: 0.924 -> 0.928, desk 0.879 -> 0.866, camera 0.799 -> 0.766, and real
+    #: cam0 0.923/0.969/0.959 -> 0.851/0.708/0.897, cam1 0.990 -> 0.954
+    joint_limit_first: int = 0
     #: motion blur (``fingermouse.motion_blur``): the share of a frame the
     #: shutter is taken to be open (0 turns it off); a frame is scored
     #: against the finger blurred by the parts' own last motion when some

@@ -649,7 +649,7 @@ class FingerTracker:
             # (the joint limits about the pose's own parts)
             limits = lk.JointLimits.of_states(
                 np.array(states), self.model.flex_sign, lp.joint_limits_deg,
-                lp.joint_limit_sigma_deg,
+                lp.joint_limit_sigma_deg, lp.joint_limit_first,
             )  # fmt: skip
             return sum(self._score(i, s, feats, limits) for i, s in enumerate(states))
 
@@ -712,7 +712,7 @@ class FingerTracker:
         previous = np.array([b.previous_estimate for b in self.engine.beliefs])
         self._limits = lk.JointLimits.of_states(
             2 * estimates - previous, self.model.flex_sign, lp.joint_limits_deg,
-            lp.joint_limit_sigma_deg,
+            lp.joint_limit_sigma_deg, lp.joint_limit_first,
         )  # fmt: skip
         assert self.image_shape is not None
         # the predicted finger: the estimates moved on by their velocity

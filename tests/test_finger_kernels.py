@@ -170,6 +170,21 @@ def test_joint_limits_match_twin_and_penalise_only_beyond_the_limits():
     assert_allclose(got[~inside], -0.5 * (beyond / np.radians(4.0)) ** 2, rtol=1e-9)
 
 
+def test_joint_limits_on_the_dip_only_leave_the_pip_free():
+    """``JointLimits.of_states(..., first_joint=1)``: the middle part is
+    limited only towards its child (the DIP), the distal part from its
+    parent; the proximal part, whose only joint is the PIP, not at all.
+    ``first_joint=0`` limits both joints, as before."""
+    from fingermouse.likelihood import JointLimits
+
+    states = np.array([[40.0, 0, 0, 40, 0, 0], [25.0, 0, 0, 25, 40, 0], [20.0, 0, 0, 20, 65, 0]])
+    both = JointLimits.of_states(states, 1, (-15.0, 110.0), 4.0)
+    dip = JointLimits.of_states(states, 1, (-15.0, 110.0), 4.0, first_joint=1)
+    assert np.array_equal(both.on, [[0, 1], [1, 1], [1, 0]])
+    assert np.array_equal(dip.on, [[0, 0], [0, 1], [1, 0]])
+    assert np.array_equal(both.ref, dip.ref) and np.array_equal(both.prm, dip.prm)
+
+
 def test_flow_steps_match_twin_bit_for_bit():
     """The tracker's flow glue (``flow_steps``) against its NumPy twin: random
     starts, forward and backward results with some points lost or off by
