@@ -620,6 +620,28 @@ def test_refind_torso_puts_a_turned_torso_back(short_clip):
     np.testing.assert_allclose(ends, model.part_ends(good)[i], atol=0.1 * model.lengths[i])
 
 
+def test_torso_search_runs_on_a_drop_against_its_running_level(short_clip):
+    """With a running level the torso is searched only when its log phi is
+    also ``torso_level_drop`` below that level (and counted in the stats);
+    the first frame's rule still applies first."""
+    from walker.body_tracking.refind import RefindParams, refind_torso
+
+    model, score = _torso_search_setup(short_clip)
+    i = model.index["torso"]
+    bad = model.states0.copy()
+    bad[i, 4:6] += [5.0, 0.0]
+    now = float(score(i, bad[i][None])[0])
+    prm = RefindParams()
+    first = now + 2 * prm.torso_drop  # the first frame's rule holds
+    stats: dict[str, int] = {}
+    held = refind_torso(model, bad, score, prm, 110 / 200, first, now + 0.1, stats)
+    assert held == (None, 0.0) and stats == {}  # no drop against the level
+    new, gain = refind_torso(model, bad, score, prm, 110 / 200, first, now + 5.0, stats)
+    assert new is not None and gain > prm.torso_margin and stats == {"torso_searches": 1}
+    # the first frame's rule alone keeps it from searching
+    assert refind_torso(model, bad, score, prm, 110 / 200, now, now + 5.0)[0] is None
+
+
 def test_failing_frames_are_printed_as_ranges():
     from walker.body_tracking.reference import failing_ranges
 
@@ -695,6 +717,32 @@ def test_refind_hang_limit_keeps_the_upper_part_near_straight_down(short_clip):
     limited = RefindParams(only_lost=False, angle_sigma=1e6, margin=0.0, hang_limit=60.0)
     new, _ = refind_chain(model, chain, model.states0, score, limited)
     assert new is not None and abs(np.degrees(hang_angles(model, new, [up])[0])) <= 60.0 + 1e-6
+
+
+def test_refind_joint_ranges_keep_the_shoulder_in_its_range(short_clip):
+    """With ``joint_ranges`` the limb search never puts an upper arm outside
+    the shoulder's range against the torso (here: raised 120 degrees
+    backwards, where the only evidence is), whatever the scores say."""
+    from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain
+
+    model, _ = _torso_search_setup(short_clip)  # only the model is used
+    chain = next(c for c in limb_chains(model) if model.names[c.upper] == "upper_arm_near")
+    target = -120.0
+
+    def score(i, x):
+        if i != chain.upper:
+            return np.zeros(len(x))
+        h = np.degrees(np.arctan2(model.direction * x[:, 0], x[:, 2]))
+        return -np.abs((h - target + 180) % 360 - 180) / 10.0
+
+    prm = RefindParams(only_lost=False, angle_sigma=1e6, margin=0.0, joint_ranges=())
+    new, _ = refind_chain(model, chain, model.states0, score, prm)
+    assert new is not None and model.angles_deg(new)["shoulder_near"] < -100
+    ranged = RefindParams(
+        only_lost=False, angle_sigma=1e6, margin=0.0, joint_ranges=(("arm", -60.0, 180.0),)
+    )
+    new, _ = refind_chain(model, chain, model.states0, score, ranged)
+    assert new is not None and -60.0 - 1e-6 <= model.angles_deg(new)["shoulder_near"] < -40
 
 
 def test_bench_keeps_each_frames_least_time():

@@ -64,7 +64,8 @@ def frame_cpu_times(
     and of its inference step alone, over ``frames[1 + warmup:]``. CPU time,
     not wall time: the machine may be shared, and with one thread the
     process's CPU time is the time the tracker needs. ``stats`` gets the
-    timed frames' count of limb searches (``limb_searches``) and ``frames``."""
+    timed frames' count of limb and torso searches (``limb_searches``,
+    ``torso_searches``) and ``frames``."""
     from walker.body_tracking.tracker import BodyTracker
 
     tracker = BodyTracker(params, np.random.default_rng(seed))
@@ -83,6 +84,7 @@ def frame_cpu_times(
         step[k] = tracker.step_cpu_seconds
     if stats is not None:
         stats["limb_searches"] = tracker.search_stats.get("limb_searches", 0)
+        stats["torso_searches"] = tracker.search_stats.get("torso_searches", 0)
         stats["frames"] = len(timed)
     return whole, step
 
@@ -188,10 +190,13 @@ def main(argv: list[str] | None = None) -> int:
         per_part_step.append(st / k)
         per_part_run.append(run_min / k)
         label = "svmap:norefind" if args.sizes_norefind else "svmap"
-        n_searched = searched[k].get("limb_searches", 0) / max(searched[k].get("frames", 1), 1)
+        n_frames = max(searched[k].get("frames", 1), 1)
+        n_searched = searched[k].get("limb_searches", 0) / n_frames
+        n_torso = searched[k].get("torso_searches", 0) / n_frames
         print(
             f"{label:15s} {k:5d} {1e3 * s:9.2f} {1.0 / s:7.1f} {1e3 * s / k:8.2f} "
-            f"{1e3 * st / k:13.2f}  (limb searches per frame {n_searched:.2f})",
+            f"{1e3 * st / k:13.2f}  (searches per frame: limbs {n_searched:.2f}, "
+            f"torso {n_torso:.2f})",
             flush=True,
         )
 

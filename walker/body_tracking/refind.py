@@ -78,6 +78,17 @@ class RefindParams:
     #: down (deg; the capture of a walk: arms and thighs swing within about
     #: 40 deg); None: the full circle
     hang_limit: float | None = None
+    #: the upper part's angle against its parent (the torso) held within a
+    #: joint's range of motion (deg, the walker's conventions: positive
+    #: forward), per limb kind: (("arm", lo, hi), ("leg", lo, hi)); the
+    #: shoulder's and hip's flexion / extension, the usual clinical ranges
+    #: (session 12: on a cluttered scene the search had raised a far arm 165
+    #: deg backwards and a far thigh 120-130 deg forwards, onto the
+    #: background's colours); () : none
+    joint_ranges: tuple[tuple[str, float, float], ...] = (
+        ("arm", -60.0, 180.0),
+        ("leg", -30.0, 120.0),
+    )
     #: the torso's search: rotations about the neck (deg) and shifts (px at
     #: a body of 200 px) on a grid; the gain it needs (its cue weighs 3)
     torso_rotation: float = 20.0
@@ -92,6 +103,14 @@ class RefindParams:
     #: search the torso only when its log phi fell this much below its first
     #: frame's
     torso_drop: float = 6.0
+    #: and (the tracker's rule, session 12) only when it also fell this much
+    #: below its running level, an exponential average (weight
+    #: ``torso_level_rate`` per frame) of its log phi at the frames' estimates:
+    #: the first frame's level is passed in most frames (an arm across the
+    #: torso), a real drop is a fall against the recent frames; None: the
+    #: first frame's rule alone
+    torso_level_drop: float | None = 0.5
+    torso_level_rate: float = 0.1
     #: when the torso is replaced, a limb hanging from it keeps its elbow /
     #: knee and is re-aimed from its new shoulder / hip (the rest of the limb
     #: stays); False: the whole limb is shifted by its joint's move
@@ -326,19 +345,35 @@ def refind_chain(
     hang = np.arange(0.0, 2 * np.pi, step_u) - np.pi
     lim = np.pi if params.hang_limit is None else np.radians(params.hang_limit)
     hang = hang[np.abs(hang) <= lim + 1e-9]
+    rng = dict((k, (a, b)) for k, a, b in params.joint_ranges).get(chain.kind)
+    if rng is not None:
+        p = states[chain.parent]
+        lean = float(np.arctan2(sgn * p[0], -p[2]))  # the parent's lean (model.angles_deg)
+
+        def allowed(h: NDArray[np.float64]) -> NDArray[np.float64]:
+            rel = np.degrees(_wrap(h + lean))
+            return h[(rel >= rng[0] - 1e-9) & (rel <= rng[1] + 1e-9)]
+
+        hang = allowed(hang)
     bend = np.radians(np.arange(lo_rng[0], lo_rng[1] + 1e-9, params.bend_step))
     if below:  # the gain is against the whole chain's current score
         current += sum(float(score(d, states[d][None])[0]) for d in below)
     found = []
     for ln in options:
+        if not hang.size:
+            break
         best, h0, b0 = best_of(hang, bend, ln)
         if params.refine > 0:
             r = np.arange(-params.refine, params.refine + 1) / (2.0 * params.refine)
             b_lo, b_hi = np.radians(lo_rng[0]), np.radians(lo_rng[1])
-            best, h0, b0 = best_of(
-                np.clip(h0 + r * step_u, -lim, lim), np.clip(b0 + r * step_b, b_lo, b_hi), ln
-            )
+            fine = np.clip(h0 + r * step_u, -lim, lim)
+            if rng is not None:
+                fine = allowed(fine)
+            if fine.size:
+                best, h0, b0 = best_of(fine, np.clip(b0 + r * step_b, b_lo, b_hi), ln)
         found.append((best, h0, b0, ln))
+    if not found:  # no hang angle in the joint's range
+        return None, -np.inf
     best, h0, b0, ln = max(found, key=lambda f: f[0])
     gain = best - current
     if not (np.isfinite(best) and gain > params.margin):
@@ -358,6 +393,8 @@ def refind_torso(
     params: RefindParams,
     scale: float = 1.0,
     first: float | None = None,
+    level: float | None = None,
+    stats: dict[str, int] | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search the torso's rotations about its neck end and its shifts on a
     grid (``params.torso_*``, shifts times ``scale``); when the best beats
@@ -367,13 +404,21 @@ def refind_torso(
     candidate's score includes what that move does to those parts' scores.
     With
     ``first`` (the torso's log phi in the first frame) it searches only when
-    the torso scores ``params.torso_drop`` below that. Returns (new states,
-    gain) or (None, gain)."""
+    the torso scores ``params.torso_drop`` below that, and with ``level``
+    (its running level, :class:`RefindParams`) only when it also scores
+    ``params.torso_level_drop`` below that; ``stats["torso_searches"]``
+    counts the searches made. Returns (new states, gain) or
+    (None, gain)."""
     i = model.index["torso"]
     x = states[i]
     current = float(score(i, x[None])[0])
     if first is not None and current >= first - params.torso_drop:
         return None, 0.0
+    if level is not None and params.torso_level_drop is not None:
+        if current >= level - params.torso_level_drop:
+            return None, 0.0
+    if stats is not None:
+        stats["torso_searches"] = stats.get("torso_searches", 0) + 1
     rot = np.radians(
         np.arange(-params.torso_rotation, params.torso_rotation + 1e-9, params.torso_rotation_step)
     )

@@ -206,6 +206,7 @@ class BodyTracker:
         self.step_cpu_seconds = 0.0
         self.ranks = np.zeros(0, np.int64)
         self._ll0 = np.zeros(0)
+        self._packed_cues: tuple[Any, ...] = ()
         #: the fused annealer's kernel (``_kernels.anneal_body_ref`` for the twin)
         self.kernel = _kernels.anneal_body
         #: the limb search's grid kernel (``_kernels.chain_grid_best_ref``: the twin)
@@ -252,6 +253,7 @@ class BodyTracker:
             for a, b in (("_far", "_near"), ("_near", "_far")):
                 if name.endswith(a) and name.replace(a, b) in model.index:
                     self.cues[i].borrow(self.cues[model.index[name.replace(a, b)]])
+        self._pack_cues()
         kinds = dict(prm.noise_rotation)
         self._rot = np.array(
             [
@@ -308,6 +310,8 @@ class BodyTracker:
             [cue.log_likelihood(states[i][None], feats)[0] for i, cue in enumerate(self.cues)]
         )
         self.frame_index = 0
+        #: the torso's running level of log phi (``RefindParams.torso_level_drop``)
+        self._torso_level = float(self._ll0[model.index["torso"]])
         self._flexion = 0.0
         #: frames where the facing direction was turned round
         self.direction_flips: list[int] = []
@@ -433,10 +437,13 @@ class BodyTracker:
 
         return anneal
 
-    def _packed(self) -> tuple[Any, ...]:
-        """The parts' likelihood arrays stacked for ``_kernels.anneal_body``."""
+    def _pack_cues(self) -> None:
+        """Stack the parts' likelihood arrays once (``_kernels.anneal_body``'s
+        layout) and make every cue's arrays views of their rows: what a cue
+        learns or a frame sets in its parameters (its expected length) is in
+        the stack at once, and :meth:`_packed` builds nothing per frame."""
         c = self.cues
-        return (
+        packed = (
             np.ascontiguousarray(np.stack([x.edge_q for x in c])),
             np.ascontiguousarray(np.stack([x.edge_t for x in c])),
             np.ascontiguousarray(np.stack([x.app_q for x in c])),
@@ -445,6 +452,15 @@ class BodyTracker:
             np.array([x.rank for x in c], dtype=np.int64),
             np.ascontiguousarray(np.stack([x.params for x in c])),
         )
+        for i, x in enumerate(c):
+            x.edge_q, x.edge_t, x.app_q = packed[0][i], packed[1][i], packed[2][i]
+            x.app_ref, x.app_w, x.params = packed[3][i], packed[4][i], packed[6][i]
+        self._packed_cues = packed
+
+    def _packed(self) -> tuple[Any, ...]:
+        """The parts' likelihood arrays stacked for ``_kernels.anneal_body``
+        (:meth:`_pack_cues`)."""
+        return self._packed_cues
 
     def _callback(self, i: int):
         def log_likelihood(x: NDArray[np.float64], feats: Features) -> NDArray[np.float64]:
@@ -602,6 +618,12 @@ class BodyTracker:
         if prm.torso_margin < np.inf and "torso" in self.model.index:
             i = self.model.index["torso"]
             self._set_depth(feats, states, (i,))
+            level = self._torso_level
+            if prm.torso_level_drop is not None:  # the running level goes on
+                now = float(self.cues[i].log_likelihood(states[i][None], feats)[0])
+                if np.isfinite(now):
+                    a = prm.torso_level_rate
+                    self._torso_level = (1.0 - a) * level + a * now
             new, gain = refind_torso(
                 self.model,
                 states,
@@ -609,6 +631,8 @@ class BodyTracker:
                 prm,
                 self._scale,
                 float(self._ll0[i]),
+                level if prm.torso_level_drop is not None else None,
+                self.search_stats,
             )
             if new is not None:
                 self._move_beliefs(
