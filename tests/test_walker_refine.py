@@ -106,7 +106,7 @@ def test_refine_extends_the_scales_past_their_end(planted):
     assert res.scale == pytest.approx(1 / 1.06, abs=0.012)
     k = int(np.argmin(res.scale_costs))
     assert len(res.scale_costs) in (4, 5) and 0 < k < len(res.scale_costs) - 1
-    fixed = refine_angles(*args, settings=RefineSettings(**{**st.__dict__, "scale_extend": 0}))
+    fixed = refine_angles(*args, settings=RefineSettings(**{**st.__dict__, "grid_extend": 0}))
     assert fixed.scale == pytest.approx(0.96)
     assert len(fixed.scale_costs) == 3
     # the grid grows only at the end where the least cost is, at most ``extend`` times

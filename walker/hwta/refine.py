@@ -150,13 +150,15 @@ class RefineSettings:
         parabola through the best three) is used for the searches. Empty:
         the given heights.
     scale_frame_stride : int
-    scale_extend : int
-        While the best scale is at an end of ``scales``, one more scale beyond
-        it is tried (the ends' spacing), up to this many times, so that the
-        parabola has a point on each side. On the real Sports2D clip the best
-        of the three was the lowest, 0.96, and was used as it was; with 0.93
-        tried too the parabola puts it at 0.973. Of the 17 generated scenes
-        it moved two (``room_textured_d43``, ``room_turn_d44``).
+    grid_extend : int
+        While the best scale is at an end of ``scales`` (or the best shift at
+        an end of ``vertical_shifts``), one more value beyond it is tried (the
+        ends' spacing), up to this many times, so that the parabola has a
+        point on each side. On the real Sports2D clip the best of the three
+        scales was the lowest, 0.96, and was used as it was; with 0.93 tried
+        too the parabola puts it at 0.973. Of the 17 generated scenes it moved
+        two (``room_textured_d43``, ``room_turn_d44``, whose second pass had
+        its shift at 2.0, the grid's end, and now 1.19).
     side_spacing : float
         Outline points along each capsule's two straight sides, about this many
         canonical pixels apart (0: the end arcs only). The arcs sample a part's
@@ -204,7 +206,7 @@ class RefineSettings:
     shrink: float = 4.0
     scales: tuple[float, ...] = (0.96, 0.99, 1.02)
     scale_frame_stride: int = 3
-    scale_extend: int = 2
+    grid_extend: int = 2
     side_spacing: float = 1.5
     iterations: int = 3
     later_leg_steps: tuple[tuple[float, int], ...] = ()
@@ -231,7 +233,7 @@ class EdgeRefinement:
         best over the given heights (1: as given).
     scale_costs : tuple of float
         The summed leg cost at each scale tried: ``RefineSettings.scales``, and
-        the ones beyond its ends (``RefineSettings.scale_extend``), in order.
+        the ones beyond its ends (``RefineSettings.grid_extend``), in order.
     vertical_shift : float
         The downward shift of the model the searches used, canonical pixels
         (``RefineSettings.vertical_shifts``).
@@ -746,11 +748,10 @@ def refine_angles(
 
     dep = np.full((n, len(ANGLE_NAMES)), np.nan)
     ts_all = sorted(feats)
-    scale = 1.0
-    c = np.zeros(0)
+    scale, c = 1.0, np.zeros(0)
     ts_scale = ts_all[:: max(int(st.scale_frame_stride), 1)]
 
-    dy, ext = 0.0, st.scale_extend
+    dy, ext = 0.0, st.grid_extend
     if st.scales and ts_all:
         scale, c = _grid_best(st.scales, lambda f: search(f, ts_scale, False), scale, ext)
     if st.vertical_shifts and ts_all:
@@ -758,7 +759,9 @@ def refine_angles(
         # trunk's outline scored too (the legs alone trade it for the scale),
         # then the scale again at that height
         at = scale
-        dy, _ = _grid_best(st.vertical_shifts, lambda v: search(at, ts_scale, False, v, True), dy)
+        dy, _ = _grid_best(
+            st.vertical_shifts, lambda v: search(at, ts_scale, False, v, True), dy, ext
+        )
         if st.scales:
             low = dy
             scale, c = _grid_best(st.scales, lambda f: search(f, ts_scale, False, low), scale, ext)
