@@ -93,11 +93,14 @@ def svmap_span_angles(
     # 10 parts: the feet of the capture's walkers are a few pixels thick
     # (static_cam: ankle_far RMSE 58.6 deg with 12 parts); hwta's ankles stay
     # a walk: the limb search keeps arms and thighs within 60 deg of straight
-    # down (static_cam: the far arm was thrown round, shoulder_far 100 deg RMSE)
+    # down (static_cam: the far arm was thrown round, shoulder_far 100 deg RMSE);
+    # the torso searched whenever it is 6 below its first frame's log phi, as
+    # before session 12 (with the running level's rule static_cam's joint RMSE
+    # was 6.58 deg against 5.41, the far arm 10.7 against 6.3)
     prm = params or TrackerParams(
         n_parts=10,
         direction_flip_deg=float("inf"),
-        refind=RefindParams(hang_limit=CAPTURE_HANG_LIMIT),
+        refind=RefindParams(hang_limit=CAPTURE_HANG_LIMIT, torso_level_drop=None),
     )
     tracker = BodyTracker(prm, np.random.default_rng(seed))
     target = prm.reference_height if upscale_to is None else float(upscale_to)
