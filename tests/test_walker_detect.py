@@ -338,9 +338,10 @@ def test_fill_holes_and_warp_into_give_the_old_pixels():
     for frame in (
         rng.integers(0, 256, (40, 60, 3), np.uint8),
         rng.integers(0, 256, (40, 60), np.uint8),
+        rng.integers(0, 256, (40, 60, 1), np.uint8),
     ):
         image, valid = canvas.warp(frame, h)
-        stack = np.zeros((2, 50, 90, 1 if frame.ndim == 2 else 3), np.uint8)
+        stack = np.zeros((2, 50, 90, 1 if frame.ndim == 2 else frame.shape[2]), np.uint8)
         observed = np.zeros((2, 50, 90), bool)
         canvas.warp_into(frame, h, stack[1], observed[1])
         np.testing.assert_array_equal(stack[1].reshape(image.shape), image)

@@ -201,7 +201,7 @@ class Canvas:
             frame, m, (cols, rows), dst=dst, flags=interpolation, borderMode=cv2.BORDER_CONSTANT
         )
         if out is not dst and not np.shares_memory(out, dst):  # OpenCV reallocated it
-            dst[...] = out
+            dst[...] = out.reshape(dst.shape)
         reach = cv2.warpPerspective(
             _full_255(frame.shape[:2]), m, (cols, rows), flags=cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_CONSTANT,
