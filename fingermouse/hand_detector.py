@@ -451,15 +451,20 @@ def detect_hands(
     return _hands(frame, max_hands, min_score, wide=False)
 
 
-def _hands(frame: np.ndarray, max_hands: int, min_score: float, wide: bool) -> list[Hand]:
+def _hands(
+    frame: np.ndarray, max_hands: int, min_score: float, wide: bool, palms: list | None = None
+) -> list[Hand]:
     """:func:`detect_hands`; with ``wide``, a palm whose usual crop gives no
     pointing index scoring :data:`WIDE_BELOW` is tried again on a wider crop
-    (:func:`_wide_hand`)."""
+    (:func:`_wide_hand`). The palms found are appended to ``palms`` if given."""
     frame = np.asarray(frame)
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
         raise ValueError(f"frame must be (H, W, 3) uint8 BGR, got {frame.shape} {frame.dtype}")
     hands = []
-    for palm in detect_palms(frame, min_score)[:max_hands]:
+    found = detect_palms(frame, min_score)
+    if palms is not None:
+        palms.extend(found)
+    for palm in found[:max_hands]:
         rect = rect_from_palm(palm)
         lms, presence, handed = hand_landmarks(frame, rect)
         hand = Hand(lms, presence, handed, palm, rect) if presence >= MIN_PRESENCE else None
@@ -567,7 +572,7 @@ def finger_from_landmarks(lms: np.ndarray, presence: float = 1.0) -> HandDetecti
 
 
 def find_finger(
-    frame: np.ndarray, *, max_hands: int = 2, wide: bool = True
+    frame: np.ndarray, *, max_hands: int = 2, wide: bool = True, palms: list | None = None
 ) -> HandDetection | None:
     """The best pointing index finger in a BGR frame by the learned detector.
 
@@ -580,6 +585,8 @@ def find_finger(
     wide : bool
         Where a palm's usual crop gives no pointing index, try a wider crop
         (:data:`WIDE_RECT_SCALE`).
+    palms : list, optional
+        The palms the palm model found (:class:`Palm`) are appended to it.
 
     Returns
     -------
@@ -588,7 +595,7 @@ def find_finger(
         found (or the score is 0).
     """
     best: HandDetection | None = None
-    for hand in _hands(frame, max_hands, PALM_MIN_SCORE, wide):
+    for hand in _hands(frame, max_hands, PALM_MIN_SCORE, wide, palms):
         det = finger_from_landmarks(hand.landmarks, hand.presence)
         if det.score > 0:
             # settled: the landmarks again on the rectangle made from them
@@ -633,6 +640,17 @@ LEARNED_EVERY = 4
 #: ``agree`` once both are centred) and moved by at most this many proximal
 #: lengths
 STILL_SHIFT = 0.15
+#: before a start, while the learned detector's last call found a palm, it is
+#: asked on every call, not one in LEARNED_EVERY (its cost is before a start only)
+PALM_EVERY = True
+#: after a start from the fallback while the learned detector sees a palm,
+#: this many next calls ask it first, with the wider crop: a confident
+#: learned answer then overrides a fallback start that disagrees (with the
+#: tracker's start-up check, ``RecoveryParams.start_checks``). Off (0): with
+#: 2 and a check 6 frames after the start no wrong tuning start was taken
+#: back, and on the standard scene fast_blur the wide crop's answers
+#: restarted a right track (0.977 -> 0.973; with the check 0.963)
+PROBATION_CALLS = 0
 
 
 class StableFinder:
@@ -659,6 +677,16 @@ class StableFinder:
         motion agree also when they have the same shape and moved by at most
         this many proximal lengths (:data:`STILL_SHIFT`; found by motion:
         ``agree_shift``). See :meth:`_agree`.
+    palm_every : bool
+        Before a start, while the learned detector's last call found a palm,
+        it is asked on every call, not one in ``learned_every``
+        (:data:`PALM_EVERY`).
+    probation : int
+        After a start from the fallback while the learned detector sees a
+        palm, it is asked first, with the wider crop, on this many next calls
+        (:data:`PROBATION_CALLS`): the tracker's start-up check
+        (``RecoveryParams.start_checks``) then gets its answer, and a
+        confident one that disagrees restarts the track.
 
     Notes
     -----
@@ -683,6 +711,8 @@ class StableFinder:
         fallback_frames: int = FALLBACK_START_FRAMES,
         learned_every: int = LEARNED_EVERY,
         still_shift: float = STILL_SHIFT,
+        palm_every: bool = PALM_EVERY,
+        probation: int = PROBATION_CALLS,
     ) -> None:
         self.min_score = min_score
         self.still_shift = still_shift
@@ -691,6 +721,16 @@ class StableFinder:
         #: last answer was confident
         self._since_learned = self.learned_every - 1
         self._learned_hot = False
+        #: before a start, the learned detector is asked on every call while
+        #: its last call found a palm (``palm_every``)
+        self.palm_every = palm_every
+        self._palm_seen = False
+        #: the last call asked it only because of ``palm_every`` or ``probation``
+        self._eager = False
+        #: calls left, after a start from the fallback, on which the learned
+        #: detector is asked first and with the wider crop (``probation``)
+        self.probation = max(0, int(probation))
+        self._probation_left = 0
         self.agree = agree
         self.agree_shift = agree_shift
         self.fallback = fallback
@@ -719,6 +759,13 @@ class StableFinder:
             return self._returned(det, frame)
         last, self._last = self._last, det
         if last is None:
+            if self._eager:
+                # asked only because it saw a palm (``palm_every``): the
+                # fallback is asked too, and its agreeing start is not held up
+                # (the standard scene distractor: a learned start at 0.66 on
+                # frame 2 instead of the colour search's at 1.0 on frame 1,
+                # tracked 0.997 -> 0.913)
+                return self._returned(self._fall_back(frame), frame)
             return None
         length = float(np.linalg.norm(det.points[1] - det.points[0]))
         if np.all(np.linalg.norm(det.points - last.points, axis=1) <= self.agree * length):
@@ -732,13 +779,20 @@ class StableFinder:
         if not self.learned:
             return None
         self._since_learned += 1
-        if not self._learned_hot and self._since_learned < self.learned_every:
+        on_probation = self._probation_left > 0
+        self._probation_left = max(0, self._probation_left - 1)
+        eager = on_probation or (self.palm_every and self._palm_seen and not self.started)
+        self._eager = eager and not self._learned_hot and self._since_learned < self.learned_every
+        if not (self._learned_hot or eager) and self._since_learned < self.learned_every:
             return None
         self._since_learned = 0
-        # the wider crop at start-up only: after a start, on the ASL clip its
-        # answers on curled hands restarted the track (key agreement 0.696 ->
-        # 0.594; curled frames 0.661 -> 0.483)
-        det = find_finger(frame, wide=not self.started)
+        # the wider crop at start-up only (and on probation after a fallback
+        # start): after a start, on the ASL clip its answers on curled hands
+        # restarted the track (key agreement 0.696 -> 0.594; curled frames
+        # 0.661 -> 0.483)
+        palms: list = []
+        det = find_finger(frame, wide=on_probation or not self.started, palms=palms)
+        self._palm_seen = bool(palms)
         self._learned_hot = det is not None and det.score >= self.min_score
         return det
 
@@ -794,6 +848,9 @@ class StableFinder:
                 # the track would have to catch up a move from rest)
                 self._start = (last_frame, last, found)
             self._last_fallback_frame = None
+            # the learned detector sees a palm, but no pointing finger yet:
+            # on the next calls (the tracker's doubt checks) it is asked first
+            self._probation_left = self.probation if self._palm_seen else 0
         self.started = True
         return found
 

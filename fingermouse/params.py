@@ -185,6 +185,15 @@ class RecoveryParams:
     #: confidence or more (``key_gate`` False reports the tracked pose's key)
     key_arm_confidence: float = 0.6
     key_gate: bool = True
+    #: and the key is down only where Eq. 14 reads down with the joints bent
+    #: backwards counted as straight (``FingerTracker._backward``): no finger
+    #: presses by bending backwards, a track on something else does
+    key_flexion_only: bool = True
+    #: a press (the reported key going down) begins only on a frame tracked
+    #: with this confidence or more; a press already down carries on below
+    #: it. At 0.3 (``lost_confidence``, sessions 9-11) a track left on the
+    #: background after the hand had gone pressed at 0.39 (desk_0017)
+    press_confidence: float = 0.5
     #: a detection re-initialises the tracker only from this score, and only
     #: with every joint this many proximal lengths inside the image
     refind_score: float = CONFIDENT_SCORE
@@ -200,6 +209,15 @@ class RecoveryParams:
     #: :data:`REALTIME_DOUBT_EVERY_S`, so that a faster camera is not asked
     #: about more often
     doubt_every_s: float = 0.0
+    #: after a start from a detection, the detector is also asked on these
+    #: frames after it (counted from the start), whatever the confidence (a
+    #: wrong start tracks itself confidently), without moving the doubt
+    #: checks' schedule; with ``hand_detector.StableFinder(probation=2)`` its
+    #: learned detector is asked first there. Off (): (6,) with probation 2
+    #: took no wrong tuning start back (scene families, 90 frames) and cost
+    #: the standard scene fast_blur 0.977 -> 0.963, click F1 1.0 -> 0.947
+    #: (the wide crop's answers restarting a right track)
+    start_checks: tuple[int, ...] = ()
     #: at a doubt check, a learned detection (MediaPipe's landmarks, with a
     #: ``hand``) whose PIP or tip is ``doubt_distance`` proximal lengths or
     #: more from the track's restarts it as it is; a model-based one only when

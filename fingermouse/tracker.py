@@ -129,6 +129,8 @@ class FingerTracker:
         self.detector = detector
         self.lost = False
         self._low_frames = 0
+        #: the frame of the last start from a detection (``start_checks``)
+        self._detected_at: int | None = None
         #: whether the key may go down: not until a (re)started or recovered
         #: track has shown the finger straight with confidence (_gate_key)
         self._key_armed = False
@@ -277,6 +279,8 @@ class FingerTracker:
         self._key_armed = key_armed
         self._reported_key = "up"
         self._doubt_frames = 0
+        #: the frame of a start from a detection (``start_checks``), else None
+        self._detected_at = None if key_armed else int(frame_index)
         return self._gate_key(self._state(states, float(t), 1.0))
 
     def _initial_spread(self, length: float) -> np.ndarray:
@@ -533,16 +537,31 @@ class FingerTracker:
             self._key_armed = (
                 state.key == "up" and state.confidence >= self.params.recovery.key_arm_confidence
             )
-        # a press begins only on a frame that does not count towards a loss: a
+        # a press begins only on a confident frame (``press_confidence``): a
         # finger fading out (the hand leaving) bends in the model before the
         # loss is declared, and that down and the loss's up would be a click
         starts_low = (
-            self._reported_key == "up" and state.confidence < self.params.recovery.lost_confidence
+            self._reported_key == "up" and state.confidence < self.params.recovery.press_confidence
         )
-        if state.key == "down" and (not self._key_armed or starts_low):
+        if state.key == "down" and (not self._key_armed or starts_low or self._backward(state)):
             state = replace(state, key="up")
         self._reported_key = state.key
         return state
+
+    def _backward(self, state: FingerState) -> bool:
+        """Whether ``state``'s key reads down only because a joint is bent
+        backwards, against the flexion side (``key_flexion_only``): Eq. 14
+        with the backward bends counted as straight reads up. No finger
+        presses by bending backwards; a track on something else does: the
+        background after the hand left (desk_0008 of the scene families: PIP
+        -33 to -81 deg on the empty desk), a wrong start (camera_0004: PIP
+        -114 deg; camera_0018: DIP -40 deg at confidence 0.8). A backward DIP
+        with the PIP bent forward stays a press: in a fast press the track
+        often leaves the distal part behind (DIP -40, PIP +55 deg)."""
+        t1, t2 = state.theta1_deg, state.theta2_deg
+        if not self.params.recovery.key_flexion_only or min(t1, t2) >= 0.0:
+            return False
+        return not key_is_down(max(t1, 0.0), max(t2, 0.0))
 
     def _check_against_detector(self, frame: np.ndarray, state: FingerState) -> FingerState:
         """A finger tracked with middling confidence for a while may be partly
@@ -567,15 +586,22 @@ class FingerTracker:
                 return state
             self._question = None
             return self._judge(frame, state, question.answer(), question)
-        if (
-            self._doubt_frames < prm.recovery.doubt_frames
-            or self.frame_index - self._checked < prm.recovery.doubt_every
-            or state.t - self._checked_t < prm.recovery.doubt_every_s - 1e-9
-            or (self._dropped is not None and not self._dropped.done())
+        # a start from a detection is checked on fixed frames after it, however
+        # confident the track (a wrong start tracks itself confidently)
+        since = None if self._detected_at is None else self.frame_index - self._detected_at
+        start_check = since in prm.recovery.start_checks
+        if (self._dropped is not None and not self._dropped.done()) or (
+            not start_check
+            and (
+                self._doubt_frames < prm.recovery.doubt_frames
+                or self.frame_index - self._checked < prm.recovery.doubt_every
+                or state.t - self._checked_t < prm.recovery.doubt_every_s - 1e-9
+            )
         ):
             return state
         self._dropped = None
-        self._checked, self._checked_t = self.frame_index, state.t
+        if not start_check:  # (a start check leaves the doubt checks' schedule as it is)
+            self._checked, self._checked_t = self.frame_index, state.t
         assert self.detector is not None
         if prm.recovery.doubt_delay_s > 0:
             self._question = Question(
