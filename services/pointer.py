@@ -185,8 +185,8 @@ class PointerDriver:
         self._tokens_t = clock()
         #: when the held button(s) last pressed or moved (monotonic s)
         self._active_t = 0.0
-        #: stream of the event that pressed the held button(s)
-        self._press_stream: Any = None
+        #: (stream, worker) of the event that pressed the held button(s)
+        self.press_origin: Any = None
         #: presses refused by the rate limit, and releases forced by max_hold_s
         self.limited = 0
         self.timeouts = 0
@@ -249,7 +249,7 @@ class PointerDriver:
         self._tokens -= 1.0
         return True
 
-    def _press(self, button: int, stream: Any = None) -> None:
+    def _press(self, button: int, origin: Any = None) -> None:
         if button in self.held:
             log.debug("button %d already held; down ignored", button)
             return
@@ -266,7 +266,7 @@ class PointerDriver:
         self.held.add(button)
         self.presses += 1
         self._active_t = self.clock()
-        self._press_stream = stream
+        self.press_origin = origin
 
     def _release(self, button: int) -> None:
         if button not in self.held:
@@ -304,10 +304,11 @@ class PointerDriver:
         topic = _field(event, "type")
         kind = _field(event, "kind")
         self.tick()
-        if self.held and _field(event, "stream") != self._press_stream:
-            # another stream (a restarted source, another worker): whatever
-            # pressed the button will never send its up
-            self.release_all("the stream changed")
+        origin = (_field(event, "stream"), _field(event, "worker"))
+        if self.held and origin != self.press_origin:
+            # another stream (a restarted source) or another worker (one
+            # restarted after a crash): what pressed the button never sends its up
+            self.release_all("the stream or the worker changed")
         if topic == "cursor":
             point = self._point(event)
             if point is None:
@@ -327,7 +328,7 @@ class PointerDriver:
                 return self._ignore(event, "bad button or position")
             self._move(point)
             if kind == "down":
-                self._press(button, _field(event, "stream"))
+                self._press(button, origin)
             else:
                 self._release(button)
         elif topic == "tracking":

@@ -102,6 +102,7 @@ Count = Annotated[int, Field(ge=0, le=MAX_COUNT)]
 Rate = Annotated[float, Field(ge=0.0, le=1e12, allow_inf_nan=False)]
 Message = Annotated[str, Field(max_length=MAX_MESSAGE)]
 StreamId = Annotated[str, Field(min_length=1, max_length=200)]
+WorkerId = Annotated[str, Field(min_length=1, max_length=200)]
 Point = tuple[Coord, Coord]
 
 
@@ -191,6 +192,9 @@ class EndOfStream(_Message):
 
 class _Event(_Message):
     stream: StreamId
+    #: id of the worker process that published the event (host:pid:start);
+    #: a new id means a new worker, which holds none of the old one's presses
+    worker: WorkerId | None = None
 
 
 class _FrameEvent(_Event):

@@ -41,6 +41,8 @@ import importlib
 import importlib.util
 import json
 import logging
+import os
+import socket
 import sys
 import threading
 import time
@@ -298,6 +300,10 @@ class TrackerWorker:
         self.stop = stop if stop is not None else threading.Event()
         self.rates = Rates()
         self._started = self._last_beat = time.monotonic()
+        #: on every event: a restarted worker has a new id, so a pointer
+        #: releases what the old one pressed (services.pointer)
+        started_ms = time.time_ns() // 1_000_000
+        self.worker_id = f"{socket.gethostname()[:100]}:{os.getpid()}:{started_ms:x}"
         self.events_endpoint: str | None = None
         self._pub: zmq.Socket[Any] | None = None
         #: fingermouse.autoinit's finder, for a first frame other than frame 0
@@ -333,6 +339,7 @@ class TrackerWorker:
         t = mouse._t if mouse._t is not None else last.t
         common: dict[str, Any] = {
             "stream": last.stream, "seq": last.seq, "capture_time": last.capture_time,
+            "worker": self.worker_id,
         }  # fmt: skip
         log.info("releasing a press in progress (%s)", why)
         for ev in mouse.recognizer.cancel(t, last.frame, x, y, reason="lost"):
@@ -384,6 +391,7 @@ class TrackerWorker:
         self._publish(
             schemas.ErrorEvent(
                 stream=self.stream,
+                worker=self.worker_id,
                 code=code,  # type: ignore[arg-type]
                 message=message[:2000],
                 time=time.time(),
@@ -401,6 +409,7 @@ class TrackerWorker:
         self._publish(
             schemas.StatusEvent(
                 stream=self.stream,
+                worker=self.worker_id,
                 state=state or self._state_name(),  # type: ignore[arg-type]
                 time=time.time(),
                 uptime_s=now - self._started,
@@ -553,7 +562,10 @@ class TrackerWorker:
             self._error("tracker", f"frame seq {h.seq}: {type(exc).__name__}: {exc}", h.seq)
             return
         processing = time.perf_counter() - start
-        common: dict[str, Any] = {"stream": h.stream, "seq": h.seq, "capture_time": h.capture_time}
+        common: dict[str, Any] = {
+            "stream": h.stream, "seq": h.seq, "capture_time": h.capture_time,
+            "worker": self.worker_id,
+        }  # fmt: skip
         latency = time.time() - h.capture_time
         try:
             finger = schemas.FingerStateEvent(

@@ -107,6 +107,7 @@ def test_kill_9_of_the_worker_is_reported_restarted_and_events_resume(clip, shor
                 if ev is not None:
                     driver.handle(ev)
                     if ev.type == "finger":
+                        old_worker = ev.worker
                         break
             else:
                 raise AssertionError("no finger event: " + log.read_text(errors="replace"))
@@ -135,7 +136,10 @@ def test_kill_9_of_the_worker_is_reported_restarted_and_events_resume(clip, shor
     assert first_status is not None and first_finger is not None
     print(f"events again {first_status:.2f} s after the kill, finger events {first_finger:.2f} s")
     assert first_status < 10  # ~1 s on an idle machine (docs/reliability.md)
-    assert not driver.held
+    # nothing the killed worker pressed is still held (the new one may be
+    # pressing already: its first status can say "tracking")
+    assert old_worker is not None and str(old) in old_worker
+    assert not driver.held or driver.press_origin[1] != old_worker
 
 
 def test_a_second_serve_on_the_same_events_path_refuses(clip, short_dir):

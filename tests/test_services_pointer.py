@@ -39,8 +39,8 @@ def _frame_fields() -> dict[str, Any]:
     return {"stream": "test", "seq": seq, "frame": seq, "t": seq / 30, "capture_time": time.time()}
 
 
-def cursor(x: float, y: float) -> schemas.CursorEvent:
-    return schemas.CursorEvent(x=x, y=y, **_frame_fields())
+def cursor(x: float, y: float, **kw: Any) -> schemas.CursorEvent:
+    return schemas.CursorEvent(x=x, y=y, **kw, **_frame_fields())
 
 
 def gesture(kind: str, x: float, y: float, **kw: Any) -> schemas.GestureEvent:
@@ -186,6 +186,22 @@ def test_worker_end_and_close_release_a_held_button():
     driver.close()
     driver.close()
     assert be.buttons() == [("press", 1), ("release", 1)]
+
+
+def test_an_event_of_another_worker_releases_the_dead_workers_press():
+    # a worker killed with the button down is replaced by one that may be
+    # tracking (not "waiting") by its first event: its worker id is new
+    old, new = {"worker": "host:100:a"}, {"worker": "host:200:b"}
+    driver, be = drive(
+        [gesture("down", 5, 5, **old), cursor(6, 6, **old), cursor(7, 7, **new), status("tracking")]
+    )
+    assert be.buttons() == [("press", 1), ("release", 1)]
+    assert driver.held == set()
+    # the same worker's events keep the press; the new worker's own press is its own
+    driver, be = drive([gesture("down", 5, 5, **old), cursor(6, 6, **old)])
+    assert driver.held == {1}
+    driver, be = drive([gesture("down", 5, 5, **old), gesture("down", 5, 5, **new)])
+    assert be.buttons() == [("press", 1), ("release", 1), ("press", 1)]
 
 
 def test_repeated_down_and_stray_up_are_not_sent_twice():

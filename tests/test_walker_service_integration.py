@@ -394,10 +394,10 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     events.wait_for(
         lambda e: isinstance(e, schemas.WalkerStatus) and e.state == "ended", 10, "the last status"
     )
-    gaps = 0
+    gaps: dict[str, int] = {}
     for j in ids:
         mine = events.of(j)
-        gaps += _check_order(mine)
+        gaps[j] = _check_order(mine)
         assert any(isinstance(e, schemas.WalkerStarted) for e in mine)
         if j != corrupt_id:
             assert isinstance(mine[-1], schemas.WalkerResult)
@@ -405,9 +405,12 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
         else:
             assert isinstance(mine[-1], schemas.WalkerFailed)
             assert mine[-1].code == "unreadable"
-    # a seq can only be missing where the killed service had counted an
-    # event and not yet sent it
-    assert gaps <= len(pending_at_kill), gaps
+    # a seq can only be missing where the killed service had counted events
+    # and not yet sent them (PUB drops what its I/O thread still held at the
+    # SIGKILL, any number), or published them again on restart before this
+    # subscriber was back: never in a job that had ended before the kill
+    print("seq gaps per job:", gaps)
+    assert all(gaps[j] == 0 for j in ids if j not in pending_at_kill), (gaps, pending_at_kill)
 
     if follower is not None:
         time.sleep(0.3)
