@@ -359,3 +359,23 @@ def test_events_of_a_measured_walker_who_turns():
     t_all, _ = fig.events.all_heel_strikes()
     cad_truth = truth_cadence(tev["heel_strike"], t_all[0], t_all[-1], spec.fps, period)
     assert abs(fig.cadence_steps_per_min - cad_truth) < 1.0
+
+
+def test_cadence_runs_split_at_a_turn():
+    # two passes of heel strikes 16 frames apart (112.5 steps/min at 30 fps) with a
+    # turn of 47.5 frames between them: under 1.5 periods, so without the turn
+    # the gap counts as 3 steps (48 frames) and biases the slope
+    from walker.gait_events import cadence_from_heel_strikes
+
+    first = 10.0 + 16.0 * np.arange(7)
+    second = first[-1] + 47.5 + 16.0 * np.arange(7)
+    t = np.r_[first, second]
+    leg = np.arange(t.size) % 2
+    joined, _ = cadence_from_heel_strikes(t, leg, 30.0, 32.0)
+    assert abs(joined - 112.5) > 0.05
+    split, steps = cadence_from_heel_strikes(t, leg, 30.0, 32.0, breaks=[first[-1] + 20.0])
+    assert split == pytest.approx(112.5, abs=1e-9)
+    assert steps == 12
+    # a break outside the events changes nothing
+    same, _ = cadence_from_heel_strikes(t, leg, 30.0, 32.0, breaks=[500.0])
+    assert same == joined

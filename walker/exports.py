@@ -531,6 +531,12 @@ def _passes_from_meta(meta: dict[str, Any]) -> list[tuple[int, int]]:
     return [(int(p["start"]), int(p["end"])) for p in _pass_entries(meta)]
 
 
+def turns_from_meta(meta: dict[str, Any]) -> list[float]:
+    """Frames where the walker turned round: midway between consecutive passes."""
+    passes = _passes_from_meta(meta)
+    return [0.5 * (passes[k][1] + passes[k + 1][0]) for k in range(len(passes) - 1)]
+
+
 def _valid_from_meta(meta: dict[str, Any], only: int | None = None) -> NDArray[np.bool_]:
     """Frames with the walker detected inside a pass, turns between passes left out
     (``only``: inside that pass alone)."""
@@ -557,7 +563,9 @@ def figures_from_meta(
     Events only in frames where the walker was detected inside the walker
     span; the capture's period sets the extremum windows; torso, heights and
     homographies give the step length for the speed matching, whose
-    Schwartz class calibrates the events and gives the band.
+    Schwartz class calibrates the events and gives the band. A walker who
+    turned round: the cadence fit takes each pass's heel strikes as a run of
+    its own (:func:`turns_from_meta`).
     """
     hs = meta.get("homographies")
     return gait_figures(
@@ -570,6 +578,7 @@ def figures_from_meta(
         direction=int(meta.get("direction", 1)),
         homographies=None if hs is None else np.asarray(hs, dtype=float),
         subject_height_m=subject_height_m,
+        breaks=turns_from_meta(meta),
     )
 
 

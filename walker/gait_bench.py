@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from walker.body import ANGLE_NAMES
-from walker.exports import TURN_MARGIN, figures_by_pass, figures_from_meta
+from walker.exports import TURN_MARGIN, figures_by_pass, figures_from_meta, turns_from_meta
 from walker.gait import WalkingModel
 from walker.gait_events import SIDES, GaitFigures, cadence_from_heel_strikes, gait_figures
 
@@ -197,14 +198,20 @@ def score_events(
 
 
 def truth_cadence(
-    truth_hs: dict[str, NDArray[np.float64]], lo: float, hi: float, fps: float, period: float
+    truth_hs: dict[str, NDArray[np.float64]],
+    lo: float,
+    hi: float,
+    fps: float,
+    period: float,
+    breaks: Sequence[float] = (),
 ) -> float:
     """Cadence of the truth heel strikes inside ``[lo, hi]`` (both legs), by the same
-    least-squares estimator as the estimate (:func:`cadence_from_heel_strikes`)."""
+    least-squares estimator as the estimate (:func:`cadence_from_heel_strikes`), with
+    the same runs (``breaks``: the estimate's turns)."""
     t = np.concatenate([truth_hs[s] for s in SIDES])
     leg = np.concatenate([np.full(truth_hs[s].size, i) for i, s in enumerate(SIDES)])
     keep = (t >= lo - 0.15 * period) & (t <= hi + 0.15 * period)
-    return cadence_from_heel_strikes(t[keep], leg[keep], fps, period)[0]
+    return cadence_from_heel_strikes(t[keep], leg[keep], fps, period, breaks)[0]
 
 
 def _score(
@@ -213,6 +220,7 @@ def _score(
     n: int,
     fps: float,
     span: tuple[int, int] | None = None,
+    breaks: Sequence[float] = (),
 ) -> dict[str, Any]:
     margin = 0.15 * fig.events.period_frames if math.isfinite(fig.events.period_frames) else 0.0
     out: dict[str, Any] = {}
@@ -223,7 +231,7 @@ def _score(
     t_all, _ = fig.events.all_heel_strikes()
     if t_all.size >= 2:
         out["cadence_truth"] = truth_cadence(
-            truth["heel_strike"], t_all[0], t_all[-1], fps, fig.events.period_frames
+            truth["heel_strike"], t_all[0], t_all[-1], fps, fig.events.period_frames, breaks
         )
     else:
         out["cadence_truth"] = math.nan
@@ -246,6 +254,10 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
     angles = np.array([[r["angles_deg"][a] for a in ANGLE_NAMES] for r in recs])
     truth = truth_events(scene)
     res: dict[str, Any] = {"scene": scene["name"], "model": scene["walker"]["model"]}
+    scene_passes = [(int(q["start"]), int(q["end"])) for q in scene.get("passes", [])]
+    scene_turns = [
+        0.5 * (scene_passes[k][1] + scene_passes[k + 1][0]) for k in range(len(scene_passes) - 1)
+    ]
     fig_true = gait_figures(
         angles,
         fps,
@@ -255,12 +267,14 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
         body_height=np.array([r["body_height_px"] for r in recs]),
         direction=int(scene["direction"]),
         homographies=np.array([r["homography_to_ref"] for r in recs]),
+        breaks=scene_turns,
     )
     period = float(scene["period_frames"])
-    scene_passes = [(int(q["start"]), int(q["end"])) for q in scene.get("passes", [])]
     margin = (TURN_MARGIN + 0.15) * period
     res["passes"] = len(scene_passes) or 1
-    res["true_angles"] = _score(fig_true, _drop_turns(truth, scene_passes, margin), n, fps)
+    res["true_angles"] = _score(
+        fig_true, _drop_turns(truth, scene_passes, margin), n, fps, breaks=scene_turns
+    )
     meta_path = None if capture_dir is None else capture_dir / scene["name"] / "meta.json"
     if meta_path is not None and meta_path.exists():
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
@@ -271,7 +285,8 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
         if cap_passes:
             span = (min(q[0] for q in cap_passes), max(q[1] for q in cap_passes))
         cap_truth = _drop_turns(truth, cap_passes or scene_passes, margin)
-        res["captured"] = _score(fig_cap, cap_truth, n, fps, span)
+        cap_turns = turns_from_meta(meta)  # the runs of the capture's own cadence fit
+        res["captured"] = _score(fig_cap, cap_truth, n, fps, span, cap_turns)
         res["captured"]["prior"] = meta.get("model")
         res["captured"]["passes"] = len(cap_passes) or 1
         if len(cap_passes) > 1:
@@ -285,7 +300,7 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
             kind: {side: getattr(fig_true.events, kind)[side] for side in SIDES}
             for kind in ("heel_strike", "toe_off")
         }
-        res["captured_vs_true_angles"] = _score(fig_cap, as_truth, n, fps, span)
+        res["captured_vs_true_angles"] = _score(fig_cap, as_truth, n, fps, span, cap_turns)
     return res
 
 

@@ -588,7 +588,11 @@ def stride_table(events: GaitEvents, fps: float) -> list[Stride]:
 
 
 def cadence_from_heel_strikes(
-    times: ArrayLike, legs: ArrayLike, fps: float, period_frames: float
+    times: ArrayLike,
+    legs: ArrayLike,
+    fps: float,
+    period_frames: float,
+    breaks: ArrayLike | None = None,
 ) -> tuple[float, int]:
     """Cadence (steps/min) as the least-squares slope of heel-strike times over step number.
 
@@ -600,6 +604,14 @@ def cadence_from_heel_strikes(
     ``60 fps / T``. Using every event, not only the first and last, keeps the
     event timing noise from the cadence (a 1-frame error at both ends of a
     5 s clip would otherwise move it by about 1 step/min).
+
+    ``breaks`` (frames, e.g. the turns between the passes of a walker who
+    turned round) also start a new run: the steps of a turn are not walking
+    at the cadence, and counting them by rounding the gap to half periods
+    depends on the gap falling one side or the other of the 1.5-period
+    threshold (on ``room_turn_d44`` the true heel strikes at the turn were
+    48.05 frames apart against a threshold of 48.06, the captured ones 48.4:
+    one run against two moved the true cadence by 0.9 steps/min).
 
     Returns
     -------
@@ -615,11 +627,12 @@ def cadence_from_heel_strikes(
     if t.size < 3 or not math.isfinite(period_frames) or period_frames <= 0:
         return math.nan, 0
     half = 0.5 * period_frames
+    brk = np.zeros(0) if breaks is None else np.asarray(breaks, dtype=float).ravel()
     k = np.zeros(t.size)
     seg = np.zeros(t.size, dtype=np.int64)
     for i in range(1, t.size):
         d = t[i] - t[i - 1]
-        if d > 3 * half:
+        if d > 3 * half or bool(np.any((brk > t[i - 1]) & (brk <= t[i]))):
             seg[i], k[i] = seg[i - 1] + 1, 0.0
         else:
             seg[i], k[i] = seg[i - 1], k[i - 1] + max(1.0, float(np.rint(d / half)))
@@ -637,10 +650,10 @@ def cadence_from_heel_strikes(
     return 60.0 * fps / step, steps
 
 
-def _cadence(events: GaitEvents, fps: float) -> tuple[float, int]:
+def _cadence(events: GaitEvents, fps: float, breaks: ArrayLike | None = None) -> tuple[float, int]:
     """Steps per minute and the number of steps (:func:`cadence_from_heel_strikes`)."""
     t, leg = events.all_heel_strikes()
-    return cadence_from_heel_strikes(t, leg, fps, events.period_frames)
+    return cadence_from_heel_strikes(t, leg, fps, events.period_frames, breaks)
 
 
 def step_lengths(
@@ -882,6 +895,7 @@ def gait_figures(
     subject_height_m: float = DEFAULT_SUBJECT_HEIGHT_M,
     calibrate: bool = True,
     calibrate_toe_off: bool = CALIBRATE_TOE_OFF,
+    breaks: ArrayLike | None = None,
 ) -> GaitFigures:
     """Gait events, strides, normalised curves and deviation scores of one walk.
 
@@ -911,6 +925,9 @@ def gait_figures(
         Also subtract the model's toe-off offset (:data:`CALIBRATE_TOE_OFF`:
         no by default; the heel-strike offset is always applied when
         calibrating).
+    breaks : array_like, optional
+        Frames where a walker turned round (between passes): the cadence fit
+        starts a new run of heel strikes there (:func:`cadence_from_heel_strikes`).
 
     Returns
     -------
@@ -920,7 +937,7 @@ def gait_figures(
     # raw events first: the cadence and step length they give do not depend on a
     # constant event offset, and choose the speed class
     events = detect_events(ang, valid, period_frames)
-    cadence, n_steps = _cadence(events, fps)
+    cadence, n_steps = _cadence(events, fps, breaks)
     sl = None
     if torso is not None and body_height is not None:
         steps = step_lengths(events, torso, body_height, direction, homographies)
@@ -937,7 +954,7 @@ def gait_figures(
         if not calibrate_toe_off:
             cal = {**cal, "toe_off": 0.0, "toe_off_calibrated": False}
         events = detect_events(ang, valid, events.period_frames, calibration=cal)
-        cadence, n_steps = _cadence(events, fps)
+        cadence, n_steps = _cadence(events, fps, breaks)
     strides = stride_table(events, fps)
     norm_name = normative_model or speed["model"]
     speed["normative_model"] = norm_name
