@@ -47,7 +47,7 @@ from types import FrameType
 from typing import Any
 
 from services import bus
-from services.tracker_worker import IDLE_TIMEOUT_S, WorkerConfig, config_to_json
+from services.worker_config import IDLE_TIMEOUT_S, WorkerConfig, config_to_json
 
 __all__ = [
     "ConfigError",

@@ -107,7 +107,8 @@ def test_a_real_time_worker_finds_the_finger_off_the_frame_path_and_tracks_it(tm
     """Real processes, ``newest`` frames at the recorded rate, ``--init auto``:
     the worker's first finger event comes from the search on an earlier
     frame, and from then on its finger is on the true one, with no error."""
-    spec = synth.quick_scene("plain", n_frames=60)
+    # 4 s at the recorded rate: 2 s were too few for the search at load 7
+    spec = synth.quick_scene("plain", n_frames=120)
     mp4 = synth.write_scene(spec, tmp_path)
     truth = synth.generate_truth(spec)
     sock = Path(tempfile.mkdtemp(prefix="fm-"))
