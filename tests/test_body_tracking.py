@@ -745,6 +745,82 @@ def test_refind_joint_ranges_keep_the_shoulder_in_its_range(short_clip):
     assert new is not None and -60.0 - 1e-6 <= model.angles_deg(new)["shoulder_near"] < -40
 
 
+def test_refind_partner_prior_lets_a_far_arm_follow_its_raised_partner(short_clip):
+    """``RefindParams.partner_prior``: the far arm hangs, its evidence is only
+    where the near arm is raised (150 deg, both arms up together); with the
+    angle prior centred on the far arm alone the gain (4) does not pay for a
+    150 deg move (about 11), with the partner's angles as a second centre it
+    does; with the partner hanging (under ``partner_raise``) it does not."""
+    from dataclasses import replace
+
+    from walker.body_tracking.refind import (
+        RefindParams,
+        chain_states,
+        hang_angles,
+        limb_chains,
+        refind_chain,
+    )
+
+    model, _ = _torso_search_setup(short_clip)  # only the model is used
+    chains = {model.names[c.upper]: c for c in limb_chains(model)}
+    far, near = chains["upper_arm_far"], chains["upper_arm_near"]
+    target = np.radians(150.0)
+    sgn = model.direction
+    states = model.states0.copy()
+    joint = states[near.upper, 4:6]
+    lengths = tuple(float(np.hypot(states[k, 0], states[k, 2])) for k in (near.upper, near.lower))
+    up, lo = chain_states(joint, np.array([target]), np.array([0.0]), lengths, sgn, "arm")
+    raised = states.copy()
+    raised[near.upper], raised[near.lower] = up[0], lo[0]
+
+    def score(i, x):
+        if i not in (far.upper, far.lower):
+            return np.zeros(len(x))
+        h = np.arctan2(sgn * x[:, 0], x[:, 2])
+        return 2.0 * np.exp(-(((h - target + np.pi) % (2 * np.pi) - np.pi) ** 2) / 0.01)
+
+    prm = RefindParams(only_lost=False, margin=1.0, joint_ranges=())
+    alone = replace(prm, partner_prior=False)
+    assert refind_chain(model, far, raised, score, alone, partner=near)[0] is None
+    new, gain = refind_chain(model, far, raised, score, prm, partner=near)
+    assert new is not None and gain > 1.0
+    got = np.degrees(hang_angles(model, new, [far.upper, far.lower]))
+    np.testing.assert_allclose(got, 150.0, atol=8.0)
+    assert refind_chain(model, far, states, score, prm, partner=near)[0] is None
+
+
+def test_limb_grid_kernel_prior_takes_the_nearest_centre(short_clip):
+    """``_kernels.chain_grid_best`` with two prior centres equals its twin,
+    and equals the better of the two one-centre runs."""
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    from walker.body_tracking.refind import limb_chains
+
+    ch = [c for c in limb_chains(model) if c.kind == "arm"][0]
+    feats = compute_features(frames[3])
+    st = model.states0
+    moved = (ch.upper, ch.lower, *ch.descendants)
+    tracker._set_depth(feats, st, moved)
+    packed = tracker._packed()
+    hang, bend = np.radians(np.arange(-180.0, 180.0, 15.0)), np.radians(np.arange(0.0, 141, 10))
+    lengths = tuple(model.lengths[[ch.upper, ch.lower]])
+    floor = float(tracker._hidden[ch.lower]) + 2.0
+    centres = np.array([[0.1, 0.3], [2.5, 2.7]])
+
+    def run(kernel, angles):
+        tracker.grid_kernel = kernel
+        grid = tracker._grid_search(packed, feats, True)
+        return grid(hang, bend, lengths, st[ch.upper, 4:6], angles, 0.8, floor, moved, st)
+
+    fast = run(_kernels.chain_grid_best, centres)
+    np.testing.assert_allclose(fast, run(_kernels.chain_grid_best_ref, centres), atol=1e-6)
+    one = [run(_kernels.chain_grid_best, c) for c in centres]
+    assert fast[0] == pytest.approx(max(o[0] for o in one), abs=1e-9)
+    tracker.grid_kernel = _kernels.chain_grid_best
+
+
 def test_bench_keeps_each_frames_least_time():
     from walker.body_tracking.bench import least_per_frame
 

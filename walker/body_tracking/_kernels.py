@@ -565,8 +565,9 @@ def chain_grid_best(
     configuration competes when its lower part's log phi is finite and >=
     ``floor``, and (unless ``looks_offset`` is NaN) its appearance and shape
     terms plus ``looks_offset`` are >= 0. Its score is log phi_upper + log
-    phi_lower - inv2 (wrap(hang - angles[0])^2 + wrap(hang_lower -
-    angles[1])^2) plus the log phi of every further part ``chain[2:]`` (a
+    phi_lower - inv2 min_k (wrap(hang - angles[k, 0])^2 + wrap(hang_lower -
+    angles[k, 1])^2) (``angles`` (m, 2): the prior's centres, the nearest
+    counts) plus the log phi of every further part ``chain[2:]`` (a
     hand, a foot) moved rigidly with the lower part from its state in
     ``states`` (n, 6). ``parts``, ``image``: as :func:`_score_part`.
 
@@ -589,7 +590,6 @@ def chain_grid_best(
         h = hang[a]
         _segment(up, joint[0], joint[1], h, lengths[0], sgn)
         s_up = np.nan  # scored when a configuration at this angle first competes
-        du = _wrap(h - angles[0])
         for b in range(bend.shape[0]):
             hl = h + bend[b] if arm else h - bend[b]
             _segment(lo, joint[0] + up[0], joint[1] + up[2], hl, lengths[1], sgn)
@@ -607,8 +607,12 @@ def chain_grid_best(
                     up, ox, oy, edge_q[iu], edge_t[iu], app_q[iu], app_ref[iu], app_w[iu], grad,
                     colour, depth, ranks[iu], params[iu], g, col,
                 )  # fmt: skip
-            dl = _wrap(hl - angles[1])
-            total = s_up + s_lo - inv2 * (du * du + dl * dl)
+            d2 = np.inf
+            for k in range(angles.shape[0]):
+                du = _wrap(h - angles[k, 0])
+                dl = _wrap(hl - angles[k, 1])
+                d2 = min(d2, du * du + dl * dl)
+            total = s_up + s_lo - inv2 * d2
             if chain.shape[0] > 2:
                 # r = M_lo M_old^-1 carries a part below rigidly with the lower part
                 r00 = (lo[0] * old[3] - lo[1] * old[2]) / det
@@ -661,8 +665,10 @@ def chain_grid_best_ref(
     ok = np.isfinite(s_lo) & (s_lo >= floor)
     if not np.isnan(looks_offset):
         ok &= look + looks_offset >= 0.0
-    total = scores(chain[0], up)[0] + s_lo - inv2 * (_wrap_ref(hh - angles[0]) ** 2
-                                                      + _wrap_ref(hl - angles[1]) ** 2)  # fmt: skip
+    centres = np.asarray(angles, dtype=float).reshape(-1, 2)
+    d2 = np.min(_wrap_ref(hh[None] - centres[:, :1]) ** 2
+                + _wrap_ref(hl[None] - centres[:, 1:]) ** 2, axis=0)  # fmt: skip
+    total = scores(chain[0], up)[0] + s_lo - inv2 * d2
     old = states[chain[1]]
     r = lo[:, :4].reshape(-1, 2, 2) @ np.linalg.inv(old[:4].reshape(2, 2))
     for c in chain[2:]:

@@ -62,6 +62,16 @@ class RefindParams:
     #: a wide prior on the change of each of the two angles from the current
     #: estimate (deg): - (d_upper^2 + d_lower^2) / 2 sigma^2 joins the score
     angle_sigma: float = 45.0
+    #: a far limb's prior is also centred on its near partner's two angles
+    #: (the nearer centre counts): both arms swung overhead together
+    #: (jumping jacks) put the far forearm 150-180 deg from a far arm left
+    #: hanging, a prior of 12-15 against a gain of 4-8 (session 13, seed 12
+    #: of ``long_static_cluttered``); False: its own estimate's angles only
+    partner_prior: bool = True
+    #: ... only while the partner's upper part is raised at least this much
+    #: from straight down in the image (deg; a walk's arm swing stays within
+    #: about 40); None: always
+    partner_raise: float | None = 60.0
     #: a candidate's lower part must score this much above a wholly hidden
     #: part (log phi with every point occluded): the search moves a limb to
     #: where the image shows it, never into hiding
@@ -233,8 +243,9 @@ def _rigid_many(
     return out
 
 
-#: ``grid(hang, bend, lengths, joint, (hang_upper, hang_lower), inv2, floor,
-#: parts, states)``: the best (score, hang, bend) of a limb's grid (the
+#: ``grid(hang, bend, lengths, joint, angles, inv2, floor, parts, states)``
+#: (``angles`` (m, 2): the prior's centres, (hang_upper, hang_lower) each):
+#: the best (score, hang, bend) of a limb's grid (the
 #: search's ``best_of``; ``parts`` the upper, lower and carried part
 #: indices, carried from their ``states``), as ``_kernels.chain_grid_best``
 GridSearch = Callable[..., tuple[float, float, float]]
@@ -254,6 +265,7 @@ def refind_chain(
     terms: Callable[[int, NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]]
     | None = None,
     grid: GridSearch | None = None,
+    partner: Chain | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search ``chain``'s configurations around the parent's joint point.
 
@@ -277,6 +289,8 @@ def refind_chain(
     part passed the gates. ``grid``, when given, scores each grid in one
     call (:data:`GridSearch`; the tracker's is the numba kernel
     ``_kernels.chain_grid_best``) instead of ``score`` / ``terms`` / ``looks``.
+    ``partner`` (the other side's limb of the same kind): the angle prior's
+    second centre while it is raised (:func:`_prior_centres`).
     Returns (the new states of every part, the gain)
     when the best configuration beats the current estimate by
     ``params.margin``, else (None, gain).
@@ -305,7 +319,7 @@ def refind_chain(
             return None, 0.0  # the lower part is seen where it is: not lost
     if stats is not None:
         stats["limb_searches"] = stats.get("limb_searches", 0) + 1
-    h_up, h_lo = _hang(states[chain.upper], sgn), _hang(states[chain.lower], sgn)
+    angles = _prior_centres(states, chain, partner, sgn, params)
     inv2 = 0.5 / np.radians(params.angle_sigma) ** 2
 
     floor = -np.inf if hidden is None else float(hidden[chain.lower]) + params.min_evidence
@@ -315,7 +329,7 @@ def refind_chain(
     ) -> tuple[float, float, float]:
         if grid is not None:
             parts = (chain.upper, chain.lower, *below)
-            return grid(hang, bend, lengths, joint, (h_up, h_lo), inv2, floor, parts, states)
+            return grid(hang, bend, lengths, joint, angles, inv2, floor, parts, states)
         hh, bb = np.meshgrid(hang, bend, indexing="ij")
         up, lo = chain_states(joint, hh.ravel(), bb.ravel(), lengths, sgn, chain.kind)
         if terms is not None:
@@ -331,7 +345,9 @@ def refind_chain(
         # the upper part's score depends on its angle only
         s_up = score(chain.upper, up[:: bend.size])
         hl = hh + bb if chain.kind == "arm" else hh - bb
-        prior = inv2 * (_wrap(hh - h_up) ** 2 + _wrap(hl - h_lo) ** 2).ravel()
+        hu, hv = hh.ravel()[None], hl.ravel()[None]
+        d2 = _wrap(hu - angles[:, :1]) ** 2 + _wrap(hv - angles[:, 1:]) ** 2
+        prior = inv2 * np.min(d2, axis=0)
         total = np.repeat(s_up, bend.size) + s_lo - prior
         if below:  # a hand or foot, carried rigidly with the lower part
             idx = np.flatnonzero(ok)
@@ -384,6 +400,26 @@ def refind_chain(
         out[i] = _rigid(states[chain.lower], lo[0], states[i])
     out[chain.upper], out[chain.lower] = up[0], lo[0]
     return out, gain
+
+
+def _prior_centres(
+    states: NDArray[np.float64],
+    chain: Chain,
+    partner: Chain | None,
+    sgn: int,
+    params: RefindParams,
+) -> NDArray[np.float64]:
+    """The angle prior's centres (m, 2), (upper, lower) hang angles (rad):
+    the limb's estimate, and its ``partner``'s (``params.partner_prior``)
+    while that one's upper part is raised ``params.partner_raise`` from
+    straight down."""
+    out = [(_hang(states[chain.upper], sgn), _hang(states[chain.lower], sgn))]
+    if partner is not None and params.partner_prior:
+        h = _hang(states[partner.upper], sgn)
+        lim = params.partner_raise
+        if lim is None or abs(np.degrees(h)) >= lim:
+            out.append((h, _hang(states[partner.lower], sgn)))
+    return np.array(out)
 
 
 def refind_torso(

@@ -641,7 +641,11 @@ class BodyTracker:
                 states = new
                 self.refound.append((self.frame_index + 1, "torso", gain))
         packed = self._packed()
-        for chain in self._chains:
+        # a far limb's partner: the near limb of its kind (searched before it)
+        far = [self.model.names[c.upper].endswith("_far") for c in self._chains]
+        near = {c.kind: c for c, f in zip(self._chains, far, strict=True) if not f}
+        for chain, is_far in zip(self._chains, far, strict=True):
+            partner = near.get(chain.kind) if is_far else None
             moved = (chain.upper, chain.lower, *chain.descendants)
             self._set_depth(feats, states, moved)
             new, gain = refind_chain(
@@ -657,6 +661,7 @@ class BodyTracker:
                 self.search_stats,
                 lambda i, x: self._terms(i, x, feats),
                 self._grid_search(packed, feats, chain.kind == "arm"),
+                partner,
             )
             if new is None:
                 continue
@@ -679,7 +684,7 @@ class BodyTracker:
             return self.grid_kernel(
                 np.asarray(joint, float), np.ascontiguousarray(hang, dtype=float),
                 np.ascontiguousarray(bend, dtype=float), np.asarray(lengths, float), sgn, arm,
-                np.asarray(angles, float), float(inv2), float(floor), offset,
+                np.asarray(angles, float).reshape(-1, 2), float(inv2), float(floor), offset,
                 np.array(parts, dtype=np.int64), np.ascontiguousarray(states, dtype=float),
                 packed, image,
             )  # fmt: skip
