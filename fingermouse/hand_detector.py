@@ -651,6 +651,15 @@ PALM_EVERY = True
 #: back, and on the standard scene fast_blur the wide crop's answers
 #: restarted a right track (0.977 -> 0.973; with the check 0.963)
 PROBATION_CALLS = 0
+#: at start-up a confident learned detection also agrees with one of the last
+#: this many calls' (the same shape moved by LEARNED_GAP_SHIFT proximal
+#: lengths a call at most), not only the previous call's: the wider crop's
+#: right answers on rendered hands come every 2-3 frames (skin_surfaces_0019,
+#: 90 frames: right at 10, 13, 16; the fallback's thumb started at 24); 1: off
+LEARNED_GAP = 4
+LEARNED_GAP_SHIFT = 0.35
+#: the same for the fallback's detections (:meth:`StableFinder._earlier_fallback`)
+FALLBACK_GAP = 1
 
 
 class StableFinder:
@@ -687,6 +696,10 @@ class StableFinder:
         (:data:`PROBATION_CALLS`): the tracker's start-up check
         (``RecoveryParams.start_checks``) then gets its answer, and a
         confident one that disagrees restarts the track.
+    learned_gap, fallback_gap : int
+        At start-up, a confident learned (fallback) detection also agrees
+        with one of the last this many calls' (:data:`LEARNED_GAP`,
+        :data:`FALLBACK_GAP`; :meth:`_earlier_agreeing`).
 
     Notes
     -----
@@ -713,8 +726,15 @@ class StableFinder:
         still_shift: float = STILL_SHIFT,
         palm_every: bool = PALM_EVERY,
         probation: int = PROBATION_CALLS,
+        learned_gap: int = LEARNED_GAP,
+        fallback_gap: int = FALLBACK_GAP,
     ) -> None:
         self.min_score = min_score
+        #: calls; the confident learned (fallback) detections of the last calls
+        self.learned_gap, self.fallback_gap = max(1, int(learned_gap)), max(1, int(fallback_gap))
+        self._calls = 0
+        self._recent: list[tuple[int, Any]] = []
+        self._recent_fallback: list[tuple[int, Any]] = []
         self.still_shift = still_shift
         self.learned_every = max(1, int(learned_every))
         #: calls since the learned detector was last asked, and whether its
@@ -751,6 +771,7 @@ class StableFinder:
     def __call__(self, frame: np.ndarray) -> Any:
         if self.learned is None:
             self.learned = available()
+        self._calls += 1
         det = self._ask_learned(frame)
         if det is None or det.score < self.min_score:
             self._last = None
@@ -758,20 +779,41 @@ class StableFinder:
         if self.started:
             return self._returned(det, frame)
         last, self._last = self._last, det
-        if last is None:
-            if self._eager:
-                # asked only because it saw a palm (``palm_every``): the
-                # fallback is asked too, and its agreeing start is not held up
-                # (the standard scene distractor: a learned start at 0.66 on
-                # frame 2 instead of the colour search's at 1.0 on frame 1,
-                # tracked 0.997 -> 0.913)
-                return self._returned(self._fall_back(frame), frame)
-            return None
+        earlier = self._earlier_agreeing(det)
+        if last is None and self._eager:
+            # asked only because it saw a palm (``palm_every``): the
+            # fallback is asked too, and its agreeing start is not held up
+            # (the standard scene distractor: a learned start at 0.66 on
+            # frame 2 instead of the colour search's at 1.0 on frame 1,
+            # tracked 0.997 -> 0.913)
+            found = self._returned(self._fall_back(frame), frame)
+            if found is not None or earlier is None:
+                return found
         length = float(np.linalg.norm(det.points[1] - det.points[0]))
-        if np.all(np.linalg.norm(det.points - last.points, axis=1) <= self.agree * length):
+        if earlier is not None or (last is not None and np.all(
+            np.linalg.norm(det.points - last.points, axis=1) <= self.agree * length
+        )):  # fmt: skip
             self.started = True
             return self._returned(det, frame)
         return None
+
+    def _earlier_agreeing(self, det: HandDetection) -> HandDetection | None:
+        """An earlier confident learned detection (:data:`LEARNED_GAP`) that
+        agrees with ``det``, or None; ``det`` is remembered."""
+        self._recent, found = self._earlier(
+            self._recent, self.learned_gap, det, lambda gap: min(1.0, LEARNED_GAP_SHIFT * gap)
+        )
+        return found
+
+    def _earlier(self, recent: list, window: int, det: Any, allowed: Callable) -> tuple:
+        """(``recent`` of the last ``window`` calls and ``det``, the latest 2+ calls back
+        with the same shape moved by ``allowed(calls between)`` L at most)."""
+        recent = [(c, d) for c, d in recent if self._calls - c < window]
+        n, p = self._calls, det.points
+        earlier = [
+            d for c, d in recent if n - c >= 2 and self._agree(p, d.points, shift=allowed(n - c))
+        ]
+        return recent + [(n, det)], (earlier[-1] if earlier else None)
 
     def _ask_learned(self, frame: np.ndarray) -> HandDetection | None:
         """The learned detector's answer, when it is asked on this call
@@ -835,15 +877,22 @@ class StableFinder:
             last, self._last_fallback = self._last_fallback, found
             last_frame, self._last_fallback_frame = self._last_fallback_frame, frame.copy()
             moving = "outline" in getattr(found, "cues", {})  # found by its motion
+            earlier = self._earlier_fallback(found, moving)
             if last is None or not self._agree(found.points, last.points, moving):
                 self._run = 1
-                return None
-            self._run += 1
-            if self._run < self.fallback_frames:
-                return None
-            assert last_frame is not None
-            p, q = np.asarray(found.points, float), np.asarray(last.points, float)
-            if np.all(np.linalg.norm(p - q, axis=1) <= self.agree * np.linalg.norm(p[1] - p[0])):
+                if earlier is None:
+                    return None
+                last = None  # (agrees with an earlier call's: starts on this frame)
+            else:
+                self._run += 1
+                if self._run < self.fallback_frames:
+                    return None
+            p = np.asarray(found.points, float)
+            if last is not None and np.all(
+                np.linalg.norm(p - np.asarray(last.points, float), axis=1)
+                <= self.agree * np.linalg.norm(p[1] - p[0])
+            ):
+                assert last_frame is not None
                 # (a finger that moved between the two starts on this frame:
                 # the track would have to catch up a move from rest)
                 self._start = (last_frame, last, found)
@@ -853,6 +902,16 @@ class StableFinder:
             self._probation_left = self.probation if self._palm_seen else 0
         self.started = True
         return found
+
+    def _earlier_fallback(self, found: Any, moving: bool) -> Any:
+        """As :meth:`_earlier_agreeing` for the fallback's (two agreeing frames;
+        :meth:`_agree`'s shift times the calls between, up to ``agree_shift``)."""
+        one = self.agree_shift if moving else self.still_shift
+        self._recent_fallback, earlier = self._earlier(
+            self._recent_fallback, self.fallback_gap, found,
+            lambda gap: min(one * gap, max(one, self.agree_shift)),
+        )  # fmt: skip
+        return earlier if self.fallback_frames == 2 else None
 
     def take_start(self, points: Any) -> tuple[np.ndarray, Any] | None:
         """The earlier frame and its detection of the agreeing pair that has
@@ -876,7 +935,9 @@ class StableFinder:
             return None
         return frame, earlier
 
-    def _agree(self, points: np.ndarray, last: np.ndarray, moving: bool = False) -> bool:
+    def _agree(
+        self, points: np.ndarray, last: np.ndarray, moving: bool = False, shift: float = 0.0
+    ) -> bool:
         """Two consecutive fallback detections agree: every joint within
         ``agree`` proximal lengths; or, for detections found by their motion
         (``moving``), the same finger shape (every joint within ``agree``
@@ -891,15 +952,16 @@ class StableFinder:
         on frames 19 and 20 only, 0.14 L apart, and the track started wrong
         at frame 27 (0.000 -> 0.778 tracked); allowing ``agree_shift``
         (1 L) there too started camera_0017 on a finger moving 0.17-0.26 L
-        a frame, which drifts (0.811 -> 0.567)."""
+        a frame, which drifts (0.811 -> 0.567). ``shift`` > 0 (detections
+        a few calls apart): the same shape moved by at most that much."""
         p, q = np.asarray(points, float), np.asarray(last, float)
         length = float(np.linalg.norm(p[1] - p[0]))
-        if np.all(np.linalg.norm(p - q, axis=1) <= self.agree * length):
+        if not shift and np.all(np.linalg.norm(p - q, axis=1) <= self.agree * length):
             return True
-        shift = p.mean(0) - q.mean(0)
-        same = np.all(np.linalg.norm((p - q) - shift, axis=1) <= self.agree * length)
-        allowed = self.agree_shift if moving else self.still_shift
-        return bool(same and np.hypot(*shift) <= allowed * length)
+        moved = p.mean(0) - q.mean(0)
+        same = np.all(np.linalg.norm((p - q) - moved, axis=1) <= self.agree * length)
+        allowed = shift or (self.agree_shift if moving else self.still_shift)
+        return bool(same and np.hypot(*moved) <= allowed * length)
 
 
 __all__ = [

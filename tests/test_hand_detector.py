@@ -239,6 +239,42 @@ def test_stable_finder_waits_for_two_agreeing_detections_at_start_up(monkeypatch
     assert finder(frame) is None and len(asked) == 2
 
 
+def test_stable_finder_starts_on_learned_detections_a_few_calls_apart(monkeypatch):
+    """At start-up a confident learned detection also agrees with one of the
+    last ``learned_gap`` calls' (same shape, moved by at most
+    LEARNED_GAP_SHIFT proximal lengths a call), not only the previous
+    call's: the wider crop's right answers on rendered hands come every 2-3
+    frames. Too far, another shape or too long ago: no start."""
+    base = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])  # proximal length 20
+    bent = base + [[0, 0], [0, 0], [0, 5], [0, 10]]
+
+    def run(answers, **kw):
+        seq = iter(answers)
+        monkeypatch.setattr(hd, "find_finger", lambda frame, **k: next(seq))
+        finder = hd.StableFinder(min_score=0.6, fallback=lambda frame: None, learned_every=1, **kw)
+        finder.learned = True
+        frame = np.zeros((8, 8, 3), np.uint8)
+        return [finder(frame) for _ in answers], finder
+
+    det = hd.HandDetection
+    out, finder = run([det(base, 1, 0.9), None, det(base + [10, 0], 1, 0.9)])
+    assert out[:2] == [None, None] and np.allclose(out[2].points, base + [10, 0])
+    assert finder.started
+    # the same with the rule off (learned_gap=1: the previous call only)
+    out, finder = run([det(base, 1, 0.9), None, det(base + [10, 0], 1, 0.9)], learned_gap=1)
+    assert out == [None, None, None] and not finder.started
+    # moved 1 L over two calls (more than 2 * LEARNED_GAP_SHIFT), another shape,
+    # below min_score in between and 4 calls ago (LEARNED_GAP): none start
+    assert 2 * hd.LEARNED_GAP_SHIFT < 1.0 and hd.LEARNED_GAP == 4
+    for answers in (
+        [det(base, 1, 0.9), None, det(base + [20, 0], 1, 0.9)],
+        [det(base, 1, 0.9), None, det(bent, 1, 0.9)],
+        [det(base, 1, 0.9), det(base, 1, 0.3), None, None, det(base, 1, 0.9)],
+    ):
+        out, finder = run(answers)
+        assert all(o is None for o in out) and not finder.started
+
+
 def test_stable_finder_asks_a_learned_detector_that_does_not_fire_less_often(monkeypatch):
     """``learned_every=3``: the learned detector is asked on the first call,
     then, while its last answer was not confident, on one call in three (the
@@ -324,6 +360,31 @@ def test_stable_finder_lets_a_finger_found_by_its_motion_move_between_the_two():
     assert finder(frame) is None  # moved too far
     assert np.allclose(finder(frame).points, pts + [0, 40]) and finder.started
     assert finder.take_start(pts + [0, 40]) is None  # moved: starts on the confirming frame
+
+
+def test_stable_finder_fallback_gap_lets_two_agreeing_detections_be_a_few_calls_apart():
+    """``fallback_gap``: at start-up two fallback detections with a call
+    between them (nothing confident found there) agree as consecutive ones
+    do, with the shift allowed times the calls between them; the track
+    starts on the later frame. Off (1): no start."""
+    pts = np.array([[0.0, 0], [20, 0], [32, 0], [42, 0]])
+    mv = {"outline": 1.0}
+    frame = np.zeros((8, 8, 3), np.uint8)
+    for gap, starts in ((3, True), (1, False)):
+        seq = iter([_Found(pts, cues=mv), None, _Found(pts + [0, 15], cues=mv)])
+        finder = hd.StableFinder(fallback=lambda frame, s=seq: next(s), fallback_gap=gap)
+        finder.learned = False
+        assert finder(frame) is None and finder(frame) is None
+        out = finder(frame)
+        assert (out is not None) == starts == finder.started
+        if starts:
+            assert np.allclose(out.points, pts + [0, 15])
+            assert finder.take_start(pts + [0, 15]) is None
+    # by colour (not moving): the same shape moved 0.5 L over two calls is too far
+    seq = iter([_Found(pts), None, _Found(pts + [0, 10])])
+    finder = hd.StableFinder(fallback=lambda frame: next(seq), fallback_gap=3, still_shift=0.15)
+    finder.learned = False
+    assert all(finder(frame) is None for _ in range(3)) and not finder.started
 
 
 def test_stable_finder_lets_a_finger_found_by_colour_move_a_little_between_the_two():
