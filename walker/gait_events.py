@@ -605,13 +605,9 @@ def cadence_from_heel_strikes(
     event timing noise from the cadence (a 1-frame error at both ends of a
     5 s clip would otherwise move it by about 1 step/min).
 
-    ``breaks`` (frames, e.g. the turns between the passes of a walker who
-    turned round) also start a new run: the steps of a turn are not walking
-    at the cadence, and counting them by rounding the gap to half periods
-    depends on the gap falling one side or the other of the 1.5-period
-    threshold (on ``room_turn_d44`` the true heel strikes at the turn were
-    48.05 frames apart against a threshold of 48.06, the captured ones 48.4:
-    one run against two moved the true cadence by 0.9 steps/min).
+    ``breaks`` (frames: the turns between a walker's passes) also start a
+    run: a turn's steps are not at the cadence, and rounding its gap to half
+    periods moved ``room_turn_d44``'s true cadence by 0.9 steps/min.
 
     Returns
     -------
