@@ -73,6 +73,20 @@ class LikelihoodParams:
     #: and 15 fps fast_blur 0.792 -> 0.726 (docs/benchmarks.md, session 11)
     blur_exposure: float = 0.0
     blur_min_px: float = 2.0
+    #: a prior against a lone DIP bend (``fingermouse.lone_bend``): a frame
+    #: whose DIP lies outside [r_lo * PIP - margin, r_hi * PIP + margin]
+    #: (degrees of flexion, PIP from 0; ``dip_coupling_ratios`` r_lo, r_hi)
+    #: by more than ``dip_coupling_excess_deg`` has its DIP moved into that
+    #: band unless the lone bend scores more than ``dip_coupling_tolerance``
+    #: (parts' reference scores) above; margin 0: off. Off by default: margin
+    #: 15 raised the tuning families (true start, tracker seeds 0-2) camera
+    #: 0.799 -> 0.833, desk 0.879 -> 0.933, skin_surfaces 0.921 -> 0.954,
+    #: clutter 0.924 -> 0.956 and 15 fps leave_return 0.785 -> 0.963, but real
+    #: cam0 (seeds 0-9, --init auto) fell 0.927 -> 0.878 (session 13)
+    dip_coupling_margin_deg: float = 0.0
+    dip_coupling_ratios: tuple[float, float] = (0.3, 1.2)
+    dip_coupling_tolerance: float = 0.3
+    dip_coupling_excess_deg: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from fingermouse import _kernels, motion_blur
+from fingermouse import _kernels, lone_bend, motion_blur
 from fingermouse import likelihood as lk
 from fingermouse.doubt import Question
 from fingermouse.geometry import JOINT_NAMES, key_is_down
@@ -494,7 +494,7 @@ class FingerTracker:
             if before is not None:
                 self._start_moving(before, gray)
             return state
-        state = self._track(frame, t)
+        state = lone_bend.check(self, self._track(frame, t))
         if state.confidence < self.params.recovery.research_confidence:
             state = self._research(frame, state)
         self._low_frames = (
