@@ -145,14 +145,15 @@ class RefineSettings:
         shrinks a correction the samples cannot tell from zero as 4 did on
         every second frame.
     frame_step : int
-        Search every this many frames. Session 13: every frame (1, with
-        ``shrink`` 8 and ``far_arm_shrink`` 12) instead of every second one
-        (2, with 4 and 8); the refinement's cost doubles. Replayed tracking
-        stage, mean joint RMSE before -> after: standard 1.29 -> 1.25 deg,
-        generality 2.63 -> 2.57, development 3.66 -> 3.53, development seeds
-        51-56 3.61 -> 3.48. With ``far_arm_shrink`` 8 (shrunk as 4 was before)
-        development gained more (3.46) but ``static_cam``'s far elbow lost
-        (1.1 -> 2.7 deg RMSE); with 16 (as 8 was) the gains were 0.03-0.08.
+        Search every this many frames (the correction is pooled over the
+        cycles, so a subsample suffices). Measured in session 13: every frame
+        (1, with ``shrink`` 8 and ``far_arm_shrink`` 12) instead of every
+        second one (2, with 4 and 8) doubles the refinement's cost (the whole
+        capture about 2.7 fps slower at 640x480: static_cam 30.6 -> 28.0, pan
+        23.6 -> 21.0) for mean joint RMSE standard 1.29 -> 1.25 deg,
+        generality 2.63 -> 2.57, development 3.66 -> 3.53; held-out h100-h105
+        five of six 0.04-0.20 deg better, h102 4.57 -> 4.79. Not the default:
+        the speed target (30 fps) outweighs those gains.
     scales : tuple of float
         Model scales (body height over the given one) tried first on the
         legs, every ``scale_frame_stride``-th searched frame; the best (a
@@ -212,8 +213,8 @@ class RefineSettings:
     ridge: float = 1.0
     huber_deg: float = 4.0
     max_correction_deg: float = 15.0
-    frame_step: int = 1
-    shrink: float = 8.0
+    frame_step: int = 2
+    shrink: float = 4.0
     scales: tuple[float, ...] = (0.96, 0.99, 1.02)
     scale_frame_stride: int = 3
     grid_extend: int = 2
@@ -221,7 +222,7 @@ class RefineSettings:
     iterations: int = 3
     later_leg_steps: tuple[tuple[float, int], ...] = ()
     far_arm_clearance: float = 3.0
-    far_arm_shrink: float = 12.0
+    far_arm_shrink: float = 8.0
     vertical_shifts: tuple[float, ...] = (-2.0, 0.0, 2.0)
 
 
