@@ -59,6 +59,8 @@ from services import bus, schemas
 from services.stream_guard import CONFIRM_FRAMES, GuardError, check_init_points, judge_frame
 from services.stream_guard import check_interval as _check_interval
 from services.worker_config import (
+    HEARTBEAT_S,
+    IDLE_TIMEOUT_S,
     WorkerConfig,
     WorkerError,
     _read_config,
@@ -87,7 +89,10 @@ MIN_HEARTBEAT_S = 0.001
 #: initial pose): no failure a restart would mend (``serve`` does not restart it)
 EXIT_NEVER_TRACKED = 3
 
-__all__ = ["TrackerWorker", "WorkerConfig", "WorkerError", "add_cli_arguments", "main", "run_cli"]
+__all__ = [
+    "HEARTBEAT_S", "IDLE_TIMEOUT_S", "TrackerWorker", "WorkerConfig", "WorkerError",
+    "add_cli_arguments", "main", "run_cli",
+]  # fmt: skip
 
 
 Detector = Callable[[np.ndarray], Any]
