@@ -66,37 +66,11 @@ def test_off_by_default_and_then_the_tracker_is_untouched():
     assert lone_bend.check(_Tracker(), state) is state  # type: ignore[arg-type]
 
 
-def test_a_false_dip_bend_on_a_still_finger_is_undone():
-    """``desk_0001`` of the scene families (tuning seed), from the true start,
-    tracker seed 0: at frames 31-32, after a press, the track's DIP bends
-    42-48 deg onto the desk beside the tip (PIP 18-19 deg; the true finger
-    is straight, DIP 4.5 deg) at confidence 0.97-1.0, the tip 0.58-0.60 L
-    off. With the prior (margin 15 deg, tolerance 0.3) the DIP is moved back
-    on frame 31 and the tip is tracked (0.09-0.10 L)."""
-    from dataclasses import replace
-
-    from fingermouse import synth
-    from fingermouse.geometry import JOINT_NAMES
-    from fingermouse.tracker import FingerTracker, TrackerParams
-
-    spec = synth.family_scene("desk", 1, n_frames=90)
-    truth = synth.generate_truth(spec)
-    frames = []
-    for frame in synth.render_frames(spec, truth):
-        frames.append(frame)
-        if len(frames) == 33:
-            break
-    pose = {k: truth[0][k] for k in JOINT_NAMES}
-    true_tip = np.asarray(truth[32]["tip"], float)
-    length = float(np.linalg.norm(np.subtract(truth[32]["pip"], truth[32]["mcp"])))
-    errors = {}
-    for margin in (0.0, 15.0):
-        params = TrackerParams()
-        lp = replace(params.likelihood, dip_coupling_margin_deg=margin, dip_coupling_tolerance=0.3)
-        tracker = FingerTracker(replace(params, likelihood=lp))
-        tracker.initialize(frames[0], pose, truth[0]["flex_sign"])
-        for i in range(1, 33):
-            state = tracker.update(frames[i], truth[i]["t"])
-        errors[margin] = float(np.linalg.norm(state.points[3] - true_tip)) / length
-    assert errors[0.0] > 0.5
-    assert errors[15.0] < 0.35
+# No end-to-end test on a rendered clip here: the one written for desk_0001
+# (the default's DIP bending onto the desk at frames 31-32, undone by the
+# prior) passed on one machine's numba cache and failed on a fresh clone's.
+# The kernels use fastmath, and cached and freshly compiled code differ in
+# the last bits; over 30 annealed frames that decides whether the default
+# track fails at all (tip 0.60 L off in one, 0.04 L in the other). The
+# prior's effect is measured over many clips and seeds instead
+# (docs/benchmarks.md, "Session 13: a prior against a lone DIP bend").

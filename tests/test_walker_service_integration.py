@@ -314,7 +314,9 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     ended = {e.job_id for e in events.poll() if isinstance(e, terminal)}
     pending_at_kill = [j for j in ids if j not in ended]
     mark(f"service killed with {len(pending_at_kill)} jobs pending")
-    assert len(pending_at_kill) >= 2, "the jobs ended too early to test a restart"
+    # the killed worker's job has just started again: it at least is pending
+    # (on an idle machine the other worker had finished all the rest: 1 pending)
+    assert len(pending_at_kill) >= 1, "the jobs ended too early to test a restart"
     workers = _children(service.pid)
     os.kill(service.pid, signal.SIGKILL)
     service.wait(10)
