@@ -531,10 +531,14 @@ def _passes_from_meta(meta: dict[str, Any]) -> list[tuple[int, int]]:
     return [(int(p["start"]), int(p["end"])) for p in _pass_entries(meta)]
 
 
-def turns_from_meta(meta: dict[str, Any]) -> list[float]:
+def turns_between(passes: list[tuple[int, int]]) -> list[float]:
     """Frames where the walker turned round: midway between consecutive passes."""
-    passes = _passes_from_meta(meta)
     return [0.5 * (passes[k][1] + passes[k + 1][0]) for k in range(len(passes) - 1)]
+
+
+def turns_from_meta(meta: dict[str, Any]) -> list[float]:
+    """:func:`turns_between` the passes of a capture's meta.json."""
+    return turns_between(_passes_from_meta(meta))
 
 
 def _valid_from_meta(meta: dict[str, Any], only: int | None = None) -> NDArray[np.bool_]:

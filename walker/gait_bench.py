@@ -46,7 +46,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from walker.body import ANGLE_NAMES
-from walker.exports import TURN_MARGIN, figures_by_pass, figures_from_meta, turns_from_meta
+from walker.exports import (
+    TURN_MARGIN,
+    figures_by_pass,
+    figures_from_meta,
+    turns_between,
+    turns_from_meta,
+)
 from walker.gait import WalkingModel
 from walker.gait_events import SIDES, GaitFigures, cadence_from_heel_strikes, gait_figures
 
@@ -255,9 +261,7 @@ def evaluate_scene(scene_json: Path, capture_dir: Path | None) -> dict[str, Any]
     truth = truth_events(scene)
     res: dict[str, Any] = {"scene": scene["name"], "model": scene["walker"]["model"]}
     scene_passes = [(int(q["start"]), int(q["end"])) for q in scene.get("passes", [])]
-    scene_turns = [
-        0.5 * (scene_passes[k][1] + scene_passes[k + 1][0]) for k in range(len(scene_passes) - 1)
-    ]
+    scene_turns = turns_between(scene_passes)
     fig_true = gait_figures(
         angles,
         fps,
