@@ -83,6 +83,68 @@ def test_align_poses_matches_numpy_twin(seed):
     assert np.all(np.abs(got[2]) <= 2) and np.all(np.abs(got[3]) <= 2)
 
 
+def _packed_args(args, pad, inv_tau):
+    """``_random_problem``'s arrays packed for ``align_poses_packed``."""
+    from walker._kernels import matching as km
+
+    xs, ys, os_, n_data, dd, dp, md, mp, mx, my, mo, offsets = args
+    width = dd.shape[1] + 2 * pad
+    return (
+        km.flat_index(xs, ys, pad, width),
+        os_,
+        n_data,
+        km.pack_data_maps(dd, dp, pad, inv_tau),
+        km.pack_model_maps(md, mp, pad),
+        km.flat_index(mx, my, pad, width),
+        mo,
+        offsets,
+        md.shape[0],
+        md.shape[1],
+        width,
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_align_poses_packed_equals_align_poses(seed):
+    """The padded, interleaved maps give align_poses's scores bit for bit (edge pixels
+    on the map's border shifted off it included) and its NumPy twin's to 1e-12."""
+    from walker._kernels import matching as km
+
+    rng = np.random.default_rng(seed)
+    args = _random_problem(rng, n_scale=3, n_pose=6)
+    for max_shift, pad in [(2, 2), (3, 3), (2, 4)]:
+        for inv_tau, tol in [(0.2, 0.5), (0.25, 0.349)]:
+            got = km.align_poses_packed(
+                *_packed_args(args, pad, inv_tau), 1, max_shift, inv_tau, tol, 0.4
+            )
+            old = k.align_poses(*args, 1, max_shift, inv_tau, tol, 0.4)
+            ref = k.align_poses_ref(*args, 1, max_shift, inv_tau, tol, 0.4)
+            assert_array_equal(got[0], old[0])  # the same floats
+            assert_allclose(got[0], ref[0], rtol=1e-12)
+            for a, b, c in zip(got[1:], old[1:], ref[1:], strict=True):
+                assert_array_equal(a, b)
+                assert_array_equal(a, c)
+
+
+def test_match_features_packed_equals_align_poses(cgm23):
+    """match_features (the packed kernel) gives align_poses's result on a rendered frame."""
+    from walker.recognize.matching import _kernel_args
+
+    bank = model_bank(cgm23, 1)
+    st = MatchSettings()
+    edges = bank.edge_image(7, 0)
+    shifted = np.zeros_like(edges)
+    shifted[:-1, 3:] = edges[1:, :-3]
+    feat = edge_features(shifted)
+    got = match_features(feat, bank, st)
+    old = k.align_poses(
+        *_kernel_args(feat, bank, st), bank.unit_scale_index, int(st.max_shift),
+        1.0 / st.truncate, st.orient_tol, st.reverse_weight,
+    )  # fmt: skip
+    for a, b in zip(got, old, strict=True):
+        assert_array_equal(a, b)
+
+
 def test_align_poses_finds_planted_offset(cgm23):
     bank = model_bank(cgm23, 1)
     edges = bank.edge_image(10)
@@ -169,6 +231,31 @@ def test_rendered_walker_pose_recognised_within_one_step(cgm23, direction):
     assert np.all(np.abs(circ(res.best_pose, poses)) <= 1.0 / p_n + 1e-9)
     assert res.similarity.shape == (len(frames), p_n)
     assert np.all(np.abs(res.scale - 1.0) <= 0.051)
+
+
+def test_recognize_poses_takes_features_computed_before(cgm23):
+    """Features handed in (the capture's choice of the prior computes every third frame's)
+    give the result of computing them there; a frame without one is computed."""
+    from walker.recognize import data_features
+
+    bank = model_bank(cgm23, 1)
+    height, u, v = 96.0, 100.3, 90.6
+    bg = np.full((220, 200, 3), 200, np.uint8)
+    frames = [
+        render_textured(BodyShape(height), Pose(u, v, cgm23.angles([p])[0]), 1, bg)
+        for p in (0.1, 0.35, 0.6, 0.8)
+    ]
+    torso = np.tile([u, v], (len(frames), 1))
+    st = MatchSettings()
+    given = {i: data_features(frames[i], torso[i], height, bank.geometry, st) for i in (0, 2)}
+    plain = recognize_poses(frames, torso, height, 1, bank=bank)
+    reused = recognize_poses(frames, torso, height, 1, bank=bank, features=given)
+    for name in ("similarity", "best_pose", "half_cycle_cue", "scale", "offset", "n_edges"):
+        assert_array_equal(getattr(reused, name), getattr(plain, name))
+    # they are used: frame 0's features handed in for frame 3 give frame 0's scores there
+    swapped = recognize_poses(frames, torso, height, 1, bank=bank, features={3: given[0]})
+    assert_array_equal(swapped.similarity[3], plain.similarity[0])
+    assert_array_equal(swapped.similarity[:3], plain.similarity[:3])
 
 
 def test_placement_from_boxes(cgm23):

@@ -42,7 +42,7 @@ from walker.detect import Background, Detection
 from walker.gait import WalkingModel
 from walker.hwta import TrackingResult, placement_correction, pose_from_events, track_walk
 from walker.pursuit import Pursuit, track_head_torso
-from walker.recognize import WalkRecognition, recognize_walk
+from walker.recognize import DataFeatures, WalkRecognition, model_bank, recognize_walk
 from walker.stabilize import (
     Stabilization,
     identity_stabilization,
@@ -213,11 +213,15 @@ def _prior(
     model: str,
     wm: WalkingModel | None,
     progress: Callable[[int, int], None],
+    features: dict[int, DataFeatures] | None = None,
 ) -> tuple[str, WalkingModel, dict[str, Any]]:
-    """The walking prior: the one asked for, or the best-scoring one (``model="auto"``)."""
+    """The walking prior: the one asked for, or the best-scoring one (``model="auto"``;
+    ``features`` receives the frames' features that the choice computed)."""
     choice: dict[str, Any] = {"requested": model}
     if wm is None:
-        model, scores = _choose_model(sframes, torso, heights, direction, masks, progress=progress)
+        model, scores = _choose_model(
+            sframes, torso, heights, direction, masks, progress=progress, features=features
+        )
         wm = WalkingModel.load(model)
         choice.update(
             {
@@ -276,12 +280,21 @@ def _run_pass(
     stages.begin("model choice")
     sframes = frames[span]
     masks = [None if d is None else d.mask for d in sdets]
-    model, wm, choice = _prior(sframes, torso, heights, walk_dir, masks, model, wm, stages.within)
+    feats: dict[int, DataFeatures] = {}
+    model, wm, choice = _prior(
+        sframes, torso, heights, walk_dir, masks, model, wm, stages.within, feats
+    )
     stages.begin("recognition")
+    if feats and (
+        model_bank(wm, walk_dir).geometry
+        != model_bank(wm, walk_dir, n_poses=AUTO_BANK_POSES).geometry
+    ):
+        feats = {}  # the choice's canonical frame is not recognition's: not its features
     try:
         walk = recognize_walk(
-            sframes, torso, heights, walk_dir, wm, masks=masks, progress=stages.within
-        )
+            sframes, torso, heights, walk_dir, wm, masks=masks, progress=stages.within,
+            features=feats,
+        )  # fmt: skip
     except ValueError as exc:  # no edges near the placement, no line fits
         raise CaptureError(f"posture recognition failed on frames {s0}..{s1}: {exc}") from exc
     stages.begin("tracking")

@@ -19,6 +19,7 @@ from walker.detect import Background, Detection, build_background, detect_walker
 from walker.gait import available_models
 from walker.pursuit import Pursuit
 from walker.recognize import (
+    DataFeatures,
     MatchSettings,
     ModelBank,
     WalkRecognition,
@@ -181,6 +182,7 @@ def _choose_model(
     candidates: Sequence[str] | None = None,
     step: int = AUTO_FRAME_STEP,
     progress: Callable[[int, int], None] | None = None,
+    features: dict[int, DataFeatures] | None = None,
 ) -> tuple[str, dict[str, float]]:
     """The walking prior whose poses match the walker best, and every candidate's score.
 
@@ -193,7 +195,9 @@ def _choose_model(
     prior's score is the mean over those frames of the best similarity
     (paper Eq. 8) over its poses. No ground truth is used. Ties go to the
     earlier candidate; the default prior is tried first. ``progress(done,
-    total)`` hears each bank, frame and score.
+    total)`` hears each bank, frame and score. ``features``, if given, receives
+    the frames' features by frame index (with the banks' geometry and the
+    default :class:`~walker.recognize.MatchSettings`: recognition's own).
     """
     names = list(candidates) if candidates is not None else available_models()
     if DEFAULT_MODEL in names:
@@ -212,6 +216,8 @@ def _choose_model(
     for k, i in enumerate(picks):
         report(len(names) + k, total)
         feats.append(data_features(frames[i], torso[i], float(heights[i]), geometry, st, masks[i]))
+        if features is not None:
+            features[i] = feats[-1]
     feats = [f for f in feats if f.xs.size > 0]
     scores: dict[str, float] = {}
     for name, bank in banks.items():

@@ -5,7 +5,8 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+import weakref
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from walker import _kernels
+from walker._kernels import matching as _packed
 from walker.body import PART_NAMES
 from walker.gait import WalkingModel
 from walker.recognize.features import DataFeatures, data_features
@@ -321,14 +323,49 @@ def match_features(
     st = settings or MatchSettings()
     if features.edges.shape != (bank.geometry.height, bank.geometry.width):
         raise ValueError(f"features of shape {features.edges.shape} do not fit the bank's ROI")
-    return _kernels.align_poses(
-        *_kernel_args(features, bank, st),
+    xs, ys, os_, n_data, dist, phase, *_ = _kernel_args(features, bank, st)
+    # walker._kernels.align_poses on padded, interleaved maps (walker._kernels.matching):
+    # the same scores bit for bit, about a third less time
+    pad = max(int(st.max_shift), 0)
+    inv_tau = 1.0 / st.truncate
+    mmaps, mbase = _packed_bank(bank, pad)
+    width = bank.geometry.width + 2 * pad
+    return _packed.align_poses_packed(
+        _packed.flat_index(xs, ys, pad, width),
+        os_,
+        n_data,
+        _packed.pack_data_maps(dist, phase, pad, inv_tau),
+        mmaps,
+        mbase,
+        bank.edge_o,
+        bank.offsets,
+        int(bank.scales.size),
+        bank.n_poses,
+        width,
         bank.unit_scale_index,
-        int(st.max_shift),
-        1.0 / st.truncate,
+        pad,
+        inv_tau,
         st.orient_tol,
         st.reverse_weight,
     )
+
+
+# the banks' packed model maps (walker._kernels.matching), per padding; they go with the bank
+_PACKED: weakref.WeakKeyDictionary[ModelBank, dict[int, tuple[Any, Any]]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _packed_bank(bank: ModelBank, pad: int) -> tuple[Any, Any]:
+    """``bank``'s model maps and edge pixels packed for ``align_poses_packed``, kept."""
+    per = _PACKED.setdefault(bank, {})
+    if pad not in per:
+        width = bank.geometry.width + 2 * pad
+        per[pad] = (
+            _packed.pack_model_maps(bank.dist, bank.phase, pad),
+            _packed.flat_index(bank.edge_x, bank.edge_y, pad, width),
+        )
+    return per[pad]
 
 
 def recognize_poses(
@@ -342,6 +379,7 @@ def recognize_poses(
     masks: Sequence[NDArray[Any] | None] | None = None,
     settings: MatchSettings | None = None,
     progress: Callable[[int, int], None] | None = None,
+    features: Mapping[int, DataFeatures] | None = None,
 ) -> RecognitionResult:
     """Best model pose of every frame by edge distance/phase map matching.
 
@@ -374,6 +412,11 @@ def recognize_poses(
     progress : callable, optional
         ``progress(done, total)``: called before each frame is matched
         (``done`` of ``total`` frames done).
+    features : mapping frame index -> DataFeatures, optional
+        Features already computed for some frames by :func:`data_features` with
+        these frames, torso centres, heights, masks and settings and the bank's
+        geometry (the capture's choice of the prior computes them for every
+        third frame): used instead of computing them again.
 
     Returns
     -------
@@ -393,8 +436,10 @@ def recognize_poses(
     for i in range(n):
         if progress is not None:
             progress(i, n)
-        m = None if masks is None else masks[i]
-        feat = data_features(frames[i], tor[i], float(hts[i]), bk.geometry, st, m)
+        feat = None if features is None else features.get(i)
+        if feat is None:
+            m = None if masks is None else masks[i]
+            feat = data_features(frames[i], tor[i], float(hts[i]), bk.geometry, st, m)
         acc.add(i, feat, bk, st)
     return acc.result(time.perf_counter() - t0)
 

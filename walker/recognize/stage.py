@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from walker.gait import WalkingModel
+from walker.recognize.features import DataFeatures
 from walker.recognize.geometry import MatchSettings
 from walker.recognize.linefit import LineFit, fit_pose_line, recognition_angles, resolve_half_cycle
 from walker.recognize.matching import RecognitionResult, recognize_poses
@@ -76,6 +77,7 @@ def recognize_walk(
     period_range: tuple[float, float] = (8.0, 120.0),
     inlier_tol: float = 0.06,
     progress: Callable[[int, int], None] | None = None,
+    features: Mapping[int, DataFeatures] | None = None,
 ) -> WalkRecognition:
     """Posture recognition stage: per-frame poses, line fit, angles, anchors.
 
@@ -87,7 +89,7 @@ def recognize_walk(
 
     Parameters
     ----------
-    frames, torso, body_height, direction, masks, settings, progress
+    frames, torso, body_height, direction, masks, settings, progress, features
         As :func:`recognize_poses`.
     model : WalkingModel or str
     bank_options : mapping, optional
@@ -117,6 +119,7 @@ def recognize_walk(
         masks=masks,
         settings=settings,
         progress=progress,
+        features=features,
     )
     n = res.best_pose.size
     frame_numbers = np.arange(n)
