@@ -892,3 +892,96 @@ def test_track_body_auto_start_uses_the_walk_hang_limit():
     assert limit("--no-refind") == "off"
     with pytest.raises(SystemExit):
         ap.parse_args(["v.mp4", "--hang-limit", "-5"])
+
+
+def test_direction_vote_prefers_the_direction_whose_angles_are_in_range():
+    """A walking pose's knee and elbow read at its own direction are in their
+    ranges (a vote against turning round); the same picture read the other
+    way (every angle negated) votes for turning round; a part the tracker
+    sees as hidden has no say, and one angle's vote is clipped."""
+    from walker.body_tracking.model import direction_vote
+
+    prm = TrackerParams()
+    model = BodyModel(
+        _pose_joints({"knee_near": 50.0, "elbow_near": 30.0, "hip_near": 20.0}, 1), 1, 150.0, 10
+    )
+    vis = np.ones(len(model))
+    args = (prm.direction_ranges, model.index, vis, prm.direction_range_slack)
+    ang = model.angles_deg(model.states0)
+    assert direction_vote(ang, *args, prm.direction_vote_clip) < -40.0
+    turned = {k: (None if v is None else -v) for k, v in ang.items()}
+    assert direction_vote(turned, *args, prm.direction_vote_clip) > 40.0
+    # the near shank and forearm hidden: the knee's and elbow's votes go
+    hidden = vis.copy()
+    hidden[[model.index["shank_near"], model.index["forearm_near"]]] = 0.0
+    v = direction_vote(turned, prm.direction_ranges, model.index, hidden, 5.0, 30.0)
+    assert abs(v) < 20.0
+    # one angle's vote is at most the clip
+    one = {"knee_near": -80.0}
+    assert direction_vote(one, *args, 30.0) == pytest.approx(30.0)
+
+
+@pytest.mark.parametrize("rule", ["ranges", "flexion"])
+def test_tracker_turns_round_a_body_read_the_wrong_way(rule):
+    """The tracker's facing direction turns round within a few frames when
+    its states are a body walking the other way, and never while they are a
+    body walking its way; ``direction_flip_deg=inf`` never turns round."""
+    from walker.body_tracking.tracker import BodyTracker
+
+    pose = {"knee_near": 50.0, "knee_far": 10.0, "elbow_near": 30.0, "elbow_far": 25.0}
+    for truth_dir, flips in ((1, 0), (-1, 1)):
+        for flip_deg in (6.0, np.inf):
+            tr = BodyTracker(
+                TrackerParams(direction_rule=rule, direction_flip_deg=flip_deg),
+                np.random.default_rng(0),
+            )
+            tr.model = BodyModel(_pose_joints(pose, truth_dir), 1, 150.0, 10)
+            tr._flexion, tr.direction_flips, tr.frame_index = 0.0, [], 0
+            for _ in range(12):
+                tr._check_direction(tr.model.states0, np.ones(len(tr.model)))
+                tr.frame_index += 1
+            want = flips if np.isfinite(flip_deg) else 0
+            assert len(tr.direction_flips) == want
+            assert tr.model.direction == (truth_dir if want else 1)
+            if want:
+                assert tr.direction_flips[0] <= 6
+
+
+def test_torso_candidate_is_scored_with_its_legs_found_again(short_clip):
+    """A torso turned 12 degrees about its neck with the near leg swung with
+    it: the torso search's candidate at the truth, scored with the legs
+    re-found from its hips by their grid (``_torso_with_legs``), replaces
+    the estimate, torso and near knee back near the truth; the estimate's
+    own torso as a candidate is refused (its legs' search is on both sides)."""
+    from walker.body_tracking.refind import _torso_children
+
+    truth, frames = short_clip
+    tracker = BodyTracker(TrackerParams(), np.random.default_rng(0))
+    tracker.initialize(frames[0], truth.joints_at(0), 1, float(truth.shape(0).height))
+    model = tracker.model
+    feats = compute_features(frames[0])
+    i = model.index["torso"]
+    good = model.states0.copy()
+    neck = good[i, 4:6] + good[i, [0, 2]]
+    c, s = np.cos(np.radians(12)), np.sin(np.radians(12))
+    rot = np.array([[c, -s], [s, c]])
+    bad = good.copy()
+    for name in ("torso", "thigh_near", "shank_near"):
+        k = model.index[name]
+        bad[k, :4] = (rot @ bad[k, :4].reshape(2, 2)).ravel()
+        bad[k, 4:6] = rot @ (bad[k, 4:6] - neck) + neck
+    tracker._set_depth(feats, bad, (i,))
+    ll = tracker.cues[i].log_likelihood(np.stack([bad[i], good[i]]), feats)
+    moved = _torso_children(model, bad, good[i][None], True)
+    keep = [(float(ll[1] - ll[0]), good[i], {j: x[0] for j, x in moved.items()})]
+    new, gain = tracker._torso_with_legs(bad, feats, keep)
+    assert new is not None and gain > tracker.params.refind.torso_margin
+    ends, ends_good = model.part_ends(new), model.part_ends(good)
+    np.testing.assert_allclose(ends[i], ends_good[i], atol=1e-6)
+    k = model.index["shank_near"]
+    lk = model.lengths[k]
+    assert np.linalg.norm(ends[k, 0] - ends_good[k, 0]) < 0.2 * lk  # the knee found again
+    moved = _torso_children(model, bad, bad[i][None], True)
+    # the estimate's own torso: its legs' search counts on both sides
+    same = [(0.0, bad[i], {j: x[0] for j, x in moved.items()})]
+    assert tracker._torso_with_legs(bad, feats, same)[0] is None

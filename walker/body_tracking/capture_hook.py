@@ -96,11 +96,16 @@ def svmap_span_angles(
     # down (static_cam: the far arm was thrown round, shoulder_far 100 deg RMSE);
     # the torso searched whenever it is 6 below its first frame's log phi, as
     # before session 12 (with the running level's rule static_cam's joint RMSE
-    # was 6.58 deg against 5.41, the far arm 10.7 against 6.3)
+    # was 6.58 deg against 5.41, the far arm 10.7 against 6.3); the torso's
+    # candidates are not scored with their legs searched again (session 14's
+    # ``torso_refind_children``, measured on the long scenes only: the capture
+    # stays as it was)
     prm = params or TrackerParams(
         n_parts=10,
         direction_flip_deg=float("inf"),
-        refind=RefindParams(hang_limit=CAPTURE_HANG_LIMIT, torso_level_drop=None),
+        refind=RefindParams(
+            hang_limit=CAPTURE_HANG_LIMIT, torso_level_drop=None, torso_refind_children=0
+        ),
     )
     tracker = BodyTracker(prm, np.random.default_rng(seed))
     target = prm.reference_height if upscale_to is None else float(upscale_to)

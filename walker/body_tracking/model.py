@@ -43,6 +43,7 @@ __all__ = [
     "BodyModel",
     "part_specs",
     "joint_map",
+    "direction_vote",
     "apply_state",
     "state_from_segment",
     "truth_joints",
@@ -412,6 +413,43 @@ class BodyModel:
                 if fa is not None:
                     out[f"elbow_{side}"] = hang(fa) - hang(ua)
         return {k: (None if v is None else _wrap_deg(v)) for k, v in out.items()}
+
+
+#: angle -> the parts it is read from (:func:`direction_vote`; besides the torso)
+_ANGLE_PARTS = {
+    "torso": ("torso",),
+    **{f"hip_{s}": (f"thigh_{s}",) for s in ("near", "far")},
+    **{f"knee_{s}": (f"thigh_{s}", f"shank_{s}") for s in ("near", "far")},
+    **{f"shoulder_{s}": (f"upper_arm_{s}",) for s in ("near", "far")},
+    **{f"elbow_{s}": (f"upper_arm_{s}", f"forearm_{s}") for s in ("near", "far")},
+}
+
+
+def direction_vote(
+    angles: Mapping[str, float | None],
+    ranges: tuple[tuple[str, float, float], ...],
+    index: Mapping[str, int],
+    visible: NDArray[np.float64],
+    slack: float,
+    clip: float,
+) -> float:
+    """The frame's vote (deg) for turning the facing direction round
+    (``TrackerParams.direction_rule`` "ranges"): over the angles of
+    ``ranges`` read at the current direction (``angles``), the degrees by
+    which they lie outside their ranges less those by which the mirrored
+    angles (negated) would, each clipped to +-``clip`` and weighted by the
+    least ``visible`` fraction of the parts it is read from."""
+    total = 0.0
+    for name, lo, hi in ranges:
+        a = angles.get(name)
+        parts = _ANGLE_PARTS.get(name, ())
+        if a is None or not parts or any(p not in index for p in parts):
+            continue
+        w = min(float(visible[index[p]]) for p in parts)
+        now = max(lo - slack - a, a - hi - slack, 0.0)
+        turned = max(lo - slack + a, -a - hi - slack, 0.0)
+        total += w * float(np.clip(now - turned, -clip, clip))
+    return total
 
 
 def _wrap_deg(a: float) -> float:

@@ -133,6 +133,13 @@ class RefindParams:
     #: is the least certain of the scales: its hip end slides along the
     #: thighs); None: the torso-scaled lengths only
     first_lengths: float | None = 0.03
+    #: when the torso's search keeps the torso, its best this many candidates
+    #: by the torso's own score (that beat the estimate's by
+    #: ``torso_margin``) are scored again with the legs re-found from their
+    #: new hips by their own grid (the tracker's ``_torso_with_legs``): a
+    #: torso tilted with a drifted thigh is held by that thigh when the
+    #: thigh is only re-aimed (session 13, seed 12); 0: off
+    torso_refind_children: int = 3
 
 
 @dataclass(frozen=True)
@@ -431,6 +438,7 @@ def refind_torso(
     first: float | None = None,
     level: float | None = None,
     stats: dict[str, int] | None = None,
+    keep: list[tuple[float, NDArray[np.float64], dict[int, NDArray[np.float64]]]] | None = None,
 ) -> tuple[NDArray[np.float64] | None, float]:
     """Search the torso's rotations about its neck end and its shifts on a
     grid (``params.torso_*``, shifts times ``scale``); when the best beats
@@ -443,8 +451,11 @@ def refind_torso(
     the torso scores ``params.torso_drop`` below that, and with ``level``
     (its running level, :class:`RefindParams`) only when it also scores
     ``params.torso_level_drop`` below that; ``stats["torso_searches"]``
-    counts the searches made. Returns (new states, gain) or
-    (None, gain)."""
+    counts the searches made. ``keep``, when given, gets the best
+    ``params.torso_refind_children`` candidates by the torso's own score
+    that beat the estimate's by ``params.torso_margin``, as (that gain, the
+    torso's state, the parts moved with it) when the search keeps the
+    torso. Returns (new states, gain) or (None, gain)."""
     i = model.index["torso"]
     x = states[i]
     current = float(score(i, x[None])[0])
@@ -464,17 +475,26 @@ def refind_torso(
     axes = [np.arange(rot.size)] + [
         np.flatnonzero((np.arange(v.size) - v.size // 2) % f == 0) for v in (sh, sh)
     ]
-    found = [_torso_grid(model, states, score, params, rot, sh, axes)]
+    n_keep = params.torso_refind_children if keep is not None else 0
+    own: list[tuple[float, NDArray[np.float64], dict[int, NDArray[np.float64]]]] = []
+    found = [_torso_grid(model, states, score, params, rot, sh, axes, n_keep, own)]
     if f > 1:  # the full grid's neighbours of the coarse best
         best = found[0][3]
         axes = [
             np.arange(max(b - 1, 0), min(b + 2, v.size))
             for b, v in zip(best, (rot, sh, sh), strict=True)
         ]
-        found.append(_torso_grid(model, states, score, params, rot, sh, axes))
+        found.append(_torso_grid(model, states, score, params, rot, sh, axes, n_keep, own))
     ll_best, cand, moved, _ = max(found, key=lambda r: r[0])
     gain = ll_best - current
     if not gain > params.torso_margin:
+        if keep is not None:
+            own.sort(key=lambda r: -r[0])
+            for g, c, m in own:
+                if len(keep) >= n_keep or g - current <= params.torso_margin:
+                    break
+                if not any(np.array_equal(c, k[1]) for k in keep):
+                    keep.append((g - current, c, m))
         return None, gain
     out = np.array(states, dtype=float, copy=True)
     out[i] = cand
@@ -491,11 +511,15 @@ def _torso_grid(
     rot: NDArray[np.float64],
     sh: NDArray[np.float64],
     axes: list[NDArray[np.int64]],
+    n_keep: int = 0,
+    own: list[tuple[float, NDArray[np.float64], dict[int, NDArray[np.float64]]]] | None = None,
 ) -> tuple[float, NDArray[np.float64], dict[int, NDArray[np.float64]], tuple[int, int, int]]:
     """The torso candidates of the rotations ``rot[axes[0]]`` about the neck
     and the shifts ``sh[axes[1]]``, ``sh[axes[2]]`` (x, y), scored as in
     :func:`refind_torso`: (the best score, its torso state, the states of
-    the parts moved with it, its indices into ``rot``, ``sh``, ``sh``)."""
+    the parts moved with it, its indices into ``rot``, ``sh``, ``sh``).
+    With ``n_keep`` the best that many by the torso's own score are added to
+    ``own`` as (its score, torso state, moved parts)."""
     i = model.index["torso"]
     x = states[i]
     neck = x[4:6] + x[[0, 2]]
@@ -514,6 +538,11 @@ def _torso_grid(
     cand[:, 5] = neck[1] + s * d[0] + c * d[1] + sy
     moved = _torso_children(model, states, cand, params.torso_reaim)
     ll = score(i, cand)
+    if n_keep > 0 and own is not None:
+        ll_own = np.where(np.isfinite(ll), ll, -np.inf)
+        for k in np.argsort(-ll_own)[:n_keep]:
+            if np.isfinite(ll_own[k]):
+                own.append((float(ll_own[k]), cand[k], {j: xs[k] for j, xs in moved.items()}))
     if params.torso_children:  # the parts hanging from the torso, where the move puts them
         for j, xs in moved.items():
             if model.specs[j].parent == "torso":

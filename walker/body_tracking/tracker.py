@@ -35,7 +35,7 @@ from walker.body_tracking.likelihood import (
     PartCue,
     compute_features,
 )
-from walker.body_tracking.model import ArrayLike2, BodyModel, joint_map
+from walker.body_tracking.model import ArrayLike2, BodyModel, direction_vote, joint_map
 from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain, refind_torso
 
 __all__ = ["TrackerParams", "BodyState", "BodyTracker", "METHODS", "depth_ranks"]
@@ -105,8 +105,33 @@ class TrackerParams:
     occlusion_border: float = 0.0  # px (at 200 px) around a part also hides what is behind
     roi_margin: float | None = 0.3  # feature maps only around the body (None: whole frame)
     hidden_boost: float = 0.0  # rotation noise x (1 + this x hidden fraction)
-    direction_smoothing: float = 0.15  # EMA weight of the mean knee/elbow flexion
-    direction_flip_deg: float = 6.0  # flip when that mean is below minus this
+    #: how the facing direction is turned round (:meth:`BodyTracker._check_direction`):
+    #: "ranges" (session 14) weighs both directions by how far the angles they
+    #: give fall outside the joints' ranges of motion; "flexion" (sessions
+    #: 7-13) turns when the mean knee / elbow flexion goes negative
+    direction_rule: str = "ranges"
+    direction_smoothing: float = 0.15  # "flexion": EMA weight of the mean knee/elbow flexion
+    #: "flexion": flip when that mean is below minus this (deg); inf: never
+    #: turn round, whatever the rule (the capture: one pass walks one way)
+    direction_flip_deg: float = 6.0
+    #: "ranges": angle -> (lo, hi) deg, its range of motion (the walker's
+    #: conventions; the limb search's knee / elbow, shoulder and hip ranges,
+    #: the torso's lean from 30 back to 95 forward)
+    direction_ranges: tuple[tuple[str, float, float], ...] = (
+        ("torso", -30.0, 95.0),
+        ("hip_near", -30.0, 120.0),
+        ("hip_far", -30.0, 120.0),
+        ("knee_near", 0.0, 140.0),
+        ("knee_far", 0.0, 140.0),
+        ("shoulder_near", -60.0, 180.0),
+        ("shoulder_far", -60.0, 180.0),
+        ("elbow_near", 0.0, 140.0),
+        ("elbow_far", 0.0, 140.0),
+    )
+    direction_range_slack: float = 5.0  # "ranges": deg outside a range counted as inside
+    direction_vote_clip: float = 30.0  # "ranges": one angle's vote at most this (deg)
+    direction_rate: float = 0.3  # "ranges": EMA weight of the frame's vote
+    direction_votes: float = 20.0  # "ranges": turn round when that average exceeds this (deg)
     learn_unseen: bool = False
     borrow_appearance: bool = True  # a hidden point's colour from the other side's part
     #: after each step, search every limb's two angles widely and replace a
@@ -116,6 +141,10 @@ class TrackerParams:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.direction_rule not in ("ranges", "flexion"):
+            raise ValueError(
+                f"direction_rule must be 'ranges' or 'flexion', got {self.direction_rule!r}"
+            )
         if self.n_samples < 2:
             raise ValueError("n_samples must be >= 2")
 
@@ -556,9 +585,10 @@ class BodyTracker:
             for i, cue in enumerate(self.cues):
                 if cue.learned_fraction < 1.0:
                     cue.learn(states[i], feats, seen[i])
-        self._check_direction(states)
+        visible = np.array([float(np.mean(v)) for v in seen])
+        self._check_direction(states, visible)
         out = self._state(states, ll, time.perf_counter() - t0)
-        out.part_visible = np.array([float(np.mean(v)) for v in seen])
+        out.part_visible = visible
         return out
 
     def torso_scale(self, states: NDArray[np.float64]) -> float:
@@ -624,6 +654,7 @@ class BodyTracker:
                 if np.isfinite(now):
                     a = prm.torso_level_rate
                     self._torso_level = (1.0 - a) * level + a * now
+            keep: list[Any] | None = [] if prm.torso_refind_children > 0 else None
             new, gain = refind_torso(
                 self.model,
                 states,
@@ -633,7 +664,10 @@ class BodyTracker:
                 float(self._ll0[i]),
                 level if prm.torso_level_drop is not None else None,
                 self.search_stats,
+                keep,
             )
+            if new is None and keep:
+                new, gain = self._torso_with_legs(states, feats, keep)
             if new is not None:
                 self._move_beliefs(
                     new, states, np.flatnonzero(np.any(new != states, axis=1)), feats, ll
@@ -669,6 +703,84 @@ class BodyTracker:
             states = new
             self.refound.append((self.frame_index + 1, self.model.names[chain.upper], gain))
         return states
+
+    def _chain_search(self, chain, states, feats: Features, prm: RefindParams, partner=None):
+        """:func:`refind.refind_chain` of ``chain`` at ``states`` with a depth
+        map of the other parts there: (new states or None, gain)."""
+        assert self.model is not None
+        self._set_depth(feats, states, (chain.upper, chain.lower, *chain.descendants))
+        return refind_chain(
+            self.model,
+            chain,
+            states,
+            lambda i, x: self.cues[i].log_likelihood(x, feats),
+            prm,
+            self._hidden,
+            lambda i, x: self._looks(i, x, feats),
+            self._chain_lengths(chain),
+            self._seen_reference(chain.lower),
+            self.search_stats,
+            lambda i, x: self._terms(i, x, feats),
+            self._grid_search(self._packed(), feats, chain.kind == "arm"),
+            partner,
+        )
+
+    def _torso_with_legs(
+        self, states: NDArray[np.float64], feats: Features, keep: list[Any]
+    ) -> tuple[NDArray[np.float64] | None, float]:
+        """The torso's search's own best candidates (``keep``: gain of the
+        torso's log phi, torso state, parts moved with it) scored again with
+        both legs re-found from their new hips by the limb search's grid
+        (forced: lost or not, any gain), against the estimate with its legs
+        searched the same way; the head and arms count as moved. The best
+        replaces the estimate (legs as found) when it wins by
+        ``RefindParams.torso_margin``: (new states, gain) or (None, gain)."""
+        assert self.model is not None
+        prm = self.params.refind
+        assert prm is not None
+        m = self.model
+        i = m.index["torso"]
+        legs = [c for c in self._chains if c.kind == "leg" and c.parent == i]
+        forced = replace(prm, only_lost=False, weak_drop=None, margin=-np.inf)
+
+        def ll(k: int, st: NDArray[np.float64]) -> float:
+            return float(self.cues[k].log_likelihood(st[k][None], feats)[0])
+
+        def with_legs(st: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+            total = 0.0
+            for c in legs:
+                parts = (c.upper, c.lower, *c.descendants)
+                self._set_depth(feats, st, parts)
+                now = sum(ll(k, st) for k in parts)
+                new, g = self._chain_search(c, st, feats, forced)
+                if new is not None and g > 0:
+                    st, now = new, now + g
+                total += now
+            return st, total
+
+        base, base_legs = with_legs(states)
+        self._set_depth(feats, states, (i,))
+        others = [j for j, s in enumerate(m.specs) if s.parent == "torso"]
+        others = [j for j in others if not any(j == c.upper for c in legs)]
+        best: tuple[float, NDArray[np.float64] | None] = (-np.inf, None)
+        for g_torso, cand, moved in keep:
+            st = np.array(states, dtype=float, copy=True)
+            st[i] = cand
+            for j, x in moved.items():
+                st[j] = x
+            self._set_depth(feats, states, (i,))
+            g = g_torso + sum(ll(j, st) - ll(j, states) for j in others)
+            st, legs_now = with_legs(st)
+            g += legs_now - base_legs
+            if g > best[0]:
+                best = (g, st)
+        self.search_stats["torso_leg_searches"] = self.search_stats.get(
+            "torso_leg_searches", 0
+        ) + len(keep)
+        if best[1] is None or not best[0] > prm.torso_margin:
+            return None, best[0]
+        del base
+        return best[1], best[0]
 
     def _grid_search(self, packed: tuple[Any, ...], feats: Features, arm: bool):
         """The limb search's grid scored by ``_kernels.chain_grid_best`` on
@@ -736,22 +848,55 @@ class BodyTracker:
         lo, hi = q.min(axis=0) - m, q.max(axis=0) + m
         return int(lo[0]), int(lo[1]), int(np.ceil(hi[0])), int(np.ceil(hi[1]))
 
-    def _check_direction(self, states: NDArray[np.float64]) -> None:
-        """Turn the facing direction round when the body has turned: knees and
-        elbows bend one way only (flexion positive), so their angles, averaged
-        over the last frames, go negative when the direction is wrong."""
+    def _check_direction(
+        self, states: NDArray[np.float64], visible: NDArray[np.float64] | None = None
+    ) -> None:
+        """Turn the facing direction round when the body has turned.
+
+        The parts' states are the same picture for either direction; the
+        direction only signs the angles read from them (turning it round
+        negates every angle). "ranges": each direction is weighed by how far
+        its angles lie outside the joints' ranges of motion
+        (``direction_ranges``, with ``direction_range_slack``): angle j's vote
+        for turning round is ``pen_j(a) - pen_j(-a)`` (pen: the degrees outside
+        the range), clipped to +-``direction_vote_clip`` and weighted by the
+        least visible fraction of its parts (``visible``: the tracker's own
+        depth map; a far arm hidden behind the torso has no say); the votes'
+        sum, averaged over frames (``direction_rate``), turns the direction
+        round when it exceeds ``direction_votes``. "flexion": knees and elbows
+        bend one way only, so their mean angle, averaged over frames, goes
+        negative when the direction is wrong.
+        """
         assert self.model is not None
+        prm = self.params
+        if not np.isfinite(prm.direction_flip_deg):
+            return
         ang = self.model.angles_deg(states)
+        if prm.direction_rule == "ranges":
+            vis = np.ones(len(self.model)) if visible is None else np.asarray(visible, float)
+            vote = direction_vote(
+                ang, prm.direction_ranges, self.model.index, vis,
+                prm.direction_range_slack, prm.direction_vote_clip,
+            )  # fmt: skip
+            a = prm.direction_rate
+            self._flexion = (1 - a) * self._flexion + a * vote
+            if self._flexion > prm.direction_votes:
+                self._turn_round()
+            return
         flex = [ang[k] for k in ("knee_near", "knee_far", "elbow_near", "elbow_far")]
         vals = [v for v in flex if v is not None]
         if not vals:
             return
-        a = self.params.direction_smoothing
+        a = prm.direction_smoothing
         self._flexion = (1 - a) * self._flexion + a * float(np.mean(vals))
-        if self._flexion < -self.params.direction_flip_deg:
-            self.model.direction = -self.model.direction
-            self._flexion = -self._flexion
-            self.direction_flips.append(self.frame_index)
+        if self._flexion < -prm.direction_flip_deg:
+            self._turn_round()
+
+    def _turn_round(self) -> None:
+        assert self.model is not None
+        self.model.direction = -self.model.direction
+        self._flexion = -self._flexion
+        self.direction_flips.append(self.frame_index)
 
     def _state(
         self, states: NDArray[np.float64], ll: NDArray[np.float64], seconds: float
