@@ -67,7 +67,7 @@ from services.worker_config import (
     config_from_mapping,
 )
 from services.worker_rates import Rates
-from services.worker_start import BackgroundStart, search_start
+from services.worker_start import BackgroundStart, catch_up, search_start
 
 log = logging.getLogger("fingermouse.tracker_worker")
 
@@ -282,7 +282,10 @@ class TrackerWorker:
         self.tracker = FingerTracker(self.params, detector=self.detector)
         if self.detector is not None and self.config.mode == "newest":  # (services.worker_start)
             score = self.params.recovery.refind_score
-            self._start = BackgroundStart(partial(search_start, self.detector, self.tracker, score))
+            self._start = BackgroundStart(
+                partial(search_start, self.detector, self.tracker, score),
+                partial(catch_up, self.tracker),
+            )
         self.mouse = self._make_mouse()
         self.initialized = False
         self.stream: str = self.config.name
@@ -472,7 +475,7 @@ class TrackerWorker:
                         self._init_error_sent = True
                     return  # no finger yet: this frame is skipped
                 self._started_tracking()
-                state = self.tracker.update(px, h.t)  # from the start on an earlier frame
+                state = self.tracker.update(px, h.t)  # from the start, caught up to here
             elif not self.initialized or h.frame == 0:  # a clip's frame 0 (re)starts tracking
                 state = self._initialize(px, h)
                 if state is None and not self.initialized:

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -19,6 +20,11 @@ from services.worker_start import BackgroundStart, search_start
 FRAME = np.zeros((4, 6, 3), np.uint8)
 
 
+def H(seq: int, dt: float = 0.05) -> SimpleNamespace:
+    """A frame header: ``seq``, ``frame`` and media time ``t`` (``dt`` s apart)."""
+    return SimpleNamespace(seq=seq, frame=seq, t=seq * dt)
+
+
 class GatedSearch:
     """A search that answers ``answers`` in turn, each once its gate is set."""
 
@@ -29,7 +35,7 @@ class GatedSearch:
 
     def __call__(self, frame, header):
         i = len(self.asked)
-        self.asked.append(header)
+        self.asked.append(header.seq)
         assert self.gates[i].wait(20.0)
         answer = self.answers[i]
         if isinstance(answer, BaseException):
@@ -38,42 +44,217 @@ class GatedSearch:
 
 
 def _finish(start: BackgroundStart) -> None:
-    start._thread.join()
+    start._thread.join(20.0)
+    assert not start._thread.is_alive()
 
 
-def test_frames_are_skipped_while_a_search_runs_and_its_outcome_is_given_once():
-    search = GatedSearch([None, ("started", "state", 3)])
-    start = BackgroundStart(search)
-    assert start.step(FRAME, 0) is None  # the first search starts on frame 0
-    assert start.step(FRAME, 1) is None  # running: frame 1 skipped, no second search
+def _asked(search: GatedSearch, n: int) -> None:
+    """Wait until ``search`` has been called ``n`` times."""
+    deadline = time.monotonic() + 20.0
+    while len(search.asked) < n:
+        assert time.monotonic() < deadline, search.asked
+        time.sleep(0.001)
+
+
+def test_searches_come_in_runs_of_consecutive_frames_and_frames_meanwhile_are_skipped():
+    search = GatedSearch([None, None, None, None, ("started", "state", 6)])
+    start = BackgroundStart(search, run=3)
+    assert start.step(FRAME, H(0)) is None  # the first search starts on frame 0
+    for seq in (1, 2, 3):
+        assert start.step(FRAME, H(seq)) is None  # running: skipped, and kept
     assert search.asked == [0]
     search.gates[0].set()
+    _asked(search, 2)
+    assert search.asked == [0, 1]  # then the frame right after it
+    for seq in (4, 5):
+        start.step(FRAME, H(seq))
+    search.gates[1].set()
+    _asked(search, 3)
+    assert search.asked == [0, 1, 2]  # and the next: a run of 3
+    search.gates[2].set()
+    _asked(search, 4)
+    assert search.asked == [0, 1, 2, 5]  # then the newest (3 and 4 never searched)
+    start.step(FRAME, H(6))
+    start.step(FRAME, H(7))
+    search.gates[3].set()
+    _asked(search, 5)
+    assert search.asked == [0, 1, 2, 5, 6]  # a new run from there
+    search.gates[4].set()
     _finish(start)
-    assert start.step(FRAME, 2) is None  # found nothing: a new search on frame 2
-    assert search.asked == [0, 2]
+    assert start.step(FRAME, H(8)) == ("started", "state", 6)
+    assert start._thread is None  # given once; no search runs after a start
+    assert start.dropped == 2  # frames 3 and 4 (7 was kept, not searched: no catch-up given)
+    assert BackgroundStart(search).run == 4  # the default: the finder's start-up window
+
+
+def test_after_a_start_the_frames_kept_since_are_caught_up_in_order_before_it_is_given():
+    search = GatedSearch([("started", "state", 0)])
+    caught: list[int] = []
+    gate = threading.Event()
+
+    def catch_up(frame, header):
+        assert gate.wait(20.0)
+        caught.append(header.seq)
+
+    start = BackgroundStart(search, catch_up)
+    start.step(FRAME, H(0))
+    for seq in (1, 2, 3):
+        assert start.step(FRAME, H(seq)) is None
+    search.gates[0].set()
+    assert start.step(FRAME, H(4)) is None  # catching up: kept, and caught up too
+    gate.set()
+    _finish(start)
+    assert caught == [1, 2, 3, 4]
+    assert start.step(FRAME, H(5)) == ("started", "state", 0)  # the worker tracks frame 5
+    assert start.caught_up == 4 and start.dropped == 0
+
+
+def test_a_catch_up_behind_tracks_frames_at_most_a_fifteenth_of_a_second_apart():
+    search = GatedSearch([("started", "state", 0)])
+    caught: list[int] = []
+    start = BackgroundStart(search, lambda f, h: caught.append(h.seq))
+    start.step(FRAME, H(0, 0.02))
+    for seq in range(1, 11):  # 50 fps
+        start.step(FRAME, H(seq, 0.02))
+    search.gates[0].set()
+    _finish(start)
+    assert caught == [3, 6, 9, 10]  # 0.06 s apart, and the last
+    assert start.dropped == 6
+
+
+def test_the_frames_kept_are_bounded_and_the_oldest_stays_for_its_pair():
+    search = GatedSearch([None, ("started", "state", 1)])
+    caught: list[int] = []
+    start = BackgroundStart(search, lambda f, h: caught.append(h.seq), max_frames=4)
+    start.step(FRAME, H(0))
+    for seq in range(1, 11):
+        start.step(FRAME, H(seq))
+    assert len(start._kept) == 4
+    assert [h.seq for _, h in start._kept] == [1, 8, 9, 10]
+    big = BackgroundStart(search, max_bytes=3 * FRAME.nbytes)
+    big._thread = start._thread  # (only _keep is exercised)
+    for seq in range(5):
+        with big._lock:
+            big._keep(FRAME, H(seq))
+    assert [h.seq for _, h in big._kept] == [0, 3, 4] and big._kept_bytes == 3 * FRAME.nbytes
+    search.gates[0].set()
     search.gates[1].set()
     _finish(start)
-    assert start.step(FRAME, 3) == ("started", "state", 3)
-    assert start._thread is None  # given once; no search runs after a start
+    assert search.asked == [0, 1] and caught == [8, 9, 10]
+    assert start.step(FRAME, H(11)) == ("started", "state", 1)
 
 
-def test_an_error_in_the_search_reaches_the_frame_thread():
+def test_a_search_with_no_frame_to_go_on_ends_and_the_next_frame_starts_another(monkeypatch):
+    monkeypatch.setattr("services.worker_start.WAIT_FOR_FRAME_S", 0.05)
+    search = GatedSearch([None, ("started", "state", 3)])
+    start = BackgroundStart(search)
+    start.step(FRAME, H(0))
+    search.gates[0].set()
+    _finish(start)  # no frame came for its pair within WAIT_FOR_FRAME_S
+    assert start.step(FRAME, H(3)) is None
+    search.gates[1].set()
+    _finish(start)
+    assert search.asked == [0, 3]
+    assert start.step(FRAME, H(4)) == ("started", "state", 3)
+
+
+def test_an_error_in_the_search_or_the_catch_up_reaches_the_frame_thread():
     search = GatedSearch([RuntimeError("finder broke")])
     start = BackgroundStart(search)
-    start.step(FRAME, 0)
+    start.step(FRAME, H(0))
     search.gates[0].set()
     _finish(start)
     with pytest.raises(RuntimeError, match="finder broke"):
-        start.step(FRAME, 1)
+        start.step(FRAME, H(1))
 
+    def broken(frame, header):
+        raise ValueError("tracker broke")
 
-def test_cancel_waits_for_the_running_search_and_forgets_it():
     search = GatedSearch([("started", "state", 0)])
+    start = BackgroundStart(search, broken)
+    start.step(FRAME, H(0))
+    start.step(FRAME, H(1))
+    search.gates[0].set()
+    _finish(start)
+    with pytest.raises(ValueError, match="tracker broke"):
+        start.step(FRAME, H(2))
+
+
+def test_cancel_stops_the_running_search_and_forgets_it():
+    search = GatedSearch([None, ("started", "state", 0)])
     start = BackgroundStart(search)
-    start.step(FRAME, 0)
+    start.step(FRAME, H(0))
     threading.Timer(0.05, search.gates[0].set).start()
-    start.cancel()
-    assert start._thread is None and start._outcome is None
+    start.cancel()  # the thread waits for a frame for its pair: cancelled, it ends
+    assert start._thread is None and start._outcome is None and not start._kept
+    assert search.asked == [0]
+
+
+FOOTAGE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "footage"
+CAM1 = FOOTAGE / "finger" / "handpose3d_stereo" / "cam1_test.mp4"
+
+
+def _search_lasting(search, frames_per_call: int):
+    """``search`` made to last ``frames_per_call`` frames of the stream: after
+    each call that finds nothing, the caller is let push that many frames
+    (``want`` / ``got``), so the schedule is the one of a real-time worker
+    whose finder takes that long, whatever this machine's speed."""
+    want, got = threading.Semaphore(0), threading.Semaphore(0)
+
+    def lasting(frame, header):
+        out = search(frame, header)
+        if out is None:
+            for _ in range(frames_per_call):
+                want.release()
+                assert got.acquire(timeout=60)
+        return out
+
+    return lasting, want, got
+
+
+@pytest.mark.skipif(not CAM1.is_file(), reason=f"real footage not available ({CAM1})")
+def test_on_real_footage_a_search_lasting_six_frames_still_finds_the_moving_hand():
+    """cam1_test at 30 fps with the worker's finder (learned detector and its
+    fallback) taking 6 frames a call, as a 200 ms call does: calls one search
+    apart never agreed on its moving hand (docs/benchmarks.md, session 14);
+    runs of consecutive frames start a track, soon after the hand comes in
+    (offline, calling on every frame: frame 18)."""
+    import cv2
+
+    from fingermouse.autoinit import auto_finder
+
+    finder = auto_finder()
+    frames, cap = [], cv2.VideoCapture(str(CAM1))
+    while len(frames) < 150:
+        ok, frame = cap.read()
+        assert ok
+        frames.append(frame)
+    cap.release()
+    searched: list[int] = []
+
+    def found_or_none(frame, header):
+        searched.append(header.frame)
+        det = finder(frame)
+        return None if det is None else ("started", det, header)
+
+    lasting, want, got = _search_lasting(found_or_none, 6)
+    start = BackgroundStart(lasting)
+    outcome, i = start.step(frames[0], H(0, 1 / 30)), 1
+    while outcome is None and i < len(frames):
+        if want.acquire(timeout=0.05):
+            assert start.step(frames[i], H(i, 1 / 30)) is None
+            i += 1
+            got.release()
+        elif start._done:
+            outcome = start.step(frames[i], H(i, 1 / 30))
+            i += 1
+    assert outcome is not None, searched
+    kind, det, header = outcome
+    assert kind == "started" and header.frame <= 60, searched
+    assert det.score >= 0.6
+    steps = np.diff(searched)  # runs of 4 consecutive frames, then the newest
+    assert all(d == 1 for k, d in enumerate(steps) if (k + 1) % 4), searched
+    assert all(d > 1 for k, d in enumerate(steps) if (k + 1) % 4 == 0), searched
 
 
 class _Tracker:
