@@ -486,6 +486,71 @@ def _joint_limits(x, k_n, ref, on, prm, out):
                 out[k] -= 0.5 * ((a - hi) * inv) ** 2
 
 
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _flexion(sign, rx, ry, ax, ay):
+    """The signed flexion (rad) from the axis (rx, ry) to the axis (ax, ay)."""
+    return math.atan2(sign * (rx * ay - ry * ax), rx * ax + ry * ay)
+
+
+@nb.njit(cache=True, inline="always", boundscheck=False, fastmath=_FAST)
+def _dip_band(i, x, k_n, mu, prm, out):
+    """Add to ``out[:k_n]`` the soft prior of the DIP-PIP coupling for part i's
+    states ``x`` (>= k_n, 6) with the other parts at their current means
+    ``mu`` (n >= 3, 6): the DIP flexion q (middle to distal axis) outside the
+    band [r_lo * max(p, 0) - margin, r_hi * max(p, 0) + margin] about the PIP
+    flexion p (proximal to middle axis) costs a half-Gaussian of std 1 / inv
+    (``prm``: flex_sign, r_lo, r_hi, margin rad, inv, first part it applies
+    to; inv 0: off). Each sample is judged with its own neighbours' axes."""
+    sign, r_lo, r_hi, margin, inv = prm[0], prm[1], prm[2], prm[3], prm[4]
+    if inv == 0.0 or i < prm[5] or i > 2 or mu.shape[0] < 3:
+        return
+    for k in range(k_n):
+        a0x, a0y = mu[0, 0], mu[0, 2]
+        a1x, a1y = mu[1, 0], mu[1, 2]
+        a2x, a2y = mu[2, 0], mu[2, 2]
+        if i == 0:
+            a0x, a0y = x[k, 0], x[k, 2]
+        elif i == 1:
+            a1x, a1y = x[k, 0], x[k, 2]
+        else:
+            a2x, a2y = x[k, 0], x[k, 2]
+        p = max(_flexion(sign, a0x, a0y, a1x, a1y), 0.0)
+        q = _flexion(sign, a1x, a1y, a2x, a2y)
+        lo, hi = r_lo * p - margin, r_hi * p + margin
+        if q < lo:
+            out[k] -= 0.5 * ((lo - q) * inv) ** 2
+        elif q > hi:
+            out[k] -= 0.5 * ((q - hi) * inv) ** 2
+
+
+@nb.njit(cache=True)
+def dip_band_log(i, samples, mu, prm):
+    """The DIP-PIP coupling's log prior (K,) of part i's states ``samples``
+    (K, 6) with the parts at ``mu`` (n, 6) (:func:`_dip_band`)."""
+    out = np.zeros(samples.shape[0])
+    _dip_band(i, samples, samples.shape[0], mu, prm, out)
+    return out
+
+
+def dip_band_log_ref(i, samples, mu, prm):
+    """NumPy twin of :func:`dip_band_log`."""
+    sign, r_lo, r_hi, margin, inv, first = prm
+    s = np.asarray(samples, float)
+    if inv == 0.0 or i < first or i > 2 or len(mu) < 3:
+        return np.zeros(len(s))
+    axes = [np.broadcast_to(np.asarray(mu[j], float)[[0, 2]], (len(s), 2)) for j in range(3)]
+    axes[i] = s[:, [0, 2]]
+
+    def flexion(r, a):
+        return np.arctan2(sign * (r[:, 0] * a[:, 1] - r[:, 1] * a[:, 0]), np.sum(r * a, axis=1))
+
+    p = np.maximum(flexion(axes[0], axes[1]), 0.0)
+    q = flexion(axes[1], axes[2])
+    lo, hi = r_lo * p - margin, r_hi * p + margin
+    below, above = np.maximum(lo - q, 0.0), np.maximum(q - hi, 0.0)
+    return -0.5 * (below * inv) ** 2 - 0.5 * (above * inv) ** 2
+
+
 @nb.njit(cache=True)
 def joint_limits_log(samples, ref, on, prm):
     """The joint-limit log prior (K,) of one part's states ``samples`` (K, 6)
@@ -547,8 +612,10 @@ def anneal_parts(problem, edges, forest, parts, image):
     image : tuple
         (maps (H, W, 4) float32, x0, y0, g_half (n,) per part, (w_edge, w_colour, w_app,
         w_tip), shape_sigma (3,), ref_length (n,), lim_ref (n, 2, 2), lim_on
-        (n, 2), lim_prm (4,)): the frame's features, the likelihood's settings
-        and the joint limits (:func:`_joint_limits`, per part).
+        (n, 2), lim_prm (4,), dip_prm (6,)): the frame's features, the
+        likelihood's settings, the joint limits (:func:`_joint_limits`, per
+        part) and the DIP-PIP coupling (:func:`_dip_band`, in the annealing
+        sweeps only: about the other parts' current means).
 
     Returns mu (n, d), last samples (n, K, d), their log weights (n, K),
     updated (n,), the means after every sweep (S + 1, n, d) (the first row is
@@ -567,6 +634,7 @@ def anneal_parts(problem, edges, forest, parts, image):
         centres_t[i] = prior_centres[i].T
     like = _score_scratch(parts, n, max(k_n, k_p, 1))
     ll = np.empty(max(k_n, k_p, 1))
+    dip_prm = image[10]
     prior_scratch = (
         np.empty(d), np.empty(d), np.ones(d), np.empty((d, n_centres)), np.empty(n_centres),
         np.empty(n_centres), np.empty(n_centres),
@@ -604,6 +672,7 @@ def anneal_parts(problem, edges, forest, parts, image):
             for i in range(n):
                 annealing_samples(mu[i], t_factor[i], m, draws[s, i], antithetic, x, step, factor)
                 _score_part(i, x, k_n, parts, image, like, ll)
+                _dip_band(i, x, k_n, mu, dip_prm, ll)
                 add_kde_prior(
                     i, ll, x, k_n, mu, step, antithetic, prior_whiten, centres_t,
                     prior_log_w, prior_log_norm, lw, prior_scratch,
@@ -627,7 +696,7 @@ def anneal_parts_ref(problem, edges, forest, parts, image):
     (:func:`svmap._kernels.fused_anneal_ref`) around the finger's part likelihood."""
     offsets, edge_q, edge_side, side_t, in_q, out_q, app_q, app_ref, n_beyond = parts
     maps, x0, y0, g_half, weights, shape_sigma, ref_length = image[:7]
-    lim_ref, lim_on, lim_prm = image[7:]
+    lim_ref, lim_on, lim_prm, dip_prm = image[7:]
 
     def score(i, x):
         rows = [slice(offsets[i, c], offsets[i + 1, c]) for c in range(5)]
@@ -639,7 +708,10 @@ def anneal_parts_ref(problem, edges, forest, parts, image):
         out = out + joint_limits_log_ref(x, lim_ref[i], lim_on[i], lim_prm)
         return np.where(np.isnan(out), -np.inf, out)
 
-    return sk.fused_anneal_ref(score, problem, edges, forest)
+    def coupling(i, x, mu):
+        return dip_band_log_ref(i, x, mu, dip_prm)
+
+    return sk.fused_anneal_ref(score, problem, edges, forest, coupling=coupling)
 
 
 # ---------------------------------------------------------------------------

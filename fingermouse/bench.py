@@ -208,10 +208,11 @@ def _phases(
 
         return run
 
+    kernel_default = lk.anneal_parts.__defaults__  # (the kernel is bound at import)
     try:
         for (owner, name, label), (_, _, f) in zip(stages, saved, strict=True):
             setattr(owner, name, timed(f, label))
-        lk.anneal_parts.__defaults__ = (_kernels.anneal_parts, None)  # (bound at import)
+        lk.anneal_parts.__defaults__ = (_kernels.anneal_parts, *kernel_default[1:])
         tracker = FingerTracker(params)
         tracker.initialize(frames[0], init, flex_sign)
         for i, frame in enumerate(frames[1:], start=1):
@@ -219,7 +220,7 @@ def _phases(
     finally:
         for owner, name, f in saved:
             setattr(owner, name, f)
-        lk.anneal_parts.__defaults__ = (_kernels.anneal_parts, None)
+        lk.anneal_parts.__defaults__ = kernel_default
     n = len(frames) - 1
     print(f"frames={n} wall time per call: calls/frame, median, 10th percentile")
     for label, ts in times.items():

@@ -13,6 +13,7 @@ confident; luminance is left out so that lighting changes do not move it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -299,6 +300,24 @@ class JointLimits:
         return self.ref[i], self.on[i], self.prm
 
 
+#: the DIP-PIP coupling's settings when it is off (:func:`dip_band_prm`)
+DIP_BAND_OFF = np.zeros(6)
+
+
+def dip_band_prm(params: LikelihoodParams, flex_sign: int) -> np.ndarray:
+    """The DIP-PIP coupling's settings for the fused kernel (6,):
+    (flex_sign, r_lo, r_hi, margin rad, 1 / std rad, first part), from
+    ``params.dip_band_*`` and ``dip_coupling_ratios``; all 0 (off) when
+    ``dip_band_sigma_deg`` is 0 (``fingermouse._kernels.dip_band_log``)."""
+    if params.dip_band_sigma_deg <= 0:
+        return DIP_BAND_OFF
+    r_lo, r_hi = params.dip_coupling_ratios
+    return np.array([
+        float(flex_sign), r_lo, r_hi, math.radians(params.dip_band_margin_deg),
+        1.0 / math.radians(params.dip_band_sigma_deg), float(params.dip_band_first),
+    ])  # fmt: skip
+
+
 @dataclass(frozen=True)
 class PackedParts:
     """The template points of all parts concatenated, for one fused kernel
@@ -356,6 +375,7 @@ def anneal_parts(
     params: LikelihoodParams,
     kernel=_kernels.anneal_parts,
     limits: JointLimits | None = None,
+    dip_band: np.ndarray | None = None,
 ):
     """Run SV-MAP's annealing stage (``svmap.AnnealingProblem``) for the finger's
     parts in one kernel call, and step 2 too when the problem carries the
@@ -364,7 +384,8 @@ def anneal_parts(
     ``MarkovNetwork.forest_order()``. ``g_half``: the edge cue's
     half-saturation, one value or one per part.
     ``kernel=fingermouse._kernels.anneal_parts_ref`` runs the NumPy twin;
-    ``limits`` (:class:`JointLimits`, default off) adds the joint limits."""
+    ``limits`` (:class:`JointLimits`, default off) adds the joint limits,
+    ``dip_band`` (:func:`dip_band_prm`, default off) the DIP-PIP coupling."""
     from svmap.inference import AnnealingResult
 
     p = problem
@@ -385,7 +406,9 @@ def anneal_parts(
     )  # fmt: skip
     if limits is None:
         limits = JointLimits.off(p.mu.shape[0])
-    image = image + (limits.ref, limits.on, limits.prm)
+    if dip_band is None:
+        dip_band = DIP_BAND_OFF
+    image = image + (limits.ref, limits.on, limits.prm, dip_band)
     out = kernel(problem_arrays, tuple(edges), forest, parts.as_tuple(), image)
     mu, samples, log_w, updated, trace, particle_log_w, final_ll = out
     return AnnealingResult(

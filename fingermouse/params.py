@@ -87,6 +87,18 @@ class LikelihoodParams:
     dip_coupling_ratios: tuple[float, float] = (0.3, 1.2)
     dip_coupling_tolerance: float = 0.3
     dip_coupling_excess_deg: float = 0.0
+    #: the same band as a soft prior inside the annealing (the fused kernel
+    #: only, ``fingermouse._kernels.dip_band_log``): each sample of the parts
+    #: from ``dip_band_first`` on (1: middle and distal) is judged with its
+    #: own neighbours' current means; a DIP ``dip_band_margin_deg`` outside
+    #: the band costs a half-Gaussian of std ``dip_band_sigma_deg`` (0: off).
+    #: Off: std 8 raised the tuning families (true start, tracker seeds 0-2)
+    #: camera 0.799 -> 0.816, desk 0.878 -> 0.930, skin_surfaces 0.921 ->
+    #: 0.925, clutter 0.923 -> 0.931, but real cam0 (10 seeds) fell 0.927 ->
+    #: 0.904 (std 4: 0.865) and cam1 (seeds 0-2) 0.983 -> 0.974 (session 14)
+    dip_band_sigma_deg: float = 0.0
+    dip_band_margin_deg: float = 15.0
+    dip_band_first: int = 1
 
 
 @dataclass(frozen=True)

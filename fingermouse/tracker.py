@@ -229,6 +229,7 @@ class FingerTracker:
         widths = measure_widths(frame, p)
         model = FingerModel.from_points(dict(zip(JOINT_NAMES, p, strict=True)), widths, flex_sign)
         self.model = model
+        self._dip_band = lk.dip_band_prm(self.params.likelihood, model.flex_sign)
         self._part_lengths = np.array([part.length for part in model.parts])
         states = model.states_from_points(dict(zip(JOINT_NAMES, p, strict=True)))
         self.sample_points = [
@@ -458,6 +459,7 @@ class FingerTracker:
                 problem, feats, look.packed, arrays, look.packed_g_half, lengths,
                 self.params.likelihood,
                 limits=self._limits,
+                dip_band=self._dip_band,
             )  # fmt: skip
 
         return anneal

@@ -813,14 +813,16 @@ def max_product_start_ref(particles, log_lik, unary, edges, forest, sweeps, mu, 
     mu[:] = [particles[i, best[i]] for i in range(particles.shape[0])]
 
 
-def fused_anneal_ref(score, problem, edges, forest):
+def fused_anneal_ref(score, problem, edges, forest, coupling=None):
     """NumPy twin of a package's fused annealing stage (the finger's
     ``anneal_parts``, the body's ``anneal_body``), made of the twins of the sweep
     kernels above: the max-product start from the particles, then the sweeps of
     annealed samples, KDE prior, expected edge potentials and weighted mean.
     ``score(i, x)`` is part ``i``'s log-likelihood of the states ``x`` (k, d),
-    -inf where undefined. Returns (mu, last_x, last_lw, updated, trace,
-    particle_lw, final_ll) as the fused kernels do."""
+    -inf where undefined; ``coupling(i, x, mu)``, if given, a log prior (k,)
+    of part ``i``'s states given every part's current mean ``mu`` (n, d),
+    added in the annealing sweeps only. Returns (mu, last_x, last_lw, updated,
+    trace, particle_lw, final_ll) as the fused kernels do."""
     mu0, prior_centres, prior_log_w, prior_whiten, prior_log_norm = problem[:5]
     t_factor, t_diag, sweeps, draws, antithetic, particles, unconstrained_sweeps = problem[5:]
     n, d = mu0.shape
@@ -848,8 +850,11 @@ def fused_anneal_ref(score, problem, edges, forest):
         for _ in range(n_sw):
             for i in range(n):
                 x, step = annealing_samples_ref(mu[i], t_factor[i], m, draws[s, i], antithetic)
+                ll = score(i, x)
+                if coupling is not None:
+                    ll = ll + coupling(i, x, mu)
                 lw = add_kde_prior_ref(
-                    i, score(i, x), x, k_n, mu, step, antithetic, prior_whiten, centres_t,
+                    i, ll, x, k_n, mu, step, antithetic, prior_whiten, centres_t,
                     prior_log_w, prior_log_norm,
                 )  # fmt: skip
                 gaussian_edges_expected_log_ref(i, x, k_n, mu, t_diag, m, *edges, lw)

@@ -103,3 +103,21 @@ def test_fused_kernel_keeps_a_node_without_support(problem_args):
         out = lk.anneal_parts(bad, *rest, kernel=kernel)
         assert not out.updated[1] and out.updated[0] and out.updated[2]
         assert_allclose(out.mu[1], mu[1])
+
+
+def test_fused_kernel_with_the_dip_band_matches_its_numpy_twin(problem_args):
+    """The DIP-PIP coupling (``dip_band``) in the annealing sweeps: the kernel
+    and its twin agree, and a tight band moves the result (it is not ignored)."""
+    problem, *rest = problem_args
+    lp = dataclasses.replace(
+        TrackerParams().likelihood, dip_band_sigma_deg=1.0, dip_band_margin_deg=0.0,
+        dip_band_first=0, dip_coupling_ratios=(0.9, 0.9),
+    )  # fmt: skip
+    band = lk.dip_band_prm(lp, 1)
+    got = lk.anneal_parts(problem, *rest, dip_band=band)
+    want = lk.anneal_parts(problem, *rest, kernel=k.anneal_parts_ref, dip_band=band)
+    for field in ("mu", "trace", "samples", "log_w", "log_likelihood"):
+        assert_allclose(getattr(got, field), getattr(want, field), atol=1e-6, err_msg=field)
+    off = lk.anneal_parts(problem, *rest)
+    assert np.abs(off.mu - got.mu).max() > 1e-3
+    assert_allclose(lk.dip_band_prm(TrackerParams().likelihood, 1), np.zeros(6))
