@@ -830,6 +830,25 @@ def test_bench_keeps_each_frames_least_time():
     assert min(a.mean(), b.mean()) == pytest.approx(1.75)  # the least whole run keeps a hit
 
 
+def test_bench_counts_the_annealers_image_samples(short_clip):
+    """``bench.sample_counts`` (session 14: the cost per part): every part is
+    scored 21 x K + K + 1 times a frame (the sweeps' samples, the particles,
+    the final mean), and a part behind another reads fewer image samples
+    than its 39 template points."""
+    from dataclasses import replace
+
+    from walker.body_tracking.bench import sample_counts
+
+    truth, frames = short_clip
+    prm = TrackerParams(n_parts=10, n_samples=20)
+    c = sample_counts(frames[:4], truth, prm, warmup=1)
+    assert c["evaluations"] == 10 * (21 * 20 + 20 + 1)
+    assert c["points"] == 39
+    assert 0.0 < c["samples_per_evaluation"] < 39.0
+    seen = sample_counts(frames[:4], truth, replace(prm, occlusion=False), warmup=1)
+    assert seen["samples_per_evaluation"] > c["samples_per_evaluation"]
+
+
 def test_the_limb_search_scores_the_hand_it_carries(short_clip):
     """``RefindParams.score_descendants``: with 14 parts the arm's search also
     scores the hand where each candidate puts it (moved rigidly with the

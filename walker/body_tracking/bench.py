@@ -38,7 +38,10 @@ many limbs are searched in a frame (lost or weak ones: the count per frame
 is printed per size); a search scores every part it moves (a hand or foot
 with its limb), so its work grows with the parts of the limb, but a 6-part
 body has 2 limbs and 10- and 14-part bodies 4. ``--sizes-norefind`` times
-the sizes without it. Variants of a
+the sizes without it. ``--counts`` also prints, per size, the annealer's
+image samples per part-state evaluation (:func:`sample_counts`, no timing):
+a point behind a nearer part is not sampled, and the kernel's cost per part
+follows this count. Variants of a
 method: ``svmap:general`` (svmap's general annealing loop calling the
 likelihoods instead of the fused kernel) and ``METHOD:norefind`` (no limb
 re-finding).
@@ -97,6 +100,77 @@ def time_tracker(frames, truth, params, warmup: int = 5, seed: int = 0) -> tuple
     return float(whole.sum()) / k, len(whole), float(step.sum()) / k
 
 
+def sample_counts(frames, truth, params, warmup: int = 5, seed: int = 0) -> dict[str, float]:
+    """Operation counts of the fused annealer over ``frames[1 + warmup:]``, no
+    timing: the part-state evaluations per frame and, per evaluation, the
+    image samples read (a bilinear read of the gradient at an edge point or
+    of the colour at a learned inside point, neither behind a nearer part
+    nor outside the maps), against the template's points per part. The
+    tracker runs as timed; each frame's annealing problem is then replayed
+    through the kernel's NumPy twin (``svmap._kernels.fused_anneal_ref``)
+    with a score that counts. A hidden point costs the kernel one read of
+    the depth map instead, so the kernel's cost per part follows these
+    samples per evaluation (docs/benchmarks.md, session 14)."""
+    from svmap import _kernels as sk
+    from walker.body_tracking import _kernels
+    from walker.body_tracking.tracker import BodyTracker
+
+    tracker = BodyTracker(params, np.random.default_rng(seed))
+    problems = []
+
+    def kernel(*args):
+        problems.append(args)
+        return _kernels.anneal_body(*args)
+
+    tracker.kernel = kernel
+    tracker.initialize(
+        frames[0], truth.joints_at(0), int(truth.direction[0]), float(truth.shape(0).height)
+    )
+    for f in frames[1:]:
+        tracker.update(f)
+    evaluations, samples = 0, 0
+    for problem, edges, forest, parts, image in problems[warmup:]:
+        edge_q, _, app_q, _, app_w, ranks, _ = parts
+        _, _, depth, ox, oy = image
+        h, w = depth.shape
+
+        def score(i, x, parts=parts, image=image, edge_q=edge_q, app_q=app_q, app_w=app_w,
+                  ranks=ranks, ox=ox, oy=oy, h=h, w=w, depth=depth):  # fmt: skip
+            nonlocal evaluations, samples
+            local = np.array(x, dtype=float, ndmin=2)
+            local[:, 4] -= ox
+            local[:, 5] -= oy
+            evaluations += len(local)
+            for s in local[local[:, 0] * local[:, 3] - local[:, 1] * local[:, 2] > 0]:
+                m = np.array([[s[0], s[1]], [s[2], s[3]]])
+                for q, use in ((edge_q[i], None), (app_q[i], app_w[i] > 0)):
+                    p = q @ m.T + s[4:6]
+                    inside = (
+                        (p[:, 0] >= 0) & (p[:, 1] >= 0) & (p[:, 0] <= w - 1) & (p[:, 1] <= h - 1)
+                    )
+                    xi, yi = (
+                        np.floor(p[:, 0] + 0.5).astype(int),
+                        np.floor(p[:, 1] + 0.5).astype(int),
+                    )
+                    ok = (xi >= 0) & (yi >= 0) & (xi < w) & (yi < h)
+                    hidden = np.zeros(len(p), bool)
+                    hidden[ok] = depth[yi[ok], xi[ok]] > ranks[i]
+                    seen = inside & ~hidden if use is None else inside & ~hidden & use
+                    samples += int(np.sum(seen))
+            out = _kernels.part_log_likelihood(local, *(a[i] for a in parts[:5]), *image[:3],
+                                               ranks[i], parts[6][i])  # fmt: skip
+            return np.where(np.isnan(out), -np.inf, out)
+
+        sk.fused_anneal_ref(score, problem, edges, forest)
+    n = max(len(problems) - warmup, 1)
+    points = int(edge_q.shape[1] + app_q.shape[1])
+    return {
+        "evaluations": evaluations / n,
+        "samples_per_evaluation": samples / max(evaluations, 1),
+        "points": points,
+    }
+
+
 def least_per_frame(runs: list[NDArray[np.float64]]) -> float:
     """Mean over frames of each frame's least time over the repeated runs
     (each (n,), the same frames in the same order)."""
@@ -127,6 +201,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="time the 6/10/14-part sizes without the limb re-finding (its cost depends on "
         "how many limbs are searched, not on the number of parts)",
+    )
+    ap.add_argument(
+        "--counts",
+        action="store_true",
+        help="also count the annealer's image samples per part-state evaluation per size "
+        "(no timing; the kernel's NumPy twin replays each frame, about 20 s a size)",
     )
     args = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -221,6 +301,14 @@ def main(argv: list[str] | None = None) -> int:
         print(
             "spread of each round (the sizes' whole-frame costs run back to back, within "
             f"seconds): {', '.join(f'{x:.3f}' for x in rounds)}; median {np.median(rounds):.3f}"
+        )
+    for k in args.parts if args.counts else ():
+        prm = TrackerParams(method="svmap", n_samples=args.samples, n_parts=k)
+        c = sample_counts(frames, truth, prm, args.warmup)
+        print(
+            f"{k:2d} parts: {c['evaluations'] / k:.0f} part-state evaluations a part per frame, "
+            f"{c['samples_per_evaluation']:.1f} image samples of {c['points']} points per "
+            "evaluation (the rest hidden, unlearned or outside)"
         )
     print(
         f"cost per part over {args.parts} parts, spread (max/min), per-frame least CPU time of "
