@@ -357,6 +357,62 @@ def test_event_error_and_table():
     assert row in table
 
 
+def test_cli_warns_of_a_truncated_video_and_captures_what_it_could_read(tmp_path, capsys):
+    """A file cut short (an interrupted copy) declares more frames than it has:
+    the capture covers those it could read, says so on stderr, and meta.json
+    records the count the file declared (``fingermouse track`` warns alike)."""
+    spec = STANDARD_WALKER_SCENES["static_cam"]
+    cap = cv2.VideoCapture(str(write_scene(spec, tmp_path / "scene")))
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    cap.release()
+    avi = tmp_path / "walk.avi"
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(avi), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (w, h))
+    for frame in frames:
+        writer.write(frame)
+    writer.release()
+    data = avi.read_bytes()
+    avi.write_bytes(data[: len(data) * 3 // 4])
+    code = main(
+        [
+            "capture",
+            str(avi),
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+            "--no-resynth",
+            "--no-overlay",
+        ]
+    )
+    err = capsys.readouterr().err
+    meta = json.loads((tmp_path / "out" / "meta.json").read_text("utf-8"))
+    assert code == 0
+    assert meta["frames_declared"] == len(frames) and meta["frames"] < len(frames) - 1
+    assert f"read {meta['frames']} of the {len(frames)} frames" in err and "truncated" in err
+    # the whole file: no warning
+    avi.write_bytes(data)
+    assert (
+        main(
+            [
+                "capture",
+                str(avi),
+                "--out",
+                str(tmp_path / "whole"),
+                "--quiet",
+                "--no-resynth",
+                "--no-overlay",
+            ]
+        )
+        == 0
+    )
+    assert "truncated" not in capsys.readouterr().err
+
+
 @pytest.mark.skipif(not REAL_CLIP.exists(), reason=f"real clip not available ({REAL_CLIP})")
 def test_real_clip_first_frames(tmp_path):
     """The sports2d demo clip (first 80 frames; the walker enters at about frame 36)."""

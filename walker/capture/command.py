@@ -233,6 +233,8 @@ def capture(
         cpu = dict(stages.cpu_seconds)
         cpu["total"] = seconds["cpu"]
         meta = build_meta(cap, size, source, files, out, seconds, cpu)
+        if source is not None and count > 0:  # (fewer read: a truncated file, run_cli warns)
+            meta["frames_declared"] = int(count)
         write_meta(meta, out, files)
         seconds["total"] = time.perf_counter() - t_start
         seconds["cpu"] = time.process_time() - t_cpu
@@ -378,6 +380,14 @@ def run_cli(args: argparse.Namespace) -> int:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"walker capture: error: {msg}", file=sys.stderr)
         return 1
+    declared = res.meta.get("frames_declared")
+    if declared and res.n_frames < declared - 1:  # (a container's count may be one off)
+        print(
+            f"walker capture: warning: {args.video}: read {res.n_frames} of the {declared} "
+            "frames the file declares; it is probably truncated (the capture covers those "
+            "frames)",
+            file=sys.stderr,
+        )
     if not args.quiet:
         print(
             f"{res.n_frames} frames, walker in {res.span[0]}..{res.span[1]}, "
