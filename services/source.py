@@ -108,7 +108,7 @@ def _file_frames(path: str, loop: bool) -> Iterator[tuple[int, float, np.ndarray
     from fingermouse.video import VideoError, read_frames, video_info
 
     try:
-        fps, _, _, _ = video_info(path)
+        fps, declared, _, _ = video_info(path)
     except VideoError as exc:
         raise SourceError(str(exc)) from None
     offset = 0.0
@@ -120,6 +120,11 @@ def _file_frames(path: str, loop: bool) -> Iterator[tuple[int, float, np.ndarray
                 yield i, offset + t, frame
         except VideoError as exc:
             raise SourceError(str(exc)) from None
+        if offset == 0.0 and declared > 0 and n < declared - 1:  # (a count may be one off)
+            log.warning(
+                "%s: read %d of the %d frames the file declares; it is probably truncated",
+                path, n, declared,
+            )  # fmt: skip
         if not loop:
             return
         offset += n / fps
