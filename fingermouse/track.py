@@ -30,6 +30,7 @@ from fingermouse.overlay import draw_overlay
 from fingermouse.params import CONFIDENT_SCORE
 from fingermouse.tracker import METHODS, FingerState, FingerTracker, TrackerParams
 from fingermouse.video import VideoError, VideoWriter, read_frames, video_info
+from fingermouse.working_size import WorkingSize
 
 #: the former name of ``fingermouse.params.CONFIDENT_SCORE`` (the same constant)
 AUTO_MIN_SCORE = CONFIDENT_SCORE
@@ -78,10 +79,14 @@ def track_video(
     tracker = FingerTracker(params, detector=finder if refind else None)
     writer = VideoWriter(overlay, fps) if overlay else None
     started = False
+    size: WorkingSize | None = None  # small frames are enlarged (fingermouse.working_size)
     try:
-        for i, t, frame in read_frames(video):
+        for i, t, shown in read_frames(video):
+            if size is None:
+                size = WorkingSize.for_frame(shown.shape)
+            frame = size.frame(shown)
             if not started:
-                pose: dict[str, Any] | None = init
+                pose: dict[str, Any] | None = None if init is None else size.pose(init)
                 if init is None:
                     found = finder(frame)
                     pose = found.to_init() if found is not None else None
@@ -102,9 +107,10 @@ def track_video(
                     started = True
             else:
                 state = tracker.update(frame, t)
+            state = size.state(state)
             if writer is not None:
-                quads = tracker.model.quads(tracker.states) if started else None
-                writer.write(draw_overlay(frame, state, quads) if started else frame)
+                quads = size.to_input(tracker.model.quads(tracker.states)) if started else None
+                writer.write(draw_overlay(shown, state, quads) if started else shown)
             yield state
     finally:
         if writer is not None:

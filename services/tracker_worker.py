@@ -50,7 +50,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zmq
@@ -68,6 +68,9 @@ from services.worker_config import (
 )
 from services.worker_rates import Rates
 from services.worker_start import BackgroundStart, catch_up, search_start
+
+if TYPE_CHECKING:
+    from fingermouse.working_size import WorkingSize
 
 log = logging.getLogger("fingermouse.tracker_worker")
 
@@ -287,6 +290,8 @@ class TrackerWorker:
                 partial(catch_up, self.tracker),
             )
         self.mouse = self._make_mouse()
+        #: the frames' working size (fingermouse.working_size), from the first frame
+        self._size: WorkingSize | None = None
         self.initialized = False
         self.stream: str = self.config.name
         self.last_seq: int | None = None
@@ -394,10 +399,16 @@ class TrackerWorker:
     def _pixels(self, frame: bus.Frame) -> np.ndarray | None:
         import cv2
 
+        from fingermouse.working_size import WorkingSize
+
         h = frame.header
         px = frame.pixels
         if h.channels == 1:
             px = cv2.cvtColor(px[:, :, 0], cv2.COLOR_GRAY2BGR)
+        size = self._size
+        if size is None or (size.width, size.height) != (px.shape[1], px.shape[0]):
+            size = self._size = WorkingSize.for_frame(px.shape)
+        px = size.frame(px)  # small frames are enlarged (fingermouse.working_size)
         shape = self.tracker.image_shape
         if self.initialized and shape is not None and px.shape[:2] != tuple(shape):
             # (checked by _check_frame when it arrived; a restart may come between)
@@ -411,7 +422,8 @@ class TrackerWorker:
 
         given = False  # a given pose (INIT.json) may report a key-down at once
         if self.init_points is not None and header.frame == 0:
-            points: Mapping[str, Any] = self.init_points
+            assert self._size is not None  # (set by _pixels)
+            points: Mapping[str, Any] = self._size.pose(self.init_points)
             flex = self.init_points.get("flex_sign")
             given = True
         else:
@@ -484,7 +496,8 @@ class TrackerWorker:
                     state = self.tracker.update(px, h.t)
             else:
                 state = self.tracker.update(px, h.t)
-            state = replace(state, frame=h.frame, t=h.t)
+            assert self._size is not None  # (set by _pixels)
+            state = self._size.state(replace(state, frame=h.frame, t=h.t))
         except Exception as exc:  # a tracker failure must not stop the service
             self._error("tracker", f"frame seq {h.seq}: {type(exc).__name__}: {exc}", h.seq)
             return
