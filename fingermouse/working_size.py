@@ -3,12 +3,13 @@
 The finder and the tracker have settings in pixels (the model-based search's
 smallest finger, its radii, the flow's window, the ROI's margins), tuned on
 frames 480 rows or more. On smaller frames they fail although the picture
-holds the finger: ``cam1_test`` (720x720) resized to 360x360 or 240x240 is
-tracked on 0 % of frames 16-119 (``fingermouse track --init auto``: the
-model-based search starts on the background at frame 3, before the hand is
-in view, and the track holds it confidently), and the same small frames
-enlarged to 480x480 on 95.2 % and 96.2 % (720x720 itself: 98.1 %;
-docs/benchmarks.md, "Session 14: small frames").
+holds the finger: ``cam1_test`` (720x720) resized to 400, 360 or 200
+pixels square agrees with MediaPipe on 0 % of frames 16-119 (``fingermouse
+track --init auto``, 3 tracker seeds: the model-based search starts on the
+background at frame 3, before the hand is in view, and the track holds it
+confidently); enlarged to 480 first, on 98 %, 92 % and 75 % (720x720
+itself: 98 %). ``cam0_test`` loses 0.045 on average at those sizes
+(docs/benchmarks.md, "Session 14: small frames"; tools/small_frames_eval.py).
 
 So a frame whose shorter side is below :data:`MIN_WORK_SIDE` is enlarged
 (bilinear) to that size before the finder and the tracker see it, and the
