@@ -700,11 +700,15 @@ def auto_finder(min_score: float = CONFIDENT_SCORE) -> Callable[[np.ndarray], An
     this module, is the fallback where the learned one finds no confident
     pointing finger or cannot run (often so on our rendered hands). Only
     detections scoring at least ``min_score`` are returned, else None.
-    Measured in docs/hand_detector.md and docs/benchmarks.md.
+    It also watches its frames (:class:`fingermouse.finder_watch.WatchingFinder`):
+    after a start it answers "nothing" with what moved since its previous
+    call, for the tracker's check of a track on nothing, and it gives a start
+    that moved the finger's speed. Measured in docs/hand_detector.md,
+    docs/autoinit.md and docs/benchmarks.md.
     """
-    from fingermouse.hand_detector import StableFinder
+    from fingermouse.finder_watch import WatchingFinder
 
-    return StableFinder(min_score, fallback=ModelFinder(min_score))
+    return WatchingFinder(min_score, fallback=ModelFinder(min_score))
 
 
 def warm_up_finder(n_frames: int = 3) -> float:

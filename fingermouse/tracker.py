@@ -622,11 +622,13 @@ class FingerTracker:
         another one whose tip is that far off, only if it explains the image
         better than the track. An answer from an earlier frame restarts it on
         the frame it was made on, and the frames since are tracked again."""
+        tracked = state.points if question is None else question.tracked
+        if getattr(found, "still_at", None) and found.still_at(tracked, self.finger_length, self):
+            self.lost = True  # nothing found, nothing moved at the track (fingermouse.finder_watch)
         if not self._usable(found):
             return state
         prm = self.params
         points = np.asarray(found.points, float)
-        tracked = state.points if question is None else question.tracked
         far = prm.recovery.doubt_distance * self.finger_length
         off = np.linalg.norm(points[[1, 3]] - tracked[[1, 3]], axis=1)
         if prm.recovery.trust_learned and getattr(found, "hand", None) is not None:

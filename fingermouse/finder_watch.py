@@ -1,0 +1,233 @@
+"""What ``--init auto``'s finder watches between its calls (:class:`WatchingFinder`).
+
+**A track on nothing.** A track left on the background after the hand has
+gone keeps a confidence of 0.3-0.8 (its likelihood against the reference it
+learned on the finger: skin and weak edges are everywhere), above the
+tracker's loss bar, so the tracker never searches every frame for the
+returning finger; only its doubt check, every 15 frames, asks the finder,
+whose "nothing" left the track as it was (docs/autoinit.md, "A track on
+nothing"). :class:`Stillness` keeps the finder's previous call's frame (small,
+grey) and gives what moved in each new one since. Where the finder finds
+nothing after a start it answers with a :class:`NoHand` holding that map. The
+tracker asks it (:meth:`NoHand.still_at`) whether nothing moved around the
+tracked finger since the finder's previous call (the doubt check before, 15
+or more frames earlier, or the call of the start): a finger that is there
+moves in that time, the empty desk does not, nor does a track stuck on the
+background while the hand moves elsewhere. The tracker then counts the finger
+as lost and asks the finder on every frame, as after any loss. A
+:class:`NoHand` is falsy and scores 0, so nothing takes it for a detection.
+Its cost: one small difference image per finder call (under 1 ms) and a
+box's mean at a doubt check, nothing on the frame path.
+
+**A start that moved.** A start confirmed by detections that moved (learned
+answers a few calls apart, a hand found by its motion) began at rest, and a
+finger moving 10 px a frame was lost a few frames later. Now the finger's
+image motion from the previous call's frame (Lucas-Kanade on its joints, as
+the tracker's re-find does) places it on that frame, and the tracker learns
+there and tracks the start's frame (``take_start``): the track comes in with
+the finger's speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, is_dataclass, replace
+from typing import Any
+
+import cv2
+import numpy as np
+
+from fingermouse import hand_detector as hd
+from fingermouse.hand_detector import StableFinder
+from fingermouse.motion_cue import shrink, work_factor
+
+#: the side the frames are shrunk to (an integer factor), as the finder's searches
+SIDE = 288
+#: a pixel moved where the blurred grey differs from the previous call's by
+#: more than this many levels and NOISE_FACTOR times the frame's median difference
+MIN_DIFF = 8.0
+NOISE_FACTOR = 4.0
+BLUR_SIGMA = 1.0
+#: what moved over the last this many calls' intervals: 2, so a track counts as
+#: on nothing only after two doubt checks (30 frames) with nothing moving at it.
+#: With 1 (since the previous call only) a wrong track stuck beside the moving
+#: hand ended, and the re-find that followed was wrong (clutter_0008, 90
+#: frames, 0.671 -> 0.232); with 2 the hand that left is still found on its
+#: return in the tuning clips but for camera_0004 (away for 22 frames only)
+STILL_CALLS = 2
+#: the box around the tracked joints, this many proximal lengths beyond them
+MARGIN = 0.75
+#: nothing moved at the track: less than this fraction of its box moved
+STILL_FRACTION = 0.05
+#: a palm anywhere in the frame keeps the track (off: measured on the tuning
+#: leave clips, it kept skin_surfaces_0001's track on a still face, whose
+#: false palm comes and goes, and re-found it later: 0.817 -> 0.550)
+PALM_VETO = False
+#: a frame this still since the previous call (fraction moved) keeps the last palm check's answer
+MIN_MOVED = 0.002
+
+
+@dataclass(frozen=True, eq=False)
+class NoHand:
+    """The finder found no finger; ``moved`` (0/1, at the frame shrunk by
+    ``factor``) is what moved since its previous call."""
+
+    moved: np.ndarray
+    factor: int
+    #: the palm model found a palm in the frame (then a hand is there)
+    palm: bool = False
+    score: float = 0.0
+
+    def __bool__(self) -> bool:
+        return False
+
+    def moved_at(self, points: np.ndarray, margin: float) -> float:
+        """The fraction of the box around ``points`` (pixels of the frame,
+        ``margin`` pixels beyond them) that moved."""
+        p = np.asarray(points, float) / self.factor
+        m = margin / self.factor
+        h, w = self.moved.shape
+        x0, y0 = np.clip(np.floor(p.min(0) - m), 0, [w, h]).astype(int)
+        x1, y1 = np.clip(np.ceil(p.max(0) + m) + 1, 0, [w, h]).astype(int)
+        box = self.moved[y0:y1, x0:x1]
+        return float(box.mean()) if box.size else 0.0
+
+    def still_at(self, points: np.ndarray, proximal: float, tracker: Any = None) -> bool:
+        """Whether nothing moved around the finger at ``points`` (its
+        proximal length ``proximal`` px) since the finder's previous calls
+        (STILL_CALLS), no palm was seen in the frame, and ``tracker`` (a
+        ``FingerTracker``, if given) last reported the key up: a press held
+        still is a finger bent where the finder looks for a pointing one
+        (the standard scene plain, frame 138: key agreement 0.997 -> 0.973)."""
+        if tracker is not None and getattr(tracker, "_reported_key", "up") != "up":
+            return False
+        return not self.palm and self.moved_at(points, MARGIN * proximal) < STILL_FRACTION
+
+
+class Stillness:
+    """What moved in each frame since the previous one it was given."""
+
+    def __init__(self, side: int = SIDE) -> None:
+        self.side = side
+        self._last: np.ndarray | None = None
+        self._moved: list[np.ndarray] = []
+
+    def __call__(self, frame: np.ndarray) -> NoHand | None:
+        """Keep ``frame`` (BGR); a :class:`NoHand` with what moved since the
+        previous frame, or None for the first (or a frame of another size)."""
+        f = work_factor(frame.shape, self.side)
+        grey = cv2.GaussianBlur(
+            cv2.cvtColor(shrink(frame, f), cv2.COLOR_BGR2GRAY).astype(np.float32), (0, 0),
+            BLUR_SIGMA,
+        )  # fmt: skip
+        last, self._last = self._last, grey
+        if last is None or last.shape != grey.shape:
+            self._moved = []
+            return None
+        diff = cv2.absdiff(grey, last)
+        thr = max(MIN_DIFF, NOISE_FACTOR * float(np.median(diff)))
+        self._moved = [*self._moved[-(STILL_CALLS - 1) :], diff > thr][-STILL_CALLS:]
+        return NoHand(np.logical_or.reduce(self._moved).astype(np.uint8), f)
+
+
+#: answer a call that finds nothing after a start with a :class:`NoHand`
+NO_HAND = True
+#: give a start that moved its speed, from this many proximal lengths of
+#: motion since the previous call (0: off). At 0.1 it never fired on
+#: skin_surfaces_0005 (4-7 px a frame on a proximal length of 97 px); at 0.05
+#: that clip's tracker seed 1 went from 0.096 to 0.836 (90 frames)
+START_SPEED = 0.05
+#: and up to this many (more: the previous call was not the frame before, as in a
+#: service's search on the newest frames, or the finger too fast to catch up)
+START_SPEED_MAX = 0.6
+#: Lucas-Kanade for a start's motion, as the tracker's re-find
+LK = {"winSize": (21, 21), "maxLevel": 3,
+      "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}  # fmt: skip
+
+
+class WatchingFinder(StableFinder):
+    """:class:`fingermouse.hand_detector.StableFinder` that also watches its
+    frames: after a start, a call that finds nothing answers a :class:`NoHand`
+    (``no_hand``); a start that moved since the previous call is placed on
+    that call's frame, so the tracker learns there and comes in with the
+    finger's speed (``start_speed`` proximal lengths of motion or more; 0 off).
+    Other arguments: :class:`~fingermouse.hand_detector.StableFinder`'s."""
+
+    def __init__(
+        self, *args: Any, no_hand: bool | None = None, start_speed: float | None = None,
+        **kwargs: Any,
+    ) -> None:  # fmt: skip
+        super().__init__(*args, **kwargs)
+        self.no_hand = NO_HAND if no_hand is None else bool(no_hand)
+        self.start_speed = START_SPEED if start_speed is None else float(start_speed)
+        self._stillness = Stillness()
+        self._previous: np.ndarray | None = None
+        #: whether the last palm check found a palm (None: none yet)
+        self._palm: bool | None = None
+
+    def __call__(self, frame: np.ndarray) -> Any:
+        was_started, last = self.started, self._last
+        found = super().__call__(frame)
+        nothing = self._stillness(frame)
+        if not was_started:
+            if found is not None and self.started and self._start is None:
+                if not self._learned_pair(found, last):
+                    self._moving_start(frame, found)
+            self._previous = None if self.started else frame.copy()
+        if found is None and self.started and self.no_hand and nothing is not None:
+            return replace(nothing, palm=self._palm_in(frame, nothing))
+        return found
+
+    def _palm_in(self, frame: np.ndarray, nothing: NoHand) -> bool:
+        """Whether the palm model finds a palm in ``frame``: this call's
+        learned detector's answer if it was asked; no palm if the last check
+        found none and the frame is still since (less than MIN_MOVED of it
+        moved: the hand away, the finder asked on every frame while lost);
+        else the palm model's (a palm is not kept: on a still face the model
+        fires on some frames only, skin_surfaces_0001)."""
+        if not PALM_VETO or self.learned is False:
+            return False
+        if self._since_learned == 0:  # (asked on this call)
+            palm = self._palm_seen
+        elif self._palm is False and float(nothing.moved.mean()) < MIN_MOVED:
+            palm = False
+        else:
+            palm = bool(hd.detect_palms(frame))
+        self._palm = palm
+        return palm
+
+    def _learned_pair(self, found: Any, last: Any) -> bool:
+        """Whether the start ``found`` is a learned detection agreeing joint by
+        joint with the previous call's (``agree``): MediaPipe's landmarks on
+        consecutive frames, as on the real clips, where a start placed on the
+        frame before lost the track (cam0_test 0.923 -> 0.872, cam1_test 0.990
+        -> 0.979); those start as they did."""
+        if getattr(found, "hand", None) is None or last is None:
+            return False
+        p, q = np.asarray(found.points, float), np.asarray(last.points, float)
+        length = float(np.linalg.norm(p[1] - p[0]))
+        return bool(np.all(np.linalg.norm(p - q, axis=1) <= self.agree * length))
+
+    def _moving_start(self, frame: np.ndarray, found: Any) -> None:
+        """Place the start ``found`` on the previous call's frame when the
+        finger moved since by ``start_speed`` to START_SPEED_MAX proximal
+        lengths (the median of its joints' Lucas-Kanade motion from here back)."""
+        before = self._previous
+        if self.start_speed <= 0 or before is None or before.shape != frame.shape:
+            return
+        if not is_dataclass(found):  # (a detection's points cannot be moved)
+            return
+        p = np.asarray(found.points, float)
+        now = p.astype(np.float32)[:, None, :]
+        grey = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in (frame, before)]
+        back, status, _ = cv2.calcOpticalFlowPyrLK(grey[0], grey[1], now, None, **LK)
+        good = status[:, 0] == 1
+        if good.sum() < 2:
+            return
+        moved = np.median((now - back)[good, 0, :].astype(float), axis=0)
+        shift = float(np.hypot(*moved)) / float(np.linalg.norm(p[1] - p[0]))
+        if not self.start_speed <= shift <= START_SPEED_MAX:
+            return
+        self._start = (before, replace(found, points=p - moved), found)
+
+
+__all__ = ["NoHand", "Stillness", "WatchingFinder"]

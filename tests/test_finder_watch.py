@@ -1,0 +1,157 @@
+"""fingermouse.finder_watch: the finder's "nothing" with what moved (a track on
+nothing), and a start that moved placed on the previous call's frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+import pytest
+
+from fingermouse import finder_watch as fw
+from fingermouse import hand_detector as hd
+
+PTS = np.array([[40.0, 60], [70, 60], [88, 60], [103, 60]])  # proximal length 30
+
+
+@dataclass(frozen=True)
+class _Found:
+    points: np.ndarray
+    score: float = 0.9
+    flex_sign: int = 1
+
+
+def _textured(shift: int = 0, size=(120, 160)) -> np.ndarray:
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 255, (size[0], size[1] + 40), dtype=np.uint8)
+    img = cv2.GaussianBlur(img, (0, 0), 1.5)
+    img = np.ascontiguousarray(img[:, 20 - shift : 20 - shift + size[1]])
+    return np.dstack([img] * 3)
+
+
+def test_no_hand_is_falsy_and_tells_where_something_moved():
+    moved = np.zeros((12, 16), np.uint8)
+    moved[0:3, 12:16] = 1  # top right moved, at 1/10 of the frame
+    nothing = fw.NoHand(moved, 10)
+    assert not nothing and nothing.score == 0.0
+    assert nothing.still_at(PTS, 30.0)  # the finger's box (about x 17-125, y 37-83)
+    assert nothing.moved_at(np.array([[130.0, 5], [150, 10]]), 5.0) > 0.5
+    assert not nothing.still_at(np.array([[130.0, 5], [150, 10]]), 10.0)
+
+
+def test_stillness_gives_what_moved_since_the_previous_frame():
+    still = fw.Stillness(side=160)
+    a = np.full((120, 160, 3), 100, np.uint8)
+    assert still(a) is None  # no previous frame
+    assert still(a.copy()).moved.sum() == 0
+    b = a.copy()
+    b[10:40, 100:140] = 200  # a bright patch appears top right
+    nothing = still(b)
+    assert nothing.factor == 1
+    assert nothing.moved_at(np.array([[110.0, 20], [130, 30]]), 0.0) > 0.9
+    assert nothing.still_at(np.array([[20.0, 90], [60, 100]]), 5.0)
+    assert still(np.zeros((60, 80, 3), np.uint8)) is None  # another size: start again
+
+
+def test_watching_finder_answers_nothing_after_a_start_only():
+    seq = iter([_Found(PTS), _Found(PTS), None, None])
+    finder = fw.WatchingFinder(fallback=lambda frame: next(seq), no_hand=True, start_speed=0)
+    finder.learned = False
+    frame = np.full((120, 160, 3), 90, np.uint8)
+    assert finder(frame) is None  # before a start: None, as StableFinder
+    assert finder(frame) is not None and finder.started
+    out = finder(frame)
+    assert out is not None and not out and isinstance(out, fw.NoHand)
+    assert out.still_at(PTS, 30.0)
+    seq = iter([_Found(PTS), _Found(PTS), None])
+    off = fw.WatchingFinder(fallback=lambda frame: next(seq), no_hand=False, start_speed=0)
+    off.learned = False
+    off(frame), off(frame)
+    assert off(frame) is None
+
+
+@pytest.mark.parametrize("shift", [0, 6])
+def test_a_start_that_moved_is_placed_on_the_previous_frame(shift):
+    """Two fallback detections found by their motion (same shape, moved):
+    StableFinder starts on the confirming frame; the watching finder places
+    the start on the previous call's frame, moved back by the image motion,
+    so the tracker learns there and tracks the confirming frame. A still
+    start is StableFinder's (the earlier detection as it is)."""
+    frames = [_textured(0), _textured(shift)]
+    cues = {"outline": 1.0}  # found by its motion: may move between the two
+    found = [
+        hd.HandDetection(PTS, 1, 0.9, cues=cues),
+        hd.HandDetection(PTS + [shift, 0], 1, 0.9, cues=cues),
+    ]
+    seq = iter(found)
+    finder = fw.WatchingFinder(fallback=lambda frame: next(seq), no_hand=False, start_speed=0.1)
+    finder.learned = False
+    assert finder(frames[0]) is None
+    start = finder(frames[1])
+    assert start is found[1]
+    before, earlier = finder.take_start(start.points)
+    assert np.array_equal(before, frames[0])
+    assert np.allclose(earlier.points, PTS, atol=0.5)
+    assert finder.take_start(start.points) is None  # given once
+
+
+def test_a_track_on_nothing_is_lost_at_the_doubt_check():
+    """The tracker's doubt check gets a NoHand: nothing moved at the track,
+    so the finger counts as lost (and the finder is asked on the next
+    frame); where the track's box moved it is left as it is."""
+    from fingermouse.synth import quick_scene, render_frames
+    from fingermouse.synth.truth import generate_truth
+    from fingermouse.tracker import FingerTracker, TrackerParams
+
+    spec = quick_scene("plain", n_frames=4)
+    truth = generate_truth(spec)
+    frames = list(render_frames(spec, truth))
+    for moved, lost in ((0, True), (1, False)):
+        asked = []
+
+        def detector(frame, moved=moved, asked=asked):
+            asked.append(1)
+            return fw.NoHand(np.full((10, 10), moved, np.uint8), 64)
+
+        params = TrackerParams(seed=0)
+        rec = replace(params.recovery, doubt_confidence=1.01, doubt_frames=1, doubt_every=1)
+        tracker = FingerTracker(replace(params, recovery=rec), detector=detector)
+        pose = {k: truth[0][k] for k in ("mcp", "pip", "dip", "tip")}
+        tracker.initialize(frames[0], pose, truth[0].get("flex_sign"))
+        state = tracker.update(frames[1], truth[1]["t"])
+        assert len(asked) == 1 and tracker.lost is lost
+        assert state.key == "up" or not lost
+        tracker.update(frames[2], truth[2]["t"])
+        assert len(asked) == 2  # lost: asked again; not lost: the next doubt check
+
+
+def test_the_palm_veto_keeps_a_track_where_the_palm_model_sees_a_hand(monkeypatch):
+    """With PALM_VETO a NoHand carries whether the palm model found a palm
+    (still_at is then False); no palm on a still frame is kept, a palm is not."""
+    monkeypatch.setattr(fw, "PALM_VETO", True)
+    answers = iter([[1], [], [1]])
+    asked = []
+
+    def palms(frame):
+        asked.append(1)
+        return next(answers)
+
+    monkeypatch.setattr(hd, "detect_palms", palms)
+    seq = iter([_Found(PTS), _Found(PTS)] + [None] * 4)
+    finder = fw.WatchingFinder(fallback=lambda frame: next(seq), no_hand=True, start_speed=0)
+    finder.learned = True
+    monkeypatch.setattr(finder, "_ask_learned", lambda frame: None)  # (not asked on these calls)
+    frame = np.full((120, 160, 3), 90, np.uint8)
+    finder(frame), finder(frame)
+    assert finder.started
+    out = finder(frame)
+    assert out.palm and not out.still_at(PTS, 30.0)  # a palm: the track is kept
+    out = finder(frame)
+    assert not out.palm and out.still_at(PTS, 30.0) and len(asked) == 2
+    out = finder(frame)  # no palm last time and the frame still: not asked again
+    assert not out.palm and len(asked) == 2
+    moved = frame.copy()
+    moved[:30] = 200
+    out = finder(moved)  # the frame moved: asked again
+    assert out.palm and len(asked) == 3
