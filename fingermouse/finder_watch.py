@@ -10,11 +10,12 @@ nothing"). :class:`Stillness` keeps the finder's previous call's frame (small,
 grey) and gives what moved in each new one since. Where the finder finds
 nothing after a start it answers with a :class:`NoHand` holding that map. The
 tracker asks it (:meth:`NoHand.still_at`) whether nothing moved around the
-tracked finger since the finder's previous call (the doubt check before, 15
-or more frames earlier, or the call of the start): a finger that is there
-moves in that time, the empty desk does not, nor does a track stuck on the
-background while the hand moves elsewhere. The tracker then counts the finger
-as lost and asks the finder on every frame, as after any loss. A
+tracked finger over the finder's last two calls (STILL_CALLS: the doubt
+checks before, 30 or more frames back, or the call of the start) while the
+key is up: a finger that is there moves in that time, the empty desk does
+not, nor does a track stuck on the background while the hand moves
+elsewhere. The tracker then counts the finger as lost and asks the finder
+on every frame, as after any loss. A
 :class:`NoHand` is falsy and scores 0, so nothing takes it for a detection.
 Its cost: one small difference image per finder call (under 1 ms) and a
 box's mean at a doubt check, nothing on the frame path.
@@ -25,7 +26,7 @@ finger moving 10 px a frame was lost a few frames later. Now the finger's
 image motion from the previous call's frame (Lucas-Kanade on its joints, as
 the tracker's re-find does) places it on that frame, and the tracker learns
 there and tracks the start's frame (``take_start``): the track comes in with
-the finger's speed.
+the finger's speed. A learned pair on consecutive frames starts as before.
 """
 
 from __future__ import annotations
