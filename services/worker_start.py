@@ -16,7 +16,8 @@ report yet; they are skipped, and kept (a bounded buffer) for two uses:
   6 or more frames apart never started a track, and a real-time worker
   published no finger in the whole clip; pairs of consecutive frames did not
   either (its hand moves 0.12-0.3 L a frame), runs of 3 or 4 did (docs/
-  benchmarks.md, "Session 14: the real-time start"). So the search runs on
+  benchmarks.md, "Session 14: the real-time start"). So where the newest
+  frame is more than :data:`MAX_CALL_GAP` frames on, the search runs on
   :data:`SEARCH_RUN` consecutive frames, then jumps to the newest frame.
 * **Catching up.** The tracker is initialised on the frame its search ran
   on, which is several frames old by then. Before the start is handed to
@@ -47,6 +48,12 @@ CatchUp = Callable[[np.ndarray, Any], Any]
 #: a search's run: this many consecutive frames, then the newest (the
 #: finder's start-up window, ``fingermouse.hand_detector.LEARNED_GAP``)
 SEARCH_RUN = 4
+#: a search goes on from the newest frame, not the next one, when the newest
+#: is at most this many frames after the one it searched last: calls up to 4
+#: frames apart start on the desk clips as soon as calls on every frame do
+#: (offline: frame 18-27), and a run of consecutive frames falls behind the
+#: stream (at idle, runs of 4 started 12-15 frames later than the newest)
+MAX_CALL_GAP = 4
 #: frames kept while a search runs, at most (the oldest after the first go
 #: first: the first is the next frame of a search's run)
 MAX_KEPT_FRAMES = 32
@@ -73,12 +80,14 @@ class BackgroundStart:
     exception in ``search`` or ``catch_up`` is raised from :meth:`step`.
 
     A search thread calls ``search`` until it returns an outcome: on its
-    first frame, then on each frame that came right after the one it last
+    first frame, then on the newest frame while that is at most ``max_gap``
+    frames on; otherwise on each frame that came right after the one it last
     searched, ``run`` frames in all, then on the newest frame, and so on
-    (runs of consecutive frames; see the module doc). After a ``("started", ...)`` outcome it
-    gives the frames kept since the start's frame to ``catch_up``, in
-    order, until none is left, and only then is the outcome returned. The
-    headers must have the frame's media time ``t`` (s).
+    (runs of consecutive frames; see the module doc). After a
+    ``("started", ...)`` outcome it gives the frames kept since the start's
+    frame to ``catch_up``, in order, until none is left, and only then is
+    the outcome returned. The headers must have the frame's ``seq`` and media
+    time ``t`` (s).
     """
 
     def __init__(
@@ -88,9 +97,11 @@ class BackgroundStart:
         max_frames: int = MAX_KEPT_FRAMES,
         max_bytes: int = MAX_KEPT_BYTES,
         run: int = SEARCH_RUN,
+        max_gap: int = MAX_CALL_GAP,
     ) -> None:
         self._search = search
         self.run = max(1, int(run))
+        self.max_gap = int(max_gap)
         self._catch_up = catch_up
         self.max_frames = max(2, int(max_frames))
         self.max_bytes = int(max_bytes)
@@ -146,16 +157,18 @@ class BackgroundStart:
             self.dropped += 1
         self._lock.notify()
 
-    def _take(self, newest: bool) -> tuple[np.ndarray, Any] | None:
-        """The oldest (or newest, dropping the rest) kept frame, waiting for one;
-        None when cancelled or none came (then the thread takes no more)."""
+    def _take(self, last_seq: int, newest: bool) -> tuple[np.ndarray, Any] | None:
+        """The oldest kept frame (or the newest, dropping the rest, with
+        ``newest`` or when it is at most ``max_gap`` frames after ``last_seq``),
+        waiting for one; None when cancelled or none came (then the thread
+        takes no more)."""
         with self._lock:
             if not self._kept and not self._cancelled:
                 self._lock.wait(WAIT_FOR_FRAME_S)
             if self._cancelled or not self._kept:
                 self._done = True
                 return None
-            if newest:
+            if newest or self._kept[-1][1].seq - last_seq <= self.max_gap:
                 self.dropped += len(self._kept) - 1
                 item = self._kept[-1]
                 self._kept.clear()
@@ -194,12 +207,12 @@ class BackgroundStart:
                         self._track_kept(header)
                     self._outcome = outcome
                     return
-                newest = in_run >= self.run
-                item = self._take(newest)
+                last_seq = header.seq
+                item = self._take(last_seq, newest=in_run >= self.run)
                 if item is None:
                     return
                 frame, header = item
-                in_run = 1 if newest else in_run + 1
+                in_run = in_run + 1 if header.seq == last_seq + 1 else 1
         except BaseException as exc:  # handed to the frame thread by step()
             self._error = exc
         finally:

@@ -58,7 +58,7 @@ def _asked(search: GatedSearch, n: int) -> None:
 
 def test_searches_come_in_runs_of_consecutive_frames_and_frames_meanwhile_are_skipped():
     search = GatedSearch([None, None, None, None, ("started", "state", 6)])
-    start = BackgroundStart(search, run=3)
+    start = BackgroundStart(search, run=3, max_gap=0)  # (always runs)
     assert start.step(FRAME, H(0)) is None  # the first search starts on frame 0
     for seq in (1, 2, 3):
         assert start.step(FRAME, H(seq)) is None  # running: skipped, and kept
@@ -85,6 +85,30 @@ def test_searches_come_in_runs_of_consecutive_frames_and_frames_meanwhile_are_sk
     assert start._thread is None  # given once; no search runs after a start
     assert start.dropped == 2  # frames 3 and 4 (7 was kept, not searched: no catch-up given)
     assert BackgroundStart(search).run == 4  # the default: the finder's start-up window
+
+
+def test_a_search_goes_on_from_the_newest_frame_while_it_is_at_most_max_gap_frames_on():
+    search = GatedSearch([None, None, None, ("started", "state", 11)])
+    start = BackgroundStart(search, max_gap=4)
+    start.step(FRAME, H(0))
+    for seq in (1, 2, 3):
+        start.step(FRAME, H(seq))
+    search.gates[0].set()
+    _asked(search, 2)
+    assert search.asked == [0, 3]  # 3 frames on: the newest
+    for seq in range(4, 10):
+        start.step(FRAME, H(seq))
+    search.gates[1].set()
+    _asked(search, 3)
+    assert search.asked == [0, 3, 4]  # the newest 6 frames on: the next one, a run
+    start.step(FRAME, H(10))
+    start.step(FRAME, H(11))
+    search.gates[2].set()
+    _asked(search, 4)
+    assert search.asked == [0, 3, 4, 5]  # the run goes on while the newest is far
+    search.gates[3].set()
+    _finish(start)
+    assert start.step(FRAME, H(12)) == ("started", "state", 11)
 
 
 def test_after_a_start_the_frames_kept_since_are_caught_up_in_order_before_it_is_given():
