@@ -143,6 +143,9 @@ def run_clip(video: Path, code: Path | None = None) -> list[Published]:
             elif event.get("state") == "ended":
                 break
         log.close()
+        if not out:  # say why: the processes' last words
+            tail = (workdir / "procs.log").read_text(errors="replace").strip().splitlines()[-5:]
+            print(f"{video.name}: no finger event; the processes said: {' | '.join(tail)}")
     finally:
         sub.close(linger=0)
         ctx.term()
