@@ -22,15 +22,15 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+from itertools import islice
 from pathlib import Path
 from types import SimpleNamespace
-
-import cv2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fingermouse import real_eval  # noqa: E402
 from fingermouse.autoinit import auto_finder  # noqa: E402
+from fingermouse.video import read_frames, video_info  # noqa: E402
 from services.worker_start import BackgroundStart  # noqa: E402
 
 
@@ -79,15 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     for clip in args.clip:
         path = real_eval.FOOTAGE / real_eval.CLIPS[clip]
-        cap = cv2.VideoCapture(str(path))
-        fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
-        frames = []
-        while len(frames) < args.frames:
-            ok, frame = cap.read()
-            if not ok:
-                break
-            frames.append(frame)
-        cap.release()
+        fps = video_info(path)[0]
+        frames = [frame for _, _, frame in islice(read_frames(path), args.frames)]
         for run in args.run:
             for lag in args.lag:
                 at, calls = first_start(frames, fps, lag, run)

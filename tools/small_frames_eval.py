@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+from itertools import islice
 from pathlib import Path
 
 import cv2
@@ -29,7 +30,7 @@ import fingermouse.working_size as working_size  # noqa: E402
 from fingermouse import real_eval  # noqa: E402
 from fingermouse.track import track_video  # noqa: E402
 from fingermouse.tracker import TrackerParams  # noqa: E402
-from fingermouse.video import VideoWriter  # noqa: E402
+from fingermouse.video import VideoWriter, read_frames, video_info  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,15 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     working_size.MIN_WORK_SIDE = args.min_side
     path = real_eval.FOOTAGE / real_eval.CLIPS[args.clip]
-    cap = cv2.VideoCapture(str(path))
-    fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
-    frames = []
-    while len(frames) < args.frames:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        frames.append(frame)
-    cap.release()
+    fps = video_info(path)[0]
+    frames = [frame for _, _, frame in islice(read_frames(path), args.frames)]
     h0, w0 = frames[0].shape[:2]
     ref0 = real_eval.load_reference(args.clip)
     with tempfile.TemporaryDirectory() as tmp:
