@@ -24,8 +24,12 @@ import numpy as np
 if TYPE_CHECKING:  # (the tracker imports this module)
     from fingermouse.tracker import FingerState, FingerTracker
 
-#: PIP changes tried with the DIP moved into the band (degrees of flexion)
-PIP_TURNS_DEG = (-10.0, 0.0, 10.0, 20.0, 30.0)
+#: PIP changes tried with the DIP moved into the band (degrees of flexion);
+#: up to 90: a finger curled into a fist (ASL, MediaPipe's PIP 92-99 degrees)
+#: is tracked as a lone DIP bend, and with turns up to 30 only the check made
+#: it straight (the segment's key agreement 0.953 -> 0.797; with 45, 60, 90
+#: 0.922; tests/test_finger_real.py)
+PIP_TURNS_DEG = (-10.0, 0.0, 10.0, 20.0, 30.0, 45.0, 60.0, 90.0)
 
 
 def band(theta2_deg: float, ratios: tuple[float, float], margin_deg: float) -> tuple[float, float]:

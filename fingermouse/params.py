@@ -78,12 +78,19 @@ class LikelihoodParams:
     #: (degrees of flexion, PIP from 0; ``dip_coupling_ratios`` r_lo, r_hi)
     #: by more than ``dip_coupling_excess_deg`` has its DIP moved into that
     #: band unless the lone bend scores more than ``dip_coupling_tolerance``
-    #: (parts' reference scores) above; margin 0: off. Off by default: margin
-    #: 15 raised the tuning families (true start, tracker seeds 0-2) camera
-    #: 0.799 -> 0.833, desk 0.879 -> 0.933, skin_surfaces 0.921 -> 0.954,
-    #: clutter 0.924 -> 0.956 and 15 fps leave_return 0.785 -> 0.963, but real
-    #: cam0 (seeds 0-9, --init auto) fell 0.927 -> 0.878 (session 13)
-    dip_coupling_margin_deg: float = 0.0
+    #: (parts' reference scores) above; margin 0: off. Margin 15 raised the
+    #: tuning families (true start, tracker seeds 0-2) camera 0.799 -> 0.833,
+    #: desk 0.879 -> 0.933, skin_surfaces 0.921 -> 0.954, clutter 0.924 ->
+    #: 0.956 and 15 fps leave_return 0.785 -> 0.963, but alone it lost real
+    #: cam0 (seeds 0-9, --init auto) 0.927 -> 0.878 (session 13): the lagging
+    #: track it straightens sat just inside the doubt check's distance. On
+    #: by default since session 14, with ``RecoveryParams.doubt_distance`` 0.3
+    #: and PIP turns up to 90 degrees (``lone_bend.PIP_TURNS_DEG``): cam0
+    #: seeds 0-4 0.935 -> 0.945, cam1 0.990 -> 0.985, ASL key agreement 0.681
+    #: -> 0.789, the tuning families (true start, seed 0) camera 0.807 ->
+    #: 0.824, desk 0.948 -> 0.939, skin_surfaces 0.958 -> 0.973, clutter 0.936
+    #: -> 0.941, click F1 up in all four (docs/benchmarks.md, session 14)
+    dip_coupling_margin_deg: float = 15.0
     dip_coupling_ratios: tuple[float, float] = (0.3, 1.2)
     dip_coupling_tolerance: float = 0.3
     dip_coupling_excess_deg: float = 0.0
@@ -248,8 +255,10 @@ class RecoveryParams:
     #: ``hand``) whose PIP or tip is ``doubt_distance`` proximal lengths or
     #: more from the track's restarts it as it is; a model-based one only when
     #: its tip is that far and it explains the image better than the track
+    #: (0.35 until session 14; 0.3 with the lone-bend prior on, whose
+    #: straightened lagging tracks sat 0.33-0.38 L off on cam0, unrestarted)
     trust_learned: bool = True
-    doubt_distance: float = 0.35
+    doubt_distance: float = 0.3
     #: 0: the doubt check's detector is asked and answered on the frame (the
     #: offline default: ``fingermouse track``, ``eval``); more: it runs on a
     #: thread and is answered at the first frame this many seconds after the

@@ -52,14 +52,17 @@ def test_band():
     assert lone_bend.band(50.0, (0.3, 1.2), 15.0) == pytest.approx((0.0, 75.0))
 
 
-def test_off_by_default_and_then_the_tracker_is_untouched():
-    """Margin 0 (the default): :func:`lone_bend.check` returns the state it is given."""
-    from fingermouse.params import LikelihoodParams
+def test_off_at_margin_0_and_then_the_tracker_is_untouched():
+    """Margin 0: :func:`lone_bend.check` returns the state it is given (on by
+    default since session 14: margin 15, with the doubt check at 0.3 L)."""
+    from fingermouse.params import LikelihoodParams, RecoveryParams
 
-    assert LikelihoodParams().dip_coupling_margin_deg == 0.0
+    assert LikelihoodParams().dip_coupling_margin_deg == 15.0
+    assert RecoveryParams().doubt_distance == 0.3
+    off = LikelihoodParams(dip_coupling_margin_deg=0.0)
 
     class _Tracker:
-        params = type("P", (), {"likelihood": LikelihoodParams()})()
+        params = type("P", (), {"likelihood": off})()
         _pending = None
 
     state = object()
