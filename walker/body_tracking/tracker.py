@@ -674,29 +674,13 @@ class BodyTracker:
                 )
                 states = new
                 self.refound.append((self.frame_index + 1, "torso", gain))
-        packed = self._packed()
         # a far limb's partner: the near limb of its kind (searched before it)
         far = [self.model.names[c.upper].endswith("_far") for c in self._chains]
         near = {c.kind: c for c, f in zip(self._chains, far, strict=True) if not f}
         for chain, is_far in zip(self._chains, far, strict=True):
             partner = near.get(chain.kind) if is_far else None
             moved = (chain.upper, chain.lower, *chain.descendants)
-            self._set_depth(feats, states, moved)
-            new, gain = refind_chain(
-                self.model,
-                chain,
-                states,
-                lambda i, x: self.cues[i].log_likelihood(x, feats),
-                prm,
-                self._hidden,
-                lambda i, x: self._looks(i, x, feats),
-                self._chain_lengths(chain),
-                self._seen_reference(chain.lower),
-                self.search_stats,
-                lambda i, x: self._terms(i, x, feats),
-                self._grid_search(packed, feats, chain.kind == "arm"),
-                partner,
-            )
+            new, gain = self._chain_search(chain, states, feats, prm, partner)
             if new is None:
                 continue
             self._move_beliefs(new, states, moved, feats, ll)
