@@ -9,6 +9,10 @@ Each part then scores its K sampled states with one numba kernel call
 The skin model is a Gaussian in the (Cr, Cb) chroma plane, learned from the
 pixels inside the initial quadrangles and adapted slowly while tracking is
 confident; luminance is left out so that lighting changes do not move it.
+On a colourless frame (a greyscale or infrared camera: :func:`is_colourless`)
+the chroma is flat and says nothing, so the tracker copies the luminance into
+both chroma channels (:func:`to_ycrcb`) and the same model learns and scores
+the finger's brightness instead.
 """
 
 from __future__ import annotations
@@ -22,6 +26,37 @@ import numpy as np
 from fingermouse import _kernels
 from fingermouse.model import PartTemplate
 from fingermouse.params import LikelihoodParams  # (defined there, light to import)
+
+#: a pixel whose |Cr - 128| + |Cb - 128| exceeds this has colour (a grey video
+#: decodes to 2 everywhere; skin and most scenes give 10-60)
+COLOUR_DEVIATION = 8
+#: a frame is colourless when fewer than this fraction of its pixels have colour
+COLOURED_FRACTION = 0.001
+
+
+def to_ycrcb(frame: np.ndarray, lum_as_chroma: bool = False) -> np.ndarray:
+    """``frame`` (H, W, 3) BGR in YCrCb; with ``lum_as_chroma`` the luminance
+    is copied into both chroma channels, so that the skin model (a Gaussian
+    over the last two channels) learns and scores the finger's brightness:
+    on a colourless frame the chroma says nothing."""
+    ycrcb = cv2.cvtColor(frame, cv2.COLOR_BGR2YCrCb)
+    if lum_as_chroma:
+        ycrcb[:, :, 1] = ycrcb[:, :, 0]
+        ycrcb[:, :, 2] = ycrcb[:, :, 0]
+    return ycrcb
+
+
+def is_colourless(frame: np.ndarray) -> bool:
+    """Whether a BGR frame has no colour to speak of (a greyscale or infrared
+    camera, or a grey video): fewer than ``COLOURED_FRACTION`` of its pixels
+    (every second row and column) deviate from grey by ``COLOUR_DEVIATION``."""
+    if frame.ndim < 3 or frame.shape[2] == 1:
+        return True
+    ycrcb = cv2.cvtColor(np.ascontiguousarray(frame[::2, ::2]), cv2.COLOR_BGR2YCrCb)
+    chroma = ycrcb[:, :, 1:3].astype(np.int16) - 128
+    coloured = np.count_nonzero(np.abs(chroma).sum(axis=2) > COLOUR_DEVIATION)
+    return coloured < COLOURED_FRACTION * chroma.shape[0] * chroma.shape[1]
+
 
 #: chroma covariance floor (Cr/Cb units^2): keeps the model from collapsing
 CHROMA_VAR_FLOOR = 9.0
@@ -117,11 +152,15 @@ def roi_around(
 
 
 def compute_features(
-    frame: np.ndarray, roi: tuple[int, int, int, int], skin: SkinModel
+    frame: np.ndarray,
+    roi: tuple[int, int, int, int],
+    skin: SkinModel,
+    lum_as_chroma: bool = False,
 ) -> Features:
-    """Gradient and skin maps of ``frame`` (H, W, 3) BGR uint8 inside ``roi``."""
+    """Gradient and skin maps of ``frame`` (H, W, 3) BGR uint8 inside ``roi``
+    (``lum_as_chroma``: see :func:`fingermouse.measure.to_ycrcb`)."""
     x0, y0, x1, y1 = roi
-    return features_from_ycrcb(cv2.cvtColor(frame[y0:y1, x0:x1], cv2.COLOR_BGR2YCrCb), roi, skin)
+    return features_from_ycrcb(to_ycrcb(frame[y0:y1, x0:x1], lum_as_chroma), roi, skin)
 
 
 def features_from_ycrcb(

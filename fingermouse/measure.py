@@ -11,15 +11,17 @@ import numpy as np
 
 from fingermouse import likelihood as lk
 from fingermouse._kernels import _bilinear_ref
+from fingermouse.likelihood import is_colourless, to_ycrcb
 from fingermouse.model import apply_state
 
-__all__ = ["YCrCbPatch", "edge_scale", "measure_widths", "quad_mask", "to_ycrcb"]
-
-
-def to_ycrcb(frame: np.ndarray) -> np.ndarray:
-    import cv2
-
-    return cv2.cvtColor(frame, cv2.COLOR_BGR2YCrCb)
+__all__ = [
+    "YCrCbPatch",
+    "edge_scale",
+    "is_colourless",
+    "measure_widths",
+    "quad_mask",
+    "to_ycrcb",
+]
 
 
 def quad_mask(shape: tuple[int, int], quads: np.ndarray, shrink: float = 1.0) -> np.ndarray:
@@ -110,16 +112,19 @@ class YCrCbPatch:
     ycrcb: np.ndarray
 
     @classmethod
-    def convert(cls, frame: np.ndarray, rects: Sequence[tuple[int, int, int, int]]) -> YCrCbPatch:
-        import cv2
-
+    def convert(
+        cls,
+        frame: np.ndarray,
+        rects: Sequence[tuple[int, int, int, int]],
+        lum_as_chroma: bool = False,
+    ) -> YCrCbPatch:
         h, w = frame.shape[:2]
         x0 = max(min(int(r[0]) for r in rects) - _PATCH_SLACK, 0)
         y0 = max(min(int(r[1]) for r in rects) - _PATCH_SLACK, 0)
         x1 = min(max(int(r[2]) for r in rects) + _PATCH_SLACK, w)
         y1 = min(max(int(r[3]) for r in rects) + _PATCH_SLACK, h)
         rect = (x0, y0, x1, y1)
-        return cls(rect, cv2.cvtColor(frame[rect[1] : y1, rect[0] : x1], cv2.COLOR_BGR2YCrCb))
+        return cls(rect, to_ycrcb(frame[rect[1] : y1, rect[0] : x1], lum_as_chroma))
 
     def covers(self, rect: tuple[int, int, int, int]) -> bool:
         x0, y0, x1, y1 = self.rect

@@ -56,7 +56,7 @@ def research(tracker: FingerTracker, frame: np.ndarray, state: FingerState) -> F
     reach = rec.research_range * length
     roi = lk.roi_around(joints, reach + tracker.params.likelihood.roi_margin * length,
                         tracker.image_shape)  # fmt: skip
-    feats = lk.compute_features(frame, roi, tracker.skin)
+    feats = lk.compute_features(frame, roi, tracker.skin, tracker.colourless)
     n = max(int(round(rec.research_range / rec.research_step)), 1)
     scorers = _scorers(tracker, feats)
     moved, conf = lk.search_turned_shifted(

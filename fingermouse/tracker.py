@@ -21,7 +21,6 @@ from fingermouse import likelihood as lk
 from fingermouse.doubt import Question
 from fingermouse.geometry import JOINT_NAMES, key_is_down
 from fingermouse.measure import YCrCbPatch, edge_scale, measure_widths, quad_mask
-from fingermouse.measure import to_ycrcb as _ycrcb
 from fingermouse.model import (
     BASE_JOINT,
     END_JOINT,
@@ -155,6 +154,7 @@ class FingerTracker:
         self.engine: SVMAP | MFMC | MiCT | None = None
         self._frame_index = -1
         self.image_shape: tuple[int, int] | None = None
+        self.colourless = False  # no colour in the frames: the skin model learns luminance
 
     # -- set-up -------------------------------------------------------------
 
@@ -238,7 +238,8 @@ class FingerTracker:
         ]
         # skin model from the pixels inside the quadrangles
         mask = quad_mask(frame.shape[:2], model.quads(states), shrink=0.8)
-        ycrcb = _ycrcb(frame)
+        self.colourless = lk.is_colourless(frame)
+        ycrcb = lk.to_ycrcb(frame, self.colourless)
         self.skin = lk.SkinModel.fit(ycrcb[mask > 0][:, 1:3])
         self.finger_length = length
         #: common scale of all parts relative to frame 0; the shape prior keeps
@@ -246,7 +247,7 @@ class FingerTracker:
         self.hand_scale = 1.0
         self._scale_velocity = 0.0
         roi = lk.roi_around(p, self.params.likelihood.roi_margin * length, self.image_shape)
-        feats = lk.compute_features(frame, roi, self.skin)
+        feats = lk.compute_features(frame, roi, self.skin, self.colourless)
         self.g_half = edge_scale(feats, states, self.sample_points)
         self.app_ref = [
             lk.appearance_reference(
@@ -671,7 +672,7 @@ class FingerTracker:
         detected = self.model.states_from_points(dict(zip(JOINT_NAMES, points, strict=True)))
         around = np.concatenate([points, self.model.joint_points(tracked)])
         roi = lk.roi_around(around, 0.3 * self.finger_length, self.image_shape)
-        feats = lk.compute_features(frame, roi, self.skin)
+        feats = lk.compute_features(frame, roi, self.skin, self.colourless)
 
         lp = self.params.likelihood
 
@@ -761,7 +762,8 @@ class FingerTracker:
         # one colour conversion for every patch of this frame: the features'
         # ROI, the flow's patch and (most often) the next frame's flow patch
         flow_rect = self.prev_gray[0] if self.params.flow.enabled and self.prev_gray else None
-        patch = YCrCbPatch.convert(frame, [roi] if flow_rect is None else [roi, flow_rect])
+        rects = [roi] if flow_rect is None else [roi, flow_rect]
+        patch = YCrCbPatch.convert(frame, rects, self.colourless)
         feats = lk.features_from_ycrcb(patch.crop(roi), roi, self.skin)
         offsets = [None] * 3
         if flow_rect is not None:
