@@ -3,8 +3,10 @@
 The two networks are MediaPipe's ``palm_detection_lite.tflite`` and
 ``hand_landmark_lite.tflite`` (Apache-2.0, shipped unchanged in
 ``fingermouse/models/`` with their LICENSE and a NOTICE; nothing is
-downloaded). OpenCV (>= 4.8, ``cv2.dnn.readNetFromTFLite``) runs them; the
-pre- and post-processing of MediaPipe's hand graph is re-implemented here:
+downloaded). LiteRT (``ai-edge-litert``) runs them where it is installed,
+OpenCV's DNN (>= 5.1, ``cv2.dnn.readNetFromTFLite``) elsewhere
+(:mod:`fingermouse.tflite_nets`); the pre- and post-processing of
+MediaPipe's hand graph is re-implemented here:
 
 1. **Palm detection** on the whole frame, letterboxed into 192 x 192 (RGB in
    [0, 1], zero border): 2016 SSD anchors (strides 8, 16, 16, 16, two anchors
@@ -21,8 +23,9 @@ pre- and post-processing of MediaPipe's hand graph is re-implemented here:
    like a pointing finger (see :func:`finger_from_landmarks`).
 
 ``tests/test_hand_detector.py`` checks steps 1-3 against MediaPipe's own
-graph on real crops (``tools/reference/hand_crops.jsonl``). On one core a
-640 x 480 frame costs about 50 ms (palm) plus 17 ms per hand (landmarks).
+graph on real crops (``tools/reference/hand_crops.jsonl``), under both
+runtimes. On one core a frame costs about 13 ms (palm) plus 6.5 ms per hand
+(landmarks) with LiteRT, 50-60 and 17-19 ms with OpenCV's DNN.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ import cv2
 import numpy as np
 
 from fingermouse.geometry import JOINT_NAMES
+from fingermouse.tflite_nets import TFLiteNet
 
 MODEL_DIR = Path(__file__).resolve().parent / "models"
 PALM_MODEL = MODEL_DIR / "palm_detection_lite.tflite"
@@ -334,21 +338,13 @@ def _normalize_radians(a: float) -> float:
 
 
 @functools.cache
-def _nets() -> tuple[Any, Any]:
-    if not hasattr(cv2.dnn, "readNetFromTFLite"):
-        raise RuntimeError(
-            f"OpenCV {cv2.__version__} has no cv2.dnn.readNetFromTFLite (needs >= 4.8)"
-        )
-    for p in (PALM_MODEL, LANDMARK_MODEL):
-        if not p.is_file():
-            raise RuntimeError(f"model file missing: {p} (a broken installation)")
-    return cv2.dnn.readNetFromTFLite(str(PALM_MODEL)), cv2.dnn.readNetFromTFLite(
-        str(LANDMARK_MODEL)
-    )
+def _nets() -> tuple[TFLiteNet, TFLiteNet]:
+    """The palm and landmark models (LiteRT or OpenCV's DNN: fingermouse.tflite_nets)."""
+    return TFLiteNet(PALM_MODEL), TFLiteNet(LANDMARK_MODEL)
 
 
 def available() -> bool:
-    """Whether the learned detector can run here (OpenCV's TFLite reader and the models)."""
+    """Whether the learned detector can run here (a TFLite runtime and the models)."""
     try:
         _nets()
     except (RuntimeError, cv2.error):
@@ -358,15 +354,14 @@ def available() -> bool:
 
 def _warp(image: np.ndarray, corners: np.ndarray, size: int, border: int) -> np.ndarray:
     """The rotated rectangle with ``corners`` (as cv2.boxPoints gives them)
-    warped to ``size`` x ``size``, as a 1 x 3 x size x size float32 RGB blob in
+    warped to ``size`` x ``size``, as a (size, size, 3) float32 RGB image in
     [0, 1] (MediaPipe's ImageToTensorCalculator: corners onto corners)."""
     dst = np.array([[0, size], [0, 0], [size, 0], [size, size]], np.float32)
     m = cv2.getPerspectiveTransform(corners.astype(np.float32), dst)
     warped = cv2.warpPerspective(
         image, m, (size, size), flags=cv2.INTER_LINEAR, borderMode=border, borderValue=0
     )
-    rgb = cv2.cvtColor(warped, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
-    return np.ascontiguousarray(rgb.transpose(2, 0, 1)[None])
+    return cv2.cvtColor(warped, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
 
 
 def detect_palms(frame: np.ndarray, min_score: float = PALM_MIN_SCORE) -> list[Palm]:
@@ -382,8 +377,7 @@ def detect_palms(frame: np.ndarray, min_score: float = PALM_MIN_SCORE) -> list[P
     side = float(max(h, w))
     # letterbox: the centred square of the long side, zero outside the image
     corners = cv2.boxPoints(((w / 2, h / 2), (side, side), 0.0)).astype(np.float64)
-    palm_net.setInput(_warp(frame, corners, PALM_SIZE, cv2.BORDER_CONSTANT))
-    outs = palm_net.forward(palm_net.getUnconnectedOutLayersNames())
+    outs = list(palm_net.run(_warp(frame, corners, PALM_SIZE, cv2.BORDER_CONSTANT)).values())
     # by shape: OpenCV versions list the two outputs in different orders
     raw_boxes = next(o for o in outs if o.size == 18 * len(palm_anchors()))
     raw_scores = next(o for o in outs if o.size == len(palm_anchors()))
@@ -412,14 +406,7 @@ def hand_landmarks(frame: np.ndarray, rect: HandRect) -> tuple[np.ndarray, float
     presence, handedness : float
     """
     _, lm_net = _nets()
-    lm_net.setInput(_warp(frame, rect.corners(), LANDMARK_SIZE, cv2.BORDER_REPLICATE))
-    outs = dict(
-        zip(
-            lm_net.getUnconnectedOutLayersNames(),
-            lm_net.forward(lm_net.getUnconnectedOutLayersNames()),
-            strict=True,
-        )
-    )
+    outs = lm_net.run(_warp(frame, rect.corners(), LANDMARK_SIZE, cv2.BORDER_REPLICATE))
     raw = np.asarray(outs["Identity"], np.float64).reshape(21, 3) / LANDMARK_SIZE
     presence = float(np.ravel(outs["Identity_1"])[0])
     handedness = float(np.ravel(outs["Identity_2"])[0])

@@ -41,12 +41,11 @@ def test_models_ship_with_licence_and_notice():
 
 def test_networks_have_the_documented_shapes():
     palm, lm = hd._nets()
-    palm.setInput(np.zeros((1, 3, 192, 192), np.float32))
-    boxes, scores = palm.forward(palm.getUnconnectedOutLayersNames())
+    boxes, scores = palm.run(np.zeros((192, 192, 3), np.float32)).values()
     assert boxes.shape == (1, 2016, 18) and scores.shape == (1, 2016, 1)
-    lm.setInput(np.zeros((1, 3, 224, 224), np.float32))
-    outs = lm.forward(lm.getUnconnectedOutLayersNames())
-    assert [o.shape for o in outs] == [(1, 63), (1, 1), (1, 1), (1, 63)]
+    outs = lm.run(np.zeros((224, 224, 3), np.float32))
+    assert list(outs) == ["Identity", "Identity_1", "Identity_2", "Identity_3"]
+    assert [o.shape for o in outs.values()] == [(1, 63), (1, 1), (1, 1), (1, 63)]
 
 
 def test_anchors():
