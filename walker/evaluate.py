@@ -11,6 +11,16 @@ back through :func:`walker.capture.capture` exactly as ``walker capture VIDEO
 * **phase error**: the capture's ``phase`` (pose at frame 0) minus the true
   one, wrapped to [-0.5, 0.5) cycles; the same two for the recognised line
   alone (paper Eq. 9) are in the JSON output (``*_line``);
+* **over the span** (``period_error_span_pct``, ``phase_error_span``; the two
+  last columns): the same two against the truth of the frames the capture
+  covers. The true period is the mean of *every* simulated cycle, with those
+  partly before or after the clip; the true mean over the stretch between the
+  capture's first and last event (the cycles the truth's pose track counts
+  there) differs from it by up to 1.2 % on the generated rooms (AR(1)
+  durations, four or five cycles), and the pose at frame 0 is an extrapolation
+  over up to half a cycle. ``period_error_span_pct`` is the capture's period over
+  that stretch's true mean duration, minus 1; ``phase_error_span`` the circular
+  mean of the pose error over the walker's frames. Per pass, the worst;
 * **RMSE**: joint angles against the true image-plane angles, degrees, over
   the 12 angles and all frames, after recognition (``recognition_angles_deg``)
   and after tracking (``angles_deg``);
@@ -54,6 +64,7 @@ from walker.synth import (
 __all__ = [
     "SceneScore",
     "event_error",
+    "span_errors",
     "evaluate_scene",
     "format_table",
     "add_cli_arguments",
@@ -84,6 +95,8 @@ class SceneScore:
     seconds: dict[str, float]
     period_error_line_pct: float = float("nan")
     phase_error_line: float = float("nan")
+    period_error_span_pct: float = float("nan")
+    phase_error_span: float = float("nan")
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready copy."""
@@ -116,6 +129,63 @@ def event_error(reported: Sequence[int], true: Sequence[int]) -> int:
         return 10**6
     d = np.abs(r[:, None] - t[None, :])
     return int(max(d.min(axis=0).max(), d.min(axis=1).max()))
+
+
+def _wrap(x: np.ndarray | float) -> np.ndarray:
+    return np.mod(np.asarray(x, dtype=float) + 0.5, 1.0) - 0.5
+
+
+def span_errors(
+    anchor_times: Sequence[float],
+    complement_times: Sequence[float],
+    pose: Sequence[float],
+    true_unwrapped: Sequence[float],
+    span: tuple[int, int],
+) -> tuple[float, float]:
+    """Period error (%) and phase error (cycles) against the truth of the frames covered.
+
+    Parameters
+    ----------
+    anchor_times, complement_times : sequence of float
+        The capture's events (pose 0 and 0.5), sub-frame, clip frames.
+    pose : (N,) sequence of float
+        The capture's pose per frame.
+    true_unwrapped : (N,) sequence of float
+        The true pose plus cycle index per frame (monotonic).
+    span : (int, int)
+        First and last frame scored.
+
+    Returns
+    -------
+    float, float
+        ``100 * (true cycles between the first and last event / the capture's - 1)``
+        (nan with fewer than two events): the capture's period over the true
+        mean duration of that stretch, minus 1; and the circular mean of the
+        pose error over ``span``.
+
+    Examples
+    --------
+    >>> u = np.arange(100) / 33.0
+    >>> per, ph = span_errors([10.0, 43.0], [26.5], np.mod(u - 0.01, 1.0), u, (0, 99))
+    >>> round(per, 3), round(ph, 3)
+    (0.0, -0.01)
+    """
+    ev = sorted(
+        [(float(t), 0.0) for t in anchor_times] + [(float(t), 0.5) for t in complement_times]
+    )
+    u_true = np.asarray(true_unwrapped, dtype=float)
+    frames = np.arange(u_true.size, dtype=float)
+    per = float("nan")
+    if len(ev) >= 2:
+        phi = np.array([e[1] for e in ev])
+        steps = np.mod(np.diff(phi), 1.0)
+        cycles = float(np.where(steps == 0.0, 1.0, steps).sum())
+        elapsed = float(np.interp(ev[-1][0], frames, u_true) - np.interp(ev[0][0], frames, u_true))
+        per = 100.0 * (elapsed / cycles - 1.0) if cycles > 0 else float("nan")
+    lo, hi = int(span[0]), int(span[1]) + 1
+    err = 2.0 * np.pi * _wrap(np.asarray(pose, dtype=float)[lo:hi] - np.mod(u_true[lo:hi], 1.0))
+    ph = float(np.arctan2(np.sin(err).mean(), np.cos(err).mean()) / (2.0 * np.pi))
+    return per, ph
 
 
 def _angles(record: dict[str, Sequence[float]]) -> np.ndarray:
@@ -185,6 +255,19 @@ def evaluate_scene(
     if len(passes) > 1:
         lo, hi = int(passes[0]["start"]), int(passes[-1]["end"])
 
+    true_u = np.array([rec["pose"] + rec["cycle"] for rec in truth], dtype=float)
+    scored = passes if len(passes) > 1 else []
+    spans = [
+        span_errors(p["anchor_times"], p["complement_anchor_times"], meta["pose"], true_u,
+                    (int(p["start"]), int(p["end"])))
+        for p in scored
+    ] or [
+        span_errors(meta["anchor_times"], meta["complement_anchor_times"], meta["pose"], true_u,
+                    (int(meta["walker_span"][0]), int(meta["walker_span"][1])))
+    ]  # fmt: skip
+    per_span = max((p for p, _ in spans), key=lambda v: abs(v) if np.isfinite(v) else -1.0)
+    ph_span = max((q for _, q in spans), key=abs)
+
     def inside(frames: Sequence[int]) -> list[int]:
         # true events while the walker is seen (she may enter late or leave early)
         return [f for f in frames if lo - 1 <= f <= hi + 1]
@@ -213,6 +296,8 @@ def evaluate_scene(
         period_error_line_pct=100.0
         * (meta["recognition"]["period_frames"] / scene["period_frames"] - 1.0),
         phase_error_line=float((meta["recognition"]["phase"] - scene["phase"] + 0.5) % 1.0 - 0.5),
+        period_error_span_pct=per_span,
+        phase_error_span=ph_span,
     )
     return score, res
 
@@ -221,16 +306,18 @@ def format_table(scores: Sequence[SceneScore]) -> str:
     """The evaluation table (Markdown), one row per scene."""
     head = (
         "| scene | size | frames | prior | period err % | phase err (cycles) | "
-        "RMSE recognition (deg) | RMSE tracking (deg) | anchors (frames) | fps | fps (CPU) |"
+        "RMSE recognition (deg) | RMSE tracking (deg) | anchors (frames) | fps | fps (CPU) | "
+        "period err over span % | phase err over span |"
     )
-    rule = "|" + "---|" * 11
+    rule = "|" + "---|" * 13
     rows = [head, rule]
     for s in scores:
         rows.append(
             f"| {s.name} | {s.size[0]}x{s.size[1]} | {s.frames} | {s.model} | "
             f"{s.period_error_pct:+.2f} | {s.phase_error:+.3f} | "
             f"{s.rmse_recognition_deg:.2f} | {s.rmse_tracking_deg:.2f} | "
-            f"{s.anchor_error_frames} | {s.fps:.1f} | {s.fps_cpu:.1f} |"
+            f"{s.anchor_error_frames} | {s.fps:.1f} | {s.fps_cpu:.1f} | "
+            f"{s.period_error_span_pct:+.2f} | {s.phase_error_span:+.3f} |"
         )
     return "\n".join(rows)
 
@@ -314,7 +401,8 @@ def run_cli(args: argparse.Namespace) -> int:
             scores.append(score)
             print(
                 f"{name}: period {score.period_error_pct:+.2f} %, phase "
-                f"{score.phase_error:+.3f}, RMSE {score.rmse_recognition_deg:.2f} -> "
+                f"{score.phase_error:+.3f} (over the span {score.period_error_span_pct:+.2f} %, "
+                f"{score.phase_error_span:+.3f}), RMSE {score.rmse_recognition_deg:.2f} -> "
                 f"{score.rmse_tracking_deg:.2f} deg, anchors {score.anchor_error_frames}, "
                 f"{score.fps:.1f} fps ({score.fps_cpu:.1f} by CPU time)",
                 flush=True,

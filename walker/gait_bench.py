@@ -25,7 +25,9 @@ Scenes driven by a measured cycle (``motion="measured:SRC"``,
 :data:`walker.synth.GENERALITY_SCENES`) take their truth from that walk's own
 events (``SRC_strides.csv`` in ``../shared/data/gait/derived``): the near heel
 strike at pose 0, the far heel strike, near and far toe offs at the walk's
-mean fractions of the right stride (:func:`measured_event_fractions`). Around
+mean fractions of the right stride (:func:`measured_event_fractions`; for a walk
+whose heel strikes are kinematic estimates, pose 0 is the estimated contact,
+:func:`walker.synth.contact_offset`, and the toe offs keep their times). Around
 a turn (a scene with several passes) truth events within the capture's turn
 margin (:data:`walker.exports.TURN_MARGIN` of a period) are not counted: the
 figures leave those frames out. With several passes, the captured events are
@@ -89,12 +91,19 @@ def truth_events(scene: dict[str, Any]) -> dict[str, dict[str, NDArray[np.float6
     durs = np.asarray(scene["cycle_durations_frames"], dtype=float)
     motion = str(scene.get("walker", {}).get("motion", "model"))
     if motion.startswith("measured:"):
-        fr = measured_event_fractions(motion.split(":", 1)[1])
+        from walker.synth import contact_offset
+
+        src = motion.split(":", 1)[1]
+        fr = measured_event_fractions(src)
+        # pose 0 is the contact, contact_offset after the walk's own heel-strike label;
+        # its far heel strike is the same kind of label (the same offset: its fraction
+        # holds), its toe offs are taken as labelled (the same time: one offset earlier)
+        d = contact_offset(src, WalkingModel.load(scene["walker"]["model"]))
         return {
             "heel_strike": {"near": starts, "far": starts + fr["heel_strike_far"] * durs},
             "toe_off": {
-                "near": starts + fr["toe_off_near"] * durs,
-                "far": starts + fr["toe_off_far"] * durs,
+                "near": starts + (fr["toe_off_near"] - d) * durs,
+                "far": starts + ((fr["toe_off_far"] - d) % 1.0) * durs,
             },
         }
     model = WalkingModel.load(scene["walker"]["model"])

@@ -65,6 +65,7 @@ __all__ = [
     "GENERALITY_SCENES",
     "HELD_OUT_SOURCES",
     "held_out_scenes",
+    "contact_offset",
     "measured_cycle",
     "measured_angles",
     "make_room",
@@ -642,6 +643,32 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
 # --------------------------------------------------------------------------- measured motion
 
 
+def contact_offset(source: str, model: WalkingModel, derived: str | Path | None = None) -> float:
+    """Cycles from a measured walk's heel-strike label (0 % of its cycle) to the foot's contact.
+
+    The derived files of ``../shared/data/gait`` take their heel strikes from
+    force plates or from events stored with the capture, except two whose
+    header says ``# events: Zeni et al. 2008 ...`` (``cmu_02_01``,
+    ``rajagopal_walk``): there the label is the heel's furthest forward
+    position relative to the pelvis, which comes *before* the contact. The
+    offset of that kinematic event from the contact is the one the same rule
+    shows on ``model``'s normative cycle, whose heel strike is a force-plate
+    contact (:func:`walker.gait_events.calibration_offsets`: 0.022-0.030
+    cycles on the Schwartz classes; the three sources with measured contacts
+    show 0.020-0.032 on their own cycles). 0.0 for a source with contacts.
+    No capture result enters.
+    """
+    path = Path(derived or GAIT_DERIVED) / f"{source}_cycle_rightHS.csv"
+    header = [
+        line for line in path.read_text(encoding="utf-8").splitlines() if line.startswith("#")
+    ]
+    if not any("events" in line and "Zeni" in line for line in header):
+        return 0.0
+    from walker.gait_events import calibration_offsets
+
+    return -float(calibration_offsets(model)["heel_strike"])
+
+
 def measured_cycle(
     source: str, model: WalkingModel, derived: str | Path | None = None
 ) -> NDArray[np.float64]:
@@ -654,7 +681,9 @@ def measured_cycle(
     (``thigh_abs``, else hip flexion - pelvic tilt) + trunk lean; knee,
     ankle, shoulder, elbow as measured. Angles the source lacks (the head,
     the trunk or the arms of a lower-body trial) are ``model``'s at the same
-    pose.
+    pose. 0 % is the right foot's contact: a walk whose heel strikes are
+    kinematic estimates is read from its :func:`contact_offset` on, so that
+    pose 0 means the same event for every source and for the priors.
     """
     path = Path(derived or GAIT_DERIVED) / f"{source}_cycle_rightHS.csv"
     if not path.exists():
@@ -665,9 +694,14 @@ def measured_cycle(
     names = ts.dtype.names or ()
     pct = np.asarray(ts["gait_cycle_percent"], float)
     grid = np.linspace(0.0, 100.0, 101)
+    shift = 100.0 * contact_offset(source, model, derived)
+    keep = pct < 100.0  # 100 % is the next heel strike: periodic when shifted
 
     def col(name: str) -> NDArray[np.float64]:
-        return np.interp(grid, pct, np.asarray(ts[name], float))
+        if shift == 0.0:
+            return np.interp(grid, pct, np.asarray(ts[name], float))
+        v = np.asarray(ts[name], float)[keep]
+        return np.interp(np.mod(grid + shift, 100.0), pct[keep], v, period=100.0)
 
     out = model.angles(grid / 100.0)
     trunk = col("trunk_tilt") if "trunk_tilt" in names else out[:, ANGLE_NAMES.index("torso")]
