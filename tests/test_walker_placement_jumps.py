@@ -55,3 +55,35 @@ def test_no_doubt_no_change():
     reg = np.ones(t.size, bool)
     assert not _pursuit_jumps(torso, ncc, reg, np.full(t.size, 80.0)).any()
     assert not _pursuit_jumps(torso, ncc, np.zeros(t.size, bool), np.full(t.size, 80.0)).any()
+
+
+def test_torso_cut_off_by_the_border_is_extrapolated():
+    """A walker entering at the left border: the registration followed the part in
+    view (torso low and inside); those frames are placed from the frames in view."""
+    t, torso, ncc = _track()
+    true = torso.copy()
+    true[:, 0] = -6.0 + 2.0 * t  # the torso centre enters at frame 3
+    torso = true.copy()
+    cut = true[:, 0] < 8.0  # within 0.1 of the 80 px height of the border
+    torso[cut, 0] = 0.5 * np.maximum(true[cut, 0], 0.0) + 3.0  # held near the border
+    torso[cut, 1] += 20.0
+    dets = [
+        Detection(
+            bbox=(max(int(x) - 24, 0), 60, 48, 80),
+            mask=np.zeros((1, 1), bool),
+            centroid=(x, 100.0),
+            area=900,
+            motion=1.0,
+        )
+        for x in true[:, 0]
+    ]
+    p = Pursuit(
+        params=np.zeros((t.size, 4)), torso=torso, ncc=ncc, status=["tracked"] * t.size,
+        box=(0, 0, 1, 1), centre=(0.0, 0.0), template_index=0, matrices=np.zeros((t.size, 3, 3)),
+    )  # fmt: skip
+    placed, _ = _placement(dets, p, (240, 320))
+    assert cut.sum() >= 5
+    assert np.abs(placed[cut, 0] - true[cut, 0]).max() < 0.5
+    assert np.abs(placed[cut, 1] - true[cut, 1]).max() < 2.5  # the sway, continued linearly
+    far = true[:, 0] >= 12.0  # well inside: as registered
+    assert_allclose(placed[far], torso[far])

@@ -51,6 +51,10 @@ MAX_INPUT_GAIN = 6.0
 REGISTERED_STATUS = frozenset({"template", "tracked", "relative", "reinit"})
 #: Registered frames fitted for the constant-velocity torso at the span ends.
 END_FIT_FRAMES = 15
+#: A registered torso centre nearer than this many body heights to the left or right
+#: border is not trusted (:func:`_placement`): the torso's side-view radius is 0.066,
+#: the arm in front of it about 0.035 more.
+TORSO_CUT_HEIGHTS = 0.1
 #: A registration fitting worse than this times the span's 90th-percentile NCC is
 #: doubtful, and dropped (interpolated over) when its torso also jumps more than
 #: :data:`PURSUIT_JUMP_HEIGHTS` standing heights from the interpolation across the
@@ -242,7 +246,10 @@ def _placement(
     coming out from behind something, or half out of the frame) continued at
     the velocity of the first or last :data:`END_FIT_FRAMES` registered
     frames. A registration that fits poorly and jumps away from its neighbours
-    counts as failed (:func:`_pursuit_jumps`). Heights come from the boxes that do
+    counts as failed (:func:`_pursuit_jumps`), and so does one whose torso centre
+    is within :data:`TORSO_CUT_HEIGHTS` body heights of the left or right border
+    (the torso partly out of the frame), when at least :data:`END_FIT_FRAMES`
+    others remain. Heights come from the boxes that do
     not touch the frame border, as a running median over
     :data:`HEIGHT_WINDOW` frames, interpolated elsewhere.
     """
@@ -269,6 +276,13 @@ def _placement(
     registered = np.array([st in REGISTERED_STATUS for st in pursuit.status])
     t = np.arange(n)
     registered &= ~_pursuit_jumps(torso, np.asarray(pursuit.ncc, float), registered, heights)
+    # a torso cut off by the left or right border (the walker entering or leaving the
+    # frame): the registration follows the part in view (room_turn_d44, entering: 10 px
+    # and 25 px off), so those frames are placed from the frames that show the torso
+    margin = TORSO_CUT_HEIGHTS * heights
+    inside = (torso[:, 0] >= margin) & (torso[:, 0] <= cols - 1 - margin)
+    if np.count_nonzero(registered & inside) >= END_FIT_FRAMES:
+        registered &= inside
     reg = np.flatnonzero(registered)
     if reg.size >= 2:
         inner = ~registered & (t > reg[0]) & (t < reg[-1])
