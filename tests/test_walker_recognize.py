@@ -361,6 +361,16 @@ def test_resolve_half_cycle_uses_the_depth_cue():
     assert fixed.phase == pytest.approx(0.3)
     assert fixed.half_cycle_margin == pytest.approx(1.0)
     assert fixed.half_cycle_source == "depth cue"
+    # a few frames with a large wrong cue (labels off the data) against many
+    # weak right ones: each frame's vote is capped, so the many decide
+    loud = np.where(np.abs(circ(truth, half)) < 0.25, 3.0, -3.0)
+    loud[::6] *= -15.0  # every sixth frame: 45 grey levels the wrong way
+    res_loud = replace(res, half_cycle_cue=loud)
+    fixed = resolve_half_cycle(wrong, res_loud)
+    assert fixed.phase == pytest.approx(0.3)
+    assert fixed.half_cycle_margin == pytest.approx((50 * 3 - 10 * 5) / (50 * 3 + 10 * 5))
+    uncapped = resolve_half_cycle(wrong, res_loud, vote_cap=np.inf)
+    assert uncapped.phase == pytest.approx(0.8)  # (the old sum: 10 x 45 outvote 50 x 3)
     # no cue at all: the edges decide; flat similarity means no evidence
     res0 = replace(res, half_cycle_cue=np.zeros(n))
     assert resolve_half_cycle(wrong, res0).half_cycle_source == "none"

@@ -262,17 +262,30 @@ def fit_pose_line(
     return LineFit(period, float(ph0), inl, resid, support, True, margin, "poses")
 
 
+#: a frame's depth-cue vote is capped at this many grey levels (see resolve_half_cycle)
+HALF_CYCLE_VOTE_CAP = 5.0
+
+
 def resolve_half_cycle(
     fit: LineFit,
     result: RecognitionResult,
     frame_numbers: ArrayLike | None = None,
     *,
     min_cue: float = 1.0,
+    vote_cap: float = HALF_CYCLE_VOTE_CAP,
 ) -> LineFit:
     """Choose the half cycle of a line by the per-frame depth cues (or edges).
 
     Each inlier frame votes with its :attr:`RecognitionResult.half_cycle_cue`
-    for ``pose_half`` or ``pose_half + 0.5``, whichever the line is near.
+    for ``pose_half`` or ``pose_half + 0.5``, whichever the line is near,
+    capped at ``vote_cap`` grey levels: one frame, at most one full vote.
+    Uncapped, a few frames decided the room scenes: most frames favour the
+    true half by 2-15 levels, but runs of 3-6 frames at one phase of each
+    half cycle favour the other by 20-55 (labels off the data there), and
+    the margin was 0.05-0.18 on four of six development scenes; capped at 5
+    it is 0.34-0.59 on them, and on grey copies of the room scenes two of
+    four half-cycle errors go (docs/benchmarks.md, "Session 15: the
+    half-cycle vote").
     When the cues are too weak (mean ``|cue| < min_cue`` grey levels, e.g.
     near and far limbs that look exactly alike), the frames vote instead
     with their similarity at the line pose minus that half a cycle away.
@@ -285,8 +298,8 @@ def resolve_half_cycle(
     result : RecognitionResult
     frame_numbers : (N,) array_like, optional
         Frame numbers of the result's frames (default ``0..N-1``).
-    min_cue : float
-        See above.
+    min_cue, vote_cap : float
+        See above (grey levels).
 
     Returns
     -------
@@ -304,7 +317,9 @@ def resolve_half_cycle(
     near_half = np.abs(_wrap(line - result.pose_half)) < 0.25
     votes = np.where(near_half, 1.0, -1.0)[use] * result.half_cycle_cue[use]
     source = "depth cue"
-    if np.mean(np.abs(votes)) < min_cue:
+    if np.mean(np.abs(votes)) >= min_cue:
+        votes = np.clip(votes, -vote_cap, vote_cap)
+    else:
         p_n = result.poses.size
         k = np.rint(line * p_n).astype(np.int64) % p_n
         rows = np.flatnonzero(use)
