@@ -4,8 +4,8 @@
 
     python tools/grey_eval.py finger DIR        # grey copies of the real finger clips in DIR
     python -m fingermouse.real_eval --footage DIR
-    python tools/grey_eval.py walker [--grey] SCENE ...   # walker eval's capture (the video
-                                                          # re-encoded grey) and its half-cycle margin
+    python tools/grey_eval.py walker [--grey] SCENE ...  # walker eval's capture (video
+                                                         # grey) and its half-cycle margin
 
 A greyscale or infrared camera gives frames whose three channels are equal;
 here the colour videos are converted (``COLOR_BGR2GRAY``, back to three
