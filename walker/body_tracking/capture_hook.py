@@ -99,12 +99,16 @@ def svmap_span_angles(
     # was 6.58 deg against 5.41, the far arm 10.7 against 6.3); the torso's
     # candidates are not scored with their legs searched again (session 14's
     # ``torso_refind_children``, measured on the long scenes only: the capture
-    # stays as it was)
+    # stays as it was); nor is a far arm coupled to its partner (session 15's
+    # ``couple_within``: arms swung overhead together, never in a walk)
     prm = params or TrackerParams(
         n_parts=10,
         direction_flip_deg=float("inf"),
         refind=RefindParams(
-            hang_limit=CAPTURE_HANG_LIMIT, torso_level_drop=None, torso_refind_children=0
+            hang_limit=CAPTURE_HANG_LIMIT,
+            torso_level_drop=None,
+            torso_refind_children=0,
+            couple_within=None,
         ),
     )
     tracker = BodyTracker(prm, np.random.default_rng(seed))

@@ -42,6 +42,8 @@ __all__ = [
     "chain_states",
     "refind_chain",
     "refind_torso",
+    "coupled_states",
+    "is_coupled",
 ]
 
 
@@ -140,6 +142,34 @@ class RefindParams:
     #: torso tilted with a drifted thigh is held by that thigh when the
     #: thigh is only re-aimed (session 13, seed 12); 0: off
     torso_refind_children: int = 3
+    #: coupled motion (session 15): a far limb whose two hang angles were
+    #: within this of its near partner's at the last frame's estimates (deg),
+    #: while that partner was raised ``partner_raise`` from straight down and
+    #: swinging (``couple_speed``), or the two were coupled the frame before
+    #: and that was at most ``couple_hold`` frames ago, is *coupled*: it is first put
+    #: where the partner's change of angles since the last frame takes it
+    #: (:func:`coupled_states`), and its search must then beat that by
+    #: ``couple_margin``. Jumping jacks swing both arms together; the far
+    #: forearm a few degrees under the near one is hidden behind it, and a
+    #: hidden arm scores below one put on the background's colours (session
+    #: 14, seed 12 of ``long_static_cluttered``); None: off
+    couple_within: float | None = 20.0
+    #: the partner's upper part swings at least this much a frame (deg) for
+    #: a coupling to start (an arm held up does not couple its partner)
+    couple_speed: float = 3.0
+    couple_hold: int = 20
+    #: the coupled position is taken when it scores at least the step's
+    #: estimate's log phi (the chain's parts) minus this
+    couple_tolerance: float = 1.0
+    #: a coupled limb's search: the gain it needs (instead of ``margin``) and
+    #: its angle prior's sigma (deg, instead of ``angle_sigma``), centred on
+    #: the coupled position: the background above the head can hold a far
+    #: arm 60-80 deg from a hidden one 6-8 better in log phi (seed 12's jacks)
+    couple_margin: float = 1.5
+    couple_sigma: float = 15.0
+    #: search a coupled limb at all (False: it follows its partner until
+    #: the step's estimate beats the coupled position by ``couple_tolerance``)
+    couple_search: bool = True
 
 
 @dataclass(frozen=True)
@@ -427,6 +457,49 @@ def _prior_centres(
         if lim is None or abs(np.degrees(h)) >= lim:
             out.append((h, _hang(states[partner.lower], sgn)))
     return np.array(out)
+
+
+def _hang_pair(states: NDArray[np.float64], chain: Chain, sgn: int) -> NDArray[np.float64]:
+    return np.array([_hang(states[chain.upper], sgn), _hang(states[chain.lower], sgn)])
+
+
+def is_coupled(
+    states: NDArray[np.float64], chain: Chain, partner: Chain, sgn: int, within: float
+) -> bool:
+    """Whether ``chain``'s two hang angles lie within ``within`` deg of its
+    ``partner``'s at ``states``."""
+    d = _wrap(_hang_pair(states, chain, sgn) - _hang_pair(states, partner, sgn))
+    return bool(np.all(np.abs(np.degrees(d)) <= within))
+
+
+def coupled_states(
+    model: BodyModel,
+    chain: Chain,
+    partner: Chain,
+    states: NDArray[np.float64],
+    previous: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``states`` with ``chain`` (and the parts below it, moved rigidly) at
+    its hang angles of ``previous`` (the last frame's estimates) changed by
+    as much as its ``partner``'s changed from ``previous`` to ``states``;
+    the chain hangs from its joint point on the parent at ``states``, its
+    parts keep their lengths there."""
+    sgn = model.direction
+    change = _wrap(_hang_pair(states, partner, sgn) - _hang_pair(previous, partner, sgn))
+    hu, hl = _hang_pair(previous, chain, sgn) + change
+    bend = hl - hu if chain.kind == "arm" else hu - hl
+    tmpl = model.templates[chain.parent]
+    joint = apply_state(states[chain.parent], np.asarray(tmpl.joints[chain.joint]))
+    lengths = (
+        float(np.hypot(states[chain.upper, 0], states[chain.upper, 2])),
+        float(np.hypot(states[chain.lower, 0], states[chain.lower, 2])),
+    )
+    up, lo = chain_states(joint, np.array([hu]), np.array([bend]), lengths, sgn, chain.kind)
+    out = np.array(states, dtype=float, copy=True)
+    for i in chain.descendants:
+        out[i] = _rigid(states[chain.lower], lo[0], states[i])
+    out[chain.upper], out[chain.lower] = up[0], lo[0]
+    return out
 
 
 def refind_torso(

@@ -36,7 +36,15 @@ from walker.body_tracking.likelihood import (
     compute_features,
 )
 from walker.body_tracking.model import ArrayLike2, BodyModel, direction_vote, joint_map
-from walker.body_tracking.refind import RefindParams, limb_chains, refind_chain, refind_torso
+from walker.body_tracking.refind import (
+    RefindParams,
+    coupled_states,
+    hang_angles,
+    is_coupled,
+    limb_chains,
+    refind_chain,
+    refind_torso,
+)
 
 __all__ = ["TrackerParams", "BodyState", "BodyTracker", "METHODS", "depth_ranks"]
 
@@ -345,6 +353,11 @@ class BodyTracker:
         #: frames where the facing direction was turned round
         self.direction_flips: list[int] = []
         self._chains = limb_chains(model)
+        #: far limbs (index into the chains) moving with their near partner
+        #: (``RefindParams.couple_within``), and the estimates they move from
+        self._coupled: dict[int, bool] = {}
+        self._couple_age: dict[int, int] = {}  # frames since a coupling could start
+        self._couple_prev = np.array(states, dtype=float, copy=True)
         lk = prm.likelihood
         #: each part's log phi when all of it is hidden (the search's floor)
         self._hidden = np.array(
@@ -677,16 +690,68 @@ class BodyTracker:
         # a far limb's partner: the near limb of its kind (searched before it)
         far = [self.model.names[c.upper].endswith("_far") for c in self._chains]
         near = {c.kind: c for c, f in zip(self._chains, far, strict=True) if not f}
-        for chain, is_far in zip(self._chains, far, strict=True):
+        for k, (chain, is_far) in enumerate(zip(self._chains, far, strict=True)):
             partner = near.get(chain.kind) if is_far else None
             moved = (chain.upper, chain.lower, *chain.descendants)
-            new, gain = self._chain_search(chain, states, feats, prm, partner)
+            chain_prm = prm
+            if partner is not None and self._coupled.get(k, False):
+                states = self._couple(chain, partner, states, feats, ll)
+                if not prm.couple_search:
+                    continue
+                chain_prm = replace(prm, margin=prm.couple_margin, angle_sigma=prm.couple_sigma)
+            new, gain = self._chain_search(chain, states, feats, chain_prm, partner)
             if new is None:
                 continue
             self._move_beliefs(new, states, moved, feats, ll)
             states = new
             self.refound.append((self.frame_index + 1, self.model.names[chain.upper], gain))
+        if prm.couple_within is not None:
+            self._update_coupling(states, far, near)
         return states
+
+    def _couple(self, chain, partner, states, feats: Features, ll) -> NDArray[np.float64]:
+        """A coupled far limb put where its partner's change of angles since
+        the last frame takes it (:func:`refind.coupled_states`) when that
+        scores at least the step's estimate less
+        ``RefindParams.couple_tolerance``; its beliefs are moved there."""
+        assert self.model is not None and self.params.refind is not None
+        moved = (chain.upper, chain.lower, *chain.descendants)
+        cand = coupled_states(self.model, chain, partner, states, self._couple_prev)
+        self._set_depth(feats, states, moved)
+
+        def total(st: NDArray[np.float64]) -> float:
+            return sum(float(self.cues[i].log_likelihood(st[i][None], feats)[0]) for i in moved)
+
+        if not total(cand) >= total(states) - self.params.refind.couple_tolerance:
+            return states
+        self._move_beliefs(cand, states, moved, feats, ll)
+        self.search_stats["coupled"] = self.search_stats.get("coupled", 0) + 1
+        return cand
+
+    def _update_coupling(self, states: NDArray[np.float64], far: list[bool], near) -> None:
+        """Which far limbs are coupled to their partner for the next frame
+        (``RefindParams.couple_within``), and the estimates it starts from."""
+        assert self.model is not None and self.params.refind is not None
+        prm = self.params.refind
+        assert prm.couple_within is not None
+        sgn = self.model.direction
+        raise_deg = 60.0 if prm.partner_raise is None else prm.partner_raise
+        for k, (chain, is_far) in enumerate(zip(self._chains, far, strict=True)):
+            partner = near.get(chain.kind) if is_far else None
+            if partner is None:
+                continue
+            now, before = (
+                float(np.degrees(hang_angles(self.model, st, (partner.upper,))[0]))
+                for st in (states, self._couple_prev)
+            )
+            swing = abs((now - before + 180.0) % 360.0 - 180.0)
+            start = abs(now) >= raise_deg and swing >= prm.couple_speed
+            age = 0 if start else self._couple_age.get(k, prm.couple_hold) + 1
+            within = is_coupled(states, chain, partner, sgn, prm.couple_within)
+            held = self._coupled.get(k, False) and age <= prm.couple_hold
+            self._coupled[k] = within and (start or held)
+            self._couple_age[k] = age
+        self._couple_prev = np.array(states, dtype=float, copy=True)
 
     def _chain_search(self, chain, states, feats: Features, prm: RefindParams, partner=None):
         """:func:`refind.refind_chain` of ``chain`` at ``states`` with a depth
