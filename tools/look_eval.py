@@ -16,8 +16,8 @@ Looks (each written again with mp4v, same rate):
   sensor noise of 4 grey levels;
 * ``noisy``: Gaussian noise of 10 grey levels;
 * ``mirror``: flipped left to right (the walker walks the other way);
-* ``big``: enlarged 4x (bilinear), as a 1280x960 camera would see the
-  320x240 scene.
+* ``big``: enlarged (bilinear) to 1280 pixels on the longer side, as a 720p
+  camera would see it (walker eval's 320x240 scenes: 4x).
 
 docs/fingermouse.md, "Colourless frames"; docs/benchmarks.md, "Session 15,
 the lead: grey footage and the half-cycle vote".
@@ -38,6 +38,8 @@ sys.path.insert(0, str(ROOT))
 
 
 LOOKS = ("grey", "dark", "noisy", "mirror", "big")
+#: the longer side of the ``big`` look (px)
+BIG_SIDE = 1280
 
 
 def looked(frame: np.ndarray, look: str, rng: np.random.Generator) -> np.ndarray:
@@ -47,7 +49,8 @@ def looked(frame: np.ndarray, look: str, rng: np.random.Generator) -> np.ndarray
     if look == "mirror":
         return np.ascontiguousarray(frame[:, ::-1])
     if look == "big":
-        return cv2.resize(frame, None, fx=4, fy=4, interpolation=cv2.INTER_LINEAR)
+        k = max(1.0, BIG_SIDE / max(frame.shape[:2]))
+        return cv2.resize(frame, None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR)
     out = frame.astype(np.float32)
     if look == "dark":
         out = 255.0 * (0.25 * (out / 255.0) ** 2.2) ** (1 / 2.2)
