@@ -285,8 +285,11 @@ class RecoveryParams:
     #: Measured (standard scenes, 15 fps, with the bends below): from the
     #: true start fast_blur 0.060 -> 0.867, cluttered 0.907 -> 0.993; with
     #: --init auto fast_blur 0.873 -> 0.940; 30 and 60 fps and real cam0/cam1
-    #: unchanged (docs/benchmarks.md)
-    research_confidence: float = 0.5
+    #: unchanged (docs/benchmarks.md). 0.6 since session 15: a fast move
+    #: along the finger left the track 0.6-1 proximal lengths behind at
+    #: confidence 0.5-0.6 for up to 45 frames (fast_blur at 15 fps, tracker
+    #: seeds 0-4: 0.771 -> 0.867; at 30 fps 0.980 -> 0.999)
+    research_confidence: float = 0.6
     research_accept: float = 0.7
     #: failing that, the tracked finger with its middle and distal parts
     #: turned about the PIP joint and the distal part about the DIP joint

@@ -510,9 +510,8 @@ class FingerTracker:
 
     def _research(self, frame: np.ndarray, state: FingerState) -> FingerState:
         """Search a low-confidence frame again (:func:`fingermouse.research.research`)
-        and restart the track where it finds the finger. The key gate is left as it
-        is: the finger was doubtful, not lost (a restart in the middle of a
-        press would otherwise hold its key up to the end of it)."""
+        and restart the track where it finds the finger, the key gate as it is
+        (the finger was doubtful, not lost: a mid-press restart held it up)."""
         assert self.model is not None and self.engine is not None
         found = research(self, frame, state)
         if found is None:
@@ -537,9 +536,10 @@ class FingerTracker:
         if self.lost:
             self._key_armed = False
         elif not self._key_armed:
-            self._key_armed = (
+            self._key_armed = (  # (not by a detection's own pose: its start frame)
                 state.key == "up" and state.confidence >= self.params.recovery.key_arm_confidence
-            )
+                and state.frame != self._detected_at
+            )  # fmt: skip
         # a press begins only on a confident frame (``press_confidence``): a
         # finger fading out (the hand leaving) bends in the model before the
         # loss is declared, and that down and the loss's up would be a click

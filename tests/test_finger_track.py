@@ -371,3 +371,20 @@ def test_a_given_start_may_press_at_once_a_start_from_a_detection_may_not(clip):
         frames[bent], pose, truth[bent]["flex_sign"], key_armed=False
     )
     assert given.key == "down" and found.key == "up"
+
+
+def test_a_start_from_a_detection_arms_the_key_on_a_tracked_frame_not_its_own(clip):
+    """The detection's own pose shows nothing of the track: a start on a
+    straight finger arms the key only when the next, tracked, frame is
+    straight too (the open hand, hand_landmarker_test_video: a start on the
+    thumb, straight, then tracked bent, pressed on 0.178 of the frames)."""
+    _, truth, frames = clip
+    i = next(k for k in range(len(truth) - 1) if truth[k]["key"] == truth[k + 1]["key"] == "up")
+    pose = {k: truth[i][k] for k in JOINT_NAMES}
+    tr = FingerTracker(TrackerParams())
+    start = tr.initialize(
+        frames[i], pose, truth[i]["flex_sign"], frame_index=i, t=truth[i]["t"], key_armed=False
+    )
+    assert start.key == "up" and not tr._key_armed
+    tr.update(frames[i + 1], truth[i + 1]["t"])
+    assert tr._key_armed
