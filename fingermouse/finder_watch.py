@@ -27,6 +27,15 @@ image motion from the previous call's frame (Lucas-Kanade on its joints, as
 the tracker's re-find does) places it on that frame, and the tracker learns
 there and tracks the start's frame (``take_start``): the track comes in with
 the finger's speed. A learned pair on consecutive frames starts as before.
+
+**A turning finger's start** (session 15). Two detections before a start
+also agree when they have the same shape once turned about their centres
+(:data:`TURN_DEG`); the fallback's agree also a few calls apart
+(:data:`FALLBACK_GAP`), as the learned detector's do.
+
+**No key held down on nothing** (session 15). A still track with the key down
+is on nothing, too, where the palm model finds no palm in the frame
+(:data:`KEY_DOWN_PALM`): a press held still shows the palm model its hand.
 """
 
 from __future__ import annotations
@@ -65,6 +74,12 @@ STILL_FRACTION = 0.05
 PALM_VETO = False
 #: a frame this still since the previous call (fraction moved) keeps the last palm check's answer
 MIN_MOVED = 0.002
+#: a still track with the key down counts as on nothing only where the palm
+#: model finds no palm in the frame (the standard scenes' key-down frames: a
+#: palm on 65 of 65 of plain, lighting and mirrored, every 5th frame); off: a
+#: track with the key down is never on nothing. Cost: one palm search
+#: (13-50 ms) at such a doubt check only, where it is answered
+KEY_DOWN_PALM = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +92,9 @@ class NoHand:
     #: the palm model found a palm in the frame (then a hand is there)
     palm: bool = False
     score: float = 0.0
+    #: the call's frame shrunk by ``factor`` (BGR), for the palm check of a
+    #: still track with the key down
+    frame: np.ndarray | None = None
 
     def __bool__(self) -> bool:
         return False
@@ -95,13 +113,21 @@ class NoHand:
     def still_at(self, points: np.ndarray, proximal: float, tracker: Any = None) -> bool:
         """Whether nothing moved around the finger at ``points`` (its
         proximal length ``proximal`` px) since the finder's previous calls
-        (STILL_CALLS), no palm was seen in the frame, and ``tracker`` (a
-        ``FingerTracker``, if given) last reported the key up: a press held
-        still is a finger bent where the finder looks for a pointing one
-        (the standard scene plain, frame 138: key agreement 0.997 -> 0.973)."""
-        if tracker is not None and getattr(tracker, "_reported_key", "up") != "up":
+        (STILL_CALLS) and no palm was seen in the frame. Where ``tracker``
+        (a ``FingerTracker``, if given) last reported the key down, also the
+        palm model must find no palm in ``frame`` (KEY_DOWN_PALM; without a
+        frame, or off, a track with the key down is never still): a press held
+        still is a finger bent where the finder looks for a pointing one (the
+        standard scene plain, frame 138: key agreement 0.997 -> 0.973), and
+        the palm model sees that hand; a track with the key down on the
+        background after the hand has gone would otherwise keep its key down."""
+        if self.palm or self.moved_at(points, MARGIN * proximal) >= STILL_FRACTION:
             return False
-        return not self.palm and self.moved_at(points, MARGIN * proximal) < STILL_FRACTION
+        if tracker is None or getattr(tracker, "_reported_key", "up") == "up":
+            return True
+        if not KEY_DOWN_PALM or self.frame is None or not hd.available():
+            return False
+        return not hd.detect_palms(self.frame)
 
 
 class Stillness:
@@ -140,6 +166,16 @@ START_SPEED = 0.05
 #: and up to this many (more: the previous call was not the frame before, as in a
 #: service's search on the newest frames, or the finger too fast to catch up)
 START_SPEED_MAX = 0.6
+#: at start-up two detections of the same finger agree also when it turned
+#: between them by at most this many degrees (0: off): the shapes are compared
+#: after the best rotation about their centres, since a centred comparison
+#: takes a turning finger's ends for a change of shape (skin_surfaces_0006, 90
+#: frames: right on frames 6 and 8, 0.03 L from the truth, 0.17 L apart
+#: centred, 0.01 L once turned by 8 degrees; the start came at 82)
+TURN_DEG = 20.0
+#: and the fallback's detections agree also with one of the last this many
+#: calls' (hand_detector.FALLBACK_GAP, off there; session 13 measured 4 alone)
+FALLBACK_GAP = 4
 #: Lucas-Kanade for a start's motion, as the tracker's re-find
 LK = {"winSize": (21, 21), "maxLevel": 3,
       "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}  # fmt: skip
@@ -150,16 +186,20 @@ class WatchingFinder(StableFinder):
     frames: after a start, a call that finds nothing answers a :class:`NoHand`
     (``no_hand``); a start that moved since the previous call is placed on
     that call's frame, so the tracker learns there and comes in with the
-    finger's speed (``start_speed`` proximal lengths of motion or more; 0 off).
+    finger's speed (``start_speed`` proximal lengths of motion or more; 0 off);
+    before a start, detections of a finger that turned by up to ``turn_deg``
+    agree (0 off), and the fallback's ``fallback_gap`` calls apart.
     Other arguments: :class:`~fingermouse.hand_detector.StableFinder`'s."""
 
     def __init__(
         self, *args: Any, no_hand: bool | None = None, start_speed: float | None = None,
-        **kwargs: Any,
+        turn_deg: float | None = None, **kwargs: Any,
     ) -> None:  # fmt: skip
+        kwargs.setdefault("fallback_gap", FALLBACK_GAP)
         super().__init__(*args, **kwargs)
         self.no_hand = NO_HAND if no_hand is None else bool(no_hand)
         self.start_speed = START_SPEED if start_speed is None else float(start_speed)
+        self.turn_deg = TURN_DEG if turn_deg is None else float(turn_deg)
         self._stillness = Stillness()
         self._previous: np.ndarray | None = None
         #: whether the last palm check found a palm (None: none yet)
@@ -175,8 +215,30 @@ class WatchingFinder(StableFinder):
                     self._moving_start(frame, found)
             self._previous = None if self.started else frame.copy()
         if found is None and self.started and self.no_hand and nothing is not None:
-            return replace(nothing, palm=self._palm_in(frame, nothing))
+            small = shrink(frame, nothing.factor)
+            small = small.copy() if small is frame else small
+            return replace(nothing, palm=self._palm_in(frame, nothing), frame=small)
         return found
+
+    def _agree(
+        self, points: np.ndarray, last: np.ndarray, moving: bool = False, shift: float = 0.0
+    ) -> bool:
+        """:meth:`StableFinder._agree`, or the same shape once turned by at most
+        ``turn_deg`` between the two (the centres moved as that allows)."""
+        agreed = super()._agree(points, last, moving, shift)
+        if agreed or self.turn_deg <= 0:
+            return agreed
+        p, q = np.asarray(points, float), np.asarray(last, float)
+        length = float(np.linalg.norm(p[1] - p[0]))
+        pc, qc = p - p.mean(0), q - q.mean(0)
+        turn = np.arctan2(np.sum(qc[:, 0] * pc[:, 1] - qc[:, 1] * pc[:, 0]), np.sum(qc * pc))
+        if abs(np.degrees(turn)) > self.turn_deg:
+            return False
+        c, s = np.cos(turn), np.sin(turn)
+        turned = qc @ np.array([[c, s], [-s, c]])
+        same = np.all(np.linalg.norm(pc - turned, axis=1) <= self.agree * length)
+        allowed = shift or (self.agree_shift if moving else self.still_shift)
+        return bool(same and np.linalg.norm(p.mean(0) - q.mean(0)) <= allowed * length)
 
     def _palm_in(self, frame: np.ndarray, nothing: NoHand) -> bool:
         """Whether the palm model finds a palm in ``frame``: this call's

@@ -96,6 +96,45 @@ def test_a_start_that_moved_is_placed_on_the_previous_frame(shift):
     assert finder.take_start(start.points) is None  # given once
 
 
+def _turned(points: np.ndarray, deg: float, move=(0.0, 0.0)) -> np.ndarray:
+    c = points.mean(0)
+    a = np.radians(deg)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    return (points - c) @ rot.T + c + np.asarray(move)
+
+
+@pytest.mark.parametrize(("deg", "agrees"), [(10, True), (-15, True), (30, False)])
+def test_detections_of_a_finger_that_turned_agree_at_start_up(deg, agrees):
+    """Two consecutive colour detections of the same finger turned by ``deg``
+    (its ends 0.2-0.5 L apart once centred): StableFinder's centred shapes
+    disagree, the watching finder compares them turned, up to TURN_DEG."""
+    seq = iter([_Found(PTS), _Found(_turned(PTS, deg, (2.0, 1.0)))])
+    finder = fw.WatchingFinder(fallback=lambda frame: next(seq), no_hand=False, start_speed=0)
+    finder.learned = False
+    frame = np.full((120, 160, 3), 90, np.uint8)
+    assert not hd.StableFinder()._agree(_turned(PTS, deg), PTS)
+    assert finder(frame) is None
+    assert (finder(frame) is not None) == agrees
+    off = fw.WatchingFinder(no_hand=False, start_speed=0, turn_deg=0)
+    assert not off._agree(_turned(PTS, deg), PTS)
+
+
+def test_fallback_detections_two_calls_apart_agree_at_start_up():
+    """The same finger found on calls 1 and 3 (the second hand on call 2):
+    a start on call 3 (FALLBACK_GAP); with fallback_gap=1 none."""
+    other = _Found(PTS + [0.0, 40.0])
+    for gap, started in ((fw.FALLBACK_GAP, True), (1, False)):
+        seq = iter([_Found(PTS), other, _Found(PTS + [1.0, 0.0])])
+        finder = fw.WatchingFinder(
+            fallback=lambda frame, seq=seq: next(seq), no_hand=False, start_speed=0,
+            fallback_gap=gap,
+        )  # fmt: skip
+        finder.learned = False
+        frame = np.full((120, 160, 3), 90, np.uint8)
+        assert finder(frame) is None and finder(frame) is None
+        assert (finder(frame) is not None) == started
+
+
 def test_a_track_on_nothing_is_lost_at_the_doubt_check():
     """The tracker's doubt check gets a NoHand: nothing moved at the track,
     so the finger counts as lost (and the finder is asked on the next
@@ -155,3 +194,31 @@ def test_the_palm_veto_keeps_a_track_where_the_palm_model_sees_a_hand(monkeypatc
     moved[:30] = 200
     out = finder(moved)  # the frame moved: asked again
     assert out.palm and len(asked) == 3
+
+
+@pytest.mark.parametrize(("palms", "still"), [([], True), (["a palm"], False)])
+def test_a_still_track_with_the_key_down_is_on_nothing_without_a_palm(monkeypatch, palms, still):
+    """A still track with the key down (a press held still, or a track left on
+    the background after the hand went with its key down): on nothing only
+    where the palm model finds no palm in the frame (KEY_DOWN_PALM); off, or
+    without the frame, never; with the key up the palm model is not asked."""
+    asked = []
+
+    def detect(frame):
+        asked.append(frame.shape)
+        return palms
+
+    monkeypatch.setattr(hd, "detect_palms", detect)
+    monkeypatch.setattr(hd, "available", lambda: True)
+    moved = np.zeros((12, 16), np.uint8)
+    nothing = fw.NoHand(moved, 10, frame=np.zeros((12, 16, 3), np.uint8))
+
+    class _Tracker:
+        _reported_key = "down"
+
+    assert nothing.still_at(PTS, 30.0, _Tracker()) is still and asked == [(12, 16, 3)]
+    assert not fw.NoHand(moved, 10).still_at(PTS, 30.0, _Tracker())  # no frame
+    monkeypatch.setattr(fw, "KEY_DOWN_PALM", False)
+    assert not nothing.still_at(PTS, 30.0, _Tracker())
+    _Tracker._reported_key = "up"
+    assert nothing.still_at(PTS, 30.0, _Tracker()) and len(asked) == 1
