@@ -371,6 +371,16 @@ def test_resolve_half_cycle_uses_the_depth_cue():
     assert fixed.half_cycle_margin == pytest.approx((50 * 3 - 10 * 5) / (50 * 3 + 10 * 5))
     uncapped = resolve_half_cycle(wrong, res_loud, vote_cap=np.inf)
     assert uncapped.phase == pytest.approx(0.8)  # (the old sum: 10 x 45 outvote 50 x 3)
+    # a depth cue that leans the wrong way (3 frames in 5: margin -0.2) and
+    # clear edges the right way (+1): their mean (+0.4) decides
+    sim = np.zeros((n, p_n))
+    sim[np.arange(n), np.rint(truth * p_n).astype(int) % p_n] = 1.0
+    leaning = cue * np.where(np.arange(n) % 5 < 3, -1.0, 1.0)
+    both = resolve_half_cycle(wrong, replace(res, half_cycle_cue=leaning, similarity=sim))
+    assert both.phase == pytest.approx(0.3) and both.half_cycle_source == "depth cue and edges"
+    assert both.half_cycle_margin == pytest.approx(0.4)
+    alone = resolve_half_cycle(wrong, replace(res, half_cycle_cue=leaning))  # (no edges)
+    assert alone.phase == pytest.approx(0.8) and alone.half_cycle_source == "depth cue"
     # no cue at all: the edges decide; flat similarity means no evidence
     res0 = replace(res, half_cycle_cue=np.zeros(n))
     assert resolve_half_cycle(wrong, res0).half_cycle_source == "none"
@@ -400,7 +410,7 @@ def test_static_cam_scene_period_phase_and_angles(static_cam_90, cgm23):
     fit = walk.fit
     assert fit.period_frames == pytest.approx(scene["period_frames"], rel=0.03)
     assert abs(circ(fit.phase, scene["phase"])) < 0.05
-    assert fit.half_cycle_source == "depth cue" and fit.half_cycle_margin > 0.5
+    assert fit.half_cycle_source == "depth cue and edges" and fit.half_cycle_margin > 0.5
     # the line pose follows the true pose through every frame
     assert np.max(np.abs(circ(walk.pose, truth.arrays["pose"]))) < 0.05
     # per frame: most frames right modulo 0.5 and, with the depth cue, over the full cycle

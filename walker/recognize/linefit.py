@@ -57,8 +57,8 @@ class LineFit:
     half_cycle_source : str
         What chose the half cycle: ``""`` (not fitted modulo 0.5),
         ``"poses"`` (vote of the per-frame poses, :func:`fit_pose_line`),
-        ``"depth cue"`` or ``"edges"`` (:func:`resolve_half_cycle`), or
-        ``"none"`` (no evidence either way).
+        ``"depth cue and edges"``, ``"depth cue"`` or ``"edges"``
+        (:func:`resolve_half_cycle`), or ``"none"`` (no evidence either way).
     """
 
     period_frames: float
@@ -274,22 +274,30 @@ def resolve_half_cycle(
     min_cue: float = 1.0,
     vote_cap: float = HALF_CYCLE_VOTE_CAP,
 ) -> LineFit:
-    """Choose the half cycle of a line by the per-frame depth cues (or edges).
+    """Choose the half cycle of a line by the per-frame depth cues and edges.
 
-    Each inlier frame votes with its :attr:`RecognitionResult.half_cycle_cue`
-    for ``pose_half`` or ``pose_half + 0.5``, whichever the line is near,
-    capped at ``vote_cap`` grey levels: one frame, at most one full vote.
-    Uncapped, a few frames decided the room scenes: most frames favour the
-    true half by 2-15 levels, but runs of 3-6 frames at one phase of each
-    half cycle favour the other by 20-55 (labels off the data there), and
-    the margin was 0.05-0.18 on four of six development scenes; capped at 5
-    it is 0.34-0.59 on them, and on grey copies of the room scenes two of
-    four half-cycle errors go (docs/benchmarks.md, "Session 15: the
-    half-cycle vote").
-    When the cues are too weak (mean ``|cue| < min_cue`` grey levels, e.g.
-    near and far limbs that look exactly alike), the frames vote instead
-    with their similarity at the line pose minus that half a cycle away.
-    The line is moved by half a cycle if the votes say so.
+    Two cues vote, and each gives a margin in ``[-1, 1]`` (summed signed
+    vote / summed absolute vote, positive for the line as it is); the line
+    is moved by half a cycle when their mean is negative.
+
+    * **Depth cue.** Each inlier frame votes with its
+      :attr:`RecognitionResult.half_cycle_cue` for ``pose_half`` or
+      ``pose_half + 0.5``, whichever the line is near, capped at
+      ``vote_cap`` grey levels: one frame, at most one full vote. Uncapped,
+      a few frames decided the room scenes: most frames favour the true half
+      by 2-15 levels, but runs of 3-6 frames at one phase of each half cycle
+      favour the other by 20-55 (labels off the data there). Left out when
+      it is too weak (mean ``|cue| < min_cue`` grey levels, e.g. near and
+      far limbs that look exactly alike).
+    * **Edges.** Each inlier frame votes with its similarity at the line
+      pose minus that half a cycle away.
+
+    Either cue alone chose wrong on some scene (docs/benchmarks.md,
+    "Session 15, the lead: grey footage and the half-cycle vote"): the
+    capped depth cue on a grey copy of ``room_occluded_d45`` (margin
+    -0.01), the edges on it in colour (-0.07) and on a grey
+    ``room_textured_d43`` (-0.03); their mean chose right on every scene
+    tried, in colour and in grey.
 
     Parameters
     ----------
@@ -304,9 +312,10 @@ def resolve_half_cycle(
     Returns
     -------
     LineFit
-        With ``half_cycle_margin`` = summed signed vote / summed absolute
-        vote (in ``[-1, 1]``, positive for the returned line) and
-        ``half_cycle_source``.
+        With ``half_cycle_margin`` = the mean of the cues' margins (positive
+        for the returned line) and ``half_cycle_source``: ``"depth cue and
+        edges"``, ``"depth cue"`` or ``"edges"`` (the cues that gave
+        evidence), or ``"none"``.
     """
     n = result.best_pose.size
     nn = np.arange(n) if frame_numbers is None else np.asarray(frame_numbers, dtype=float)
@@ -314,25 +323,28 @@ def resolve_half_cycle(
     use = fit.inliers if fit.inliers.shape == (n,) else np.ones(n, bool)
     if not use.any():
         use = np.ones(n, bool)
+    margins: dict[str, float] = {}
     near_half = np.abs(_wrap(line - result.pose_half)) < 0.25
-    votes = np.where(near_half, 1.0, -1.0)[use] * result.half_cycle_cue[use]
-    source = "depth cue"
-    if np.mean(np.abs(votes)) >= min_cue:
-        votes = np.clip(votes, -vote_cap, vote_cap)
-    else:
-        p_n = result.poses.size
-        k = np.rint(line * p_n).astype(np.int64) % p_n
-        rows = np.flatnonzero(use)
-        votes = (
-            result.similarity[rows, k[rows]] - result.similarity[rows, (k[rows] + p_n // 2) % p_n]
-        )
-        source = "edges"
-    total = float(np.sum(np.abs(votes)))
-    if total <= 0:
+    depth = np.where(near_half, 1.0, -1.0)[use] * result.half_cycle_cue[use]
+    if np.mean(np.abs(depth)) >= min_cue:
+        margins["depth cue"] = _margin(np.clip(depth, -vote_cap, vote_cap))
+    p_n = result.poses.size
+    k = np.rint(line * p_n).astype(np.int64) % p_n
+    rows = np.flatnonzero(use)
+    edges = result.similarity[rows, k[rows]] - result.similarity[rows, (k[rows] + p_n // 2) % p_n]
+    margins["edges"] = _margin(edges)
+    margins = {name: m for name, m in margins.items() if np.isfinite(m)}
+    if not margins:
         return replace(fit, half_cycle_margin=0.0, half_cycle_source="none")
-    margin = float(np.sum(votes)) / total
-    out = replace(fit, half_cycle_margin=margin, half_cycle_source=source)
+    margin = float(np.mean(list(margins.values())))
+    out = replace(fit, half_cycle_margin=margin, half_cycle_source=" and ".join(margins))
     return out.flipped() if margin < 0 else out
+
+
+def _margin(votes: NDArray[np.float64]) -> float:
+    """Summed signed vote / summed absolute vote; NaN when no vote is cast."""
+    total = float(np.sum(np.abs(votes)))
+    return float(np.sum(votes)) / total if total > 0 else float("nan")
 
 
 def recognition_angles(
