@@ -30,8 +30,8 @@ the finger's speed. A learned pair on consecutive frames starts as before.
 
 **A turning finger's start** (session 15). Two detections before a start
 also agree when they have the same shape once turned about their centres
-(:data:`TURN_DEG`); the fallback's agree also a few calls apart
-(:data:`FALLBACK_GAP`), as the learned detector's do.
+(:data:`TURN_DEG`). The fallback's agreeing a few calls apart, as the
+learned detector's do, is built and off (:data:`FALLBACK_GAP`).
 
 **No key held down on nothing** (session 15). A still track with the key down
 is on nothing, too, where the palm model finds no palm in the frame
@@ -174,8 +174,12 @@ START_SPEED_MAX = 0.6
 #: centred, 0.01 L once turned by 8 degrees; the start came at 82)
 TURN_DEG = 20.0
 #: and the fallback's detections agree also with one of the last this many
-#: calls' (hand_detector.FALLBACK_GAP, off there; session 13 measured 4 alone)
-FALLBACK_GAP = 4
+#: calls' (1: off, as hand_detector.FALLBACK_GAP). At 4, with the turn, the
+#: 90-frame skin_surfaces tuning cuts gained (0.644 -> 0.689: _0006 0.089 ->
+#: 0.911), but the full-length skin_surfaces_0015 started on a wrong finger
+#: at frame 51 (0.466 -> 0.000) that held its key down while the hand was out
+#: of view (39 frames); session 13's clutter_0012 lost the same way
+FALLBACK_GAP = 1
 #: Lucas-Kanade for a start's motion, as the tracker's re-find
 LK = {"winSize": (21, 21), "maxLevel": 3,
       "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}  # fmt: skip

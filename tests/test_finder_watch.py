@@ -121,9 +121,9 @@ def test_detections_of_a_finger_that_turned_agree_at_start_up(deg, agrees):
 
 def test_fallback_detections_two_calls_apart_agree_at_start_up():
     """The same finger found on calls 1 and 3 (the second hand on call 2):
-    a start on call 3 (FALLBACK_GAP); with fallback_gap=1 none."""
+    a start on call 3 with fallback_gap=4; with 1 (FALLBACK_GAP, off) none."""
     other = _Found(PTS + [0.0, 40.0])
-    for gap, started in ((fw.FALLBACK_GAP, True), (1, False)):
+    for gap, started in ((4, True), (1, False)):
         seq = iter([_Found(PTS), other, _Found(PTS + [1.0, 0.0])])
         finder = fw.WatchingFinder(
             fallback=lambda frame, seq=seq: next(seq), no_hand=False, start_speed=0,
