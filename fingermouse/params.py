@@ -246,11 +246,16 @@ class RecoveryParams:
     #: frames after it (counted from the start), whatever the confidence (a
     #: wrong start tracks itself confidently), without moving the doubt
     #: checks' schedule; with ``hand_detector.StableFinder(probation=2)`` its
-    #: learned detector is asked first there. Off (): (6,) with probation 2
-    #: took no wrong tuning start back (scene families, 90 frames) and cost
-    #: the standard scene fast_blur 0.977 -> 0.963, click F1 1.0 -> 0.947
-    #: (the wide crop's answers restarting a right track)
-    start_checks: tuple[int, ...] = ()
+    #: learned detector is asked first there. (6,) with probation 2 took no
+    #: wrong tuning start back (scene families, 90 frames) and cost the
+    #: standard scene fast_blur 0.977 -> 0.963 (the wide crop's answers
+    #: restarting a right track). Without probation, these six (session 15:
+    #: 0.25-2 s at 60 fps): the real cam1_test made dark (light x 0.25), where
+    #: the fallback starts on the background at frame 3 before the hand comes
+    #: in, 0.000 -> 0.836; cam0/cam1 seeds 0-1 the same or better (cam1 seed
+    #: 1 0.954 -> 0.979), the standard scenes and the desk and skin_surfaces
+    #: tuning cuts identical (docs/benchmarks.md, "Session 15, the lead")
+    start_checks: tuple[int, ...] = (15, 30, 45, 60, 90, 120)
     #: at a doubt check, a learned detection (MediaPipe's landmarks, with a
     #: ``hand``) whose PIP or tip is ``doubt_distance`` proximal lengths or
     #: more from the track's restarts it as it is; a model-based one only when

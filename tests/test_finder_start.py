@@ -89,7 +89,8 @@ def _track_plain(params: TrackerParams, key_armed: bool) -> list[int]:
 
 def test_a_start_from_a_detection_is_checked_on_fixed_frames_after_it():
     params = TrackerParams()
-    assert params.recovery.start_checks == ()  # off by default
+    assert params.recovery.start_checks == (15, 30, 45, 60, 90, 120)  # the default
+    params = replace(params, recovery=replace(params.recovery, start_checks=()))
     assert _track_plain(params, key_armed=False) == []
     params = replace(params, recovery=replace(params.recovery, start_checks=(6,)))
     assert _track_plain(params, key_armed=False) == [6]
