@@ -31,23 +31,25 @@ def test_poor_fits_that_jump_are_dropped():
     ncc2[-3:] = 0.6
     assert not _pursuit_jumps(torso2, ncc2, reg, np.full(t.size, 80.0))[-3:].any()
     # through _placement: the dropped frames are interpolated between good ones
-    dets = [
-        Detection(
-            bbox=(int(x) - 10, 60, 20, 80),
-            mask=np.zeros((1, 1), bool),
-            centroid=(x, 100.0),
-            area=900,
-            motion=1.0,
-        )
-        for x in true[:, 0]
-    ]
-    p = Pursuit(
-        params=np.zeros((t.size, 4)), torso=torso, ncc=ncc, status=["tracked"] * t.size,
-        box=(0, 0, 1, 1), centre=(0.0, 0.0), template_index=0, matrices=np.zeros((t.size, 3, 3)),
-    )  # fmt: skip
-    placed, _ = _placement(dets, p, (240, 320))
+    placed = _placed(true[:, 0], torso, ncc, lambda x: (int(x) - 10, 60, 20, 80))
     assert np.abs(placed[bad, 1] - true[bad, 1]).max() < 1.0
     assert_allclose(placed[25], torso[25])
+
+
+def _placed(xs, torso, ncc, bbox):
+    """``_placement`` of detections centred at ``xs`` (boxes ``bbox(x)``) and a
+    pursuit that registered ``torso`` with ``ncc`` on every frame."""
+    dets = [
+        Detection(bbox=bbox(x), mask=np.zeros((1, 1), bool), centroid=(x, 100.0), area=900,
+                  motion=1.0)
+        for x in xs
+    ]  # fmt: skip
+    n = len(xs)
+    p = Pursuit(
+        params=np.zeros((n, 4)), torso=torso, ncc=ncc, status=["tracked"] * n,
+        box=(0, 0, 1, 1), centre=(0.0, 0.0), template_index=0, matrices=np.zeros((n, 3, 3)),
+    )  # fmt: skip
+    return _placement(dets, p, (240, 320))[0]
 
 
 def test_no_doubt_no_change():
@@ -67,21 +69,7 @@ def test_torso_cut_off_by_the_border_is_extrapolated():
     cut = true[:, 0] < 8.0  # within 0.1 of the 80 px height of the border
     torso[cut, 0] = 0.5 * np.maximum(true[cut, 0], 0.0) + 3.0  # held near the border
     torso[cut, 1] += 20.0
-    dets = [
-        Detection(
-            bbox=(max(int(x) - 24, 0), 60, 48, 80),
-            mask=np.zeros((1, 1), bool),
-            centroid=(x, 100.0),
-            area=900,
-            motion=1.0,
-        )
-        for x in true[:, 0]
-    ]
-    p = Pursuit(
-        params=np.zeros((t.size, 4)), torso=torso, ncc=ncc, status=["tracked"] * t.size,
-        box=(0, 0, 1, 1), centre=(0.0, 0.0), template_index=0, matrices=np.zeros((t.size, 3, 3)),
-    )  # fmt: skip
-    placed, _ = _placement(dets, p, (240, 320))
+    placed = _placed(true[:, 0], torso, ncc, lambda x: (max(int(x) - 24, 0), 60, 48, 80))
     assert cut.sum() >= 5
     assert np.abs(placed[cut, 0] - true[cut, 0]).max() < 0.5
     assert np.abs(placed[cut, 1] - true[cut, 1]).max() < 2.5  # the sway, continued linearly
