@@ -230,7 +230,7 @@ def test_frames_without_walker_are_filled_and_marked(tmp_path, monkeypatch):
     for name in ("angles", "recognition_angles", "pose", "detected", "body_height"):
         assert np.array_equal(getattr(pure, name), getattr(res.analysis, name)), name
     assert np.array_equal(pure.torso, res.torso)  # frames at the working size: same pixels
-    assert pure.anchor_frames == res.anchor_frames and pure.model == meta["model"]
+    assert pure.reported_events()[0] == res.anchor_frames and pure.model == meta["model"]
     assert [e[0] for e in events if e[1] == 0] == list(STAGES[1:8])
     assert all(e[1] <= e[2] == len(frames) for e in events)
     assert not any(empty.iterdir())

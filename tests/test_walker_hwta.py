@@ -315,13 +315,15 @@ def test_anchors_located_within_one_frame(static_cam_90, cgm23):
     want_c = truth.scene["complement_anchor_frames"]
     assert max(frame_errors(anchors.complement_anchor_frames, want_c)) <= 1
     assert len(anchors.anchor_frames) == len(truth.scene["anchor_frames"])
-    # sub-frame times: within half a frame of the simulated cycle starts
+    # sub-frame times: within half a frame of the simulated cycle starts (the labelled
+    # contacts, contact_pose_shift cycles before the prior's pose 0 the search finds)
     starts = np.array(truth.scene["cycle_start_frames"])
     starts = starts[(starts > -0.5) & (starts < spec.n_frames - 0.5)]
-    assert_allclose(anchors.anchor_times, starts, atol=0.5)
+    shift = truth.scene["pose_shift"] * anchors.period_frames
+    assert_allclose(anchors.anchor_times - shift, starts, atol=0.5)
     assert np.all(np.abs(anchors.durations - spec.period_frames) < 3.0)
-    pose = anchors.pose(spec.n_frames)
-    err = (pose - truth.arrays["pose"] + 0.5) % 1.0 - 0.5
+    pose = anchors.pose(spec.n_frames)  # the prior's pose
+    err = (pose - truth.arrays["model_pose"] + 0.5) % 1.0 - 0.5
     assert np.max(np.abs(err)) < 0.02
 
 

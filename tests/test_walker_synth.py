@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from walker.body import ANGLE_NAMES, BodyShape, Pose, forward_kinematics
-from walker.gait import WalkingModel
+from walker.gait import WalkingModel, contact_pose_shift
 from walker.render import render_silhouette
 from walker.synth import (
     STANDARD_WALKER_SCENES,
@@ -94,14 +94,17 @@ def test_anchor_frames_are_pose_wraps(name: str) -> None:
     for w in wraps:
         assert min(abs(w - a) for a in anchors) <= 1
     assert len(anchors) in (len(wraps), len(wraps) + 1)
-    assert sc["phase"] == pytest.approx(spec.phase)
+    # pose 0 is the contact: the prior's pose plus its shift (cgm23's label is re-based)
+    assert sc["pose_shift"] == pytest.approx(contact_pose_shift(spec.model))
+    assert sc["phase"] == pytest.approx((spec.phase + sc["pose_shift"]) % 1.0)
+    assert np.all(circ(truth.arrays["model_pose"] + sc["pose_shift"], pose) < 1e-9)
     # period and phase agree with a line fit of the unwrapped pose against the frame number
     cyc = np.array([f["cycle"] for f in truth.frames])
     slope, intercept = np.polyfit(np.arange(spec.n_frames), pose + cyc, 1)
     assert 1.0 / slope == pytest.approx(sc["period_frames"], rel=0.05)
     assert sc["period_frames"] == pytest.approx(spec.period_frames, rel=0.1)
     # per-frame angles are the model posture plus small departures
-    model = WalkingModel.load(spec.model).angles(pose)
+    model = WalkingModel.load(spec.model).angles(truth.arrays["model_pose"])
     dep = truth.arrays["angles"] - model
     dep[:, 0] -= spec.direction * truth.arrays["roll_deg"]
     assert np.max(np.abs(dep)) < 6 * max(spec.posture_sigma_deg, 0.1) * 1.2

@@ -48,6 +48,8 @@ __all__ = [
     "WalkingModel",
     "fit_fourier",
     "available_models",
+    "CONTACT_REBASED_MODELS",
+    "contact_pose_shift",
     "simulate_cycle_durations",
     "fit_ar1",
     "simulate_posture_departures",
@@ -254,6 +256,49 @@ class WalkingModel:
         """Like :meth:`angles` but as name -> ``(N,)`` array."""
         arr = self.angles(pose)
         return {n: arr[:, i] for i, n in enumerate(ANGLE_NAMES)}
+
+
+#: Shipped priors whose pose 0 is not a measured contact: what the capture reports
+#: (pose, phase, events) and the truth of the scenes they drive are re-based to the
+#: contact (:func:`contact_pose_shift`). The Schwartz classes' heel strikes are
+#: force-plate contacts and are not moved.
+CONTACT_REBASED_MODELS: tuple[str, ...] = ("cgm23",)
+#: The priors whose pose 0 is a force-plate contact (the reference of the re-basing).
+_CONTACT_PRIORS: tuple[str, ...] = tuple(
+    f"schwartz2008_{c}" for c in ("VerySlow", "Slow", "Free", "Fast", "VeryFast")
+)
+_SHIFT_CACHE: dict[str, float] = {}
+
+
+def contact_pose_shift(model: WalkingModel | str) -> float:
+    """Cycles from a prior's pose 0 back to the foot's contact (0.0 for most priors).
+
+    ``cgm23``'s heel strike (pose 0) lies 0.039 cycles after its own kinematic
+    heel extreme (Zeni et al.'s rule, :func:`walker.gait_events.calibration_offsets`),
+    where the five Schwartz et al. (2008) classes, whose heel strikes are
+    force-plate contacts, put the contact 0.022-0.030 cycles after it (mean
+    0.025). Matching ``cgm23``'s postures therefore finds pose 0 about 0.014
+    cycles after a walker's contact. The capture keeps searching and tracking
+    at the prior's own poses; what it reports is the prior's pose plus this
+    shift, so that pose 0 is the contact for every prior. Only the models of
+    :data:`CONTACT_REBASED_MODELS` are shifted; the value comes from the
+    normative curves alone (no capture result).
+
+    Examples
+    --------
+    >>> round(contact_pose_shift("cgm23"), 4), contact_pose_shift("schwartz2008_Free")
+    (0.0137, 0.0)
+    """
+    name = model if isinstance(model, str) else model.name
+    if name not in CONTACT_REBASED_MODELS:
+        return 0.0
+    if name not in _SHIFT_CACHE:
+        from walker.gait_events import calibration_offsets  # imports this module
+
+        wm = WalkingModel.load(name) if isinstance(model, str) else model
+        ref = [calibration_offsets(WalkingModel.load(m))["heel_strike"] for m in _CONTACT_PRIORS]
+        _SHIFT_CACHE[name] = float(np.mean(ref)) - float(calibration_offsets(wm)["heel_strike"])
+    return _SHIFT_CACHE[name]
 
 
 # --------------------------------------------------------------------------- stochastic model

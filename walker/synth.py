@@ -54,7 +54,7 @@ from walker.body import (
     Pose,
     planted_trajectory,
 )
-from walker.gait import WalkingModel, simulate_walk
+from walker.gait import WalkingModel, contact_pose_shift, simulate_walk
 from walker.render import render_textured
 from walker.scenery import clothing, make_panorama, make_room
 
@@ -423,7 +423,9 @@ class SceneTruth:
         frame 0), ``zoom``, ``roll_deg``, ``body_height_px``.
     arrays : dict of ndarray
         The same per-frame data as arrays (``pose`` (N,), ``torso`` (N, 2),
-        ``angles`` (N, 12), ``H`` (N, 3, 3), ``zoom`` (N,), ``roll_deg`` (N,)).
+        ``angles`` (N, 12), ``H`` (N, 3, 3), ``zoom`` (N,), ``roll_deg`` (N,)),
+        and ``model_pose`` (N,): the prior's pose the walk was simulated at
+        (``pose`` minus the scene's ``pose_shift``, modulo 1).
     """
 
     scene: dict[str, Any]
@@ -556,10 +558,21 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
     angles[:, ANGLE_NAMES.index("torso")] += dirs * roll
 
     track = sim.track
-    starts = track.cycle_starts
+    # pose 0 is the contact for every prior: a model-driven scene of a re-based prior
+    # (cgm23) is labelled at the prior's pose plus its shift, as the capture reports
+    shift = contact_pose_shift(model) if spec.motion == "model" else 0.0
+    model_pose = track.pose
     durs = track.durations
+    pose, cycle = track.pose.copy(), track.cycle
+    if shift:
+        u = track.unwrapped + shift
+        pose, cycle = np.mod(u, 1.0), np.floor(u).astype(np.int64)
+    # the prior's pose 1 - shift (0.5 - shift) of each cycle: shift x its duration earlier
+    prev = np.concatenate([durs[:1], durs])  # the duration before each start
+    starts = track.cycle_starts - shift * prev
+    label_durs = durs - shift * (durs - prev[:-1])  # np.diff(starts); durs when unshifted
+    mids = track.cycle_starts[:-1] + (0.5 - shift) * durs
     anchors = sorted({int(np.rint(x)) for x in starts if -0.5 <= x < n - 0.5})
-    mids = starts[:-1] + 0.5 * durs
     complements = sorted({int(np.rint(x)) for x in mids if -0.5 <= x < n - 0.5})
     scene: dict[str, Any] = {
         "name": spec.name,
@@ -574,11 +587,12 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
         "seed": spec.seed,
         "period_frames": float(np.mean(durs)),
         "period_frames_nominal": spec.period_frames,
-        "phase": float(track.pose[0]),
+        "phase": float(pose[0]),
+        "pose_shift": shift,
         "anchor_frames": anchors,
         "complement_anchor_frames": complements,
         "cycle_start_frames": [round(float(x), 4) for x in starts],
-        "cycle_durations_frames": [round(float(x), 4) for x in durs],
+        "cycle_durations_frames": [round(float(x), 4) for x in label_durs],
         "walker": {
             "model": spec.model,
             "body_height_px": spec.body_height,
@@ -605,8 +619,10 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
         "noise_sigma": spec.noise_sigma,
         "backdrop": spec.backdrop,
         "spec": asdict(spec),
-        "conventions": "pose in [0,1), 0 = near heel strike; angles in degrees in the image "
-        "plane (walker.body); torso = torso centre [u, v] in frame pixels; see walker.synth",
+        "conventions": "pose in [0,1), 0 = near heel strike (the contact: the prior's pose "
+        "plus pose_shift, walker.gait.contact_pose_shift); period_frames = the mean of the "
+        "simulated cycles; angles in degrees in the image plane (walker.body); torso = torso "
+        "centre [u, v] in frame pixels; see walker.synth",
     }
     frames = []
     for i in range(n):
@@ -614,8 +630,8 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
             {
                 "frame": i,
                 "t": round(i / spec.fps, 6),
-                "pose": round(float(track.pose[i]), 6),
-                "cycle": int(track.cycle[i]),
+                "pose": round(float(pose[i]), 6),
+                "cycle": int(cycle[i]),
                 "torso": [round(float(torso[i, 0]), 4), round(float(torso[i, 1]), 4)],
                 "angles_deg": {
                     name: round(float(angles[i, j]), 4) for j, name in enumerate(ANGLE_NAMES)
@@ -629,7 +645,8 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
             }
         )
     arrays = {
-        "pose": track.pose.copy(),
+        "pose": pose,
+        "model_pose": model_pose.copy(),
         "torso": torso,
         "angles": angles,
         "H": h_pano,

@@ -249,6 +249,12 @@ def original_pixels(
     return torso_o, heights_o, hs_o, boxes_o
 
 
+def _shift_frames(frames: Sequence[int], by: float, n: int) -> list[int]:
+    """Frames moved by ``by`` (sub-frame) and rounded, those within the clip, sorted."""
+    moved = (int(np.rint(a + by)) for a in frames)
+    return sorted({a for a in moved if 0 <= a < n})
+
+
 def build_meta(
     cap: WalkCapture,
     size: tuple[int, int],
@@ -273,6 +279,9 @@ def build_meta(
     residual = np.full(n, np.nan)
     residual[cap.span_slice] = track.residual
     fit = walk.fit
+    pose = cap.reported_pose  # 0 at the contact (walker.gait.contact_pose_shift)
+    ev_a, ev_c, t_a, t_c = cap.reported_events()
+    dt_line = cap.pose_shift * cap.line_period
     return {
         "schema": SCHEMA,
         "source": source,
@@ -289,18 +298,21 @@ def build_meta(
         "period_frames": period,
         "period_s": period / rate,
         "cadence_steps_per_min": 120.0 * rate / period,
-        "phase": float(cap.pose[0]),
-        "pose": _round_list(cap.pose, 5),
-        "anchor_frames": cap.anchor_frames,
-        "complement_anchor_frames": cap.complement_anchor_frames,
-        "anchor_times": _round_list(track.anchor_times + s0, 3),
-        "complement_anchor_times": _round_list(track.complement_times + s0, 3),
+        "phase": float(pose[0]),
+        "pose": _round_list(pose, 5),
+        "pose_shift": cap.pose_shift,
+        "anchor_frames": ev_a,
+        "complement_anchor_frames": ev_c,
+        "anchor_times": _round_list(t_a, 3),
+        "complement_anchor_times": _round_list(t_c, 3),
         "cycle_durations_frames": _round_list(np.diff(track.anchor_times), 3),
         "recognition": {
             "period_frames": cap.line_period,
-            "phase": float(cap.line_pose[0]),
-            "anchor_frames": [a + s0 for a in walk.anchor_frames],
-            "complement_anchor_frames": [a + s0 for a in walk.complement_anchor_frames],
+            "phase": float(cap.reported_line_pose[0]),
+            "anchor_frames": _shift_frames(walk.anchor_frames, s0 - dt_line, n),
+            "complement_anchor_frames": _shift_frames(
+                walk.complement_anchor_frames, s0 - dt_line, n
+            ),
             "line_support": float(fit.support),
             "half_cycle_source": fit.half_cycle_source,
             "half_cycle_margin": float(fit.half_cycle_margin),
@@ -333,7 +345,8 @@ def build_meta(
             "points (x, y) in pixels of the original video, x right, y down, origin at the "
             "centre of the top-left pixel; torso = torso centre [u, v]; angles in degrees in "
             "the image plane (DESIGN.md, Walker conventions); pose in cycles, 0 = near heel "
-            "strike; homographies map frame pixels to frame-0 pixels; frames outside "
+            "strike (the foot's contact: the prior's pose plus pose_shift); homographies map "
+            "frame pixels to frame-0 pixels; frames outside "
             "walker_span and frames listed in filled_frames have no detection: their values "
             "are interpolated (inside the span) or continued from the span (outside it)"
         ),

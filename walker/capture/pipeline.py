@@ -39,7 +39,7 @@ from walker.capture.steps import (
 )
 from walker.capture.video import CaptureError, _check_work_size, _to_bgr
 from walker.detect import Background, Detection
-from walker.gait import WalkingModel
+from walker.gait import WalkingModel, contact_pose_shift
 from walker.hwta import TrackingResult, placement_correction, pose_from_events, track_walk
 from walker.pursuit import Pursuit, track_head_torso
 from walker.recognize import DataFeatures, WalkRecognition, model_bank, recognize_walk
@@ -112,8 +112,16 @@ class WalkCapture:
         The walker's passes (she may turn round and walk back), clip frames:
         ``start``, ``end``, ``direction``, ``main`` (the longest, whose
         results the other fields give), ``model``, ``period_frames``,
-        ``line_period_frames``, the refined events (frames and times). One
-        entry when she never turns.
+        ``line_period_frames``, the refined events (frames and times, at
+        the reported poses 0 and 0.5), ``pose_shift``. One entry when she
+        never turns.
+    pose_shift : float
+        The main pass's prior's :func:`walker.gait.contact_pose_shift`: the
+        reported pose is the prior's pose (``pose``, ``line_pose``, on which
+        the angles, anchors and tracking are computed) plus this, so that
+        pose 0 is the contact for every prior.
+    pose_origin : (N,) ndarray or None
+        The shift per frame (each pass's prior's); None: 0.
     """
 
     fps: float
@@ -149,11 +157,63 @@ class WalkCapture:
     complement_anchor_frames: list[int]
     textures: PartTextures = field(repr=False)
     passes: list[dict[str, Any]] = field(default_factory=list)
+    pose_shift: float = 0.0
+    pose_origin: NDArray[np.float64] | None = field(default=None, repr=False)
 
     @property
     def span_slice(self) -> slice:
         """The walker span as a slice of the clip's frames."""
         return slice(self.span[0], self.span[1] + 1)
+
+    @property
+    def reported_pose(self) -> NDArray[np.float64]:
+        """The pose as reported (``meta.json``): 0 at the near foot's contact."""
+        if self.pose_origin is None:
+            return self.pose
+        return np.mod(self.pose + self.pose_origin, 1.0)
+
+    @property
+    def reported_line_pose(self) -> NDArray[np.float64]:
+        """The recognised line's pose as reported (the main pass's prior's shift)."""
+        return np.mod(self.line_pose + self.pose_shift, 1.0)
+
+    def reported_events(self) -> tuple[list[int], list[int], NDArray, NDArray]:
+        """The main pass's refined events at the reported poses 0 and 0.5:
+        anchor frames, complement frames, anchor times, complement times (clip frames)."""
+        s0, tr = self.span[0], self.tracking
+        return reported_events(
+            tr.anchor_times + s0, tr.complement_times + s0, self.pose_shift,
+            self.period_frames, self.n_frames,
+        )  # fmt: skip
+
+
+def reported_events(
+    anchor_times: NDArray[np.float64],
+    complement_times: NDArray[np.float64],
+    shift: float,
+    period_frames: float,
+    n_frames: int,
+) -> tuple[list[int], list[int], NDArray[np.float64], NDArray[np.float64]]:
+    """Events at the prior's poses 0 and 0.5 moved to the reported poses 0 and 0.5.
+
+    The reported pose is the prior's plus ``shift`` cycles
+    (:func:`walker.gait.contact_pose_shift`), so each event comes
+    ``shift * period_frames`` frames earlier. Returns the anchor and complement
+    frames (nearest frames within the clip, sorted, unique) and times.
+
+    Examples
+    --------
+    >>> reported_events(np.array([10.0, 43.2]), np.array([26.5]), 0.015, 33.0, 60)[:2]
+    ([10, 43], [26])
+    """
+    dt = float(shift) * float(period_frames)
+    ta = np.asarray(anchor_times, dtype=float) - dt
+    tc = np.asarray(complement_times, dtype=float) - dt
+
+    def frames(t: NDArray[np.float64]) -> list[int]:
+        return sorted({int(np.rint(x)) for x in t if -0.5 <= x < n_frames - 0.5})
+
+    return frames(ta), frames(tc), ta, tc
 
 
 @dataclass
@@ -317,8 +377,12 @@ def _run_pass(
     )  # fmt: skip
 
 
-def _pass_summary(p: _Pass, main: bool) -> dict[str, Any]:
-    """One entry of ``WalkCapture.passes`` (clip frames)."""
+def _pass_summary(p: _Pass, main: bool, n: int) -> dict[str, Any]:
+    """One entry of ``WalkCapture.passes`` (clip frames; the events at the reported poses)."""
+    shift = contact_pose_shift(p.wm)
+    fa, fc, ta, tc = reported_events(
+        p.track.anchor_times + p.s0, p.track.complement_times + p.s0, shift, p.period, n
+    )
     return {
         "start": p.s0,
         "end": p.s1,
@@ -327,10 +391,11 @@ def _pass_summary(p: _Pass, main: bool) -> dict[str, Any]:
         "model": p.model,
         "period_frames": p.period,
         "line_period_frames": p.line_period,
-        "anchor_frames": [a + p.s0 for a in p.track.anchors],
-        "complement_anchor_frames": [a + p.s0 for a in p.track.complement_anchors],
-        "anchor_times": [float(t) + p.s0 for t in p.track.anchor_times],
-        "complement_anchor_times": [float(t) + p.s0 for t in p.track.complement_times],
+        "pose_shift": shift,
+        "anchor_frames": fa,
+        "complement_anchor_frames": fc,
+        "anchor_times": [float(t) for t in ta],
+        "complement_anchor_times": [float(t) for t in tc],
     }
 
 
@@ -391,6 +456,8 @@ def _analyze(
     heights_all[span] = heights
     heights_all[:s0] = heights[0]
     heights_all[s1 + 1 :] = heights[-1]
+    pose_shift = contact_pose_shift(wm_main)
+    pose_origin = np.full(n, pose_shift)
     for k, r in enumerate(runs):
         if k == main:
             continue
@@ -398,6 +465,7 @@ def _analyze(
         angles[sl] = r.track.angles
         rec_angles[sl] = r.wm.angles(r.walk.fit.pose_at(np.arange(r.s1 - r.s0 + 1)))
         pose[sl] = r.track.pose
+        pose_origin[sl] = contact_pose_shift(r.wm)
         torso_all[sl] = r.torso
         heights_all[sl] = r.heights
 
@@ -441,7 +509,9 @@ def _analyze(
         anchor_frames=[a + s0 for a in track.anchors],
         complement_anchor_frames=[a + s0 for a in track.complement_anchors],
         textures=textures,
-        passes=[_pass_summary(r, k == main) for k, r in enumerate(runs)],
+        passes=[_pass_summary(r, k == main, n) for k, r in enumerate(runs)],
+        pose_shift=pose_shift,
+        pose_origin=pose_origin,
     )
 
 
