@@ -90,6 +90,13 @@ class AnchorSettings:
     fuse : bool
         Fuse the searched anchors and complement anchors with the AR(1) model
         of durations (:func:`fuse_events`); otherwise report them as found.
+    cost_sd_power : float
+        In the fusion, an event whose mean chamfer cost ``c`` exceeds the
+        median ``c_m`` of the clip's searched events gets the SD ``event_sd *
+        (c / c_m) ** cost_sd_power`` (0: every event ``event_sd``). A leg
+        hidden behind an object, or a frame the walker leaves, matches worse
+        and its time is less sure. 6: chosen on the 18 development scenes
+        (3, 6 and 10 tried; docs/benchmarks.md, session 16).
     """
 
     canonical_height: float = 64.0
@@ -109,6 +116,7 @@ class AnchorSettings:
     duration_sd: float = 0.03
     line_sd: float | None = None
     fuse: bool = True
+    cost_sd_power: float = 6.0
 
 
 @dataclass(frozen=True)
@@ -412,7 +420,7 @@ def fuse_events(
     mean_duration: float,
     ar_coefficient: float,
     duration_sd: float,
-    event_sd: float,
+    event_sd: float | ArrayLike,
     line: tuple[float, float] | None = None,
     line_sd: float = 1.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -433,8 +441,9 @@ def fuse_events(
     complement_times : (M,) array_like
     mean_duration, ar_coefficient, duration_sd : float
         ``T``, ``a`` and the innovation SD (frames).
-    event_sd : float
-        Frames.
+    event_sd : float or (K + M,) array_like
+        Frames; per event: the anchors' (in ``anchor_times`` order), then the
+        complements'.
     line : (n0, period), optional
         A pose line (:class:`walker.recognize.LineFit`: anchors at ``n0 + k *
         period``); each anchor is also observed as the line's anchor nearest
@@ -454,11 +463,14 @@ def fuse_events(
     >>> a.round(3).tolist(), c.round(3).tolist()
     ([-20.0, 10.0, 40.0, 70.0], [-5.0, 25.0, 55.0])
     """
-    obs = np.sort(np.asarray(anchor_times, dtype=float).ravel())
+    raw = np.asarray(anchor_times, dtype=float).ravel()
     comp = np.asarray(complement_times, dtype=float).ravel()
-    k = obs.size
+    k = raw.size
     if k == 0:
         raise ValueError("need at least one anchor")
+    sds = np.broadcast_to(np.asarray(event_sd, dtype=float).ravel(), (k + comp.size,))
+    order = np.argsort(raw, kind="stable")
+    obs, sd_a, sd_c = raw[order], sds[:k][order], sds[k:]
     t_mean, alpha = float(mean_duration), float(ar_coefficient)
     n_u = k + 2
     rows: list[NDArray[np.float64]] = []
@@ -469,10 +481,10 @@ def fuse_events(
         r[i + 1] = 1.0
         rows.append(r)
         rhs.append(float(t))
-        wts.append(1.0 / event_sd**2)
+        wts.append(1.0 / float(sd_a[i]) ** 2)
     # complement j lies in cycle [a_j, a_{j+1}], j = -1..K-1 (unknown index j + 1)
     first = obs[0] - 0.5 * t_mean
-    for t in comp:
+    for t, sd_t in zip(comp, sd_c, strict=True):
         j = int(np.clip(np.floor((t - first) / t_mean + 0.5), 0, k))
         if 1 <= j <= k - 1:
             j = int(np.argmin(np.abs(0.5 * (obs[:-1] + obs[1:]) - t))) + 1
@@ -480,7 +492,7 @@ def fuse_events(
         r[j] = r[j + 1] = 0.5
         rows.append(r)
         rhs.append(float(t))
-        wts.append(1.0 / event_sd**2)
+        wts.append(1.0 / float(sd_t) ** 2)
     if line is not None:
         n0, per = float(line[0]), float(line[1])
         ks = np.rint((obs - n0) / per)
@@ -510,6 +522,17 @@ def fuse_events(
     y = np.asarray(rhs)
     a = np.linalg.solve((m * w[:, None]).T @ m, (m * w[:, None]).T @ y)
     return a, 0.5 * (a[:-1] + a[1:])
+
+
+def _event_sds(
+    st: AnchorSettings, anchor_costs: NDArray[np.float64], comp_costs: NDArray[np.float64] | None
+) -> float | NDArray[np.float64]:
+    """The SD of each searched event in the fusion (:attr:`AnchorSettings.cost_sd_power`)."""
+    costs = np.concatenate([anchor_costs, np.zeros(0) if comp_costs is None else comp_costs])
+    if st.cost_sd_power == 0.0 or costs.size < 3 or not np.all(np.isfinite(costs)):
+        return st.event_sd
+    ratio = np.maximum(costs / max(float(np.median(costs)), 1e-9), 1.0)
+    return st.event_sd * ratio**st.cost_sd_power
 
 
 def locate_anchors(
@@ -612,6 +635,7 @@ def locate_anchors(
 
     # complement anchors: around the middle of each cycle, and at the ends
     comp: list[float] = []
+    comp_costs: list[float] = []
     if a_times.size:
         durs = np.diff(a_times)
         first_dur = float(durs[0]) if durs.size else t_mean
@@ -628,10 +652,12 @@ def locate_anchors(
     for mid, dur in mids:
         if mid < -0.5 - st.search or mid >= n - 0.5 + st.search:
             continue
-        tau, _ = search.search(0.5, mid, dur)
+        tau, c = search.search(0.5, mid, dur)
         if np.isfinite(tau) and -0.5 <= tau < n - 0.5:
             comp.append(tau)
-    c_times = np.array(sorted(comp))
+            comp_costs.append(c)
+    c_order = np.argsort(comp, kind="stable")
+    c_times = np.array(comp)[c_order] if comp else np.zeros(0)
     obs_a, obs_c = a_times.copy(), c_times.copy()
     if st.fuse and a_times.size:
         sd = float(durations_prior[2]) if durations_prior is not None else st.duration_sd * t_mean
@@ -642,7 +668,7 @@ def locate_anchors(
             t_mean,
             a_ar,
             max(sd, 1e-3),
-            st.event_sd,
+            _event_sds(st, np.array(costs), np.array(comp_costs)[c_order] if comp else None),
             line,
             st.line_sd if st.line_sd is not None else 1.0,
         )
