@@ -54,7 +54,7 @@ from walker.body import (
     Pose,
     planted_trajectory,
 )
-from walker.gait import WalkingModel, contact_pose_shift, simulate_walk
+from walker.gait import PoseTrack, WalkingModel, contact_pose_shift, simulate_walk
 from walker.render import render_textured
 from walker.scenery import clothing, make_panorama, make_room
 
@@ -497,6 +497,22 @@ def _panorama_frame(
     return origin, pano_size, h_pano, h_ref
 
 
+def _contact_labels(track: PoseTrack, shift: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Pose, cycle index, cycle starts and durations labelled ``shift`` cycles after the
+    prior's pose (:func:`walker.gait.contact_pose_shift`); ``track``'s own when 0.
+
+    The labelled pose 0 is the prior's pose ``1 - shift`` of each cycle: ``shift`` times
+    the cycle's duration before the prior's cycle start.
+    """
+    durs = track.durations
+    if not shift:
+        return track.pose.copy(), track.cycle, track.cycle_starts, durs
+    u = track.unwrapped + shift
+    prev = np.concatenate([durs[:1], durs])  # the duration before each start
+    starts = track.cycle_starts - shift * prev
+    return np.mod(u, 1.0), np.floor(u).astype(np.int64), starts, durs - shift * (durs - prev[:-1])
+
+
 def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
     """Simulate the walk and the camera of a scene (no rendering).
 
@@ -561,16 +577,8 @@ def generate_truth(spec: WalkerSceneSpec) -> SceneTruth:
     # pose 0 is the contact for every prior: a model-driven scene of a re-based prior
     # (cgm23) is labelled at the prior's pose plus its shift, as the capture reports
     shift = contact_pose_shift(model) if spec.motion == "model" else 0.0
-    model_pose = track.pose
-    durs = track.durations
-    pose, cycle = track.pose.copy(), track.cycle
-    if shift:
-        u = track.unwrapped + shift
-        pose, cycle = np.mod(u, 1.0), np.floor(u).astype(np.int64)
-    # the prior's pose 1 - shift (0.5 - shift) of each cycle: shift x its duration earlier
-    prev = np.concatenate([durs[:1], durs])  # the duration before each start
-    starts = track.cycle_starts - shift * prev
-    label_durs = durs - shift * (durs - prev[:-1])  # np.diff(starts); durs when unshifted
+    model_pose, durs = track.pose, track.durations
+    pose, cycle, starts, label_durs = _contact_labels(track, shift)
     mids = track.cycle_starts[:-1] + (0.5 - shift) * durs
     anchors = sorted({int(np.rint(x)) for x in starts if -0.5 <= x < n - 0.5})
     complements = sorted({int(np.rint(x)) for x in mids if -0.5 <= x < n - 0.5})
