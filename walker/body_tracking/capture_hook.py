@@ -100,10 +100,13 @@ def svmap_span_angles(
     # candidates are not scored with their legs searched again (session 14's
     # ``torso_refind_children``, measured on the long scenes only: the capture
     # stays as it was); nor is a far arm coupled to its partner (session 15's
-    # ``couple_within``: arms swung overhead together, never in a walk)
+    # ``couple_within``: arms swung overhead together, never in a walk); nor
+    # is the far side's light measured (session 16's ``far_shade``, measured
+    # on the long scenes only)
     prm = params or TrackerParams(
         n_parts=10,
         direction_flip_deg=float("inf"),
+        far_shade=None,
         refind=RefindParams(
             hang_limit=CAPTURE_HANG_LIMIT,
             torso_level_drop=None,

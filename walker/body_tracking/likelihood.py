@@ -29,7 +29,14 @@ from numpy.typing import NDArray
 from walker.body_tracking import _kernels
 from walker.body_tracking.model import PartTemplate
 
-__all__ = ["LikelihoodParams", "Features", "compute_features", "PartCue"]
+__all__ = [
+    "LikelihoodParams",
+    "Features",
+    "compute_features",
+    "PartCue",
+    "FarShade",
+    "shade_colours",
+]
 
 
 @dataclass(frozen=True)
@@ -202,14 +209,16 @@ class PartCue:
         self.app_ref[take] = col[take]
         self.app_w[take] = 1.0
 
-    def borrow(self, other: PartCue) -> None:
+    def borrow(self, other: PartCue) -> NDArray[np.bool_]:
         """Take ``other``'s learned colours at the points not learned here (the
-        same part kind on the other side: clothes are the same on both sides)."""
+        same part kind on the other side: clothes are the same on both sides);
+        returns which points were taken."""
         if other.app_q.shape != self.app_q.shape:
-            return
+            return np.zeros(self.app_q.shape[0], bool)
         take = (self.app_w == 0) & (other.app_w > 0)
         self.app_ref[take] = other.app_ref[take]
         self.app_w[take] = other.app_w[take]
+        return take
 
     @property
     def learned_fraction(self) -> float:
@@ -236,3 +245,85 @@ class PartCue:
             feats.local(states), self.edge_q, self.edge_t, self.app_q, self.app_ref, self.app_w,
             feats.grad, feats.colour, feats.depth, self.rank, self.params,
         )  # fmt: skip
+
+
+def _bgr(ref: NDArray[np.float32], prm: LikelihoodParams) -> tuple[NDArray[np.float64], ...]:
+    """(b, g, b + g + r) of appearance-map colours (N, 3) (the map's inverse)."""
+    c = np.asarray(ref, np.float64)
+    s = np.exp(c[:, 2] * prm.brightness_sigma)
+    return c[:, 0] * s * prm.chroma_sigma, c[:, 1] * s * prm.chroma_sigma, s - prm.brightness_floor
+
+
+def shade_colours(
+    ref: NDArray[np.float32], shade: float, prm: LikelihoodParams
+) -> NDArray[np.float32]:
+    """Appearance-map colours (N, 3) of the same surfaces lit ``shade`` times
+    as brightly (b, g and r scaled; the floor is not)."""
+    b, g, total = _bgr(ref, prm)
+    s = shade * np.maximum(total, 0.0) + prm.brightness_floor
+    return np.c_[
+        shade * b / (s * prm.chroma_sigma),
+        shade * g / (s * prm.chroma_sigma),
+        np.log(s) / prm.brightness_sigma,
+    ].astype(np.float32)
+
+
+@dataclass
+class FarShade:
+    """The far side's light against the near side's, measured where the far
+    parts' borrowed colours are seen, then put into them once.
+
+    A far part hidden in the first frame borrows the near part's colours
+    (:meth:`PartCue.borrow`), but the far side may be lit less (or more). Per
+    frame, :meth:`measure` takes the image colours at the estimates' visible
+    borrowed points whose chromaticity lies within ``gate`` (squared, in the
+    map's sigmas) of the borrowed one, and the ratio of their b + g + r to the
+    borrowed point's. Once ``points`` ratios from ``frames`` frames are in,
+    every borrowed colour is shaded by their median (clipped to [0.4, 2.5])
+    and the measuring stops.
+    """
+
+    params: LikelihoodParams
+    points: int = 60
+    frames: int = 5
+    gate: float = 1.0
+    parts: list[tuple[int, PartCue, NDArray[np.bool_], NDArray[np.float32]]] = field(
+        default_factory=list
+    )
+    ratios: list[NDArray[np.float64]] = field(default_factory=list)
+    shade: float | None = None
+
+    def add(self, i: int, cue: PartCue, borrowed: NDArray[np.bool_]) -> None:
+        """Part i's cue, with the points it borrowed from the other side."""
+        if np.any(borrowed):
+            self.parts.append((i, cue, borrowed.copy(), cue.app_ref.copy()))
+
+    def measure(
+        self, states: NDArray[np.float64], feats: Features, seen: list[NDArray[np.bool_]]
+    ) -> None:
+        """One frame's ratios at the estimates ``states`` (n, 6); ``seen[i]``:
+        part i's inside points no nearer part covers."""
+        if self.shade is not None or not self.parts:
+            return
+        got = []
+        for i, cue, borrowed, src in self.parts:
+            use = borrowed & seen[i]
+            if not np.any(use):
+                continue
+            col, inside = _kernels.sample_colours(
+                feats.local(states[i])[0], cue.app_q, feats.colour
+            )
+            use &= inside
+            near = np.sum((col[:, :2] - src[:, :2]) ** 2, axis=1) < self.gate
+            use &= near
+            if np.any(use):
+                t_img = _bgr(col[use], self.params)[2]
+                t_ref = _bgr(src[use], self.params)[2]
+                got.append(np.maximum(t_img, 1.0) / np.maximum(t_ref, 1.0))
+        if got:
+            self.ratios.append(np.concatenate(got))
+        n = sum(r.size for r in self.ratios)
+        if n >= self.points and len(self.ratios) >= self.frames:
+            self.shade = float(np.clip(np.median(np.concatenate(self.ratios)), 0.4, 2.5))
+            for _, cue, borrowed, src in self.parts:
+                cue.app_ref[borrowed] = shade_colours(src[borrowed], self.shade, self.params)

@@ -30,6 +30,7 @@ from svmap.model import ConstantVelocity, GaussianJointPotential, MarkovNetwork,
 from walker.body import DRAW_ORDER
 from walker.body_tracking import _kernels
 from walker.body_tracking.likelihood import (
+    FarShade,
     Features,
     LikelihoodParams,
     PartCue,
@@ -142,6 +143,10 @@ class TrackerParams:
     direction_votes: float = 20.0  # "ranges": turn round when that average exceeds this (deg)
     learn_unseen: bool = False
     borrow_appearance: bool = True  # a hidden point's colour from the other side's part
+    #: (points, frames, gate) of the far side's light measured at its borrowed
+    #: colours and put into them (``likelihood.FarShade``, session 16: the
+    #: renderer draws far limbs 0.72 times as bright); None: not measured
+    far_shade: tuple[int, int, float] | None = (60, 5, 1.0)
     #: after each step, search every limb's two angles widely and replace a
     #: limb the search fits better (:mod:`walker.body_tracking.refind`); None: off
     refind: RefindParams | None = field(default_factory=RefindParams)
@@ -244,6 +249,7 @@ class BodyTracker:
         self.ranks = np.zeros(0, np.int64)
         self._ll0 = np.zeros(0)
         self._packed_cues: tuple[Any, ...] = ()
+        self.far_shade: FarShade | None = None
         #: the fused annealer's kernel (``_kernels.anneal_body_ref`` for the twin)
         self.kernel = _kernels.anneal_body
         #: the limb search's grid kernel (``_kernels.chain_grid_best_ref``: the twin)
@@ -285,11 +291,15 @@ class BodyTracker:
         self._set_depth(feats, states)
         for i, cue in enumerate(self.cues):
             cue.learn(states[i], feats, self._visible(i, cue, states, feats))
+        shade = prm.far_shade
+        self.far_shade = FarShade(prm.likelihood, *shade) if shade is not None else None
         for i, name in enumerate(model.names if prm.borrow_appearance else ()):
             # what one side hid, the other shows
             for a, b in (("_far", "_near"), ("_near", "_far")):
                 if name.endswith(a) and name.replace(a, b) in model.index:
-                    self.cues[i].borrow(self.cues[model.index[name.replace(a, b)]])
+                    took = self.cues[i].borrow(self.cues[model.index[name.replace(a, b)]])
+                    if self.far_shade is not None and a == "_far":
+                        self.far_shade.add(i, self.cues[i], took)
         self._pack_cues()
         kinds = dict(prm.noise_rotation)
         self._rot = np.array(
@@ -594,6 +604,8 @@ class BodyTracker:
         self.frame_index += 1
         self._set_depth(feats, states)
         seen = [self._visible(i, cue, states, feats) for i, cue in enumerate(self.cues)]
+        if self.far_shade is not None:
+            self.far_shade.measure(states, feats, seen)
         if self.params.learn_unseen:  # colours of inside points first seen now
             for i, cue in enumerate(self.cues):
                 if cue.learned_fraction < 1.0:
