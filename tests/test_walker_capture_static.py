@@ -140,3 +140,27 @@ def test_brighten_underexposed_leaves_a_normal_video_alone():
     black = [np.zeros((30, 40), np.uint8)]
     out, gain = brighten_underexposed(black)
     assert gain == MAX_INPUT_GAIN and not out[0].any()
+
+
+def test_passes_split_where_she_is_out_of_view():
+    """Out of view for more than PASS_GAP_FRAMES (she turned off screen): two passes,
+    each over the frames that show her; a short stretch in view is dropped."""
+    from walker.capture.steps import PASS_GAP_FRAMES, _passes
+
+    t = np.arange(320)
+    gap = PASS_GAP_FRAMES + 10
+    dets: list = [None] * 320
+    for k in range(10, 100):
+        dets[k] = _det(20 + 2.0 * k)
+    for k in range(100 + gap, 240):
+        dets[k] = _det(200 - 2.0 * (k - 100 - gap))
+    hs = np.repeat(np.eye(3)[None], t.size, axis=0)
+    assert _passes(dets, hs) == [(10, 99, 1), (100 + gap, 239, -1)]
+    for k in range(300, 305):  # a glimpse of her at the end: too short to be a pass
+        dets[k] = _det(60.0 + k - 300)
+    assert _passes(dets, hs) == [(10, 99, 1), (100 + gap, 239, -1)]
+    dets[300:305] = [None] * 5
+    for k in range(100, 100 + gap):  # she stays in view and turns: the zigzag splits
+        dets[k] = _det(218.0 - 0.1 * (k - 100))
+    got = _passes(dets, hs)
+    assert [p[2] for p in got] == [1, -1] and got[0][0] == 10 and got[-1][1] == 239

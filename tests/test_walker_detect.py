@@ -612,3 +612,51 @@ def test_integer_median_mad_equals_the_selection():
             res = np.round(rng.normal(0.0, rng.uniform(0.5, 30.0), n)).clip(-255, 255)
         got = k._int_median_mad(res, -256.0)
         assert got == k.median_mad(res) == tuple(k.median_mad_ref(res))
+
+
+def _leaves_and_comes_back(
+    other_height: int = 100, until: int = 170
+) -> list[list[Candidate] | None]:
+    """A walker (100 px) walks right and out of view at frame 60, then, 50
+    frames later, comes back in walking left (she turned off screen) until
+    frame ``until``; ``other_height`` is the height of the one who comes back."""
+    rng = np.random.default_rng(19)
+    cands: list[list[Candidate] | None] = []
+    for t in range(170):
+        if t < 60:
+            cands.append([_person(40.0 + 3.0 * t + rng.normal(0.0, 1.0), 100, 2000)])
+        elif t < 110 or t >= until:
+            cands.append([])
+        else:
+            x = 220.0 - 3.0 * (t - 110) + rng.normal(0.0, 1.0)
+            cands.append([_person(x, other_height, 2000)])
+    return cands
+
+
+def test_a_walker_who_leaves_and_comes_back_is_kept_in_both_passes():
+    path = _walking_track(_leaves_and_comes_back(), **TRACK_KW)
+    seen = [j is not None for j in path]
+    assert all(seen[:60]) and not any(seen[60:110]) and all(seen[110:])
+
+
+def test_someone_else_walking_later_is_not_taken_for_her():
+    # 30 frames of 3 px for one 60 px tall: 1.5 heights, against her 1.77
+    path = _walking_track(_leaves_and_comes_back(other_height=60, until=140), **TRACK_KW)
+    seen = [j is not None for j in path]
+    assert all(seen[:60]) and not any(seen[60:])
+    path = _walking_track(_leaves_and_comes_back(until=150), **TRACK_KW)  # her height: hers
+    assert [j is not None for j in path] == [t < 60 or 110 <= t < 150 for t in range(170)]
+
+
+def test_a_person_walking_while_she_does_is_never_taken():
+    from walker.detect import _walker_chains
+
+    cands = [
+        [_person(40.0 + 3.0 * t, 100, 2000), _person(300.0 - 2.0 * t, 100, 1500)] for t in range(80)
+    ]
+    path = [0] * 40 + [1] * 40  # two chains that share no frame ...
+    chains = [list(range(40)), list(range(40, 80))]
+    assert _walker_chains(chains, [3.0, 2.0], path, cands, 1.0) == list(range(80))
+    # ... and the same second chain over her frames: not hers
+    chains = [list(range(60)), list(range(40, 80))]
+    assert _walker_chains(chains, [3.0, 2.0], [0] * 80, cands, 1.0) == list(range(60))

@@ -407,6 +407,46 @@ def _link_pieces(
     return [[t for k in chain for t in segs[k]] for chain in chains]
 
 
+#: Another chain is the same walker back in view (she left and turned off screen)
+#: when it walks too, at no time shared with hers, at least this many frames
+#: long, with a median blob height within this factor of hers.
+PASS_MIN_FRAMES = 12
+PASS_HEIGHT_RATIO = 1.35
+
+
+def _walker_chains(
+    chains: list[list[int]],
+    travels: list[float],
+    path: list[int | None],
+    cands: list[list[Candidate] | None],
+    min_travel: float,
+) -> list[int]:
+    """The frames of the walker: the chain that travels furthest (at least
+    ``min_travel``), and each other walking chain that lies wholly before or
+    after every chain taken, of her height (:data:`PASS_MIN_FRAMES`,
+    :data:`PASS_HEIGHT_RATIO`): a walker who leaves the view and comes back
+    is two chains. A person who walks while she does is never taken."""
+    order = [k for k in np.argsort(travels)[::-1] if travels[k] >= min_travel]
+    if not order:
+        return []
+
+    def height(chain: list[int]) -> float:
+        return float(np.median([cands[t][path[t]].bbox[3] for t in chain]))  # type: ignore[index]
+
+    taken = [chains[order[0]]]
+    h0 = height(taken[0])
+    for k in order[1:]:
+        ch = chains[k]
+        if (
+            len(ch) < PASS_MIN_FRAMES
+            or not 1 / PASS_HEIGHT_RATIO <= height(ch) / h0 <= PASS_HEIGHT_RATIO
+        ):
+            continue
+        if all(ch[-1] < t[0] or ch[0] > t[-1] for t in taken):
+            taken.append(ch)
+    return sorted(t for ch in taken for t in ch)
+
+
 def _walking_track(
     cands: list[list[Candidate] | None],
     *,
@@ -418,12 +458,13 @@ def _walking_track(
     max_rounds: int = 4,
     homographies: np.ndarray | None = None,
 ) -> list[int | None]:
-    """The one track that walks: pieces of the Viterbi path, chained, that travel furthest.
+    """The track that walks: pieces of the Viterbi path, chained, that travel furthest.
 
     The Viterbi path is cut into pieces where it jumps; pieces are chained
     across gaps by constant-velocity extrapolation, and the chain with the
     largest net horizontal travel (at least ``min_travel`` blob heights) is
-    the walker. The travel is measured in the reference frame when
+    the walker, with her other passes (:func:`_walker_chains`: she may leave
+    the view and come back). The travel is measured in the reference frame when
     ``homographies`` (frame -> reference) are given (:func:`_travel`).
     Candidates of every other piece are banned and the search is repeated,
     so that frames where the path had followed someone else are searched
@@ -439,9 +480,7 @@ def _walking_track(
         segs = _segments(path, cands, jump=max_step, max_gap=2)
         chains = _link_pieces(segs, path, cands, max_gap)
         travels = [_travel(ch, path, cands, homographies) for ch in chains]
-        walker = []
-        if travels and max(travels) >= min_travel:
-            walker = chains[int(np.argmax(travels))]
+        walker = _walker_chains(chains, travels, path, cands, min_travel)
         keep = set(walker)
         new = {(t, path[t]) for t in range(len(path)) if path[t] is not None and t not in keep}
         if not new - banned:
@@ -535,11 +574,13 @@ def detect_walker(
     path is cut where it jumps, the pieces are chained across gaps by
     constant-velocity extrapolation, and the chain that travels furthest
     horizontally in the reference frame (at least ``min_travel`` heights) is
-    the walker; the other
+    the walker, with any other walking chain of her height that shares no
+    frame with hers (she left the view and came back); the other
     pieces' candidates are banned and the search repeated, so frames where
     the path had followed someone else are searched again. A second person
     who does not walk (jumping on the spot) is never reported; one who walks
-    further than the walker would be.
+    further than the walker would be, and so would one of her height who
+    walks only while she is out of view.
     """
     n, shape = _check_frames(frames)
     hs = _check_homographies(homographies, n)

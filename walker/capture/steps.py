@@ -379,6 +379,9 @@ def _event_period(
     return (ev[-1][0] - ev[0][0]) / cycles if cycles > 0 else None
 
 
+#: Frames without the walker that end a pass (she left the view; the detector
+#: chains pieces of her track across shorter gaps, walker.detect.detect_walker).
+PASS_GAP_FRAMES = 30
 #: A turn is where the walker's reference-frame x, smoothed, retreats from its last
 #: extreme by at least this many blob heights (walking back).
 TURN_HEIGHTS = 1.0
@@ -399,11 +402,23 @@ def _passes(
     retreats by :data:`TURN_HEIGHTS` median blob heights. The turn frame
     starts the next pass. Passes shorter than ``min_frames`` are merged into
     the neighbouring one. One pass (the detected span, the direction of the
-    overall slope) when the walker never turns.
+    overall slope) when the walker never turns. A run of more than
+    :data:`PASS_GAP_FRAMES` frames without her (she left the view) also ends a
+    pass: the stretches in view are split on their own, and those shorter than
+    ``min_frames`` are dropped.
     """
     idx, ref, height = _reference_track(dets, hs)
     if idx.size < 2:
         raise CaptureError("the walker was detected in fewer than 2 frames")
+    cuts = np.flatnonzero(np.diff(idx) > PASS_GAP_FRAMES + 1)
+    if cuts.size:  # she left the view and came back: each stretch in view on its own
+        out = []
+        for group in np.split(idx, cuts + 1):
+            if group[-1] - group[0] + 1 >= min_frames:
+                alone = [dets[i] if group[0] <= i <= group[-1] else None for i in range(len(dets))]
+                out += _passes(alone, hs, min_frames)
+        if out:
+            return out
     s0, s1 = int(idx[0]), int(idx[-1])
     t = np.arange(s0, s1 + 1)
     x = np.interp(t, idx, ref[:, 0])
