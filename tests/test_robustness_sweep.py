@@ -51,19 +51,22 @@ def test_every_copy_has_frames_of_one_size(sweep) -> None:
 
 
 def test_walking_back_mirrors_the_mover_not_the_scene(sweep) -> None:
-    frames = _clip()
-    for f in frames:
-        f[2:10, 2:10] = 255  # a mark on the still scene, top left
+    ramp = np.broadcast_to(np.linspace(60, 120, 96).astype(np.uint8)[None, :, None], (64, 96, 3))
+    frames = []
+    for f in _clip():
+        still = (f == 90).all(axis=2)
+        f[still] = ramp[still]  # a scene unlike its mirror image
+        frames.append(f)
     walk_back = next(v for v in sweep.variants() if v.name.startswith("walks back"))
     back = list(walk_back.frames(frames))
     assert len(back) == 2 * len(frames)
     second = back[len(frames) + 1]
-    mover = np.argwhere((second == (40, 200, 230)).all(axis=2))
-    # the block of frame 1 (columns 14-25) mirrored: columns 70-81 of 96
-    assert mover[:, 1].min() >= 96 - 26 and mover[:, 1].max() <= 96 - 14
-    assert (second[2:10, 2:10] == 255).all() and (
-        second[2:10, -10:-2] == 90
-    ).all()  # the scene is not mirrored
+    mover = (second == (40, 200, 230)).all(axis=2)
+    cols = np.argwhere(mover)[:, 1]
+    # the block of frame 1 (columns 14-25) mirrored: columns 70-81 of 96, all of it
+    assert cols.min() == 96 - 26 and cols.max() == 96 - 15 and mover.sum() == 16 * 12
+    # everywhere else the scene, unmirrored (the block's old place cleared to it)
+    np.testing.assert_array_equal(second[~mover], ramp[~mover])
 
 
 def test_a_cut_off_file_and_the_run_ends(sweep, tmp_path) -> None:

@@ -124,19 +124,22 @@ def _walk_back(frames: list[np.ndarray]) -> Iterator[np.ndarray]:
     jumping on the box above it is left alone)."""
     bg = np.median(np.stack(frames[::3]), axis=0).astype(np.uint8)
     top = int(WALK_BAND * bg.shape[0])
-    close, grow = np.ones((15, 15), np.uint8), np.ones((5, 5), np.uint8)
+    k = max(3, bg.shape[1] // 60) | 1  # (31 px on the 1768-px clip)
+    close, grow = np.ones((k, k), np.uint8), np.ones((5, 5), np.uint8)
 
-    def person(f: np.ndarray) -> np.ndarray:
-        m = (np.abs(f.astype(np.int16) - bg).max(axis=2) > 35).astype(np.uint8)
+    def person(f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Her pixels, and those grown by a margin (to clear her away)."""
+        m = (np.abs(f.astype(np.int16) - bg).max(axis=2) > 20).astype(np.uint8)
         m[:top] = 0
-        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, grow)
-        return cv2.dilate(cv2.morphologyEx(m, cv2.MORPH_CLOSE, close), close).astype(bool)
+        m = cv2.morphologyEx(cv2.morphologyEx(m, cv2.MORPH_OPEN, grow), cv2.MORPH_CLOSE, close)
+        return m.astype(bool), cv2.dilate(m, close).astype(bool)
 
     yield from frames
     for f in frames:
-        here, there = person(f), person(cv2.flip(f, 1))
+        tight, grown = person(f)
+        there = cv2.flip(tight.astype(np.uint8), 1).astype(bool)
         out = f.copy()
-        out[here] = bg[here]
+        out[grown] = bg[grown]
         out[there] = cv2.flip(f, 1)[there]
         yield out
 
