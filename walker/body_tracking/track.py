@@ -16,7 +16,9 @@ degrees of freedom of the walker's conventions (DESIGN.md, "Walker
 conventions"; ``ankle_*`` are null unless the feet are tracked, ``--parts
 12``). Frames before the start (``--init auto`` starts at the first frame
 where the walker pipeline detects the walker) have null ``parts``, ``joints``,
-``torso`` and ``angles_deg`` and confidence 0. ``--overlay OUT.mp4`` draws
+``torso`` and ``angles_deg`` and confidence 0, and so have, with ``--init
+auto``, the frames outside the walker's passes (she has left the view; each
+pass is started on its own, :func:`track_passes`). ``--overlay OUT.mp4`` draws
 every part's quadrangle (the paper's Fig. 4).
 """
 
@@ -42,6 +44,7 @@ __all__ = [
     "AUTO_HANG_LIMIT",
     "read_video",
     "track_frames",
+    "track_passes",
     "add_cli_arguments",
     "params_from_args",
     "run_cli",
@@ -114,6 +117,36 @@ def track_frames(
         records.append(st.to_json(tracker.names, i / fps, scale))
         states.append(st)
     return records, states, tracker
+
+
+def track_passes(
+    frames: list[NDArray[np.uint8]],
+    passes: list[tuple[int, int, int]],
+    params: TrackerParams,
+    rng: np.random.Generator,
+    fps: float = 30.0,
+    scale: float = 1.0,
+) -> tuple[list[dict[str, Any]], list[BodyState | None], BodyTracker, list[BodyInit]]:
+    """``--init auto`` over the walker's ``passes`` (``walker.capture.walker_passes``):
+    each pass started on its own (:func:`auto_init`; the first as on the whole
+    clip, a later one on its own frames) and tracked to its last frame; frames
+    outside every pass (nobody there: she has left the view) are null."""
+    n = len(frames)
+    records = [_null_record(i, i / fps) for i in range(n)]
+    states: list[BodyState | None] = [None] * n
+    tracker = BodyTracker(params, rng)
+    inits: list[BodyInit] = []
+    for k, (a, b, _) in enumerate(passes):
+        init = auto_init(frames if k == 0 else frames[a : b + 1], fps)
+        if k > 0:
+            init = replace(init, frame=init.frame + a)
+        if init.frame > b:
+            continue
+        recs, sts, tracker = track_frames(frames[: b + 1], init, params, rng, fps, scale)
+        records[init.frame : b + 1] = recs[init.frame :]
+        states[init.frame : b + 1] = sts[init.frame :]
+        inits.append(init)
+    return records, states, tracker, inits
 
 
 #: ``--init auto``'s limb search keeps arms and thighs within this of straight
@@ -189,7 +222,15 @@ def run_cli(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"walker track-body: {exc}", file=sys.stderr)
         return 2
+    passes = None
     try:
+        if args.init == "auto":
+            from walker.capture import CaptureError, walker_passes
+
+            try:
+                passes = walker_passes(frames)
+            except CaptureError as exc:
+                raise ValueError(str(exc)) from exc
         init = auto_init(frames, fps) if args.init == "auto" else load_init(args.init)
         if args.init != "auto" and scale != 1.0:  # INIT.json is in original pixels
             init = replace(
@@ -203,9 +244,11 @@ def run_cli(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     t0 = time.perf_counter()
     try:
-        records, states, tracker = track_frames(
-            frames, init, params, np.random.default_rng(args.seed), fps, scale
-        )
+        rng = np.random.default_rng(args.seed)
+        if passes is None:
+            records, states, tracker = track_frames(frames, init, params, rng, fps, scale)
+        else:
+            records, states, tracker, _ = track_passes(frames, passes, params, rng, fps, scale)
     except ValueError as exc:
         print(f"walker track-body: {exc}", file=sys.stderr)
         return 2
@@ -230,7 +273,7 @@ def run_cli(args: argparse.Namespace) -> int:
                 draw_body(f, tracker.names, st.quads, st.joints, label, st.part_confidence < 0.05)
             )
         writer.release()
-    n = len(frames) - init.frame
+    n = sum(st is not None for st in states)
     print(
         f"walker track-body: {n} frames tracked from frame {init.frame} ({init.source}) "
         f"in {seconds:.1f} s ({n / max(seconds, 1e-9):.1f} fps)",

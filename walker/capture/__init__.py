@@ -46,7 +46,7 @@ timing, progress bar or callback) and :mod:`walker.capture.command`
 
 from walker.capture.command import CaptureResult, add_cli_arguments, capture, run_cli
 from walker.capture.outputs import BRIDGED_COLOUR, DETECTED_COLOUR, OUTPUT_FILES, SCHEMA
-from walker.capture.pipeline import WalkCapture, analyze_walk
+from walker.capture.pipeline import WalkCapture, analyze_walk, walker_passes
 from walker.capture.progress import PROGRESS_REPORTS_PER_STAGE, STAGES, ProgressCallback
 from walker.capture.steps import (
     AUTO_BANK_POSES,
@@ -89,6 +89,7 @@ __all__ = [
     "read_video",
     "scale_correction",
     "analyze_walk",
+    "walker_passes",
     "capture",
     "add_cli_arguments",
     "run_cli",

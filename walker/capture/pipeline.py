@@ -51,7 +51,7 @@ from walker.stabilize import (
 )
 from walker.texture import PartTextures, recover_textures
 
-__all__ = ["WalkCapture", "analyze_walk"]
+__all__ = ["WalkCapture", "analyze_walk", "walker_passes"]
 
 
 @dataclass
@@ -575,3 +575,26 @@ def analyze_walk(
         return _analyze(seq, float(fps), model, wm, direction, stages, tracker, gain)
     finally:
         stages.close()
+
+
+def walker_passes(
+    frames: Sequence[NDArray[np.uint8]] | NDArray[np.uint8],
+) -> list[tuple[int, int, int]]:
+    """The walker's passes in a clip, ``(first, last, direction)`` frames, from
+    stabilisation and detection alone (no recognition or tracking): the spans
+    :func:`analyze_walk` captures one by one (she may turn, or leave the view
+    and come back). Raises :class:`CaptureError` as :func:`analyze_walk` does
+    when no walker is found."""
+    seq = [_to_bgr(f) for f in frames]
+    if not seq:
+        raise CaptureError("no frames")
+    seq, _ = brighten_underexposed(seq)
+    stages = _Stages(len(seq), False)
+    try:
+        pre = _preprocess(seq, stages)
+    finally:
+        stages.close()
+    runs = _passes(pre.dets, pre.stab.homographies)
+    if len(runs) == 1:
+        return [(pre.span[0], pre.span[1], pre.direction_estimated)]
+    return runs
