@@ -760,12 +760,15 @@ class ModelFinder:
         self.motion_start_score = motion_start_score
         #: a track has started from one of this finder's answers (:meth:`reset`)
         self.started = False
+        #: the last call's best detection, whatever its score
+        self.found: Detection | None = None
 
     def __call__(self, frame: np.ndarray) -> Detection | None:
         moving = self.motion(frame) if self.motion is not None else None
         outline = self.motion.edge_support if self.motion is not None else None
         unlike = self.unlike_after_start or not self.started
         found = find_finger(frame, moving=moving, outline=outline, unlike=unlike)
+        self.found = found  # (any score: WatchingFinder's palm check reads it)
         if found is None:
             return None
         bar = self.min_score

@@ -36,6 +36,17 @@ learned detector's do, is built and off (:data:`FALLBACK_GAP`).
 **No key held down on nothing** (session 15). A still track with the key down
 is on nothing, too, where the palm model finds no palm in the frame
 (:data:`KEY_DOWN_PALM`): a press held still shows the palm model its hand.
+
+**A bent finger's motion answer measured against the palm** (session 16).
+Before a start, what moves is often a press, and the motion search reads the
+bent finger as its proximal or middle phalanx (short, or backwards). The
+learned detector's palm model, asked at start-up anyway, sees that hand: a
+motion answer shorter than :data:`PALM_SCALE` palm boxes (mcp -> tip) near
+that palm is refused, and one of a rendered hand's scale
+(:data:`PALM_BAR_SCALE`) starts from the finder's bar rather than the motion
+search's higher one (:data:`PALM_SCALE_BAR`). No
+extra network runs; without a palm on the frame or the one before, nothing
+changes.
 """
 
 from __future__ import annotations
@@ -180,6 +191,40 @@ TURN_DEG = 20.0
 #: at frame 51 (0.466 -> 0.000) that held its key down while the hand was out
 #: of view (39 frames); session 13's clutter_0012 lost the same way
 FALLBACK_GAP = 1
+#: before a start, a fallback detection found by its motion is measured against
+#: the palm the palm model finds near it (on this call's frame or the one
+#: before; the learned detector is asked on every call while it sees a palm):
+#: a finger (mcp -> tip) shorter than this many palm-box sides is refused (0:
+#: off). The motion search's wrong answers are mostly a finger bent in a press
+#: read short or backwards (its proximal or middle phalanx): on the desk and
+#: skin_surfaces tuning seeds (frames 0-59, every confident motion answer
+#: with a palm near, the palm model asked on each frame) right ones were
+#: 0.81-9.1 boxes long (median 1.51; none under 0.8), wrong ones 0.17-1.27
+#: (median 0.50; 114 of 169 under 0.65). Real hands' palm boxes are larger
+#: beside their fingers: on the real open hand (hand_landmarker_test_video)
+#: the motion answers of frames 17-22 are 0.70-0.83 boxes long, and at 1.2
+#: its seed-0 start moved from 18 to 75 and pressed (key down 0.000 -> 0.119)
+PALM_SCALE = 0.65
+#: a palm is near when a keypoint of it lies within this many box sides of a
+#: joint (right motion answers: 1.1 at most); with PALM_AWAY, where palms
+#: were found and none is near, the motion answer is refused as well. Off: it
+#: refused a stub at the frame's edge while the palm model saw the other hand
+#: (skin_surfaces_0015), but also skin_surfaces_0013's right start at 21,
+#: where the palm model found a palm elsewhere only (90 frames, 0.278 -> 0.067)
+PALM_NEAR = 1.5
+PALM_AWAY = False
+#: and a motion answer at least PALM_BAR_SCALE palm boxes long (2 of 169
+#: wrong ones, 113 of 115 right ones above) starts from the finder's bar
+#: (0.6), not the motion search's start bar (autoinit.MOTION_START_SCORE
+#: 0.75), which is there for the short reads of a press (False: off;
+#: skin_surfaces_0017, 90 frames: a right start at 7, not 17, 0.811 -> 0.922)
+PALM_SCALE_BAR = True
+PALM_BAR_SCALE = 1.2
+#: but not a "finger" longer than this many of its widths (0: no limit): right
+#: motion answers are 4-8.5 widths long (real fingers 2.6-5.3); without it
+#: skin_surfaces_0006 started on a thin wrong one 11 widths long at 0.62
+#: (90 frames, 0.089 -> 0.000)
+PALM_BAR_SLENDER = 9.0
 #: Lucas-Kanade for a start's motion, as the tracker's re-find
 LK = {"winSize": (21, 21), "maxLevel": 3,
       "criteria": (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)}  # fmt: skip
@@ -223,6 +268,56 @@ class WatchingFinder(StableFinder):
             small = small.copy() if small is frame else small
             return replace(nothing, palm=self._palm_in(frame, nothing), frame=small)
         return found
+
+    def _fall_back(self, frame: np.ndarray) -> Any:
+        """:meth:`StableFinder._fall_back`, the model-based answers found by
+        their motion checked against the palm before a start
+        (:meth:`_palm_checked`)."""
+        model = self.fallback
+        if self.started or model is None or PALM_SCALE <= 0 or not hasattr(model, "found"):
+            return super()._fall_back(frame)
+        self.fallback = lambda f: self._palm_checked(model, f)
+        try:
+            return super()._fall_back(frame)
+        finally:
+            self.fallback = model
+
+    def _palm_checked(self, model: Any, frame: np.ndarray) -> Any:
+        """``model``'s answer on ``frame`` (a :class:`~fingermouse.autoinit.ModelFinder`),
+        where the palm model found palms on this frame or the one before: its
+        detection found by motion refused when it is shorter than PALM_SCALE
+        boxes of the palm near it (or no palm is near, PALM_AWAY), and given at
+        the finder's bar (PALM_SCALE_BAR) from PALM_BAR_SCALE boxes on."""
+        answer = model(frame)
+        found = model.found
+        if found is None or "outline" not in found.cues:
+            return answer
+        call, palms = self._palms
+        if self._calls - call > 1 or not palms:
+            return answer  # no palm seen on this frame or the one before
+        palm = self._near_palm(np.asarray(found.points, float), palms)
+        if palm is None:
+            return None if PALM_AWAY else answer
+        side = float(max(palm.box[2], palm.box[3]))
+        if found.length < PALM_SCALE * side:
+            return None  # a bent finger read short or backwards
+        slender = PALM_BAR_SLENDER > 0 and found.length > PALM_BAR_SLENDER * found.width
+        lower = PALM_SCALE_BAR and found.length >= PALM_BAR_SCALE * side and not slender
+        if lower and found.score >= self.min_score:
+            return found
+        return answer
+
+    @staticmethod
+    def _near_palm(points: np.ndarray, palms: list) -> Any:
+        """Of ``palms``, the one nearest ``points`` within PALM_NEAR box sides
+        of a joint, or None."""
+        best, best_d = None, np.inf
+        for palm in palms:
+            side = float(max(palm.box[2], palm.box[3]))
+            d = float(np.min(np.linalg.norm(palm.keypoints[None] - points[:, None], axis=2)))
+            if d <= PALM_NEAR * side and d < best_d:
+                best, best_d = palm, d
+        return best
 
     def _agree(
         self, points: np.ndarray, last: np.ndarray, moving: bool = False, shift: float = 0.0

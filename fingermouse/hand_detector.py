@@ -731,7 +731,8 @@ class StableFinder:
         #: before a start, the learned detector is asked on every call while
         #: its last call found a palm (``palm_every``)
         self.palm_every = palm_every
-        self._palm_seen = False
+        #: (the call, its palms) of the learned detector's last call
+        self._palm_seen, self._palms = False, (0, [])
         #: the last call asked it only because of ``palm_every`` or ``probation``
         self._eager = False
         #: calls left, after a start from the fallback, on which the learned
@@ -821,7 +822,7 @@ class StableFinder:
         # 0.661 -> 0.483)
         palms: list = []
         det = find_finger(frame, wide=on_probation or not self.started, palms=palms)
-        self._palm_seen = bool(palms)
+        self._palm_seen, self._palms = bool(palms), (self._calls, palms)
         self._learned_hot = det is not None and det.score >= self.min_score
         return det
 

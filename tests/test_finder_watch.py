@@ -222,3 +222,56 @@ def test_a_still_track_with_the_key_down_is_on_nothing_without_a_palm(monkeypatc
     assert not nothing.still_at(PTS, 30.0, _Tracker())
     _Tracker._reported_key = "up"
     assert nothing.still_at(PTS, 30.0, _Tracker()) and len(asked) == 1
+
+
+class _Model:
+    """A ModelFinder stand-in: ``found`` is its best detection whatever the
+    score; found by motion it is returned from 0.75 only (MOTION_START_SCORE)."""
+
+    def __init__(self, found):
+        self._found = iter(found)
+        self.found = None
+
+    def __call__(self, frame):
+        self.found = next(self._found)
+        return self.found if self.found.score >= 0.75 else None
+
+
+def _palm(side: float, at=(40.0, 75.0)) -> hd.Palm:
+    kps = np.asarray(at, float) + np.zeros((7, 2))
+    return hd.Palm(0.9, np.array([at[0] - side / 2, at[1] - side / 2, side, side]), kps)
+
+
+@pytest.mark.parametrize(
+    ("score", "palms", "width", "starts"),
+    [
+        (0.9, [], 10.0, True),  # no palm seen: as before
+        (0.9, [_palm(100.0)], 10.0, False),  # 0.63 boxes long (PALM_SCALE 0.65): a short read
+        (0.9, [_palm(70.0)], 10.0, True),  # 0.9 boxes long: kept
+        (0.65, [_palm(70.0)], 10.0, False),  # but not at the finder's bar (PALM_BAR_SCALE 1.2)
+        (0.9, [_palm(100.0, at=(400.0, 75.0))], 10.0, True),  # none near (PALM_AWAY off)
+        (0.65, [], 10.0, False),  # under the motion search's start bar, no palm
+        (0.65, [_palm(45.0)], 10.0, True),  # 1.4 palm boxes long: the finder's bar 0.6
+        (0.65, [_palm(45.0)], 5.0, False),  # but 12.6 widths long (PALM_BAR_SLENDER 9)
+    ],
+)
+def test_motion_answers_before_a_start_are_measured_against_the_palm(
+    monkeypatch, score, palms, width, starts
+):
+    """Two agreeing detections found by their motion (63 px from mcp to tip)
+    with the palm model's palms on the same frames."""
+    det = hd.HandDetection(PTS, 1, score, width, cues={"outline": 1.0})
+    finder = fw.WatchingFinder(fallback=_Model([det, det]), no_hand=False, start_speed=0)
+
+    def learned(frame):
+        finder._palms = (finder._calls, palms)
+
+    monkeypatch.setattr(finder, "_ask_learned", learned)
+    frame = np.full((120, 160, 3), 90, np.uint8)
+    assert finder(frame) is None
+    assert (finder(frame) is not None) == starts
+    monkeypatch.setattr(fw, "PALM_SCALE", 0.0)  # off: the model's own answers
+    off = fw.WatchingFinder(fallback=_Model([det, det]), no_hand=False, start_speed=0)
+    monkeypatch.setattr(off, "_ask_learned", lambda frame: None)
+    off(frame)
+    assert (off(frame) is not None) == (score >= 0.75)
