@@ -31,7 +31,7 @@ from fingermouse.model import (
 )
 from fingermouse.params import METHODS as METHODS  # (re-exported)
 from fingermouse.params import TrackerParams as TrackerParams  # (re-exported)
-from fingermouse.research import research
+from fingermouse.research import restart
 from svmap.inference import MFMC, SVMAP, MiCT
 from svmap.model import (
     ConstantVelocity,
@@ -509,19 +509,8 @@ class FingerTracker:
         return self._gate_key(state)
 
     def _research(self, frame: np.ndarray, state: FingerState) -> FingerState:
-        """Search a low-confidence frame again (:func:`fingermouse.research.research`)
-        and restart the track where it finds the finger, the key gate as it is
-        (the finger was doubtful, not lost: a mid-press restart held it up)."""
-        assert self.model is not None and self.engine is not None
-        found = research(self, frame, state)
-        if found is None:
-            return state
-        moved, confidence, feats = list(found.states), found.confidence, found.features
-        self.engine.initialize(moved, [self._initial_spread(p.length) for p in self.model.parts])
-        pending = self._pending
-        assert pending is not None
-        self._pending = (frame, pending[1], feats, moved, confidence)
-        return self._state(moved, state.t, confidence)
+        """Search a low-confidence frame again (:func:`fingermouse.research.restart`)."""
+        return restart(self, frame, state)
 
     def _gate_key(self, state: FingerState) -> FingerState:
         """The key as reported: up while the finger is lost, and after a loss
