@@ -4,25 +4,15 @@ walker has left the view, and each pass is started on its own."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
+from test_body_tracking import short_clip  # noqa: F401 (the fixture: a short walk)
 
 from walker.body_tracking import track
 from walker.body_tracking.init import BodyInit
-from walker.body_tracking.scenes import ClipSpec, generate_clip, render_clip
 from walker.body_tracking.tracker import TrackerParams
 
 
-@pytest.fixture(scope="module")
-def clip():
-    spec = ClipSpec(
-        "short", seed=5, width=320, height=240, body_height=110, walk_frames=12, segments=("walk",)
-    )
-    truth = generate_clip(spec)
-    return truth, list(render_clip(truth))
-
-
-def test_frames_outside_the_passes_are_null_and_each_pass_starts_again(clip, monkeypatch):
-    truth, frames = clip
+def test_frames_outside_the_passes_are_null_and_each_pass_starts_again(short_clip, monkeypatch):  # noqa: F811
+    truth, frames = short_clip
     # two passes of the same walk, 8 grey frames between (the empty view)
     empty = [np.full_like(frames[0], 128)] * 8
     video = frames + empty + frames

@@ -243,28 +243,28 @@ def walker_capture(video: Path, work: Path, timeout: float) -> Outcome:
     return judge(rc, err, secs, detail)
 
 
-def body_track(video: Path, work: Path, timeout: float) -> Outcome:
-    out = work / (video.stem + "_body.jsonl")
-    cmd = [sys.executable, "-m", "walker.cli", "track-body", str(video), "--out", str(out)]
-    rc, err, secs = run(cmd, timeout)
+def _jsonl_tool(
+    video: Path, work: Path, timeout: float, cmd: list[str], key: str, what: str
+) -> Outcome:
+    """A tool that writes one JSON object a frame to ``--out``; the detail is
+    how many frames have ``key`` set (a body, a finger)."""
+    out = work / f"{video.stem}_{what}.jsonl"
+    rc, err, secs = run([sys.executable, "-m", *cmd, str(video), "--out", str(out)], timeout)
     detail = ""
     if rc == 0:
         rows = [json.loads(ln) for ln in out.read_text().splitlines() if ln.strip()]
-        found = sum(1 for r in rows if r.get("parts") is not None)
-        detail = f"body on {found}/{len(rows)} frames"
+        found = sum(1 for r in rows if r.get(key) is not None)
+        detail = f"{what} on {found}/{len(rows)} frames"
     return judge(rc, err, secs, detail)
+
+
+def body_track(video: Path, work: Path, timeout: float) -> Outcome:
+    return _jsonl_tool(video, work, timeout, ["walker.cli", "track-body"], "parts", "body")
 
 
 def finger_track(video: Path, work: Path, timeout: float) -> Outcome:
-    out = work / (video.stem + "_finger.jsonl")
-    cmd = [sys.executable, "-m", "fingermouse.cli", "track", str(video), "--out", str(out)]
-    rc, err, secs = run(cmd + ["--init", "auto"], timeout)
-    detail = ""
-    if rc == 0:
-        rows = [json.loads(ln) for ln in out.read_text().splitlines() if ln.strip()]
-        found = sum(1 for r in rows if r.get("pip") is not None)
-        detail = f"finger on {found}/{len(rows)} frames"
-    return judge(rc, err, secs, detail)
+    cmd = ["fingermouse.cli", "track", "--init", "auto"]
+    return _jsonl_tool(video, work, timeout, cmd, "pip", "finger")
 
 
 TOOLS = {
