@@ -37,3 +37,21 @@ def test_frames_outside_the_passes_are_null_and_each_pass_starts_again(short_cli
     for i in range(len(video)):
         assert (records[i]["parts"] is None) == (not want[i])
     assert records[len(frames) + 3]["confidence"] == 0.0
+
+
+def test_a_later_pass_without_a_start_is_left_null(short_clip, monkeypatch):  # noqa: F811
+    truth, frames = short_clip
+    video = frames + frames
+
+    def start(part, fps):
+        if len(part) < len(video):
+            raise RuntimeError("no walker detected in the video")  # (a CaptureError)
+        return BodyInit(1, truth.joints_at(1), 1, float(truth.shape(1).height), "truth", {})
+
+    monkeypatch.setattr(track, "auto_init", start)
+    passes = [(0, len(frames) - 1, 1), (len(frames), len(video) - 1, 1)]
+    _, states, _, inits = track.track_passes(
+        video, passes, TrackerParams(n_samples=20), np.random.default_rng(0)
+    )
+    assert [i.frame for i in inits] == [1]
+    assert all(s is None for s in states[len(frames) :])

@@ -129,16 +129,22 @@ def track_passes(
 ) -> tuple[list[dict[str, Any]], list[BodyState | None], BodyTracker, list[BodyInit]]:
     """``--init auto`` over the walker's ``passes`` (``walker.capture.walker_passes``):
     each pass started on its own (:func:`auto_init`; the first as on the whole
-    clip, a later one on its own frames) and tracked to its last frame; frames
-    outside every pass (nobody there: she has left the view) are null."""
+    clip, a later one on its own frames, left null where the pipeline finds no
+    start in them) and tracked to its last frame; frames outside every pass
+    (nobody there: she has left the view) are null."""
     n = len(frames)
     records = [_null_record(i, i / fps) for i in range(n)]
     states: list[BodyState | None] = [None] * n
     tracker = BodyTracker(params, rng)
     inits: list[BodyInit] = []
     for k, (a, b, _) in enumerate(passes):
-        init = auto_init(frames if k == 0 else frames[a : b + 1], fps)
-        if k > 0:
+        if k == 0:
+            init = auto_init(frames, fps)
+        else:
+            try:
+                init = auto_init(frames[a : b + 1], fps)
+            except (ValueError, RuntimeError):  # (CaptureError) no start in it: left null
+                continue
             init = replace(init, frame=init.frame + a)
         if init.frame > b:
             continue
