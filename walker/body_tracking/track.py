@@ -126,12 +126,14 @@ def track_passes(
     rng: np.random.Generator,
     fps: float = 30.0,
     scale: float = 1.0,
+    first: BodyInit | None = None,
 ) -> tuple[list[dict[str, Any]], list[BodyState | None], BodyTracker, list[BodyInit]]:
     """``--init auto`` over the walker's ``passes`` (``walker.capture.walker_passes``):
     each pass started on its own (:func:`auto_init`; the first as on the whole
     clip, a later one on its own frames, left null where the pipeline finds no
     start in them) and tracked to its last frame; frames outside every pass
-    (nobody there: she has left the view) are null."""
+    (nobody there: she has left the view) are null. ``first``: the first
+    pass's start when it is already known (``auto_init(frames)``)."""
     n = len(frames)
     records = [_null_record(i, i / fps) for i in range(n)]
     states: list[BodyState | None] = [None] * n
@@ -139,7 +141,7 @@ def track_passes(
     inits: list[BodyInit] = []
     for k, (a, b, _) in enumerate(passes):
         if k == 0:
-            init = auto_init(frames, fps)
+            init = first if first is not None else auto_init(frames, fps)
         else:
             try:
                 init = auto_init(frames[a : b + 1], fps)
@@ -254,7 +256,9 @@ def run_cli(args: argparse.Namespace) -> int:
         if passes is None:
             records, states, tracker = track_frames(frames, init, params, rng, fps, scale)
         else:
-            records, states, tracker, _ = track_passes(frames, passes, params, rng, fps, scale)
+            records, states, tracker, _ = track_passes(
+                frames, passes, params, rng, fps, scale, first=init
+            )
     except ValueError as exc:
         print(f"walker track-body: {exc}", file=sys.stderr)
         return 2
