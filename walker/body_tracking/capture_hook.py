@@ -102,11 +102,13 @@ def svmap_span_angles(
     # stays as it was); nor is a far arm coupled to its partner (session 15's
     # ``couple_within``: arms swung overhead together, never in a walk); nor
     # is the far side's light measured (session 16's ``far_shade``, measured
-    # on the long scenes only)
+    # on the long scenes only); nor are the occluders drawn at their template
+    # width (session 17's ``occluder_width``, measured on the long scenes only)
     prm = params or TrackerParams(
         n_parts=10,
         direction_flip_deg=float("inf"),
         far_shade=None,
+        occluder_width=None,
         refind=RefindParams(
             hang_limit=CAPTURE_HANG_LIMIT,
             torso_level_drop=None,

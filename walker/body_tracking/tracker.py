@@ -112,6 +112,12 @@ class TrackerParams:
     likelihood: LikelihoodParams = field(default_factory=LikelihoodParams)
     occlusion: bool = True
     occlusion_border: float = 0.0  # px (at 200 px) around a part also hides what is behind
+    #: the depth map draws each part at its template's width times this
+    #: (its axis as estimated: the affine state's width column is made
+    #: perpendicular to the axis, of the template's proportion), so a part
+    #: the inference widened or sheared hides no more than its own width
+    #: (session 17); None: the quadrangles as estimated
+    occluder_width: float | None = 1.0
     roi_margin: float | None = 0.3  # feature maps only around the body (None: whole frame)
     hidden_boost: float = 0.0  # rotation noise x (1 + this x hidden fraction)
     #: how the facing direction is turned round (:meth:`BodyTracker._check_direction`):
@@ -531,6 +537,10 @@ class BodyTracker:
         depth = np.zeros(feats.shape, np.uint8)
         border = 2 * int(round(self.params.occlusion_border * self._scale)) + 1
         if self.params.occlusion:
+            f = self.params.occluder_width
+            if f is not None:  # the width column: the axis turned by 90 deg, times f
+                states = np.array(states, dtype=float, copy=True)
+                states[:, 1], states[:, 3] = -f * states[:, 2], f * states[:, 0]
             quads = self.model.quads(states) - np.asarray(feats.origin, float)
             finite = np.all(np.isfinite(quads), axis=(1, 2))
             pts = np.round(np.where(finite[:, None, None], quads, 0.0) * 16).astype(np.int32)
