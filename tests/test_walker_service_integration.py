@@ -168,17 +168,21 @@ def _c_follower(tmp: Path) -> Path | None:
     return exe
 
 
-def _check_order(events: list[schemas.WalkerEvent]) -> int:
+def _check_order(events: list[schemas.WalkerEvent], complete: bool = True) -> int:
     """Events of one job, in the order seen: seq strictly increasing, accepted
-    first, exactly one terminal event and it is last, attempts never go back,
-    progress never goes back within an attempt. Returns the number of seq gaps."""
+    first, at most one terminal event and it is last (and there, when
+    ``complete``), attempts never go back, progress never goes back within an
+    attempt. Returns the number of seq gaps."""
     assert events, "no event"
     assert isinstance(events[0], schemas.WalkerAccepted), events[0]
     assert events[0].seq == 1
     seqs = [e.seq for e in events]
     assert seqs == sorted(set(seqs)), f"seq not strictly increasing: {seqs}"
     terminal = [e for e in events if isinstance(e, schemas.WalkerResult | schemas.WalkerFailed)]
-    assert len(terminal) == 1 and events[-1] is terminal[0], [e.type for e in events]
+    assert len(terminal) <= 1 and (not terminal or events[-1] is terminal[0]), [
+        e.type for e in events
+    ]
+    assert terminal or not complete, [e.type for e in events]
     attempt, position = 0, (-1, -1)
     for e in events:
         if isinstance(e, schemas.WalkerStarted):
@@ -192,9 +196,28 @@ def _check_order(events: list[schemas.WalkerEvent]) -> int:
     return sum(b - a - 1 for a, b in zip(seqs, seqs[1:], strict=False))
 
 
-# flaky on fresh clones at session 16's end (2 of 3 runs: a C follower's event missing,
-# an event order check): run on demand (-m slow) until it is understood
-@pytest.mark.slow
+def _check_across_the_kill(events: list[schemas.WalkerEvent], restarted_at: float) -> bool:
+    """A job pending when the service was killed, as one subscriber saw it.
+
+    The SIGKILL drops what the service had counted and not yet sent (docs/
+    protocol.md section 9: "a gap in seq means ..."), each subscriber's queue
+    on its own, so the first run's events it saw are seq 1..k, a prefix; and
+    the restarted service's events, once the subscriber is back, come without
+    a gap and end in the job's terminal event. A job whose terminal event was
+    lost at the kill has none from the restarted service: the journal holds
+    its end (checked through ``walker jobs``). True when the restarted
+    service's events of the job were seen."""
+    before = [e.seq for e in events if e.time < restarted_at]
+    after = [e for e in events if e.time >= restarted_at]
+    assert before == list(range(1, len(before) + 1)), before
+    if after:
+        seqs = [e.seq for e in after]
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), seqs
+        assert isinstance(after[-1], schemas.WalkerResult | schemas.WalkerFailed), after[-1]
+    _check_order(events, complete=bool(after))
+    return bool(after)
+
+
 @pytest.mark.timeout(300)
 def test_six_jobs_a_killed_worker_and_a_restarted_service():
     tmp = Path(tempfile.mkdtemp(prefix="wks-"))  # short: ipc paths are limited to 107 bytes
@@ -327,6 +350,7 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not any(_alive(pid) for pid in workers), "the local cluster outlived its service"
+    restarted_at = time.time()  # the events' clock: every later one is the new service's
     service = _start_service(state, jobs_ep, events_ep, env, log)
     procs.append(service)
     mark("service restarted")
@@ -399,23 +423,24 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
     events.wait_for(
         lambda e: isinstance(e, schemas.WalkerStatus) and e.state == "ended", 10, "the last status"
     )
-    gaps: dict[str, int] = {}
+    seen_after_restart = []
     for j in ids:
         mine = events.of(j)
-        gaps[j] = _check_order(mine)
-        assert any(isinstance(e, schemas.WalkerStarted) for e in mine)
-        if j != corrupt_id:
-            assert isinstance(mine[-1], schemas.WalkerResult)
-            assert any(isinstance(e, schemas.WalkerProgress) for e in mine)
+        if j in pending_at_kill:
+            seen_after_restart.append(_check_across_the_kill(mine, restarted_at))
         else:
-            assert isinstance(mine[-1], schemas.WalkerFailed)
+            # ended before the kill: every event, in order, none missing
+            assert _check_order(mine) == 0, [e.seq for e in mine]
+        assert any(isinstance(e, schemas.WalkerStarted) for e in mine)
+        if mine[-1].type in ("walker.result", "walker.failed"):
+            assert mine[-1].type == ("walker.failed" if j == corrupt_id else "walker.result")
+        if j == corrupt_id and isinstance(mine[-1], schemas.WalkerFailed):
             assert mine[-1].code == "unreadable"
-    # a seq can only be missing where the killed service had counted events
-    # and not yet sent them (PUB drops what its I/O thread still held at the
-    # SIGKILL, any number), or published them again on restart before this
-    # subscriber was back: never in a job that had ended before the kill
-    print("seq gaps per job:", gaps)
-    assert all(gaps[j] == 0 for j in ids if j not in pending_at_kill), (gaps, pending_at_kill)
+        if j != corrupt_id:
+            assert any(isinstance(e, schemas.WalkerProgress) for e in mine)
+    # the killed worker's job was running again at the kill: the restarted
+    # service ran it, and this subscriber saw that run to its end
+    assert any(seen_after_restart), pending_at_kill
 
     if follower is not None:
         time.sleep(0.3)
@@ -425,12 +450,15 @@ def _run_scenario(tmp: Path, procs: list[subprocess.Popen]) -> None:
             python_side = [e.seq for e in events.of(j)]
             c_side = [int(x[2]) for x in mine]
             if j in pending_at_kill:
-                # the SIGKILL drops what each subscriber's queue still held, for
-                # each on its own: the two may miss different events of this job
+                # what the kill dropped differs between subscribers (each its own
+                # queue): the C side's seqs still only grow, and end in the
+                # terminal event if it has one
                 assert c_side == sorted(set(c_side)), j
+                ends = [x[0] for x in mine if x[0] in ("walker.result", "walker.failed")]
+                assert len(ends) <= 1 and (not ends or mine[-1][0] == ends[0]), j
             else:
                 assert c_side == python_side, j
-            assert mine[-1][0] == ("walker.failed" if j == corrupt_id else "walker.result")
+                assert mine[-1][0] == ("walker.failed" if j == corrupt_id else "walker.result")
     mark(f"checked (load average {os.getloadavg()[0]:.1f})")
     print("\n".join(phases), file=sys.stderr)
 
