@@ -521,6 +521,70 @@ def test_c_subscriber_follows_a_job(tmp_path):
     assert lines[2][3:] == ["read", "4/40", "0.01"] and lines[3][3] == "/o"
 
 
+def test_c_follower_reads_an_end_it_missed_from_the_journal(tmp_path):
+    """A follower started after its job ended (or whose walker.result a killed
+    service never sent) gets no event of the job: with the jobs endpoint it
+    asks the journal, and ends as the event would have ended it."""
+    from services.walker_service import ServiceConfig, WalkerService
+
+    exe = _compile_c(tmp_path)
+    jobs_ep, events_ep = f"ipc://{tmp_path}/jobs", f"ipc://{tmp_path}/ev"
+    cfg = ServiceConfig(
+        state_dir=tmp_path,
+        results_dir=tmp_path / "results",
+        jobs_endpoint=jobs_ep,
+        events_endpoint=events_ep,
+    )
+    svc = WalkerService(cfg)
+    ctx = zmq.Context()
+    svc.journal = Journal(tmp_path / "jobs.sqlite3")
+    svc._open_sockets(ctx)
+    settings = schemas.CaptureSettings()
+    done = svc.journal.insert(key=KEY, video="/v.mp4", out="/res/v", settings=settings)
+    summary = {"frames": 40, "fps": 30.0, "period_frames": 37.0, "phase": 0.25}
+    svc._mark_done(done, {"status": "done", **summary}, 1)  # published to nobody
+    failed = svc.journal.insert(
+        key="cd" * 32, video="/w.mp4", out="/res/w", settings=settings, state="failed",
+        code="capture", error="no walker detected in the video", events=2,
+    )  # fmt: skip
+
+    def follow(job: str) -> tuple[int, str, str]:
+        proc = subprocess.Popen(
+            [str(exe), events_ep, job, "10", jobs_ep],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline, beat = time.monotonic() + 20, 0.0
+        try:
+            while proc.poll() is None and time.monotonic() < deadline:
+                if svc.router.poll(20):
+                    svc._requests()
+                if time.monotonic() > beat:  # the heartbeat: the follower's sign it is subscribed
+                    svc._publish(svc._status("running"))
+                    beat = time.monotonic() + 0.2
+            out, err = proc.communicate(timeout=5)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        return proc.returncode, out, err
+
+    try:
+        rc, out, err = follow(done.job_id)
+        assert rc == 0, (out, err)
+        assert out.split() == ["walker.result", done.job_id, "-", "/res/v", "(journal)"]
+        rc, out, err = follow(failed.job_id)
+        assert rc == 1, (out, err)
+        assert out.startswith(f"walker.failed {failed.job_id} - no walker detected")
+        rc, out, err = follow("fedcba9876543210")
+        assert rc == 2 and out == "" and "does not know" in err, (out, err)
+    finally:
+        svc.router.close()
+        svc.pub.close()
+        svc.journal.close()
+        ctx.term()
+
+
 class _FinishedFuture:
     """What the service reads of a finished Dask future."""
 
