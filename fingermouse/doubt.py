@@ -111,6 +111,40 @@ class Question:
         return not self._thread.is_alive()
 
 
+def check_overrides(tracker: Any, found: Any, off: np.ndarray, question: Question | None) -> bool:
+    """Whether a model-based detection ``found`` (its PIP and tip ``off`` px
+    from ``tracker``'s track) restarts the track without the likelihood test
+    (``FingerTracker._explains_better``): asked at a start check after a
+    re-find (``RecoveryParams.start_checks``), scored
+    ``check_override_score`` or more and ``check_override_gain`` above the
+    re-find's own score, with PIP and tip both ``check_override_distance``
+    proximal lengths or more from the track's (a finger elsewhere). The test
+    scores both under the model learned on the re-find, which favours a
+    wrong re-find."""
+    rp = tracker.params.recovery
+    start, score = tracker._detected_at, tracker._start_score
+    if rp.check_override_score <= 0 or start is None or score is None:
+        return False
+    asked = tracker.frame_index if question is None else question.frame_index
+    if asked - start not in rp.start_checks:
+        return False
+    return bool(
+        found.score >= rp.check_override_score
+        and found.score >= score + rp.check_override_gain
+        and np.min(off) >= rp.check_override_distance * tracker.finger_length
+    )
+
+
+def inside_image(points: np.ndarray, shape: tuple[int, int] | None) -> bool:
+    """Whether every joint of ``points`` (x, y pixels) lies inside an image of
+    ``shape`` (h, w): where a press may begin (``RecoveryParams.press_inside``)."""
+    if shape is None:
+        return True
+    h, w = shape
+    p = np.asarray(points, float)
+    return bool(np.all(p >= 0.0) and np.all(p[:, 0] <= w - 1) and np.all(p[:, 1] <= h - 1))
+
+
 def _serve(conn: Any, factory: str, nice: int, warm: str = "") -> None:
     """The child process of a :class:`RemoteFinder`: make the finder, run
     ``warm`` (``module:callable``, if given), say which public methods it

@@ -47,6 +47,11 @@ that palm is refused, and one of a rendered hand's scale
 search's higher one (:data:`PALM_SCALE_BAR`). No
 extra network runs; without a palm on the frame or the one before, nothing
 changes.
+
+**A hand that has gone** (session 17). What moved over the last two calls
+may be the hand leaving: a track with the key up also counts as on nothing
+where nothing moved since the previous call alone, at the track and in the
+frame, and the palm model finds no palm (:data:`LEFT_NO_PALM`).
 """
 
 from __future__ import annotations
@@ -91,6 +96,19 @@ MIN_MOVED = 0.002
 #: track with the key down is never on nothing. Cost: one palm search
 #: (13-50 ms) at such a doubt check only, where it is answered
 KEY_DOWN_PALM = True
+#: a track also counts as on nothing where nothing moved at it since the
+#: previous call alone (what moved before it: the hand leaving) and the palm
+#: model finds no palm in the frame (False: off). With STILL_CALLS' two
+#: calls only, a wrong re-find held on through the hand's leave and after
+#: its return (camera_0018 of the scene families, full length: the start
+#: checks at 64 and 79 with the hand away, nothing moved at the track since
+#: 64 (0.01% of the frame), no palm; the leaving hand moved there before
+#: 64). The frame, too, must be still since the previous call (MIN_MOVED),
+#: which may be a frame before (a start check beside a doubt check), and the
+#: key up: a press held still since the previous call, which had seen it go
+#: down, showed the palm model no palm (desk_0015, full length, frame 60:
+#: 0.985 -> 0.611 tracked). Cost: one palm search at such a check (session 17)
+LEFT_NO_PALM = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,19 +124,25 @@ class NoHand:
     #: the call's frame shrunk by ``factor`` (BGR), for the palm check of a
     #: still track with the key down
     frame: np.ndarray | None = None
+    #: what moved since the previous call alone (0/1; None: not known)
+    moved_last: np.ndarray | None = None
 
     def __bool__(self) -> bool:
         return False
 
-    def moved_at(self, points: np.ndarray, margin: float) -> float:
+    def moved_at(self, points: np.ndarray, margin: float, last: bool = False) -> float:
         """The fraction of the box around ``points`` (pixels of the frame,
-        ``margin`` pixels beyond them) that moved."""
+        ``margin`` pixels beyond them) that moved (``last``: since the
+        previous call alone, 1.0 if not known)."""
+        moved = self.moved_last if last else self.moved
+        if moved is None:
+            return 1.0
         p = np.asarray(points, float) / self.factor
         m = margin / self.factor
-        h, w = self.moved.shape
+        h, w = moved.shape
         x0, y0 = np.clip(np.floor(p.min(0) - m), 0, [w, h]).astype(int)
         x1, y1 = np.clip(np.ceil(p.max(0) + m) + 1, 0, [w, h]).astype(int)
-        box = self.moved[y0:y1, x0:x1]
+        box = moved[y0:y1, x0:x1]
         return float(box.mean()) if box.size else 0.0
 
     def still_at(self, points: np.ndarray, proximal: float, tracker: Any = None) -> bool:
@@ -132,11 +156,28 @@ class NoHand:
         standard scene plain, frame 138: key agreement 0.997 -> 0.973), and
         the palm model sees that hand; a track with the key down on the
         background after the hand has gone would otherwise keep its key down."""
-        if self.palm or self.moved_at(points, MARGIN * proximal) >= STILL_FRACTION:
+        if self.palm:
             return False
+        if self.moved_at(points, MARGIN * proximal) >= STILL_FRACTION:
+            # moved over the last calls, but not since the previous one
+            # alone, at the track nor (MIN_MOVED) in the frame, and no palm
+            # in it, the key up: the hand has gone (LEFT_NO_PALM)
+            return (
+                LEFT_NO_PALM
+                and getattr(tracker, "_reported_key", "up") == "up"
+                and self.moved_last is not None
+                and float(self.moved_last.mean()) < MIN_MOVED
+                and self.moved_at(points, MARGIN * proximal, last=True) < STILL_FRACTION
+                and self._no_palm()
+            )
         if tracker is None or getattr(tracker, "_reported_key", "up") == "up":
             return True
-        if not KEY_DOWN_PALM or self.frame is None or not hd.available():
+        return KEY_DOWN_PALM and self._no_palm()
+
+    def _no_palm(self) -> bool:
+        """Whether the palm model finds no palm in the call's ``frame`` (False
+        without a frame or the model)."""
+        if self.frame is None or not hd.available():
             return False
         return not hd.detect_palms(self.frame)
 
@@ -164,7 +205,8 @@ class Stillness:
         diff = cv2.absdiff(grey, last)
         thr = max(MIN_DIFF, NOISE_FACTOR * float(np.median(diff)))
         self._moved = [*self._moved[-(STILL_CALLS - 1) :], diff > thr][-STILL_CALLS:]
-        return NoHand(np.logical_or.reduce(self._moved).astype(np.uint8), f)
+        moved = np.logical_or.reduce(self._moved).astype(np.uint8)
+        return NoHand(moved, f, moved_last=self._moved[-1].astype(np.uint8))
 
 
 #: answer a call that finds nothing after a start with a :class:`NoHand`

@@ -227,6 +227,14 @@ class RecoveryParams:
     #: it. At 0.3 (``lost_confidence``, sessions 9-11) a track left on the
     #: background after the hand had gone pressed at 0.39 (desk_0017)
     press_confidence: float = 0.5
+    #: and only with every tracked joint inside the image (False: off). A
+    #: hand leaving over the image's edge leaves the track pinned there,
+    #: its parts squeezed into a bend at 0.6 confidence before the loss
+    #: (clutter_0005 of the scene families, full length: MCP 4 px outside,
+    #: 3 key-down frames with the hand out of view); the true presses of the
+    #: standard scenes and the families' tuning seeds begin 0.09 proximal
+    #: lengths or more inside (session 17)
+    press_inside: bool = True
     #: a detection re-initialises the tracker only from this score, and only
     #: with every joint this many proximal lengths inside the image
     refind_score: float = CONFIDENT_SCORE
@@ -256,6 +264,19 @@ class RecoveryParams:
     #: 1 0.954 -> 0.979), the standard scenes and the desk and skin_surfaces
     #: tuning cuts identical (docs/benchmarks.md, "Session 15, the lead")
     start_checks: tuple[int, ...] = (15, 30, 45, 60, 90, 120)
+    #: at such a start check after a re-find, a model-based detection scoring
+    #: ``check_override_score`` or more, ``check_override_gain`` above the
+    #: re-find's own score, with PIP and tip both ``check_override_distance``
+    #: proximal lengths or more from the track's, restarts the track without
+    #: the "explains the image better" test (0: off). That test scores both
+    #: under the model learned on the re-find, which favours a wrong re-find:
+    #: camera_0015 of the scene families (full length) was re-found at 0.70 on
+    #: the finger coming back over the edge, 1.1 L off, and tracked the wrong
+    #: place to the end while four checks found the finger at 1.0, 0.02 L
+    #: from the truth and 3-5 L from the track (session 17)
+    check_override_score: float = 0.9
+    check_override_gain: float = 0.2
+    check_override_distance: float = 1.0
     #: at a doubt check, a learned detection (MediaPipe's landmarks, with a
     #: ``hand``) whose PIP or tip is ``doubt_distance`` proximal lengths or
     #: more from the track's restarts it as it is; a model-based one only when

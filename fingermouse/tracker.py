@@ -18,7 +18,7 @@ import numpy as np
 
 from fingermouse import _kernels, lone_bend, motion_blur
 from fingermouse import likelihood as lk
-from fingermouse.doubt import Question
+from fingermouse.doubt import Question, check_overrides, inside_image
 from fingermouse.geometry import JOINT_NAMES, key_is_down
 from fingermouse.measure import YCrCbPatch, edge_scale, measure_widths, quad_mask
 from fingermouse.model import (
@@ -130,6 +130,7 @@ class FingerTracker:
         self._low_frames = 0
         #: the frame of the last start from a detection (``start_checks``)
         self._detected_at: int | None = None
+        self._start_score: float | None = None
         #: whether the key may go down: not until a (re)started or recovered
         #: track has shown the finger straight with confidence (_gate_key)
         self._key_armed = False
@@ -283,6 +284,8 @@ class FingerTracker:
         self._doubt_frames = 0
         #: the frame of a start from a detection (``start_checks``), else None
         self._detected_at = None if key_armed else int(frame_index)
+        #: the re-find's detection score (``_restart``; None: another start)
+        self._start_score: float | None = None
         return self._gate_key(self._state(states, float(t), 1.0))
 
     def _initial_spread(self, length: float) -> np.ndarray:
@@ -535,6 +538,8 @@ class FingerTracker:
         starts_low = (
             self._reported_key == "up" and state.confidence < self.params.recovery.press_confidence
         )
+        if state.key == "down" and self._reported_key == "up" and self.params.recovery.press_inside:
+            starts_low = starts_low or not inside_image(state.points, self.image_shape)
         if state.key == "down" and (not self._key_armed or starts_low or self._backward(state)):
             state = replace(state, key="up")
         self._reported_key = state.key
@@ -633,7 +638,9 @@ class FingerTracker:
             at, states = (frame, self.states) if question is None else (
                 question.frame, question.states
             )  # fmt: skip
-            if not self._explains_better(at, points, states):
+            if not check_overrides(self, found, off, question) and not self._explains_better(
+                at, points, states
+            ):
                 return state  # a worse pose (a blurred frame, a distractor): keep the track
         if question is None:
             return self._restart(frame, found, state.t)
@@ -717,6 +724,7 @@ class FingerTracker:
         state = self.initialize(
             frame, points, found.flex_sign, frame_index=self.frame_index, t=t, key_armed=False
         )
+        self._start_score = float(found.score)  # (after initialize, which forgets it)
         return replace(state, confidence=float(found.score))
 
     def _prepare_next(self) -> None:

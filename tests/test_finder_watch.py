@@ -224,6 +224,50 @@ def test_a_still_track_with_the_key_down_is_on_nothing_without_a_palm(monkeypatc
     assert nothing.still_at(PTS, 30.0, _Tracker()) and len(asked) == 1
 
 
+@pytest.mark.parametrize(
+    ("at_track", "in_frame", "palms", "gone"),
+    [
+        (False, False, [], True),  # camera_0018's check at 79: the hand left before 64
+        (False, False, ["a palm"], False),  # a hand held still shows its palm
+        (True, False, [], False),  # something moved at the track since the previous call
+        (False, True, [], False),  # or elsewhere in the frame (the previous call a frame back)
+    ],
+)
+def test_a_track_still_since_the_last_call_with_no_palm_is_on_nothing(
+    monkeypatch, at_track, in_frame, palms, gone
+):
+    """LEFT_NO_PALM: what moved over the last two calls was the hand leaving;
+    since the previous call alone nothing moved at the track or in the frame,
+    and the palm model finds no palm: the track is on nothing."""
+    asked = []
+
+    def detect(frame):
+        asked.append(1)
+        return palms
+
+    monkeypatch.setattr(hd, "detect_palms", detect)
+    monkeypatch.setattr(hd, "available", lambda: True)
+    moved = np.ones((12, 16), np.uint8)  # over the two calls: all of it (the hand leaving)
+    last = np.zeros((12, 16), np.uint8)  # since the previous call
+    if at_track:
+        last[4:8, 2:12] = 1
+    if in_frame:
+        last[0, 15] = 1  # 0.5% of the frame, away from the track
+    frame = np.zeros((12, 16, 3), np.uint8)
+    nothing = fw.NoHand(moved, 10, frame=frame, moved_last=last)
+    assert nothing.still_at(PTS, 30.0) is gone
+    assert len(asked) == (0 if at_track or in_frame else 1)
+    monkeypatch.setattr(fw, "LEFT_NO_PALM", False)
+    assert not nothing.still_at(PTS, 30.0)
+    assert not fw.NoHand(moved, 10, frame=frame).still_at(PTS, 30.0)  # not known: moved
+    monkeypatch.setattr(fw, "LEFT_NO_PALM", True)
+
+    class _Pressed:
+        _reported_key = "down"  # a press held still since the call that saw it go down
+
+    assert not nothing.still_at(PTS, 30.0, _Pressed())
+
+
 class _Model:
     """A ModelFinder stand-in: ``found`` is its best detection whatever the
     score; found by motion it is returned from 0.75 only (MOTION_START_SCORE)."""
