@@ -126,9 +126,15 @@ def test_eval_real_skips_without_clip(tmp_path, capsys, monkeypatch):
 @pytest.mark.slow
 @pytest.mark.skipif(not REAL_CLIP.exists(), reason=f"real clip not available ({REAL_CLIP})")
 def test_eval_real_period_within_2pct(tmp_path, capsys):
-    """The whole capture of the real clip (about 30 s): period within 2 % of MediaPipe's."""
+    """The whole capture of the real clip (about 30 s): period within 2 % of MediaPipe's
+    on the frames where the walker is in view. Over frames 46-200 MediaPipe's own
+    estimators give 35.60-36.15 frames, counting events where she leaves the view (its
+    last zero crossing 12.7 frames after the one before); on the frames in view
+    36.63-37.24. Session 17's period (36.70, fused with the recognised line's) is
+    -1.5 to +0.2 % of the latter and +1.5 to +3.1 % of the former; session 16's 36.18
+    was -2.9 to -1.2 % and +0.1 to +1.6 % (docs/benchmarks.md, session 17)."""
     out = tmp_path / "res.json"
     assert main(["eval", "--real", "--json", str(out)]) == 0
     res = json.loads(out.read_text())
-    lo, hi = res["period_error_pct_range"]
+    lo, hi = res["checks"]["period_error_pct_range_in_view"]
     assert -2.0 < lo and hi < 2.0

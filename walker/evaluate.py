@@ -6,7 +6,8 @@ back through :func:`walker.capture.capture` exactly as ``walker capture VIDEO
 --out DIR`` would, and compared with the scene's ground truth:
 
 * **period error**: the capture's ``period_frames`` (mean cycle duration
-  through the refined anchors) over the scene's ``period_frames`` (the mean of
+  through the refined anchors fused with the line's,
+  :mod:`walker.capture.period`) over the scene's ``period_frames`` (the mean of
   the simulated cycle durations), minus 1, in percent;
 * **phase error**: the capture's ``phase`` (pose at frame 0) minus the true
   one, wrapped to [-0.5, 0.5) cycles; the same two for the recognised line

@@ -42,7 +42,12 @@ faults that are MediaPipe's or the clip's, not ours:
   of the frame's left edge (her front foot leaves it first); neither
   MediaPipe nor we see her legs whole there. :func:`in_view_frames` keeps the
   frames where our torso centre is at least 0.4 body heights (about half a
-  stride) from both image borders.
+  stride) from both image borders. MediaPipe's period is also given over
+  those frames (``checks["period_mediapipe_in_view_frames"]``): on the
+  Sports2D clip its last zero crossing of frames 46-200 (194.4) comes 12.7
+  frames after the one before (its half cycles are 17.8-19.7) and its last
+  extremum (188.2) 15.9 after, as she leaves; frames 46-200 give 35.60-36.15,
+  the frames in view (46-183) 36.63-37.24 (docs/benchmarks.md, session 17).
 
 Which of the two legs is the near one is the same by MediaPipe's visibility
 scores (the near leg's landmarks are the more visible) and by ours; per
@@ -289,7 +294,7 @@ def evaluate_real(meta: dict[str, Any], reference: NDArray[np.float64]) -> dict[
         thigh = (ours[f"hip_{side}"] - ours["torso"])[keep]
         clean[f"thigh_{side}"] = _compare(thigh, ref_c[f"thigh_{leg}"])
         clean[f"hip_{side}"] = _compare(ours[f"hip_{side}"][keep], ref_c[f"hip_{leg}"])
-    checks = {
+    checks: dict[str, Any] = {
         "mediapipe_label_swaps": swapped,
         "in_view_frames": [int(keep.size), int(hi - lo + 1)],
         "last_in_view_frame": int(keep[-1] + lo) if keep.size else None,
@@ -297,6 +302,15 @@ def evaluate_real(meta: dict[str, Any], reference: NDArray[np.float64]) -> dict[
         "near_leg_by_visibility": max(vis, key=lambda k: vis[k]),
         "tracking_clean": clean,
     }
+    if keep.size > 1:
+        in_view = reference_period(reference, (int(keep[0] + lo), int(keep[-1] + lo)))
+        checks["period_mediapipe_in_view_frames"] = in_view
+        iv = [v for v in in_view.values() if np.isfinite(v)]
+        if iv:
+            checks["period_error_pct_range_in_view"] = [
+                100.0 * (float(meta["period_frames"]) / max(iv) - 1.0),
+                100.0 * (float(meta["period_frames"]) / min(iv) - 1.0),
+            ]
     ours_p = float(meta["period_frames"])
     return {
         "checks": checks,
@@ -346,9 +360,17 @@ def format_real(res: dict[str, Any]) -> str:
             + f") and of the frames where the walker is partly out of view ({n_in} of "
             f"{n_all} frames kept, to frame {ck['last_in_view_frame']}); near leg by "
             f"MediaPipe's visibility: {ck['near_leg_by_visibility']}",
-            "| joint | RMSE tracking | offset removed | r |",
-            "|---|---|---|---|",
         ]
+        if "period_error_pct_range_in_view" in ck:
+            lo_v, hi_v = ck["period_error_pct_range_in_view"]
+            lines.append(
+                "MediaPipe's period on the frames in view: "
+                + ", ".join(
+                    f"{k} {v:.2f}" for k, v in ck["period_mediapipe_in_view_frames"].items()
+                )
+                + f"; ours {lo_v:+.1f} to {hi_v:+.1f} %"
+            )
+        lines += ["| joint | RMSE tracking | offset removed | r |", "|---|---|---|---|"]
         for j, a in ck["tracking_clean"].items():
             lines.append(
                 f"| {j} | {a['rmse_deg']:.1f} | {a['rmse_offset_removed_deg']:.1f} | {a['r']:.2f} |"

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from walker.body import BodyShape
+from walker.capture.period import PeriodEstimate, period_estimate
 from walker.capture.progress import ProgressCallback, _Stages
 from walker.capture.steps import (
     AUTO_BANK_POSES,
@@ -30,7 +31,6 @@ from walker.capture.steps import (
     _choose_model,
     _detect,
     _direction,
-    _event_period,
     _extrapolate_torso,
     _passes,
     _placement,
@@ -97,7 +97,9 @@ class WalkCapture:
         Torso centres over the span, with the placement and tracking
         corrections.
     line_period, period_frames : float
-        Period of the recognised line and through the refined events.
+        Period of the recognised line, and the reported one: the mean cycle
+        through the refined events fused with the line's
+        (:func:`walker.capture.period.period_estimate`).
     line_pose, pose : (N,) ndarrays
         Pose of the line and through the refined events.
     recognition_angles, angles : (N, 12) ndarrays
@@ -112,7 +114,8 @@ class WalkCapture:
         The walker's passes (she may turn round and walk back), clip frames:
         ``start``, ``end``, ``direction``, ``main`` (the longest, whose
         results the other fields give), ``model``, ``period_frames``,
-        ``line_period_frames``, the refined events (frames and times, at
+        ``line_period_frames``, ``period_estimate`` (what the period was
+        made of, :meth:`PeriodEstimate.as_dict`), the refined events (frames and times, at
         the reported poses 0 and 0.5), ``pose_shift``. One entry when she
         never turns.
     pose_shift : float
@@ -315,6 +318,7 @@ class _Pass:
     torso: NDArray[np.float64]
     line_period: float
     period: float
+    period_estimate: PeriodEstimate
 
 
 def _run_pass(
@@ -364,8 +368,7 @@ def _run_pass(
         sframes, walk, torso, heights, walk_dir, wm, progress=stages.within, masks=masks
     )
     line_period = float(walk.fit.period_frames)
-    refined = _event_period(track.anchor_times, track.complement_times)
-    period = line_period if refined is None else refined
+    estimate = period_estimate(track.anchor_times, track.complement_times, line_period)
     torso_span = torso + placement_correction(walk) + track.offset
     if tracker == "svmap":  # the limbs by SV-MAP instead (issue 18, walker.body_tracking)
         from walker.body_tracking.capture_hook import with_svmap_angles
@@ -373,7 +376,7 @@ def _run_pass(
         track = with_svmap_angles(track, sframes, walk, torso_span, heights, walk_dir)
     return _Pass(
         s0, s1, walk_dir, model, wm, choice, pursuit, walk, track, height_factor, heights,
-        torso_span, line_period, period,
+        torso_span, line_period, estimate.period_frames, estimate,
     )  # fmt: skip
 
 
@@ -391,6 +394,7 @@ def _pass_summary(p: _Pass, main: bool, n: int) -> dict[str, Any]:
         "model": p.model,
         "period_frames": p.period,
         "line_period_frames": p.line_period,
+        "period_estimate": p.period_estimate.as_dict(),
         "pose_shift": shift,
         "anchor_frames": fa,
         "complement_anchor_frames": fc,

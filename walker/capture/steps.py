@@ -358,27 +358,6 @@ def _extrapolate_torso(
     return out
 
 
-def _event_period(
-    anchor_times: NDArray[np.float64], complement_times: NDArray[np.float64]
-) -> float | None:
-    """Mean cycle duration (frames) between the first and the last refined event, or None.
-
-    Anchors are at pose 0 and complement anchors at pose 0.5; the events are
-    put in time order and their poses unwrapped, as in
-    :func:`walker.hwta.pose_from_events`.
-    """
-    ev = sorted(
-        [(float(t), 0.0) for t in anchor_times] + [(float(t), 0.5) for t in complement_times]
-    )
-    if len(ev) < 2:
-        return None
-    phi = np.array([e[1] for e in ev])
-    steps = np.mod(np.diff(phi), 1.0)
-    steps = np.where(steps == 0.0, 1.0, steps)
-    cycles = float(steps.sum())
-    return (ev[-1][0] - ev[0][0]) / cycles if cycles > 0 else None
-
-
 #: Frames without the walker that end a pass (she left the view; the detector
 #: chains pieces of her track across shorter gaps, walker.detect.detect_walker).
 PASS_GAP_FRAMES = 30

@@ -96,6 +96,12 @@ class TrackSettings:
         Frame-to-frame correlation of the torso offset.
     joint_margin_deg : float
         Joint limits: the prior's range widened by this (:func:`joint_limits`).
+        15 since session 17 (was 10): a walk whose arms swing wider than the
+        prior's (``cmu_02_01``: elbows 9-70° against the prior's 26-52°) was
+        held at the limits (the near elbow on 441 of 3120 frames of the 18
+        development scenes); elbow near 3.06 -> 2.66° RMSE there (torso 0.94 ->
+        1.04°), mean 3.121 -> 3.089° (11 clips better, none worse), the
+        standard scenes unchanged.
     reset_at_anchors : bool
         Restart the passes at every anchor (paper Fig. 5); otherwise one
         forward and one backward pass over the whole clip.
@@ -116,7 +122,7 @@ class TrackSettings:
     departure_rho: float = 0.9
     offset_sd: float = 2.0
     offset_rho: float = 0.95
-    joint_margin_deg: float = 10.0
+    joint_margin_deg: float = 15.0
     reset_at_anchors: bool = True
     bidirectional: bool = True
 
