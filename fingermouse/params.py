@@ -46,6 +46,12 @@ class LikelihoodParams:
     w_colour: float = 12.0
     w_app: float = 8.0
     w_tip: float = 8.0
+    #: from a start frame this noisy (grey levels, ``fingermouse.noise``; 0:
+    #: never) the fingertip cue weighs ``w_tip_noisy``: the noisy copy of real
+    #: cam0 (seeds 0-9) 0.935 -> 0.948; 4 everywhere cost fast_blur at 15 fps
+    #: 0.908 -> 0.824; no generated or clean real clip is that noisy (session 17)
+    noisy_above: float = 4.0
+    w_tip_noisy: float = 4.0
     #: std of aspect (|c1|-|c2|)/(|c1|+|c2|), shear cos and log-scale of a part's map
     shape_sigma: tuple[float, float, float] = (0.06, 0.08, 0.05)
     #: the features' region: the predicted finger plus this many proximal lengths

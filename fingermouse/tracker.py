@@ -29,6 +29,7 @@ from fingermouse.model import (
     joint_map,
     points_array,
 )
+from fingermouse.noise import settings_for_start
 from fingermouse.params import METHODS as METHODS  # (re-exported)
 from fingermouse.params import TrackerParams as TrackerParams  # (re-exported)
 from fingermouse.research import restart
@@ -223,6 +224,7 @@ class FingerTracker:
         key_armed: bool = False,
     ) -> FingerState:
         frame = _check_frame(frame)
+        self.params = settings_for_start(self, frame)  # (the given ones, for its noise)
         p = points_array(points)
         self._drop_question()
         self.image_shape = frame.shape[:2]
