@@ -53,8 +53,7 @@ def for_noise(params: TrackerParams, sigma: float) -> TrackerParams:
 
 def settings_for_start(tracker: FingerTracker, frame: np.ndarray) -> TrackerParams:
     """The settings ``tracker`` tracks with from ``frame`` on (a start or a
-    restart): its given settings (kept on it at the first call) for this
-    frame's noise, which it keeps as ``tracker.noise_sigma``."""
-    given = tracker.__dict__.setdefault("given_params", tracker.params)
+    restart): its given settings (``tracker.given_params``) for this frame's
+    noise, which it keeps as ``tracker.noise_sigma``."""
     tracker.noise_sigma = noise_sigma(frame)
-    return for_noise(given, tracker.noise_sigma)
+    return for_noise(tracker.given_params, tracker.noise_sigma)

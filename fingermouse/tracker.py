@@ -124,7 +124,8 @@ class FingerTracker:
         rng: np.random.Generator | None = None,
         detector: Detector | None = None,
     ) -> None:
-        self.params = params or TrackerParams()
+        #: ``params`` as given; each (re)start tracks with them adjusted to its frame's noise
+        self.params = self.given_params = params or TrackerParams()
         #: finds the finger in a frame by itself; used to re-find it after loss
         self.detector = detector
         self.lost = False
